@@ -1,0 +1,97 @@
+//! Reductions over given axes: sum, mean, max (keepdim or not).
+
+use ndarray::{ArrayD, Axis, IxDyn, Zip};
+
+use crate::{Float, Var};
+
+/// Checks the axes (in range, no repeats) and returns them sorted.
+fn check_axes(op: &str, shape: &[usize], axes: &[usize]) -> Vec<usize> {
+    let mut a = axes.to_vec();
+    a.sort_unstable();
+    a.dedup();
+    assert_eq!(a.len(), axes.len(), "{op}: repeated axis in {axes:?}");
+    if let Some(&bad) = a.iter().find(|&&x| x >= shape.len()) {
+        panic!("{op}: axis {bad} out of range for shape {shape:?}");
+    }
+    a
+}
+
+/// The shape with the reduced axes kept as size 1.
+fn keep_shape(shape: &[usize], axes: &[usize]) -> Vec<usize> {
+    shape.iter().enumerate().map(|(i, &s)| if axes.contains(&i) { 1 } else { s }).collect()
+}
+
+/// The shape with the reduced axes removed.
+fn drop_shape(shape: &[usize], axes: &[usize]) -> Vec<usize> {
+    shape.iter().enumerate().filter(|(i, _)| !axes.contains(i)).map(|(_, &s)| s).collect()
+}
+
+fn sum_keep<T: Float>(x: &ArrayD<T>, axes: &[usize]) -> ArrayD<T> {
+    let mut r = x.to_owned();
+    for &a in axes {
+        r = r.sum_axis(Axis(a)).insert_axis(Axis(a));
+    }
+    r
+}
+
+/// Spreads a reduced gradient (reduced shape) back over `shape` by broadcasting.
+fn spread<T: Float>(g: ArrayD<T>, keep: &[usize], shape: &[usize]) -> ArrayD<T> {
+    let g = g.into_shape_with_order(IxDyn(keep)).expect("same element count");
+    g.broadcast(IxDyn(shape)).expect("broadcast back").to_owned()
+}
+
+impl<T: Float> Var<T> {
+    /// Sum over `axes`; `[.., n, ..] -> [.., 1, ..]` with keepdim, else the axes removed.
+    pub fn sum_axes(&self, axes: &[usize], keepdim: bool) -> Var<T> {
+        let shape = self.shape().to_vec();
+        let axes = check_axes("sum", &shape, axes);
+        let keep = keep_shape(&shape, &axes);
+        let out_shape = if keepdim { keep.clone() } else { drop_shape(&shape, &axes) };
+        let y = sum_keep(self.value(), &axes).into_shape_with_order(IxDyn(&out_shape)).expect("count");
+        self.graph().op("sum", y, &[self], move |g, _| vec![Some(spread(g, &keep, &shape))])
+    }
+
+    /// Sum of every element, shape `[]`.
+    pub fn sum_all(&self) -> Var<T> {
+        let axes: Vec<usize> = (0..self.ndim()).collect();
+        self.sum_axes(&axes, false)
+    }
+
+    /// Mean over `axes` (keepdim or not).
+    pub fn mean_axes(&self, axes: &[usize], keepdim: bool) -> Var<T> {
+        let n: usize = axes.iter().map(|&a| self.shape().get(a).copied().unwrap_or(1)).product();
+        self.sum_axes(axes, keepdim).mul_scalar(T::one() / T::from_f64(n.max(1) as f64))
+    }
+
+    /// Mean of every element, shape `[]`.
+    pub fn mean_all(&self) -> Var<T> {
+        let axes: Vec<usize> = (0..self.ndim()).collect();
+        self.mean_axes(&axes, false)
+    }
+
+    /// Maximum over `axes` (keepdim or not). The gradient is shared equally among tied
+    /// maxima (as `torch.amax`).
+    pub fn max_axes(&self, axes: &[usize], keepdim: bool) -> Var<T> {
+        let shape = self.shape().to_vec();
+        let axes = check_axes("max", &shape, axes);
+        assert!(axes.iter().all(|&a| shape[a] > 0), "max: empty axis in shape {shape:?}");
+        let keep = keep_shape(&shape, &axes);
+        let mut m = self.value().to_owned();
+        for &a in &axes {
+            m = m.fold_axis(Axis(a), T::neg_infinity(), |&acc, &v| acc.max(v)).insert_axis(Axis(a));
+        }
+        let out_shape = if keepdim { keep.clone() } else { drop_shape(&shape, &axes) };
+        let y = m.clone().into_shape_with_order(IxDyn(&out_shape)).expect("count");
+        let x = self.shared();
+        self.graph().op("max", y, &[self], move |g, _| {
+            let mb = m.broadcast(IxDyn(&shape)).expect("broadcast");
+            let hit = Zip::from(&*x).and(&mb).map_collect(|&v, &mx| if v == mx { T::one() } else { T::zero() });
+            let count = sum_keep(&hit, &axes);
+            let share = Zip::from(&g.into_shape_with_order(IxDyn(&keep)).expect("count"))
+                .and(&count)
+                .map_collect(|&g, &n| g / n);
+            let sb = share.broadcast(IxDyn(&shape)).expect("broadcast");
+            vec![Some(Zip::from(&hit).and(&sb).map_collect(|&h, &s| h * s))]
+        })
+    }
+}

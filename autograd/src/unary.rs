@@ -1,0 +1,154 @@
+//! Elementwise unary ops. Each is a pair `f`, `df` plus what `df` reads (the input or the
+//! output), so a backward keeps only that one array (dfdx's scheme).
+
+use ndarray::Zip;
+
+use crate::float::c;
+use crate::{Float, Var};
+
+/// What an elementwise derivative is computed from.
+#[derive(Clone, Copy)]
+enum From {
+    /// `df(x)`: the backward keeps the input.
+    Input,
+    /// `df(y)`: the backward keeps the output.
+    Output,
+}
+
+fn unary<T: Float>(
+    x: &Var<T>,
+    name: &'static str,
+    from: From,
+    f: impl Fn(T) -> T,
+    df: impl Fn(T) -> T + 'static,
+) -> Var<T> {
+    let y = x.value().mapv(f);
+    let g = x.graph();
+    if !g.needs_grad(&[x]) {
+        return g.constant(y);
+    }
+    let saved = match from {
+        From::Input => x.shared(),
+        From::Output => std::rc::Rc::new(y.clone()),
+    };
+    g.op(name, y, &[x], move |mut grad, _| {
+        Zip::from(&mut grad).and(&*saved).for_each(|g, &s| *g *= df(s));
+        vec![Some(grad)]
+    })
+}
+
+impl<T: Float> Var<T> {
+    /// `-x`, any shape.
+    pub fn neg(&self) -> Var<T> {
+        let y = self.value().mapv(|v| -v);
+        self.graph().op("neg", y, &[self], |grad, _| vec![Some(grad.mapv_into(|v| -v))])
+    }
+
+    /// `x + s` for a scalar `s`.
+    pub fn add_scalar(&self, s: T) -> Var<T> {
+        let y = self.value().mapv(|v| v + s);
+        self.graph().op("add_scalar", y, &[self], |grad, _| vec![Some(grad)])
+    }
+
+    /// `x * s` for a scalar `s`.
+    pub fn mul_scalar(&self, s: T) -> Var<T> {
+        let y = self.value().mapv(|v| v * s);
+        self.graph().op("mul_scalar", y, &[self], move |grad, _| vec![Some(grad.mapv_into(|v| v * s))])
+    }
+
+    /// `e^x`.
+    pub fn exp(&self) -> Var<T> {
+        unary(self, "exp", From::Output, |v| v.exp(), |y| y)
+    }
+
+    /// Natural logarithm.
+    pub fn log(&self) -> Var<T> {
+        unary(self, "log", From::Input, |v| v.ln(), |x| x.recip())
+    }
+
+    /// Square root.
+    pub fn sqrt(&self) -> Var<T> {
+        unary(self, "sqrt", From::Output, |v| v.sqrt(), |y| c::<T>(0.5) / y)
+    }
+
+    /// `|x|`; the subgradient at 0 is 0.
+    pub fn abs(&self) -> Var<T> {
+        unary(self, "abs", From::Input, |v| v.abs(), sign)
+    }
+
+    /// `x^p` for a scalar exponent.
+    pub fn powf(&self, p: T) -> Var<T> {
+        unary(self, "powf", From::Input, move |v| v.powf(p), move |x| p * x.powf(p - T::one()))
+    }
+
+    /// `max(x, 0)`; gradient 0 at 0 (as PyTorch).
+    pub fn relu(&self) -> Var<T> {
+        unary(self, "relu", From::Output, |v| if v > T::zero() { v } else { T::zero() }, |y| {
+            if y > T::zero() {
+                T::one()
+            } else {
+                T::zero()
+            }
+        })
+    }
+
+    /// `x` for x > 0, `slope * x` otherwise (the gradient at 0 is `slope`, as PyTorch).
+    pub fn leaky_relu(&self, slope: T) -> Var<T> {
+        unary(
+            self,
+            "leaky_relu",
+            From::Input,
+            move |v| if v > T::zero() { v } else { v * slope },
+            move |x| if x > T::zero() { T::one() } else { slope },
+        )
+    }
+
+    /// Logistic sigmoid `1 / (1 + e^-x)`, computed without overflow.
+    pub fn sigmoid(&self) -> Var<T> {
+        unary(self, "sigmoid", From::Output, sigmoid, |y| y * (T::one() - y))
+    }
+
+    /// Hyperbolic tangent.
+    pub fn tanh(&self) -> Var<T> {
+        unary(self, "tanh", From::Output, |v| v.tanh(), |y| T::one() - y * y)
+    }
+
+    /// `ln(1 + e^x)`, computed without overflow.
+    pub fn softplus(&self) -> Var<T> {
+        unary(self, "softplus", From::Input, |v| v.max(T::zero()) + (-v.abs()).exp().ln_1p(), sigmoid)
+    }
+
+    /// Clamps into `[lo, hi]`; the gradient passes where `lo <= x <= hi` (as PyTorch).
+    pub fn clamp(&self, lo: T, hi: T) -> Var<T> {
+        assert!(lo <= hi, "clamp: lo {lo} > hi {hi}");
+        unary(self, "clamp", From::Input, move |v| v.max(lo).min(hi), move |x| {
+            if x >= lo && x <= hi {
+                T::one()
+            } else {
+                T::zero()
+            }
+        })
+    }
+}
+
+/// Sign with `sign(0) = 0`.
+pub fn sign<T: Float>(x: T) -> T {
+    if x > T::zero() {
+        T::one()
+    } else if x < T::zero() {
+        -T::one()
+    } else {
+        T::zero()
+    }
+}
+
+/// Numerically stable logistic function.
+pub fn sigmoid<T: Float>(x: T) -> T {
+    if x >= T::zero() {
+        T::one() / (T::one() + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (T::one() + e)
+    }
+}
+

@@ -1,0 +1,1 @@
+//! The `scve` library: data, training, evaluation and the command line.

@@ -1,0 +1,93 @@
+//! Finite-difference gradchecks of the elementwise ops: unary maps and broadcasting
+//! arithmetic, on random shapes, with contiguous and strided inputs.
+
+mod common;
+
+use common::*;
+use proptest::prelude::*;
+
+/// Derives a shape that broadcasts against `s`: some axes set to 1, some leading axes dropped.
+fn broadcast_partner(s: &[usize], ones: u8, drop: usize) -> Vec<usize> {
+    let mut b: Vec<usize> = s.iter().enumerate().map(|(i, &d)| if ones >> i & 1 == 1 { 1 } else { d }).collect();
+    let drop = drop.min(b.len() - 1);
+    b.drain(..drop);
+    b
+}
+
+macro_rules! unary_case {
+    ($name:ident, $data:expr, $f:expr) => {
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(16))]
+            #[test]
+            fn $name(s in shape(4, 4), seed in any::<u64>(), strided in any::<bool>()) {
+                let data: autograd::ndarray::ArrayD<f64> = $data(seed, &s);
+                assert_grad(|_, v| $f(&logical(&v[0], strided)), &[storage(&data, strided)]);
+            }
+        }
+    };
+}
+
+unary_case!(neg, rand_arr, |x: &autograd::Var<f64>| x.neg());
+unary_case!(exp, rand_arr, |x: &autograd::Var<f64>| x.exp());
+unary_case!(log, |s, sh: &[usize]| rand_range(s, sh, 0.2, 3.0), |x: &autograd::Var<f64>| x.log());
+unary_case!(sqrt, |s, sh: &[usize]| rand_range(s, sh, 0.2, 3.0), |x: &autograd::Var<f64>| x.sqrt());
+unary_case!(abs, |s, sh: &[usize]| away_from(s, sh, &[0.0], 0.05, 2.0), |x: &autograd::Var<f64>| x.abs());
+unary_case!(relu, |s, sh: &[usize]| away_from(s, sh, &[0.0], 0.05, 2.0), |x: &autograd::Var<f64>| x.relu());
+unary_case!(sigmoid, |s, sh: &[usize]| rand_arr(s, sh).mapv(|v| v * 6.0), |x: &autograd::Var<f64>| x.sigmoid());
+unary_case!(tanh, |s, sh: &[usize]| rand_arr(s, sh).mapv(|v| v * 3.0), |x: &autograd::Var<f64>| x.tanh());
+unary_case!(softplus, |s, sh: &[usize]| rand_arr(s, sh).mapv(|v| v * 8.0), |x: &autograd::Var<f64>| x.softplus());
+unary_case!(add_scalar, rand_arr, |x: &autograd::Var<f64>| x.add_scalar(0.3));
+unary_case!(mul_scalar, rand_arr, |x: &autograd::Var<f64>| x.mul_scalar(-1.7));
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    #[test]
+    fn leaky_relu(s in shape(4, 4), seed in any::<u64>(), slope in 0.0f64..0.5, strided in any::<bool>()) {
+        let data = away_from(seed, &s, &[0.0], 0.05, 2.0);
+        assert_grad(|_, v| logical(&v[0], strided).leaky_relu(slope), &[storage(&data, strided)]);
+    }
+
+    #[test]
+    fn powf(s in shape(4, 4), seed in any::<u64>(), p in -2.0f64..3.0) {
+        let data = rand_range(seed, &s, 0.3, 2.0);
+        assert_grad(|_, v| v[0].powf(p), &[data]);
+    }
+
+    #[test]
+    fn clamp(s in shape(4, 4), seed in any::<u64>(), lo in -0.8f64..0.0, width in 0.2f64..1.0) {
+        let hi = lo + width;
+        let data = away_from(seed, &s, &[lo, hi], 0.03, 1.5);
+        assert_grad(|_, v| v[0].clamp(lo, hi), &[data]);
+    }
+
+    #[test]
+    fn add_sub_mul_broadcast(s in shape(4, 4), ones in any::<u8>(), drop in 0usize..3, seed in any::<u64>(),
+                             swap in any::<bool>(), strided in any::<bool>()) {
+        let t = broadcast_partner(&s, ones, drop);
+        let (sa, sb) = if swap { (t.clone(), s.clone()) } else { (s.clone(), t.clone()) };
+        let a = rand_arr(seed, &sa);
+        let b = rand_arr(seed ^ 1, &sb);
+        let inputs = [storage(&a, strided), b];
+        assert_grad(|_, v| logical(&v[0], strided).add(&v[1]), &inputs);
+        assert_grad(|_, v| logical(&v[0], strided).sub(&v[1]), &inputs);
+        assert_grad(|_, v| logical(&v[0], strided).mul(&v[1]), &inputs);
+    }
+
+    #[test]
+    fn div_broadcast(s in shape(4, 4), ones in any::<u8>(), drop in 0usize..3, seed in any::<u64>(), swap in any::<bool>()) {
+        let t = broadcast_partner(&s, ones, drop);
+        let (sa, sb) = if swap { (t.clone(), s.clone()) } else { (s.clone(), t.clone()) };
+        let a = rand_arr(seed, &sa);
+        // denominators in +-[0.5, 1.5]
+        let b = rand_arr(seed ^ 1, &sb).mapv(|v| v.signum() * (0.5 + v.abs()));
+        assert_grad(|_, v| v[0].div(&v[1]), &[a, b]);
+    }
+
+    /// A value used several times accumulates its gradient contributions.
+    #[test]
+    fn reuse_accumulates(s in shape(3, 4), seed in any::<u64>()) {
+        let a = rand_arr(seed, &s);
+        assert_grad(|_, v| v[0].mul(&v[0]).add(&v[0].exp()).mul(&v[0].sigmoid()), &[a]);
+    }
+}

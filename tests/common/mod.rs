@@ -1,0 +1,71 @@
+//! Helpers shared by the integration tests: seeded random arrays, proptest shape
+//! strategies and a gradcheck assertion.
+#![allow(dead_code)]
+
+use autograd::ndarray::{ArrayD, IxDyn};
+use autograd::{gradcheck, GradcheckConfig, Graph, Var};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Uniform(-1, 1) array of `shape` from `seed`.
+pub fn rand_arr(seed: u64, shape: &[usize]) -> ArrayD<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    ArrayD::from_shape_fn(IxDyn(shape), |_| rng.random_range(-1.0..1.0))
+}
+
+/// Uniform(lo, hi) array of `shape` from `seed`.
+pub fn rand_range(seed: u64, shape: &[usize], lo: f64, hi: f64) -> ArrayD<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    ArrayD::from_shape_fn(IxDyn(shape), |_| rng.random_range(lo..hi))
+}
+
+/// Values in (-1, 1) kept at least `gap` away from each of `kinks`, so a finite
+/// difference never straddles a point where the function is not differentiable.
+pub fn away_from(seed: u64, shape: &[usize], kinks: &[f64], gap: f64, scale: f64) -> ArrayD<f64> {
+    rand_arr(seed, shape).mapv(|v| {
+        let mut v = v * scale;
+        for &k in kinks {
+            if (v - k).abs() < gap {
+                v = if v >= k { k + gap } else { k - gap };
+            }
+        }
+        v
+    })
+}
+
+/// A shape of 1 to `max_rank` axes, each of size 1 to `max_dim`.
+pub fn shape(max_rank: usize, max_dim: usize) -> impl Strategy<Value = Vec<usize>> {
+    prop::collection::vec(1..=max_dim, 1..=max_rank)
+}
+
+/// The logical view of an input stored by [`storage`]: with `strided` it is stored with its axes
+/// reversed and permuted back on the tape, so the op sees a non-contiguous array.
+pub fn logical(v: &Var<f64>, strided: bool) -> Var<f64> {
+    if strided && v.ndim() > 1 {
+        let rev: Vec<usize> = (0..v.ndim()).rev().collect();
+        v.permute(&rev)
+    } else {
+        v.clone()
+    }
+}
+
+/// Storage for `logical`: the data with reversed axes when `strided`.
+pub fn storage(x: &ArrayD<f64>, strided: bool) -> ArrayD<f64> {
+    if strided && x.ndim() > 1 {
+        x.view().reversed_axes().as_standard_layout().into_owned()
+    } else {
+        x.clone()
+    }
+}
+
+/// The default tolerances of the op gradchecks (f64, eps 1e-6).
+pub fn cfg() -> GradcheckConfig {
+    GradcheckConfig { eps: 1e-6, atol: 1e-6, rtol: 1e-5, max_elements: Some(48), seed: 7 }
+}
+
+/// Asserts that `f` passes the gradcheck, printing the report otherwise.
+pub fn assert_grad(f: impl Fn(&Graph<f64>, &[Var<f64>]) -> Var<f64>, inputs: &[ArrayD<f64>]) {
+    let report = gradcheck(f, inputs, &cfg());
+    assert!(report.passed(), "gradcheck failed: {report}");
+}
