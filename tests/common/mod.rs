@@ -69,3 +69,15 @@ pub fn assert_grad(f: impl Fn(&Graph<f64>, &[Var<f64>]) -> Var<f64>, inputs: &[A
     let report = gradcheck(f, inputs, &cfg());
     assert!(report.passed(), "gradcheck failed: {report}");
 }
+
+/// A file under `../shared` (the reference data beside the checkout). Outside CI a
+/// missing file gives `None` with a printed notice; in CI (`CI` set) it fails loudly.
+pub fn shared_file(rel: &str) -> Option<std::path::PathBuf> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared").join(rel);
+    if path.exists() {
+        return Some(path);
+    }
+    assert!(std::env::var_os("CI").is_none(), "CI: reference file {} is missing", path.display());
+    eprintln!("notice: skipped, {} not found (it is only required in CI)", path.display());
+    None
+}
