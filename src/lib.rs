@@ -1,1 +1,13 @@
-//! The `scve` library: data, training, evaluation and the command line.
+//! The `scve` library: the parity runner, benchmarks, the optimiser and (as they land)
+//! data, training and evaluation. The binary `scve` is a thin command line over it.
+
+pub mod bench;
+pub mod demo;
+pub mod optim;
+pub mod parity;
+pub mod threads;
+
+pub use autograd;
+pub use losses;
+pub use models;
+pub use ops;

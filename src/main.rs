@@ -1,1 +1,154 @@
-fn main() {}
+//! The `scve` command line.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use scve::parity::{self, Precision, Summary};
+
+#[derive(Parser)]
+#[command(name = "scve", version, about = "Superpixel Cost Volume Excitation for stereo matching: networks, \
+training head and tape autodiff in Rust", long_about = None)]
+struct Cli {
+    /// Worker threads for rayon and GEMM (0: one per core). Same count and seed give
+    /// bit-identical results.
+    #[arg(long, global = true, default_value_t = 0)]
+    threads: usize,
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// Arguments of a subcommand that is not available yet (accepted, then refused plainly).
+#[derive(Args)]
+struct Pending {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    args: Vec<String>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train a network (not available yet).
+    Train(Pending),
+    /// Evaluate a checkpoint on a dataset (not available yet).
+    Eval(Pending),
+    /// Predict the disparity of one stereo pair (not available yet).
+    Infer(Pending),
+    /// Convert a PyTorch checkpoint to safetensors (not available yet).
+    Convert(Pending),
+    /// Parameter count and FLOPs of a network (not available yet).
+    Info(Pending),
+    /// Run PyTorch reference cases from a parity JSON file and compare.
+    Parity(ParityArgs),
+    /// Finite-difference check of a whole network's gradients (not available yet).
+    Gradcheck(Pending),
+    /// Write a synthetic stereo dataset (not available yet).
+    Synth(Pending),
+    /// Time a benchmark suite.
+    Bench(BenchArgs),
+    /// Fit a small MLP with the autograd and Adam, printing the loss as it falls.
+    Demo(DemoArgs),
+}
+
+#[derive(Args)]
+struct ParityArgs {
+    /// The parity file (e.g. ../shared/parity/ops.json); its tensor file lies beside it.
+    file: PathBuf,
+    /// Arithmetic precision: f64 uses each case's tolerance, f32 the f32 rule.
+    #[arg(long, value_enum, default_value = "f64")]
+    dtype: Precision,
+    /// Only the cases whose name contains this text.
+    #[arg(long)]
+    filter: Option<String>,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// The suite to run: matmul.
+    suite: String,
+    /// Print one JSON array of {"name", "ms", "gflops", "peak_rss_mb", "runs"}.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct DemoArgs {
+    /// Training steps.
+    #[arg(long, default_value_t = 600)]
+    steps: usize,
+    /// Seed of the initial weights.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn pending(name: &str, issue: &str) -> ExitCode {
+    eprintln!("scve {name}: not available yet: it arrives with {issue}. Nothing was done.");
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    scve::threads::set_threads(cli.threads);
+    match cli.command {
+        Command::Train(_) => pending("train", "the training command (until then, `scve demo` shows the training loop)"),
+        Command::Eval(_) => pending("eval", "the training and evaluation commands"),
+        Command::Infer(_) => pending("infer", "the training and evaluation commands"),
+        Command::Convert(_) => pending("convert", "the networks and checkpoints"),
+        Command::Info(_) => pending("info", "the networks"),
+        Command::Gradcheck(_) => pending("gradcheck", "the networks"),
+        Command::Synth(_) => pending("synth", "the synthetic data generator"),
+        Command::Parity(a) => run_parity(a),
+        Command::Bench(a) => run_bench(a),
+        Command::Demo(a) => run_demo(a),
+    }
+}
+
+fn run_parity(a: ParityArgs) -> ExitCode {
+    let results = match parity::run_file(&a.file, a.dtype, a.filter.as_deref()) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("scve parity: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    for r in &results {
+        println!("{r}");
+    }
+    let s = Summary::of(&results);
+    println!("{s}");
+    if s.failed > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+fn run_bench(a: BenchArgs) -> ExitCode {
+    match scve::bench::run_suite(&a.suite) {
+        Ok(ms) if a.json => {
+            println!("{}", serde_json::to_string_pretty(&ms).expect("serialisable"));
+            ExitCode::SUCCESS
+        }
+        Ok(ms) => {
+            print!("{}", scve::bench::table(&ms));
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("scve bench: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run_demo(a: DemoArgs) -> ExitCode {
+    println!("fitting y = sin(3x) + 0.3x with an MLP 1-32-32-1 (tanh), Adam lr 1e-2, {} steps", a.steps);
+    println!("{:>6}  {:>12}", "step", "mse");
+    let every = (a.steps / 12).max(1);
+    let losses = scve::demo::run(a.steps, a.seed, |i, l| {
+        if i % every == 0 {
+            println!("{i:>6}  {l:>12.6}");
+        }
+    });
+    let (first, last) = (losses.first().copied().unwrap_or(0.0), losses.last().copied().unwrap_or(0.0));
+    println!("loss {first:.6} -> {last:.6} ({:.1}x lower)", first / last.max(1e-30));
+    ExitCode::SUCCESS
+}

@@ -18,7 +18,8 @@ fn model() -> ParamStore<f64> {
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("scve-store-test-{}", std::process::id()));
+    // one folder per file: tests run in parallel and the round trip looks for leftovers
+    let d = std::env::temp_dir().join(format!("scve-store-test-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
 }
@@ -79,7 +80,10 @@ fn strict_load_names_missing_unexpected_and_misshaped_keys() {
     assert!(err.contains("bad.safetensors"), "{err}");
     assert!(err.contains("missing: feature_extraction.firstconv.0.1.num_batches_tracked"), "{err}");
     assert!(err.contains("unexpected: extra.weight"), "{err}");
-    assert!(err.contains("feature_extraction.firstconv.0.0.weight (model float [4, 3, 3, 3], file F64 [4, 3, 5, 5])"), "{err}");
+    assert!(
+        err.contains("feature_extraction.firstconv.0.0.weight (model float [4, 3, 3, 3], file F64 [4, 3, 5, 5])"),
+        "{err}"
+    );
     assert_eq!(s.param("feature_extraction.firstconv.0.0.weight"), &before, "a failed strict load changes nothing");
 
     let (report, _) = s.load(&path, LoadMode::Partial).unwrap();

@@ -35,7 +35,7 @@ pub trait Float:
     /// Lossy conversion from f64 (rounds to nearest for f32).
     fn from_f64(x: f64) -> Self;
     /// Exact widening (f32) or identity (f64).
-    fn to_f64(self) -> f64;
+    fn as_f64(self) -> f64;
 
     /// `C = alpha * A B + beta * C` on strided matrices (strides in elements).
     ///
@@ -68,7 +68,7 @@ impl Float for f32 {
         x as f32
     }
     #[inline]
-    fn to_f64(self) -> f64 {
+    fn as_f64(self) -> f64 {
         self as f64
     }
     unsafe fn gemm(
@@ -98,7 +98,7 @@ impl Float for f64 {
         x
     }
     #[inline]
-    fn to_f64(self) -> f64 {
+    fn as_f64(self) -> f64 {
         self
     }
     unsafe fn gemm(

@@ -142,6 +142,8 @@ pub fn gradcheck(
             let error = (a - numeric).abs();
             let allowed = cfg.atol + cfg.rtol * numeric.abs();
             report.checked += 1;
+            // written negated so that a NaN error fails
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(error <= allowed) {
                 report.failures += 1;
             }

@@ -73,8 +73,8 @@ impl TensorData {
     /// Wraps a float array in the variant of its element type.
     pub fn from_float<T: Float>(a: &ArrayD<T>) -> TensorData {
         match T::DTYPE {
-            DType::F32 => TensorData::F32(a.mapv(|v| v.to_f64() as f32)),
-            DType::F64 => TensorData::F64(a.mapv(|v| v.to_f64())),
+            DType::F32 => TensorData::F32(a.mapv(|v| v.as_f64() as f32)),
+            DType::F64 => TensorData::F64(a.mapv(|v| v.as_f64())),
         }
     }
 
@@ -146,9 +146,18 @@ impl TensorFile {
             let tensor_err = |msg: String| IoError::Tensor { path: path.into(), key: key.clone(), msg };
             let data = view.data();
             let t = match view.dtype() {
-                Dtype::F32 => TensorData::F32(ArrayD::from_shape_vec(dim, decode(data, f32::from_le_bytes)).map_err(|e| tensor_err(e.to_string()))?),
-                Dtype::F64 => TensorData::F64(ArrayD::from_shape_vec(dim, decode(data, f64::from_le_bytes)).map_err(|e| tensor_err(e.to_string()))?),
-                Dtype::I64 => TensorData::I64(ArrayD::from_shape_vec(dim, decode(data, i64::from_le_bytes)).map_err(|e| tensor_err(e.to_string()))?),
+                Dtype::F32 => TensorData::F32(
+                    ArrayD::from_shape_vec(dim, decode(data, f32::from_le_bytes))
+                        .map_err(|e| tensor_err(e.to_string()))?,
+                ),
+                Dtype::F64 => TensorData::F64(
+                    ArrayD::from_shape_vec(dim, decode(data, f64::from_le_bytes))
+                        .map_err(|e| tensor_err(e.to_string()))?,
+                ),
+                Dtype::I64 => TensorData::I64(
+                    ArrayD::from_shape_vec(dim, decode(data, i64::from_le_bytes))
+                        .map_err(|e| tensor_err(e.to_string()))?,
+                ),
                 other => return Err(tensor_err(format!("dtype {other:?} is not supported (F32, F64, I64 are)"))),
             };
             tensors.insert(key, t);

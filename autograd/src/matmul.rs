@@ -15,7 +15,9 @@ pub fn gemm<T: Float>(alpha: T, a: &ArrayView2<T>, b: &ArrayView2<T>, beta: T, c
     let (rsc, csc) = (sc[0], sc[1]);
     // SAFETY: the views address m*k, k*n and m*n elements with exactly these strides, and
     // `c` is a unique mutable view, so it cannot alias `a` or `b`.
-    unsafe { T::gemm(m, k, n, alpha, a.as_ptr(), sa[0], sa[1], b.as_ptr(), sb[0], sb[1], beta, c.as_mut_ptr(), rsc, csc) }
+    unsafe {
+        T::gemm(m, k, n, alpha, a.as_ptr(), sa[0], sa[1], b.as_ptr(), sb[0], sb[1], beta, c.as_mut_ptr(), rsc, csc)
+    }
 }
 
 /// Index the leading (batch) axes of a view with a multi-index.

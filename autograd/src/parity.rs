@@ -54,10 +54,13 @@ impl ParityFile {
     pub fn read(path: impl AsRef<Path>) -> Result<ParityFile, IoError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|source| IoError::Io { path: path.into(), source })?;
-        let header: Header =
-            serde_json::from_str(&text).map_err(|e| IoError::Format { path: path.into(), msg: format!("parity JSON: {e}") })?;
+        let header: Header = serde_json::from_str(&text)
+            .map_err(|e| IoError::Format { path: path.into(), msg: format!("parity JSON: {e}") })?;
         if header.format != "parity/1" {
-            return Err(IoError::Format { path: path.into(), msg: format!("format '{}' (expected parity/1)", header.format) });
+            return Err(IoError::Format {
+                path: path.into(),
+                msg: format!("format '{}' (expected parity/1)", header.format),
+            });
         }
         let tensors = TensorFile::read(path.parent().unwrap_or(Path::new(".")).join(&header.tensors))?;
         Ok(ParityFile { path: path.into(), cases: header.cases, tensors })
@@ -70,7 +73,10 @@ impl ParityFile {
 
     /// A tensor by key, or an error naming the key and the case.
     pub fn tensor(&self, case: &Case, key: &str) -> Result<&TensorData, String> {
-        self.tensors.tensors.get(key).ok_or_else(|| format!("case {}: tensor '{key}' missing from the tensor file", case.name))
+        self.tensors
+            .tensors
+            .get(key)
+            .ok_or_else(|| format!("case {}: tensor '{key}' missing from the tensor file", case.name))
     }
 }
 
@@ -83,6 +89,8 @@ pub fn compare(got: &[f64], want: &[f64], rtol: f64, atol: f64) -> (f64, f64, bo
     let mut ok = true;
     for (g, w) in got.iter().zip(want) {
         let e = (g - w).abs();
+        // written negated so that a NaN error fails
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(e <= atol + rtol * scale) {
             ok = false;
         }

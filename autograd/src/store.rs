@@ -246,7 +246,10 @@ impl<T: Float> ParamStore<T> {
         }
         report.unexpected = tensors.keys().filter(|k| !self.entries.contains_key(*k)).cloned().collect();
         if mode == LoadMode::Strict && !report.is_exact() {
-            return Err(IoError::Keys { path: source.into(), msg: format!("does not match the model (strict load): {report}") });
+            return Err(IoError::Keys {
+                path: source.into(),
+                msg: format!("does not match the model (strict load): {report}"),
+            });
         }
         for k in updates {
             let t = &tensors[&k];
@@ -266,7 +269,11 @@ impl<T: Float> ParamStore<T> {
     }
 
     /// Loads a safetensors file; returns the report and the file's metadata.
-    pub fn load(&mut self, path: impl AsRef<Path>, mode: LoadMode) -> Result<(LoadReport, BTreeMap<String, String>), IoError> {
+    pub fn load(
+        &mut self,
+        path: impl AsRef<Path>,
+        mode: LoadMode,
+    ) -> Result<(LoadReport, BTreeMap<String, String>), IoError> {
         let path = path.as_ref();
         let file = TensorFile::read(path)?;
         let report = self.load_tensors(&file.tensors, mode, path)?;

@@ -66,24 +66,13 @@ pub struct Var<T: Float> {
 
 impl<T: Float> Clone for Var<T> {
     fn clone(&self) -> Self {
-        Var {
-            id: self.id,
-            requires_grad: self.requires_grad,
-            value: Rc::clone(&self.value),
-            graph: self.graph.clone(),
-        }
+        Var { id: self.id, requires_grad: self.requires_grad, value: Rc::clone(&self.value), graph: self.graph.clone() }
     }
 }
 
 impl<T: Float> fmt::Debug for Var<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "Var(id {}, shape {:?}, requires_grad {})",
-            self.id,
-            self.value.shape(),
-            self.requires_grad
-        )
+        write!(f, "Var(id {}, shape {:?}, requires_grad {})", self.id, self.value.shape(), self.requires_grad)
     }
 }
 
@@ -164,6 +153,11 @@ impl<T: Float> Graph<T> {
         self.push("constant", Rc::new(value), Vec::new(), None, false)
     }
 
+    /// A gradient-free leaf around an already shared value (no copy).
+    pub fn constant_shared(&self, value: Rc<ArrayD<T>>) -> Var<T> {
+        self.push("constant", value, Vec::new(), None, false)
+    }
+
     /// A scalar constant, shape `[]`.
     pub fn scalar(&self, x: T) -> Var<T> {
         self.constant(ArrayD::from_elem(ndarray::IxDyn(&[]), x))
@@ -223,10 +217,8 @@ impl<T: Float> Graph<T> {
             let inputs = std::mem::take(&mut node.inputs);
             let op = node.op;
             // An input needs a gradient when it is a leaf parameter or an op that recorded.
-            let needs: Vec<bool> = inputs
-                .iter()
-                .map(|&j| tape.nodes[j].backward.is_some() || tape.nodes[j].op == "leaf")
-                .collect();
+            let needs: Vec<bool> =
+                inputs.iter().map(|&j| tape.nodes[j].backward.is_some() || tape.nodes[j].op == "leaf").collect();
             let results = backward(g, &needs);
             assert_eq!(results.len(), inputs.len(), "{op}: backward returned a wrong number of gradients");
             for ((&j, r), &need) in inputs.iter().zip(results).zip(&needs) {

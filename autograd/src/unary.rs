@@ -83,13 +83,19 @@ impl<T: Float> Var<T> {
 
     /// `max(x, 0)`; gradient 0 at 0 (as PyTorch).
     pub fn relu(&self) -> Var<T> {
-        unary(self, "relu", From::Output, |v| if v > T::zero() { v } else { T::zero() }, |y| {
-            if y > T::zero() {
-                T::one()
-            } else {
-                T::zero()
-            }
-        })
+        unary(
+            self,
+            "relu",
+            From::Output,
+            |v| if v > T::zero() { v } else { T::zero() },
+            |y| {
+                if y > T::zero() {
+                    T::one()
+                } else {
+                    T::zero()
+                }
+            },
+        )
     }
 
     /// `x` for x > 0, `slope * x` otherwise (the gradient at 0 is `slope`, as PyTorch).
@@ -121,13 +127,19 @@ impl<T: Float> Var<T> {
     /// Clamps into `[lo, hi]`; the gradient passes where `lo <= x <= hi` (as PyTorch).
     pub fn clamp(&self, lo: T, hi: T) -> Var<T> {
         assert!(lo <= hi, "clamp: lo {lo} > hi {hi}");
-        unary(self, "clamp", From::Input, move |v| v.max(lo).min(hi), move |x| {
-            if x >= lo && x <= hi {
-                T::one()
-            } else {
-                T::zero()
-            }
-        })
+        unary(
+            self,
+            "clamp",
+            From::Input,
+            move |v| v.max(lo).min(hi),
+            move |x| {
+                if x >= lo && x <= hi {
+                    T::one()
+                } else {
+                    T::zero()
+                }
+            },
+        )
     }
 }
 
@@ -151,4 +163,3 @@ pub fn sigmoid<T: Float>(x: T) -> T {
         e / (T::one() + e)
     }
 }
-

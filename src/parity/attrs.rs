@@ -1,0 +1,60 @@
+//! Typed access to a parity case's `attrs`, with errors naming the case and attribute.
+
+use serde_json::{Map, Value};
+
+/// A case's attributes.
+pub struct Attrs<'a> {
+    pub case: &'a str,
+    pub map: &'a Map<String, Value>,
+}
+
+impl Attrs<'_> {
+    fn get(&self, key: &str) -> Result<&Value, String> {
+        self.map.get(key).ok_or_else(|| format!("case {}: attribute '{key}' missing", self.case))
+    }
+
+    fn bad(&self, key: &str, want: &str) -> String {
+        format!("case {}: attribute '{key}' is not {want}", self.case)
+    }
+
+    /// A float attribute.
+    pub fn f64(&self, key: &str) -> Result<f64, String> {
+        self.get(key)?.as_f64().ok_or_else(|| self.bad(key, "a number"))
+    }
+
+    /// A signed integer attribute.
+    pub fn i64(&self, key: &str) -> Result<i64, String> {
+        self.get(key)?.as_i64().ok_or_else(|| self.bad(key, "an integer"))
+    }
+
+    /// A non-negative integer attribute.
+    pub fn usize(&self, key: &str) -> Result<usize, String> {
+        self.get(key)?.as_u64().map(|v| v as usize).ok_or_else(|| self.bad(key, "a non-negative integer"))
+    }
+
+    /// A boolean attribute.
+    pub fn bool(&self, key: &str) -> Result<bool, String> {
+        self.get(key)?.as_bool().ok_or_else(|| self.bad(key, "a boolean"))
+    }
+
+    /// A string attribute.
+    pub fn str(&self, key: &str) -> Result<&str, String> {
+        self.get(key)?.as_str().ok_or_else(|| self.bad(key, "a string"))
+    }
+
+    /// A list of non-negative integers.
+    pub fn usizes(&self, key: &str) -> Result<Vec<usize>, String> {
+        let v = self.get(key)?.as_array().ok_or_else(|| self.bad(key, "a list"))?;
+        v.iter().map(|x| x.as_u64().map(|u| u as usize).ok_or_else(|| self.bad(key, "a list of integers"))).collect()
+    }
+
+    /// An axis attribute, negative counting from the end as in PyTorch.
+    pub fn axis(&self, key: &str, ndim: usize) -> Result<usize, String> {
+        let a = self.i64(key)?;
+        let n = ndim as i64;
+        if a < -n || a >= n {
+            return Err(format!("case {}: axis {a} out of range for {ndim} axes", self.case));
+        }
+        Ok(if a < 0 { (a + n) as usize } else { a as usize })
+    }
+}

@@ -1,0 +1,197 @@
+//! `scve parity`: runs the PyTorch reference cases of a parity file and compares outputs,
+//! input gradients, parameter gradients and buffers.
+//!
+//! In f64 each case's own `rtol`/`atol` apply; with `--dtype f32` the f32 rule of the
+//! parity README: every element within `1e-4 * max|want| + 1e-6`.
+
+mod attrs;
+mod op_cases;
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::Path;
+
+use autograd::parity::{compare, Case, ParityFile};
+use autograd::{Float, Graph, IoError, TensorData};
+
+use attrs::Attrs;
+use op_cases::{eval_op, Inputs, Out};
+
+/// Arithmetic precision of a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    F64,
+    F32,
+}
+
+/// Verdict of one case.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Status {
+    Pass,
+    Fail(String),
+    Skip(String),
+}
+
+/// One case's result: its worst errors over every compared tensor.
+#[derive(Clone, Debug)]
+pub struct CaseResult {
+    pub name: String,
+    pub status: Status,
+    pub max_abs: f64,
+    pub max_rel: f64,
+}
+
+impl fmt::Display for CaseResult {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let verdict = match &self.status {
+            Status::Pass => "PASS".to_string(),
+            Status::Fail(why) => format!("FAIL {why}"),
+            Status::Skip(why) => format!("SKIP {why}"),
+        };
+        write!(f, "{:<44} max_abs {:>9.2e}  max_rel {:>9.2e}  {verdict}", self.name, self.max_abs, self.max_rel)
+    }
+}
+
+/// Totals of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Summary {
+    pub passed: usize,
+    pub failed: usize,
+    pub skipped: usize,
+}
+
+impl Summary {
+    /// Counts the verdicts of `results`.
+    pub fn of(results: &[CaseResult]) -> Summary {
+        let mut s = Summary::default();
+        for r in results {
+            match r.status {
+                Status::Pass => s.passed += 1,
+                Status::Fail(_) => s.failed += 1,
+                Status::Skip(_) => s.skipped += 1,
+            }
+        }
+        s
+    }
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} passed, {} failed, {} skipped", self.passed, self.failed, self.skipped)
+    }
+}
+
+/// Runs every case of `path` whose name contains `filter`.
+pub fn run_file(path: &Path, precision: Precision, filter: Option<&str>) -> Result<Vec<CaseResult>, IoError> {
+    let file = ParityFile::read(path)?;
+    Ok(file
+        .cases
+        .iter()
+        .filter(|c| filter.is_none_or(|f| c.name.contains(f)))
+        .map(|c| match precision {
+            Precision::F64 => run_case::<f64>(&file, c, (c.rtol, c.atol)),
+            Precision::F32 => run_case::<f32>(&file, c, (1e-4, 1e-6)),
+        })
+        .collect())
+}
+
+fn run_case<T: Float>(file: &ParityFile, case: &Case, tol: (f64, f64)) -> CaseResult {
+    let mut result = CaseResult { name: case.name.clone(), status: Status::Pass, max_abs: 0.0, max_rel: 0.0 };
+    if case.op == "model" {
+        result.status = Status::Skip("network cases are not implemented yet".into());
+        return result;
+    }
+    match run_op_case::<T>(file, case, tol, &mut result) {
+        Ok(Some(())) => {}
+        Ok(None) => result.status = Status::Skip(format!("op '{}' is not implemented", case.op)),
+        Err(e) => result.status = Status::Fail(e),
+    }
+    result
+}
+
+fn as_f64<T: Float>(v: &autograd::ndarray::ArrayD<T>) -> Vec<f64> {
+    v.iter().map(|x| x.as_f64()).collect()
+}
+
+/// Compares one tensor, folding its errors into `result`; returns an error for a shape
+/// mismatch, and marks the case failed when outside tolerance.
+fn check(
+    result: &mut CaseResult,
+    what: &str,
+    shape: &[usize],
+    got: &[f64],
+    want: &TensorData,
+    tol: (f64, f64),
+) -> Result<(), String> {
+    if shape != want.shape() {
+        return Err(format!("{what}: shape {shape:?}, expected {:?}", want.shape()));
+    }
+    let want: Vec<f64> = match want {
+        TensorData::I64(a) => a.iter().map(|&v| v as f64).collect(),
+        other => other.to_float::<f64>().expect("float").iter().copied().collect(),
+    };
+    let (abs, rel, ok) = compare(got, &want, tol.0, tol.1);
+    result.max_abs = result.max_abs.max(abs);
+    result.max_rel = result.max_rel.max(rel);
+    if !ok && result.status == Status::Pass {
+        result.status = Status::Fail(format!("{what} outside tolerance (rtol {:.0e}, atol {:.0e})", tol.0, tol.1));
+    }
+    Ok(())
+}
+
+fn run_op_case<T: Float>(
+    file: &ParityFile,
+    case: &Case,
+    tol: (f64, f64),
+    result: &mut CaseResult,
+) -> Result<Option<()>, String> {
+    let g = Graph::<T>::new();
+    let mut inputs = Inputs { vars: BTreeMap::new(), ints: BTreeMap::new(), case: case.name.clone() };
+    for (name, key) in &case.inputs {
+        match file.tensor(case, key)? {
+            TensorData::I64(a) => {
+                inputs.ints.insert(name.clone(), a.clone());
+            }
+            t => {
+                let a = t.to_float::<T>().expect("float");
+                let v = if case.grads.contains_key(name) { g.param(a) } else { g.constant(a) };
+                inputs.vars.insert(name.clone(), v);
+            }
+        }
+    }
+    let attrs = Attrs { case: &case.name, map: &case.attrs };
+    let Some(outputs) = eval_op(&case.op, &attrs, &inputs)? else { return Ok(None) };
+    for (name, key) in &case.outputs {
+        let want = file.tensor(case, key)?;
+        match outputs.get(name) {
+            Some(Out::Var(v)) => check(result, &format!("output {name}"), v.shape(), &as_f64(v.value()), want, tol)?,
+            Some(Out::Int(a)) => {
+                let got: Vec<f64> = a.iter().map(|&v| v as f64).collect();
+                check(result, &format!("output {name}"), a.shape(), &got, want, tol)?
+            }
+            None => return Err(format!("output '{name}' not produced")),
+        }
+    }
+    if case.grads.is_empty() {
+        return Ok(Some(()));
+    }
+    // d/d input of sum_outputs <output, g>
+    let mut total: Option<autograd::Var<T>> = None;
+    for (name, key) in &case.grad_outputs {
+        let Some(Out::Var(v)) = outputs.get(name) else { return Err(format!("output '{name}' is not differentiable")) };
+        let gw = g.constant(file.tensor(case, key)?.to_float::<T>().ok_or("integer grad_output")?);
+        let term = v.mul(&gw).sum_all();
+        total = Some(match total {
+            None => term,
+            Some(t) => t.add(&term),
+        });
+    }
+    let total = total.ok_or("case has grads but no grad_outputs")?;
+    let grads = total.backward();
+    for (name, key) in &case.grads {
+        let v = inputs.var(name)?;
+        let got = grads.get_or_zeros(v);
+        check(result, &format!("grad {name}"), got.shape(), &as_f64(&got), file.tensor(case, key)?, tol)?;
+    }
+    Ok(Some(()))
+}

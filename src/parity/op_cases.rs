@@ -1,0 +1,51 @@
+//! How each op of a parity file maps onto this project's ops. An op missing from
+//! [`eval_op`] is reported as SKIP by the runner (and the tests fail on it).
+
+use std::collections::BTreeMap;
+
+use autograd::ndarray::ArrayD;
+use autograd::{Float, Var};
+
+use super::attrs::Attrs;
+
+/// An op's output: a differentiable tensor or an integer one (labels).
+pub enum Out<T: Float> {
+    Var(Var<T>),
+    Int(ArrayD<i64>),
+}
+
+/// Inputs of a case, by the names in its `inputs` map.
+pub struct Inputs<T: Float> {
+    pub vars: BTreeMap<String, Var<T>>,
+    pub ints: BTreeMap<String, ArrayD<i64>>,
+    pub case: String,
+}
+
+impl<T: Float> Inputs<T> {
+    /// A float input by name.
+    pub fn var(&self, name: &str) -> Result<&Var<T>, String> {
+        self.vars.get(name).ok_or_else(|| format!("case {}: float input '{name}' missing", self.case))
+    }
+}
+
+/// Evaluates `op`; `Ok(None)` when the op is not implemented (the runner skips the case).
+pub fn eval_op<T: Float>(
+    op: &str,
+    attrs: &Attrs<'_>,
+    inp: &Inputs<T>,
+) -> Result<Option<BTreeMap<String, Out<T>>>, String> {
+    let one = |name: &str, v: Var<T>| Ok(Some(BTreeMap::from([(name.to_string(), Out::Var(v))])));
+    match op {
+        "softmax" => {
+            let x = inp.var("x")?;
+            one("y", x.softmax(attrs.axis("dim", x.ndim())?))
+        }
+        "log_softmax" => {
+            let x = inp.var("x")?;
+            one("y", x.log_softmax(attrs.axis("dim", x.ndim())?))
+        }
+        "leaky_relu" => one("y", inp.var("x")?.leaky_relu(T::from_f64(attrs.f64("slope")?))),
+        "sigmoid" => one("y", inp.var("x")?.sigmoid()),
+        _ => Ok(None),
+    }
+}

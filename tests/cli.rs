@@ -1,0 +1,56 @@
+//! The `scve` command line: help, version, plain refusals of what is not there yet, and
+//! the machine-readable outputs.
+
+use std::process::Command;
+
+fn scve(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_scve")).args(args).output().expect("run scve")
+}
+
+#[test]
+fn help_lists_every_subcommand() {
+    let out = scve(&["--help"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for sub in ["train", "eval", "infer", "convert", "info", "parity", "gradcheck", "synth", "bench"] {
+        assert!(text.contains(sub), "--help lacks {sub}:\n{text}");
+    }
+    let v = scve(&["--version"]);
+    assert!(String::from_utf8_lossy(&v.stdout).contains(env!("CARGO_PKG_VERSION")));
+}
+
+#[test]
+fn unavailable_subcommands_say_so_and_fail() {
+    let out = scve(&["synth", "--out", "x"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not available yet"));
+}
+
+#[test]
+fn parity_prints_a_summary_line_and_fails_on_a_missing_file() {
+    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/parity/ops.json");
+    let out = scve(&["parity", fixture, "--filter", "softmax"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.lines().last().unwrap(), "4 passed, 0 failed, 0 skipped", "{text}");
+    let out = scve(&["parity", "/nonexistent/cases.json"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/cases.json"));
+}
+
+#[test]
+fn bench_rejects_an_unknown_suite() {
+    let out = scve(&["bench", "nope"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("known: matmul"));
+}
+
+#[test]
+fn demo_loss_falls() {
+    let out = scve(&["demo", "--steps", "300", "--threads", "1"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let last = text.lines().last().unwrap();
+    let nums: Vec<f64> = last.split_whitespace().filter_map(|w| w.parse().ok()).collect();
+    assert!(nums.len() >= 2 && nums[1] < nums[0] / 10.0, "{last}");
+}
