@@ -33,7 +33,7 @@ pub mod unary;
 pub use float::{c, DType, Float};
 pub use gradcheck::{gradcheck, GradcheckConfig, GradcheckReport};
 pub use io::{IoError, TensorData, TensorFile};
-pub use matmul::gemm;
+pub use matmul::{gemm, gemm_serial};
 pub use shape::{concat, stack};
 pub use store::{LoadMode, LoadReport, ParamStore, Slot};
 pub use tape::{BackwardFn, Gradients, Graph, Var};

@@ -1,13 +1,41 @@
 //! Matrix products through `matrixmultiply` (sgemm/dgemm on any strides, so transposed and
 //! sliced views need no copy).
+//!
+//! The kernel itself runs on one thread; [`gemm`] splits large products by rows of the
+//! output across the rayon pool in fixed chunks, so results depend only on the thread
+//! count. Ops that already run in parallel (convolution tiles) call [`gemm_serial`].
 
 use ndarray::{ArrayD, ArrayView2, ArrayViewD, ArrayViewMut2, Axis, Dimension, IxDyn};
 
 use crate::broadcast::{broadcast_shape, sum_to_shape};
 use crate::{Float, Var};
 
-/// `c = alpha * a b + beta * c` for 2-D views of any layout. `a` [m,k], `b` [k,n], `c` [m,n].
+/// Products below this many multiply-adds run on one thread (splitting costs more).
+const PARALLEL_MIN_WORK: usize = 1 << 21;
+
+/// `c = alpha * a b + beta * c` for 2-D views of any layout, `a` [m,k], `b` [k,n],
+/// `c` [m,n], split by rows of `c` over the rayon pool when large.
 pub fn gemm<T: Float>(alpha: T, a: &ArrayView2<T>, b: &ArrayView2<T>, beta: T, c: &mut ArrayViewMut2<T>) {
+    let (m, k) = a.dim();
+    let n = b.dim().1;
+    let threads = rayon::current_num_threads();
+    if threads < 2 || m < 2 * 8 || m * k * n < PARALLEL_MIN_WORK {
+        return gemm_serial(alpha, a, b, beta, c);
+    }
+    // Fixed chunking (a multiple of the 8-row micro-kernel): the split depends only on
+    // the thread count.
+    let rows = m.div_ceil(threads).div_ceil(8) * 8;
+    let c_parts: Vec<_> = c.axis_chunks_iter_mut(ndarray::Axis(0), rows).collect();
+    let a_parts: Vec<_> = a.axis_chunks_iter(ndarray::Axis(0), rows).collect();
+    rayon::scope(|s| {
+        for (mut cp, ap) in c_parts.into_iter().zip(a_parts) {
+            s.spawn(move |_| gemm_serial(alpha, &ap, b, beta, &mut cp));
+        }
+    });
+}
+
+/// [`gemm`] on the calling thread only.
+pub fn gemm_serial<T: Float>(alpha: T, a: &ArrayView2<T>, b: &ArrayView2<T>, beta: T, c: &mut ArrayViewMut2<T>) {
     let (m, k) = a.dim();
     let (k2, n) = b.dim();
     assert!(k == k2 && c.dim() == (m, n), "gemm: [{m},{k}] x [{k2},{n}] into {:?}", c.dim());
