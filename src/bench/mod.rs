@@ -2,6 +2,7 @@
 //! five timed repetitions (more while under a second in total); the median is reported,
 //! with GFLOP/s where the work is known and the peak resident memory of the workload.
 
+mod conv;
 mod matmul;
 
 use std::time::Instant;
@@ -64,12 +65,13 @@ pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Measurem
 }
 
 /// The suites `scve bench` knows.
-pub const SUITES: &[&str] = &["matmul"];
+pub const SUITES: &[&str] = &["matmul", "conv"];
 
 /// Runs a suite by name.
 pub fn run_suite(suite: &str) -> Result<Vec<Measurement>, String> {
     match suite {
         "matmul" => Ok(matmul::suite()),
+        "conv" => Ok(conv::suite()),
         other => Err(format!("unknown bench suite '{other}' (known: {})", SUITES.join(", "))),
     }
 }

@@ -46,6 +46,54 @@ pub fn eval_op<T: Float>(
         }
         "leaky_relu" => one("y", inp.var("x")?.leaky_relu(T::from_f64(attrs.f64("slope")?))),
         "sigmoid" => one("y", inp.var("x")?.sigmoid()),
+        "conv2d" | "conv3d" | "conv_transpose2d" | "conv_transpose3d" => one("y", conv_case(op, attrs, inp)?),
         _ => Ok(None),
     }
+}
+
+fn arr<const N: usize>(v: Vec<usize>, case: &str, what: &str) -> Result<[usize; N], String> {
+    v.try_into().map_err(|v: Vec<usize>| format!("case {case}: {what} has {} values, expected {N}", v.len()))
+}
+
+fn conv_case<T: Float>(op: &str, attrs: &Attrs<'_>, inp: &Inputs<T>) -> Result<Var<T>, String> {
+    let (x, w, b) = (inp.var("x")?, inp.var("w")?, inp.vars.get("b"));
+    let c = attrs.case;
+    let s = attrs.usizes("stride")?;
+    let p = attrs.usizes("padding")?;
+    Ok(match op {
+        "conv2d" => ops::conv2d(
+            x,
+            w,
+            b,
+            arr(s, c, "stride")?,
+            arr(p, c, "padding")?,
+            arr(attrs.usizes("dilation")?, c, "dilation")?,
+        ),
+        "conv3d" => ops::conv3d(
+            x,
+            w,
+            b,
+            arr(s, c, "stride")?,
+            arr(p, c, "padding")?,
+            arr(attrs.usizes("dilation")?, c, "dilation")?,
+        ),
+        "conv_transpose2d" => ops::conv_transpose2d(
+            x,
+            w,
+            b,
+            arr(s, c, "stride")?,
+            arr(p, c, "padding")?,
+            arr(attrs.usizes("output_padding")?, c, "output_padding")?,
+            [1, 1],
+        ),
+        _ => ops::conv_transpose3d(
+            x,
+            w,
+            b,
+            arr(s, c, "stride")?,
+            arr(p, c, "padding")?,
+            arr(attrs.usizes("output_padding")?, c, "output_padding")?,
+            [1, 1, 1],
+        ),
+    })
 }

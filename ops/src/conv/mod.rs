@@ -1,0 +1,213 @@
+//! Convolutions and transposed convolutions, 2-D and 3-D, in PyTorch's layouts
+//! (`x` NC(D)HW, conv weight `[cout, cin, k..]`, transposed-conv weight `[cin, cout, k..]`).
+//!
+//! Forward and backward share one engine (`engine.rs`): a convolution's backward is its
+//! input gradient (col2im of `w^T dy`) and its weight gradient (`dy col^T`); a transposed
+//! convolution is the adjoint of the convolution with the same weight, so its forward is
+//! that input gradient and its input gradient is that forward (burn's derivation, once for
+//! 2-D and 3-D).
+
+mod engine;
+pub mod geometry;
+mod im2col;
+
+use std::borrow::Cow;
+
+use autograd::ndarray::{ArrayD, IxDyn};
+use autograd::{Float, Var};
+
+pub use engine::TILE;
+use geometry::{conv_out, conv_transpose_out, to3, Geom};
+
+fn contiguous<T: Float>(a: &ArrayD<T>) -> Cow<'_, [T]> {
+    match a.as_slice() {
+        Some(s) => Cow::Borrowed(s),
+        None => Cow::Owned(a.iter().copied().collect()),
+    }
+}
+
+fn array<T: Float>(shape: &[usize], data: Vec<T>) -> ArrayD<T> {
+    ArrayD::from_shape_vec(IxDyn(shape), data).expect("kernel output matches its shape")
+}
+
+/// Checks ranks and the bias, returns (batch, spatial rank).
+fn check_ranks<T: Float>(op: &str, n: usize, x: &Var<T>, w: &Var<T>, b: Option<&Var<T>>, bias_len: usize) -> usize {
+    assert!(
+        x.ndim() == n + 2 && w.ndim() == n + 2,
+        "{op}: input {:?} and weight {:?} must both have {} axes",
+        x.shape(),
+        w.shape(),
+        n + 2
+    );
+    if let Some(b) = b {
+        assert_eq!(b.shape(), [bias_len], "{op}: bias {:?} for {bias_len} output channels", b.shape());
+    }
+    x.shape()[0]
+}
+
+/// Convolution over `n` spatial axes (2 or 3).
+fn conv_nd<T: Float>(
+    op: &'static str,
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: &[usize],
+    padding: &[usize],
+    dilation: &[usize],
+) -> Var<T> {
+    let n = stride.len();
+    let batch = check_ranks(op, n, x, w, b, w.shape().first().copied().unwrap_or(0));
+    let (xs, ws) = (x.shape(), w.shape());
+    assert_eq!(xs[1], ws[1], "{op}: input {xs:?} has {} channels, weight {ws:?} expects {}", xs[1], ws[1]);
+    assert!(stride.iter().chain(dilation).all(|&v| v > 0), "{op}: stride and dilation must be positive");
+    let mut g = Geom {
+        cin: xs[1],
+        cout: ws[0],
+        inp: to3(op, "input size", &xs[2..], n, 1),
+        out: [1; 3],
+        k: to3(op, "kernel size", &ws[2..], n, 1),
+        stride: to3(op, "stride", stride, n, 1),
+        pad: to3(op, "padding", padding, n, 0),
+        dil: to3(op, "dilation", dilation, n, 1),
+    };
+    for a in 0..3 {
+        g.out[a] = conv_out(g.inp[a], g.k[a], g.stride[a], g.pad[a], g.dil[a]).unwrap_or_else(|| {
+            panic!("{op}: kernel {ws:?} (dilation {dilation:?}) does not fit input {xs:?} with padding {padding:?}")
+        });
+    }
+    let mut out_shape = vec![batch, g.cout];
+    out_shape.extend_from_slice(&g.out[3 - n..]);
+    let bias = b.map(|b| contiguous(b.value()).into_owned());
+    let y = engine::forward(&g, batch, &contiguous(x.value()), &contiguous(w.value()), bias.as_deref());
+    let (xv, wv) = (x.shared(), w.shared());
+    let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
+    x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
+        let dy = contiguous(&dy);
+        let (dx, dw) = engine::backward(&g, batch, Some(&contiguous(&xv)), &contiguous(&wv), &dy, need[0], need[1]);
+        let mut grads = vec![dx.map(|d| array(xv.shape(), d)), dw.map(|d| array(wv.shape(), d))];
+        if need.len() == 3 {
+            grads.push(need[2].then(|| array(&[g.cout], engine::bias_grad(&dy, batch, g.cout, g.pout()))));
+        }
+        grads
+    })
+}
+
+/// Transposed convolution over `n` spatial axes: the adjoint of `conv_nd` with weight `w`.
+#[allow(clippy::too_many_arguments)]
+fn conv_transpose_nd<T: Float>(
+    op: &'static str,
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: &[usize],
+    padding: &[usize],
+    output_padding: &[usize],
+    dilation: &[usize],
+) -> Var<T> {
+    let n = stride.len();
+    let batch = check_ranks(op, n, x, w, b, w.shape().get(1).copied().unwrap_or(0));
+    let (xs, ws) = (x.shape(), w.shape());
+    assert_eq!(xs[1], ws[0], "{op}: input {xs:?} has {} channels, weight {ws:?} expects {}", xs[1], ws[0]);
+    assert!(stride.iter().chain(dilation).all(|&v| v > 0), "{op}: stride and dilation must be positive");
+    let op3 = to3(op, "output_padding", output_padding, n, 0);
+    // The convolution whose adjoint this is maps y-shaped [B, cout_t, out] to x-shaped
+    // [B, cin_t, in] with the same weight tensor [cin_t, cout_t, k].
+    let mut g = Geom {
+        cin: ws[1],
+        cout: ws[0],
+        inp: [1; 3],
+        out: to3(op, "input size", &xs[2..], n, 1),
+        k: to3(op, "kernel size", &ws[2..], n, 1),
+        stride: to3(op, "stride", stride, n, 1),
+        pad: to3(op, "padding", padding, n, 0),
+        dil: to3(op, "dilation", dilation, n, 1),
+    };
+    for a in 0..3 {
+        assert!(
+            op3[a] < g.stride[a].max(g.dil[a]),
+            "{op}: output_padding {output_padding:?} must be smaller than stride {stride:?} or dilation {dilation:?}"
+        );
+        g.inp[a] = conv_transpose_out(g.out[a], g.k[a], g.stride[a], g.pad[a], g.dil[a], op3[a])
+            .unwrap_or_else(|| panic!("{op}: input {xs:?} with weight {ws:?} and padding {padding:?} gives no output"));
+    }
+    let mut out_shape = vec![batch, g.cin];
+    out_shape.extend_from_slice(&g.inp[3 - n..]);
+    let (y, _) = engine::backward(&g, batch, None, &contiguous(w.value()), &contiguous(x.value()), true, false);
+    let mut y = y.expect("input gradient requested");
+    if let Some(b) = b {
+        let bias = contiguous(b.value());
+        for (i, v) in y.iter_mut().enumerate() {
+            *v += bias[(i / g.pin()) % g.cin];
+        }
+    }
+    let (xv, wv) = (x.shared(), w.shared());
+    let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
+    x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
+        let dy = contiguous(&dy);
+        let wc = contiguous(&wv);
+        let dx = need[0].then(|| array(xv.shape(), engine::forward(&g, batch, &dy, &wc, None)));
+        let dw = need[1].then(|| {
+            let (_, dw) = engine::backward(&g, batch, Some(&dy), &wc, &contiguous(&xv), false, true);
+            array(wv.shape(), dw.expect("weight gradient requested"))
+        });
+        let mut grads = vec![dx, dw];
+        if need.len() == 3 {
+            grads.push(need[2].then(|| array(&[g.cin], engine::bias_grad(&dy, batch, g.cin, g.pin()))));
+        }
+        grads
+    })
+}
+
+/// 2-D convolution: `x [B, cin, H, W]`, `w [cout, cin, kh, kw]`, `b [cout]` ->
+/// `[B, cout, H', W']`, `H' = (H + 2p - d(k-1) - 1) / s + 1`.
+pub fn conv2d<T: Float>(
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: [usize; 2],
+    padding: [usize; 2],
+    dilation: [usize; 2],
+) -> Var<T> {
+    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation)
+}
+
+/// 3-D convolution: `x [B, cin, D, H, W]`, `w [cout, cin, kd, kh, kw]`, `b [cout]` ->
+/// `[B, cout, D', H', W']`.
+pub fn conv3d<T: Float>(
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: [usize; 3],
+    padding: [usize; 3],
+    dilation: [usize; 3],
+) -> Var<T> {
+    conv_nd("conv3d", x, w, b, &stride, &padding, &dilation)
+}
+
+/// 2-D transposed convolution: `x [B, cin, H, W]`, `w [cin, cout, kh, kw]`, `b [cout]` ->
+/// `[B, cout, H', W']`, `H' = (H - 1) s - 2p + d(k-1) + output_padding + 1`.
+pub fn conv_transpose2d<T: Float>(
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: [usize; 2],
+    padding: [usize; 2],
+    output_padding: [usize; 2],
+    dilation: [usize; 2],
+) -> Var<T> {
+    conv_transpose_nd("conv_transpose2d", x, w, b, &stride, &padding, &output_padding, &dilation)
+}
+
+/// 3-D transposed convolution: `x [B, cin, D, H, W]`, `w [cin, cout, kd, kh, kw]`,
+/// `b [cout]` -> `[B, cout, D', H', W']`.
+pub fn conv_transpose3d<T: Float>(
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: [usize; 3],
+    padding: [usize; 3],
+    output_padding: [usize; 3],
+    dilation: [usize; 3],
+) -> Var<T> {
+    conv_transpose_nd("conv_transpose3d", x, w, b, &stride, &padding, &output_padding, &dilation)
+}

@@ -1,0 +1,48 @@
+//! The `conv` suite: forward plus input and weight gradients of the convolutions that
+//! dominate training, in f32 (sizes as in GwcNet's 3-D aggregation and 2-D features).
+
+use std::rc::Rc;
+
+use autograd::ndarray::{ArrayD, IxDyn};
+use autograd::{Graph, Var};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::{measure, Measurement};
+
+fn random(shape: &[usize], seed: u64) -> Rc<ArrayD<f32>> {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    Rc::new(ArrayD::from_shape_fn(IxDyn(shape), |_| r.random_range(-1.0f32..1.0)))
+}
+
+/// Times `y = f(x, w)` and the gradients of `<y, dy>` with respect to x and w.
+fn fwd_bwd(name: &str, xs: &[usize], ws: &[usize], f: impl Fn(&Var<f32>, &Var<f32>) -> Var<f32>) -> Measurement {
+    let (x, w) = (random(xs, 1), random(ws, 2));
+    let probe = Graph::<f32>::inference();
+    let out = f(&probe.constant_shared(x.clone()), &probe.constant_shared(w.clone()));
+    let dy = random(out.shape(), 3);
+    // forward and backward each cost one GEMM pass of this size, backward two
+    let macs: usize = out.len() * ws[1..].iter().product::<usize>();
+    let macs = if name.contains("transpose") { x.len() * ws[1..].iter().product::<usize>() } else { macs };
+    measure(name, Some(3.0 * 2.0 * macs as f64), || {
+        let g = Graph::new();
+        let (xv, wv) = (g.param_shared(x.clone()), g.param_shared(w.clone()));
+        let y = f(&xv, &wv);
+        let grads = y.backward_with((*dy).clone());
+        std::hint::black_box((grads.get(&xv).is_some(), grads.get(&wv).is_some()));
+    })
+}
+
+pub fn suite() -> Vec<Measurement> {
+    vec![
+        fwd_bwd("conv3d_fwd_bwd", &[1, 32, 16, 32, 64], &[32, 32, 3, 3, 3], |x, w| {
+            ops::conv3d(x, w, None, [1; 3], [1; 3], [1; 3])
+        }),
+        fwd_bwd("conv2d_fwd_bwd", &[2, 32, 64, 128], &[32, 32, 3, 3], |x, w| {
+            ops::conv2d(x, w, None, [1; 2], [1; 2], [1; 2])
+        }),
+        fwd_bwd("conv_transpose3d_fwd_bwd", &[1, 64, 24, 16, 32], &[64, 32, 3, 3, 3], |x, w| {
+            ops::conv_transpose3d(x, w, None, [2; 3], [1; 3], [1; 3], [1; 3])
+        }),
+    ]
+}
