@@ -77,6 +77,9 @@ pub fn im2col<T: Float>(g: &Geom, x: &[T], p0: usize, len: usize, col: &mut [T])
                         let (lo, hi) = valid_span(r.ow0, r.len, kw, g.stride[2], g.dil[2], g.pad[2], iw_n);
                         out[..lo].fill(T::zero());
                         out[hi..].fill(T::zero());
+                        if lo == hi {
+                            continue;
+                        }
                         let first = src(r.ow0 + lo, kw, g.stride[2], g.dil[2], g.pad[2]) as usize;
                         if g.stride[2] == 1 {
                             out[lo..hi].copy_from_slice(&line[first..first + hi - lo]);
@@ -114,6 +117,9 @@ pub fn col2im<T: Float>(g: &Geom, col: &[T], p0: usize, len: usize, dx: &mut [T]
                         }
                         let line = &mut xc[(id as usize * ih_n + ih as usize) * iw_n..][..iw_n];
                         let (lo, hi) = valid_span(r.ow0, r.len, kw, g.stride[2], g.dil[2], g.pad[2], iw_n);
+                        if lo == hi {
+                            continue;
+                        }
                         let first = src(r.ow0 + lo, kw, g.stride[2], g.dil[2], g.pad[2]) as usize;
                         let vals = &srcrow[r.j + lo..r.j + hi];
                         if g.stride[2] == 1 {

@@ -1,0 +1,159 @@
+//! Finite-difference gradchecks of the convolutions over random shapes and attributes:
+//! strides 1-3, padding 0-2, dilation 1-2, output_padding below the stride, odd sizes,
+//! batch above 1, with and without bias.
+
+mod common;
+
+use common::*;
+use ops::conv::geometry::{conv_out, conv_transpose_out};
+use proptest::prelude::*;
+
+#[derive(Debug, Clone)]
+struct Case {
+    batch: usize,
+    cin: usize,
+    cout: usize,
+    size: Vec<usize>,
+    k: Vec<usize>,
+    stride: Vec<usize>,
+    pad: Vec<usize>,
+    dil: Vec<usize>,
+    out_pad: Vec<usize>,
+    bias: bool,
+    seed: u64,
+}
+
+fn case(n: usize) -> impl Strategy<Value = Case> {
+    let axes = |r: std::ops::RangeInclusive<usize>| prop::collection::vec(r, n);
+    (1usize..=2, 1usize..=3, 1usize..=3, axes(1..=6), axes(1..=3), axes(1..=3), axes(0..=2), axes(1..=2), axes(0..=2))
+        .prop_flat_map(move |(batch, cin, cout, size, k, stride, pad, dil, op)| {
+            (any::<bool>(), any::<u64>()).prop_map(move |(bias, seed)| Case {
+                batch,
+                cin,
+                cout,
+                size: size.clone(),
+                k: k.clone(),
+                stride: stride.clone(),
+                pad: pad.clone(),
+                dil: dil.clone(),
+                // output_padding must stay below max(stride, dilation)
+                out_pad: op.iter().zip(&stride).zip(&dil).map(|((&o, &s), &d)| o % s.max(d)).collect(),
+                bias,
+                seed,
+            })
+        })
+}
+
+fn conv_inputs(c: &Case, transpose: bool) -> Vec<autograd::ndarray::ArrayD<f64>> {
+    let mut xs = vec![c.batch, c.cin];
+    xs.extend(&c.size);
+    let mut ws = if transpose { vec![c.cin, c.cout] } else { vec![c.cout, c.cin] };
+    ws.extend(&c.k);
+    let mut v = vec![rand_arr(c.seed, &xs), rand_arr(c.seed ^ 1, &ws)];
+    if c.bias {
+        v.push(rand_arr(c.seed ^ 2, &[c.cout]));
+    }
+    v
+}
+
+fn fits(c: &Case) -> bool {
+    (0..c.size.len()).all(|a| conv_out(c.size[a], c.k[a], c.stride[a], c.pad[a], c.dil[a]).is_some())
+}
+
+fn fits_transpose(c: &Case) -> bool {
+    (0..c.size.len())
+        .all(|a| conv_transpose_out(c.size[a], c.k[a], c.stride[a], c.pad[a], c.dil[a], c.out_pad[a]).is_some())
+}
+
+fn a2(v: &[usize]) -> [usize; 2] {
+    [v[0], v[1]]
+}
+fn a3(v: &[usize]) -> [usize; 3] {
+    [v[0], v[1], v[2]]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn conv2d(c in case(2)) {
+        prop_assume!(fits(&c));
+        assert_grad(|_, v| ops::conv2d(&v[0], &v[1], v.get(2), a2(&c.stride), a2(&c.pad), a2(&c.dil)), &conv_inputs(&c, false));
+    }
+
+    #[test]
+    fn conv3d(c in case(3)) {
+        prop_assume!(fits(&c));
+        assert_grad(|_, v| ops::conv3d(&v[0], &v[1], v.get(2), a3(&c.stride), a3(&c.pad), a3(&c.dil)), &conv_inputs(&c, false));
+    }
+
+    #[test]
+    fn conv_transpose2d(c in case(2)) {
+        prop_assume!(fits_transpose(&c));
+        assert_grad(
+            |_, v| ops::conv_transpose2d(&v[0], &v[1], v.get(2), a2(&c.stride), a2(&c.pad), a2(&c.out_pad), a2(&c.dil)),
+            &conv_inputs(&c, true),
+        );
+    }
+
+    #[test]
+    fn conv_transpose3d(c in case(3)) {
+        prop_assume!(fits_transpose(&c));
+        assert_grad(
+            |_, v| ops::conv_transpose3d(&v[0], &v[1], v.get(2), a3(&c.stride), a3(&c.pad), a3(&c.out_pad), a3(&c.dil)),
+            &conv_inputs(&c, true),
+        );
+    }
+
+    /// Strided (non-contiguous) input and weight views give the same gradients.
+    #[test]
+    fn conv2d_strided_inputs(c in case(2)) {
+        prop_assume!(fits(&c));
+        let inputs = conv_inputs(&c, false);
+        let stored: Vec<_> = inputs.iter().map(|a| storage(a, true)).collect();
+        assert_grad(
+            |_, v| ops::conv2d(&logical(&v[0], true), &logical(&v[1], true), v.get(2), a2(&c.stride), a2(&c.pad), a2(&c.dil)),
+            &stored,
+        );
+    }
+}
+
+/// Tiles of the engine: an output larger than one tile (and not a multiple of it) must
+/// still be exact; compared against a direct sum.
+#[test]
+fn conv3d_across_tile_boundaries_matches_direct_sum() {
+    use autograd::Graph;
+    let (cin, cout, d, h, w) = (2, 3, 3, 9, 37); // 999 positions: two tiles, one partial
+    assert!(d * h * w > ops::conv::TILE && (d * h * w) % ops::conv::TILE != 0);
+    let x = rand_arr(1, &[2, cin, d, h, w]);
+    let k = rand_arr(2, &[cout, cin, 3, 3, 3]);
+    let g = Graph::<f64>::new();
+    let y = ops::conv3d(&g.constant(x.clone()), &g.constant(k.clone()), None, [1; 3], [1; 3], [1; 3]);
+    let y = y.value();
+    for &(b, co, z, yy, xx) in &[(0, 0, 0, 0, 0), (1, 2, 2, 8, 36), (0, 1, 1, 4, 20), (1, 0, 2, 0, 13)] {
+        let mut want = 0.0;
+        for ci in 0..cin {
+            for (kz, ky, kx) in itertools(3) {
+                let (iz, iy, ix) = (z as isize + kz - 1, yy as isize + ky - 1, xx as isize + kx - 1);
+                if iz >= 0 && iy >= 0 && ix >= 0 && (iz as usize) < d && (iy as usize) < h && (ix as usize) < w {
+                    want += x[[b, ci, iz as usize, iy as usize, ix as usize]]
+                        * k[[co, ci, kz as usize, ky as usize, kx as usize]];
+                }
+            }
+        }
+        let got = y[[b, co, z, yy, xx]];
+        assert!((got - want).abs() < 1e-12, "({b},{co},{z},{yy},{xx}): {got} vs {want}");
+    }
+}
+
+fn itertools(k: isize) -> Vec<(isize, isize, isize)> {
+    let mut v = Vec::new();
+    for a in 0..k {
+        for b in 0..k {
+            for c in 0..k {
+                v.push((a, b, c));
+            }
+        }
+    }
+    v
+}
