@@ -8,7 +8,21 @@ use scve::parity::{run_file, Precision, Status};
 
 /// The ops the project implements; a case of any of them that is skipped or fails
 /// fails this test.
-const IMPLEMENTED: &[&str] = &["softmax", "log_softmax", "leaky_relu", "sigmoid"];
+const IMPLEMENTED: &[&str] = &[
+    "softmax",
+    "log_softmax",
+    "leaky_relu",
+    "sigmoid",
+    "conv2d",
+    "conv3d",
+    "conv_transpose2d",
+    "conv_transpose3d",
+    "batch_norm",
+    "avg_pool2d",
+    "interpolate_bilinear",
+    "interpolate_trilinear",
+    "interpolate_nearest",
+];
 
 fn fixture() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/parity/ops.json"))
@@ -27,7 +41,7 @@ fn check(precision: Precision) {
             panic!("{r}");
         }
     }
-    assert!(ran >= 6, "expected the cases of {IMPLEMENTED:?}, ran {ran}");
+    assert!(ran >= 33, "expected the cases of {IMPLEMENTED:?}, ran {ran}");
 }
 
 #[test]

@@ -31,3 +31,8 @@ pub fn for_groups<R: Send>(n: usize, f: impl Fn(usize, std::ops::Range<usize>) -
     let rs = ranges(n, rayon::current_num_threads());
     rs.into_par_iter().enumerate().map(|(g, r)| f(g, r)).collect()
 }
+
+/// `f(i)` for every `i` in `0..n`, in parallel over fixed groups; results in index order.
+pub fn map_indices<R: Send>(n: usize, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
+    for_groups(n, |_, r| r.map(&f).collect::<Vec<R>>()).into_iter().flatten().collect()
+}

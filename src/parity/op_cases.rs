@@ -47,6 +47,41 @@ pub fn eval_op<T: Float>(
         "leaky_relu" => one("y", inp.var("x")?.leaky_relu(T::from_f64(attrs.f64("slope")?))),
         "sigmoid" => one("y", inp.var("x")?.sigmoid()),
         "conv2d" | "conv3d" | "conv_transpose2d" | "conv_transpose3d" => one("y", conv_case(op, attrs, inp)?),
+        "batch_norm" => {
+            let mut rm = inp.var("running_mean")?.value().clone();
+            let mut rv = inp.var("running_var")?.value().clone();
+            let y = ops::batch_norm(
+                inp.var("x")?,
+                inp.vars.get("weight"),
+                inp.vars.get("bias"),
+                &mut rm,
+                &mut rv,
+                attrs.bool("training")?,
+                attrs.f64("momentum")?,
+                attrs.f64("eps")?,
+            );
+            let g = y.graph().clone();
+            Ok(Some(BTreeMap::from([
+                ("y".to_string(), Out::Var(y)),
+                ("running_mean".to_string(), Out::Var(g.constant(rm))),
+                ("running_var".to_string(), Out::Var(g.constant(rv))),
+            ])))
+        }
+        "avg_pool2d" => {
+            let (k, s) = (attrs.usizes("kernel")?, attrs.usizes("stride")?);
+            one("y", ops::avg_pool2d(inp.var("x")?, arr(k, attrs.case, "kernel")?, arr(s, attrs.case, "stride")?))
+        }
+        "interpolate_bilinear" => {
+            let size = arr(attrs.usizes("size")?, attrs.case, "size")?;
+            one("y", ops::interpolate_bilinear(inp.var("x")?, size, attrs.bool("align_corners")?))
+        }
+        "interpolate_trilinear" => {
+            let size = arr(attrs.usizes("size")?, attrs.case, "size")?;
+            one("y", ops::interpolate_trilinear(inp.var("x")?, size, attrs.bool("align_corners")?))
+        }
+        "interpolate_nearest" => {
+            one("y", ops::interpolate_nearest(inp.var("x")?, arr(attrs.usizes("size")?, attrs.case, "size")?))
+        }
         _ => Ok(None),
     }
 }

@@ -1,0 +1,155 @@
+//! Batch normalisation over the channel axis of `[B, C, ...]` (2-D and 3-D feature maps
+//! alike), PyTorch's semantics: train mode normalises with the batch statistics (biased
+//! variance) and moves the running statistics by `momentum` (unbiased variance); eval mode
+//! normalises with the running statistics. Channels run in parallel; each channel's sums
+//! are sequential (in f64), so results do not depend on the thread count.
+
+use autograd::ndarray::ArrayD;
+use autograd::{Float, Var};
+
+use crate::parallel::SharedMut;
+
+/// Per-channel statistics used by the forward, kept for the backward.
+struct Stats {
+    mean: Vec<f64>,
+    invstd: Vec<f64>,
+}
+
+/// Iterates the `B` contiguous blocks of channel `c` in a `[B, C, S]` buffer.
+fn blocks<T: Copy>(x: &[T], c: usize, channels: usize, s: usize) -> impl Iterator<Item = &[T]> {
+    x.chunks_exact(channels * s).map(move |img| &img[c * s..(c + 1) * s])
+}
+
+/// `y = (x - mean) / sqrt(var + eps) * weight + bias` per channel. `x [B, C, ...]`;
+/// `weight`, `bias`, `running_mean`, `running_var` `[C]`. In train mode the running
+/// statistics are updated in place: `r = (1 - momentum) r + momentum * stat`.
+#[allow(clippy::too_many_arguments)]
+pub fn batch_norm<T: Float>(
+    x: &Var<T>,
+    weight: Option<&Var<T>>,
+    bias: Option<&Var<T>>,
+    running_mean: &mut ArrayD<T>,
+    running_var: &mut ArrayD<T>,
+    training: bool,
+    momentum: f64,
+    eps: f64,
+) -> Var<T> {
+    let shape = x.shape().to_vec();
+    assert!(shape.len() >= 2, "batch_norm: input {shape:?} needs a channel axis");
+    let c = shape[1];
+    for (name, v) in [("weight", weight.map(|v| v.shape())), ("bias", bias.map(|v| v.shape()))] {
+        if let Some(s) = v {
+            assert_eq!(s, [c], "batch_norm: {name} {s:?} for input {shape:?}");
+        }
+    }
+    for (name, r) in [("running_mean", &*running_mean), ("running_var", &*running_var)] {
+        assert_eq!(r.shape(), [c], "batch_norm: {name} {:?} for input {shape:?}", r.shape());
+    }
+    let s: usize = shape[2..].iter().product();
+    let n = shape[0] * s;
+    assert!(!training || n > 1, "batch_norm: train mode needs more than one value per channel, input {shape:?}");
+    let xs = x.value().as_standard_layout();
+    let xd = xs.as_slice().expect("standard layout");
+    let gamma: Vec<f64> = weight.map_or(vec![1.0; c], |w| w.value().iter().map(|v| v.as_f64()).collect());
+    let beta: Vec<f64> = bias.map_or(vec![0.0; c], |b| b.value().iter().map(|v| v.as_f64()).collect());
+
+    let stats = if training {
+        let per: Vec<(f64, f64)> = crate::parallel::map_indices(c, |ch| {
+            let sum: f64 = blocks(xd, ch, c, s).flat_map(|b| b.iter()).map(|v| v.as_f64()).sum();
+            let mean = sum / n as f64;
+            let sq: f64 = blocks(xd, ch, c, s).flat_map(|b| b.iter()).map(|v| (v.as_f64() - mean).powi(2)).sum();
+            (mean, sq / n as f64)
+        });
+        let m = momentum;
+        for (ch, &(mean, var)) in per.iter().enumerate() {
+            let unbiased = var * n as f64 / (n - 1) as f64;
+            running_mean[[ch]] = T::from_f64((1.0 - m) * running_mean[[ch]].as_f64() + m * mean);
+            running_var[[ch]] = T::from_f64((1.0 - m) * running_var[[ch]].as_f64() + m * unbiased);
+        }
+        Stats {
+            mean: per.iter().map(|p| p.0).collect(),
+            invstd: per.iter().map(|p| 1.0 / (p.1 + eps).sqrt()).collect(),
+        }
+    } else {
+        Stats {
+            mean: running_mean.iter().map(|v| v.as_f64()).collect(),
+            invstd: running_var.iter().map(|v| 1.0 / (v.as_f64() + eps).sqrt()).collect(),
+        }
+    };
+
+    let mut y = ArrayD::<T>::zeros(x.value().raw_dim());
+    let yp = SharedMut(y.as_mut_ptr());
+    crate::parallel::map_indices(c, |ch| {
+        let yp = yp;
+        let (mean, inv, g, b) = (stats.mean[ch], stats.invstd[ch], gamma[ch], beta[ch]);
+        for img in 0..shape[0] {
+            let off = (img * c + ch) * s;
+            // SAFETY: each channel writes only its own blocks of y.
+            let out = unsafe { std::slice::from_raw_parts_mut(yp.0.add(off), s) };
+            for (o, &v) in out.iter_mut().zip(&xd[off..off + s]) {
+                *o = T::from_f64((v.as_f64() - mean) * inv * g + b);
+            }
+        }
+    });
+
+    let xv = x.shared();
+    let inputs: Vec<&Var<T>> = [Some(x), weight, bias].into_iter().flatten().collect();
+    let (has_w, has_b) = (weight.is_some(), bias.is_some());
+    x.graph().op("batch_norm", y, &inputs, move |dy, need| {
+        let dys = dy.as_standard_layout();
+        let dyd = dys.as_slice().expect("standard layout");
+        let xs = xv.as_standard_layout();
+        let xd = xs.as_slice().expect("standard layout");
+        // per channel: sum(dy), sum(dy * xhat)
+        let sums: Vec<(f64, f64)> = crate::parallel::map_indices(c, |ch| {
+            let (mean, inv) = (stats.mean[ch], stats.invstd[ch]);
+            let (mut sd, mut sdx) = (0.0, 0.0);
+            for (xb, db) in blocks(xd, ch, c, s).zip(blocks(dyd, ch, c, s)) {
+                for (&xv, &dv) in xb.iter().zip(db) {
+                    let d = dv.as_f64();
+                    sd += d;
+                    sdx += d * (xv.as_f64() - mean) * inv;
+                }
+            }
+            (sd, sdx)
+        });
+        let dx = need[0].then(|| {
+            let mut dx = ArrayD::<T>::zeros(xv.raw_dim());
+            let dp = SharedMut(dx.as_mut_ptr());
+            crate::parallel::map_indices(c, |ch| {
+                let dp = dp;
+                let (mean, inv, g) = (stats.mean[ch], stats.invstd[ch], gamma[ch]);
+                let (md, mdx) = (sums[ch].0 / n as f64, sums[ch].1 / n as f64);
+                for img in 0..shape[0] {
+                    let off = (img * c + ch) * s;
+                    // SAFETY: each channel writes only its own blocks of dx.
+                    let out = unsafe { std::slice::from_raw_parts_mut(dp.0.add(off), s) };
+                    for ((o, &xv), &dv) in out.iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]) {
+                        let v = if training {
+                            let xhat = (xv.as_f64() - mean) * inv;
+                            g * inv * (dv.as_f64() - md - xhat * mdx)
+                        } else {
+                            g * inv * dv.as_f64()
+                        };
+                        *o = T::from_f64(v);
+                    }
+                }
+            });
+            dx
+        });
+        let vec_of = |f: &dyn Fn(&(f64, f64)) -> f64| {
+            ArrayD::from_shape_vec(autograd::ndarray::IxDyn(&[c]), sums.iter().map(|p| T::from_f64(f(p))).collect())
+                .expect("[C]")
+        };
+        let mut grads = vec![dx];
+        let mut k = 1;
+        if has_w {
+            grads.push(need[k].then(|| vec_of(&|p| p.1)));
+            k += 1;
+        }
+        if has_b {
+            grads.push(need[k].then(|| vec_of(&|p| p.0)));
+        }
+        grads
+    })
+}

@@ -1,0 +1,177 @@
+//! Resampling to a given size over the trailing axes: bilinear (2-D) and trilinear (3-D)
+//! with `align_corners` true or false, and nearest (2-D), as `F.interpolate`.
+//!
+//! Each is separable: one pass per axis, last axis first. That order reproduces PyTorch's
+//! nested evaluation `w_d0 (w_h0 (w_w0 a + w_w1 b) + ..) + ..` operation for operation. Where
+//! an axis's two source indices coincide (clamped at an edge) the tap is the sample itself
+//! with weight 1, so such outputs are bit-equal to it (the top-k tie rule relies on it).
+//! Backward runs the adjoint passes in reverse order.
+
+use autograd::ndarray::{ArrayD, IxDyn};
+use autograd::{Float, Var};
+use rayon::prelude::*;
+
+use crate::parallel::SharedMut;
+
+/// Source taps of every output index along one axis: `(i0, w0)` and, when the second
+/// index differs from the first, `(i1, w1)`.
+#[derive(Clone, Debug)]
+struct Taps<T> {
+    taps: Vec<(usize, T, Option<(usize, T)>)>,
+}
+
+impl<T: Float> Taps<T> {
+    /// Linear interpolation taps (`area_pixel_compute_source_index` of PyTorch).
+    fn linear(inp: usize, out: usize, align_corners: bool) -> Self {
+        let scale = if align_corners {
+            if out > 1 {
+                T::from_f64((inp - 1) as f64) / T::from_f64((out - 1) as f64)
+            } else {
+                T::zero()
+            }
+        } else {
+            T::from_f64(inp as f64) / T::from_f64(out as f64)
+        };
+        let half = T::from_f64(0.5);
+        let taps = (0..out)
+            .map(|o| {
+                let o = T::from_f64(o as f64);
+                let src = if align_corners { scale * o } else { (scale * (o + half) - half).max(T::zero()) };
+                let i0 = (src.floor().as_f64() as usize).min(inp - 1);
+                let l1 = (src - T::from_f64(i0 as f64)).max(T::zero()).min(T::one());
+                let i1 = (i0 + 1).min(inp - 1);
+                if i1 == i0 {
+                    (i0, T::one(), None)
+                } else {
+                    (i0, T::one() - l1, Some((i1, l1)))
+                }
+            })
+            .collect();
+        Taps { taps }
+    }
+
+    /// Nearest taps: source `floor(o * inp / out)`, computed exactly in integers.
+    fn nearest(inp: usize, out: usize) -> Self {
+        Taps { taps: (0..out).map(|o| ((o * inp / out).min(inp - 1), T::one(), None)).collect() }
+    }
+}
+
+/// Resamples axis `a` of a contiguous array of `shape` with `taps`; returns the new buffer.
+fn pass<T: Float>(x: &[T], shape: &[usize], a: usize, taps: &Taps<T>) -> Vec<T> {
+    let outer: usize = shape[..a].iter().product();
+    let (n_in, n_out) = (shape[a], taps.taps.len());
+    let inner: usize = shape[a + 1..].iter().product();
+    let mut y = vec![T::zero(); outer * n_out * inner];
+    // several output rows per task, so that short rows do not drown in scheduling
+    let rows_per_task = (4096 / inner).max(1);
+    y.par_chunks_mut(inner * rows_per_task).enumerate().for_each(|(task, rows)| {
+        for (r, dst) in rows.chunks_mut(inner).enumerate() {
+            let row = task * rows_per_task + r;
+            let (o_outer, o) = (row / n_out, row % n_out);
+            let base = o_outer * n_in * inner;
+            let (i0, w0, second) = taps.taps[o];
+            let s0 = &x[base + i0 * inner..][..inner];
+            match second {
+                None => dst.copy_from_slice(s0),
+                Some((i1, w1)) => {
+                    let s1 = &x[base + i1 * inner..][..inner];
+                    for ((d, &a), &b) in dst.iter_mut().zip(s0).zip(s1) {
+                        *d = w0 * a + w1 * b;
+                    }
+                }
+            }
+        }
+    });
+    y
+}
+
+/// The adjoint of [`pass`]: scatters `dy` (axis `a` of size `taps.len()`) back onto an axis
+/// of size `n_in`. Parallel over (outer, inner chunk) blocks, each summing its outputs in
+/// index order, so the result does not depend on the thread count.
+fn pass_adjoint<T: Float>(dy: &[T], shape_out: &[usize], a: usize, n_in: usize, taps: &Taps<T>) -> Vec<T> {
+    let outer: usize = shape_out[..a].iter().product();
+    let n_out = taps.taps.len();
+    let inner: usize = shape_out[a + 1..].iter().product();
+    let mut dx = vec![T::zero(); outer * n_in * inner];
+    let chunk = inner.min(1024).max(1);
+    let per_outer = inner.div_ceil(chunk);
+    let dp = SharedMut(dx.as_mut_ptr());
+    (0..outer * per_outer).into_par_iter().for_each(|blk| {
+        let dp = dp;
+        let (oo, c) = (blk / per_outer, blk % per_outer);
+        let (j0, j1) = (c * chunk, ((c + 1) * chunk).min(inner));
+        let len = j1 - j0;
+        for (o, &(i0, w0, second)) in taps.taps.iter().enumerate() {
+            let g = &dy[(oo * n_out + o) * inner + j0..][..len];
+            // SAFETY: blocks own disjoint (outer, inner-range) slabs of dx.
+            let d0 = unsafe { std::slice::from_raw_parts_mut(dp.0.add((oo * n_in + i0) * inner + j0), len) };
+            match second {
+                None => d0.iter_mut().zip(g).for_each(|(d, &v)| *d += v),
+                Some((i1, w1)) => {
+                    d0.iter_mut().zip(g).for_each(|(d, &v)| *d += w0 * v);
+                    let d1 = unsafe { std::slice::from_raw_parts_mut(dp.0.add((oo * n_in + i1) * inner + j0), len) };
+                    d1.iter_mut().zip(g).for_each(|(d, &v)| *d += w1 * v);
+                }
+            }
+        }
+    });
+    dx
+}
+
+/// Resamples the trailing `taps.len()` axes of `x`, one pass per axis, last axis first.
+fn resample<T: Float>(op: &'static str, x: &Var<T>, taps: Vec<Taps<T>>) -> Var<T> {
+    let shape = x.shape().to_vec();
+    let first = shape.len() - taps.len();
+    let xs = x.value().as_standard_layout();
+    let mut cur: Vec<T> = xs.as_slice().expect("standard layout").to_vec();
+    let mut cur_shape = shape.clone();
+    for (k, t) in taps.iter().enumerate().rev() {
+        cur = pass(&cur, &cur_shape, first + k, t);
+        cur_shape[first + k] = t.taps.len();
+    }
+    let y = ArrayD::from_shape_vec(IxDyn(&cur_shape), cur).expect("shape");
+    x.graph().op(op, y, &[x], move |dy, _| {
+        let mut g: Vec<T> = dy.as_standard_layout().as_slice().expect("standard layout").to_vec();
+        let mut s = cur_shape.clone();
+        for (k, t) in taps.iter().enumerate() {
+            g = pass_adjoint(&g, &s, first + k, shape[first + k], t);
+            s[first + k] = shape[first + k];
+        }
+        vec![Some(ArrayD::from_shape_vec(IxDyn(&shape), g).expect("shape"))]
+    })
+}
+
+fn check<T: Float>(op: &str, x: &Var<T>, size: &[usize]) {
+    assert!(x.ndim() >= size.len() + 1, "{op}: input {:?} for output size {size:?}", x.shape());
+    let n = x.ndim() - size.len();
+    assert!(
+        size.iter().all(|&s| s > 0) && x.shape()[n..].iter().all(|&s| s > 0),
+        "{op}: empty input {:?} or size {size:?}",
+        x.shape()
+    );
+}
+
+/// Bilinear resampling of `x [.., H, W]` to `[.., size[0], size[1]]`.
+pub fn interpolate_bilinear<T: Float>(x: &Var<T>, size: [usize; 2], align_corners: bool) -> Var<T> {
+    check("interpolate_bilinear", x, &size);
+    let n = x.ndim();
+    let taps = (0..2).map(|k| Taps::linear(x.shape()[n - 2 + k], size[k], align_corners)).collect();
+    resample("interpolate_bilinear", x, taps)
+}
+
+/// Trilinear resampling of `x [.., D, H, W]` to `[.., size[0], size[1], size[2]]`.
+pub fn interpolate_trilinear<T: Float>(x: &Var<T>, size: [usize; 3], align_corners: bool) -> Var<T> {
+    check("interpolate_trilinear", x, &size);
+    let n = x.ndim();
+    let taps = (0..3).map(|k| Taps::linear(x.shape()[n - 3 + k], size[k], align_corners)).collect();
+    resample("interpolate_trilinear", x, taps)
+}
+
+/// Nearest resampling of `x [.., H, W]` to `[.., size[0], size[1]]`; output index `o` reads
+/// source `floor(o * in / out)` on each axis.
+pub fn interpolate_nearest<T: Float>(x: &Var<T>, size: [usize; 2]) -> Var<T> {
+    check("interpolate_nearest", x, &size);
+    let n = x.ndim();
+    let taps = (0..2).map(|k| Taps::nearest(x.shape()[n - 2 + k], size[k])).collect();
+    resample("interpolate_nearest", x, taps)
+}
