@@ -123,8 +123,9 @@ proptest! {
 #[test]
 fn conv3d_across_tile_boundaries_matches_direct_sum() {
     use autograd::Graph;
-    let (cin, cout, d, h, w) = (2, 3, 3, 9, 37); // 999 positions: two tiles, one partial
-    assert!(d * h * w > ops::conv::TILE && (d * h * w) % ops::conv::TILE != 0);
+    let (cin, cout, d, h, w) = (2, 3, 5, 19, 37); // 3515 positions: several tiles, one partial
+    let tile = ops::conv::tile_len(cin * 27);
+    assert!(d * h * w > tile && (d * h * w) % tile != 0);
     let x = rand_arr(1, &[2, cin, d, h, w]);
     let k = rand_arr(2, &[cout, cin, 3, 3, 3]);
     let g = Graph::<f64>::new();

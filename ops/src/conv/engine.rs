@@ -1,9 +1,9 @@
 //! The convolution kernels: forward, input gradient and weight gradient of a 3-D
 //! convolution on contiguous NC(D)HW buffers, by im2col in tiles and GEMM.
 //!
-//! Work items are (image, tile of `TILE` output positions). They are split into fixed
+//! Work items are (image, tile of [`tile_len`] output positions). They are split into fixed
 //! groups, one per thread; each group reuses one column buffer (memory stays bounded by
-//! `threads * cin * kvol * TILE`, never a full im2col). The GEMM shapes put the long
+//! `threads * cin * kvol * tile`, never a full im2col). The GEMM shapes put the long
 //! axis (tile positions) or the 27x longer `cin * kvol` first, where the kernel is fastest:
 //! - forward:      `y^T[len, cout]     = col^T[len, ck] * w^T[ck, cout]`  (written into y)
 //! - weight grad:  `dw[cout, ck]      += dy[cout, len] * col^T[len, ck]`
@@ -19,26 +19,33 @@ use super::geometry::Geom;
 use super::im2col::{col2im, im2col};
 use crate::parallel::{for_groups, SharedMut};
 
-/// Output positions per tile: large enough for efficient GEMMs, small enough that a
-/// column buffer stays in cache (864 rows x 512 x 4 bytes = 1.7 MB for a 3x3x3x32 conv).
-pub const TILE: usize = 512;
+/// Elements of one column buffer: large enough for efficient GEMMs, small enough to stay
+/// in cache (1 MB in f32). Measured on the `conv` bench suite: 2^18 beat 2^16..2^21.
+const TILE_ELEMS: usize = 1 << 18;
+
+/// Output positions per tile for `ck` column rows: about [`TILE_ELEMS`] / ck, a multiple
+/// of 64, between 128 and 512 (256 for a 3x3x3 conv of 32 channels, 512 in 2-D).
+pub fn tile_len(ck: usize) -> usize {
+    ((TILE_ELEMS / ck.max(1)) / 64 * 64).clamp(128, 512)
+}
 
 /// (image, first position, length) of every tile.
-fn tiles(g: &Geom, batch: usize) -> Vec<(usize, usize, usize)> {
+fn tiles(g: &Geom, batch: usize, tile: usize) -> Vec<(usize, usize, usize)> {
     let p = g.pout();
-    (0..batch).flat_map(|b| (0..p).step_by(TILE).map(move |p0| (b, p0, TILE.min(p - p0)))).collect()
+    (0..batch).flat_map(|b| (0..p).step_by(tile).map(move |p0| (b, p0, tile.min(p - p0)))).collect()
 }
 
 /// `y [B, cout, out] = conv(x [B, cin, inp], w [cout, cin, k]) + bias`.
 pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
     let (ck, pout, pin) = (g.ck(), g.pout(), g.pin());
     let mut y = vec![T::zero(); batch * g.cout * pout];
-    let items = tiles(g, batch);
+    let tile = tile_len(ck);
+    let items = tiles(g, batch, tile);
     let yp = SharedMut(y.as_mut_ptr());
     let wt = ArrayView2::from_shape((ck, g.cout).strides((1, ck)), w).expect("w^T view");
     for_groups(items.len(), |_, range| {
         let yp = yp;
-        let mut col = vec![T::zero(); ck * TILE];
+        let mut col = vec![T::zero(); ck * tile];
         for &(b, p0, len) in &items[range] {
             im2col(g, &x[b * g.cin * pin..(b + 1) * g.cin * pin], p0, len, &mut col);
             let a = ArrayView2::from_shape((len, ck).strides((1, len)), &col[..ck * len]).expect("col^T view");
@@ -71,11 +78,12 @@ pub fn backward<T: Float>(
 ) -> (Option<Vec<T>>, Option<Vec<T>>) {
     let (ck, pout, pin) = (g.ck(), g.pout(), g.pin());
     assert!(!need_dw || x.is_some(), "conv backward: the weight gradient needs the input");
-    let items = tiles(g, batch);
+    let tile = tile_len(ck);
+    let items = tiles(g, batch, tile);
     let wm = ArrayView2::from_shape((g.cout, ck), w).expect("w view");
     let parts = for_groups(items.len(), |_, range| {
-        let mut col = vec![T::zero(); if need_dw { ck * TILE } else { 0 }];
-        let mut dcol = vec![T::zero(); if need_dx { ck * TILE } else { 0 }];
+        let mut col = vec![T::zero(); if need_dw { ck * tile } else { 0 }];
+        let mut dcol = vec![T::zero(); if need_dx { ck * tile } else { 0 }];
         let mut dx = if need_dx { vec![T::zero(); batch * g.cin * pin] } else { Vec::new() };
         let mut dw = if need_dw { vec![T::zero(); g.cout * ck] } else { Vec::new() };
         for &(b, p0, len) in &items[range] {

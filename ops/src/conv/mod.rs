@@ -16,7 +16,7 @@ use std::borrow::Cow;
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
-pub use engine::TILE;
+pub use engine::tile_len;
 use geometry::{conv_out, conv_transpose_out, to3, Geom};
 
 fn contiguous<T: Float>(a: &ArrayD<T>) -> Cow<'_, [T]> {
