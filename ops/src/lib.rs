@@ -1,14 +1,23 @@
 //! Stereo-network ops with forward and backward kernels side by side (convolutions,
-//! normalisation, pooling, resampling, cost volumes, superpixel ops), built on `autograd`.
+//! normalisation, pooling, resampling, cost volumes, regression, superpixel ops), built on
+//! `autograd`.
 
 pub mod batch_norm;
 pub mod conv;
+pub mod cost_volume;
 pub mod interpolate;
+pub mod laplace;
 pub mod parallel;
 pub mod pool;
+pub mod regression;
+pub mod superpixel;
 
 pub use autograd;
 pub use batch_norm::batch_norm;
 pub use conv::{conv2d, conv3d, conv_transpose2d, conv_transpose3d};
+pub use cost_volume::{concat_volume, gwc_volume};
 pub use interpolate::{interpolate_bilinear, interpolate_nearest, interpolate_trilinear};
+pub use laplace::laplace_gt;
 pub use pool::avg_pool2d;
+pub use regression::{disparity_regression, topk_regression};
+pub use superpixel::{scatter_mean, spixel_labels, spixel_poolfeat, spixel_upfeat};

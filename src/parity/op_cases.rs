@@ -26,6 +26,11 @@ impl<T: Float> Inputs<T> {
     pub fn var(&self, name: &str) -> Result<&Var<T>, String> {
         self.vars.get(name).ok_or_else(|| format!("case {}: float input '{name}' missing", self.case))
     }
+
+    /// An integer input by name.
+    pub fn int(&self, name: &str) -> Result<&ArrayD<i64>, String> {
+        self.ints.get(name).ok_or_else(|| format!("case {}: integer input '{name}' missing", self.case))
+    }
 }
 
 /// Evaluates `op`; `Ok(None)` when the op is not implemented (the runner skips the case).
@@ -82,6 +87,24 @@ pub fn eval_op<T: Float>(
         "interpolate_nearest" => {
             one("y", ops::interpolate_nearest(inp.var("x")?, arr(attrs.usizes("size")?, attrs.case, "size")?))
         }
+        "gwc_volume" => {
+            let (l, r) = (inp.var("left")?, inp.var("right")?);
+            one("y", ops::gwc_volume(l, r, attrs.usize("maxdisp")?, attrs.usize("groups")?))
+        }
+        "concat_volume" => one("y", ops::concat_volume(inp.var("left")?, inp.var("right")?, attrs.usize("maxdisp")?)),
+        "disparity_regression" => one("disp", ops::disparity_regression(inp.var("prob")?)),
+        "topk_regression" => one("disp", ops::topk_regression(inp.var("cost")?, attrs.usize("k")?)),
+        "scatter_mean" => {
+            let labels = inp.int("labels")?;
+            one("y", ops::scatter_mean(inp.var("values")?, labels, attrs.usize("num_segments")?))
+        }
+        "spixel_poolfeat" => one("y", ops::spixel_poolfeat(inp.var("feat")?, inp.var("q")?, attrs.usize("cell")?)),
+        "spixel_upfeat" => one("y", ops::spixel_upfeat(inp.var("feat")?, inp.var("q")?, attrs.usize("cell")?)),
+        "spixel_labels" => {
+            let labels = ops::spixel_labels(inp.var("q")?.value(), attrs.usize("cell")?);
+            Ok(Some(BTreeMap::from([("labels".to_string(), Out::Int(labels))])))
+        }
+        "laplace_gt" => one("prob", ops::laplace_gt(inp.var("dgt")?, inp.var("sigma")?, attrs.usize("maxdisp")?)),
         _ => Ok(None),
     }
 }

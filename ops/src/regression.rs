@@ -1,0 +1,133 @@
+//! Disparity regression from a volume over `D` disparities: soft-argmin of probabilities
+//! (GwcNet) and top-k regression of logits (Eq. 4, CoEx style).
+
+use autograd::ndarray::{ArrayD, IxDyn};
+use autograd::{Float, Var};
+
+use crate::parallel::{for_groups, SharedMut};
+
+fn dims<T: Float>(op: &str, x: &Var<T>) -> (usize, usize, usize) {
+    assert_eq!(x.ndim(), 4, "{op}: input {:?} must be [B, D, H, W]", x.shape());
+    let s = x.shape();
+    (s[0], s[1], s[2] * s[3])
+}
+
+/// Soft-argmin: `prob [B, D, H, W]` -> `[B, H, W]`, `disp = sum_d d * p_d`.
+pub fn disparity_regression<T: Float>(prob: &Var<T>) -> Var<T> {
+    let (b, d, p) = dims("disparity_regression", prob);
+    let s = prob.shape().to_vec();
+    let x = prob.value().as_standard_layout();
+    let xs = x.as_slice().expect("standard layout");
+    let mut y = vec![T::zero(); b * p];
+    for bi in 0..b {
+        for k in 0..d {
+            let dk = T::from_f64(k as f64);
+            let plane = &xs[(bi * d + k) * p..][..p];
+            y[bi * p..(bi + 1) * p].iter_mut().zip(plane).for_each(|(o, &v)| *o += dk * v);
+        }
+    }
+    let y = ArrayD::from_shape_vec(IxDyn(&[s[0], s[2], s[3]]), y).expect("shape");
+    prob.graph().op("disparity_regression", y, &[prob], move |g, _| {
+        let gs = g.as_standard_layout();
+        let gv = gs.as_slice().expect("standard layout");
+        let mut dx = vec![T::zero(); b * d * p];
+        for bi in 0..b {
+            for k in 0..d {
+                let dk = T::from_f64(k as f64);
+                dx[(bi * d + k) * p..][..p].iter_mut().zip(&gv[bi * p..(bi + 1) * p]).for_each(|(o, &v)| *o = dk * v);
+            }
+        }
+        vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
+    })
+}
+
+/// Pixels processed together, so that each disparity plane is read in contiguous runs.
+const BLOCK: usize = 256;
+
+/// Top-k regression (Eq. 4): `cost [B, D, H, W]` logits -> `[B, H, W]`; per pixel the `k`
+/// largest logits `v_i` at disparities `d_i` give `disp = sum_i softmax(v)_i d_i`. Equal
+/// logits rank the lower disparity first. The gradient reaches only the selected logits:
+/// `d disp / d v_i = w_i (d_i - disp)`.
+pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
+    let (b, d, p) = dims("topk_regression", cost);
+    assert!(k >= 1 && k <= d, "topk_regression: k = {k} for {d} disparities");
+    let s = cost.shape().to_vec();
+    let x = cost.value().as_standard_layout();
+    let xs = x.as_slice().expect("standard layout");
+    let n = b * p;
+    let mut y = vec![T::zero(); n];
+    // per pixel: the k selected disparities and their softmax weights
+    let mut sel = vec![0u32; n * k];
+    let mut wts = vec![T::zero(); n * k];
+    let (yp, sp, wp) = (SharedMut(y.as_mut_ptr()), SharedMut(sel.as_mut_ptr()), SharedMut(wts.as_mut_ptr()));
+    let blocks: Vec<(usize, usize, usize)> =
+        (0..b).flat_map(|bi| (0..p).step_by(BLOCK).map(move |p0| (bi, p0, BLOCK.min(p - p0)))).collect();
+    for_groups(blocks.len(), |_, range| {
+        let (yp, sp, wp) = (yp, sp, wp);
+        // sorted (descending) top-k values and disparities of each pixel of a block
+        let mut vals = vec![T::neg_infinity(); BLOCK * k];
+        let mut idx = vec![0u32; BLOCK * k];
+        let mut filled = vec![0usize; BLOCK];
+        let mut ex = vec![T::zero(); k];
+        for &(bi, p0, len) in &blocks[range] {
+            filled[..len].fill(0);
+            for dd in 0..d {
+                let plane = &xs[(bi * d + dd) * p + p0..][..len];
+                for (j, &v) in plane.iter().enumerate() {
+                    let (vs, is) = (&mut vals[j * k..(j + 1) * k], &mut idx[j * k..(j + 1) * k]);
+                    let f = filled[j];
+                    // strictly greater than the k-th: an equal later (higher) disparity
+                    // ranks after the earlier one, so it never displaces it
+                    if f == k && !(v > vs[k - 1]) {
+                        continue;
+                    }
+                    let mut pos = f.min(k - 1);
+                    while pos > 0 && v > vs[pos - 1] {
+                        vs[pos] = vs[pos - 1];
+                        is[pos] = is[pos - 1];
+                        pos -= 1;
+                    }
+                    vs[pos] = v;
+                    is[pos] = dd as u32;
+                    filled[j] = (f + 1).min(k);
+                }
+            }
+            for j in 0..len {
+                let (vs, is) = (&vals[j * k..(j + 1) * k], &idx[j * k..(j + 1) * k]);
+                let m = vs[0];
+                let mut z = T::zero();
+                for (e, &v) in ex.iter_mut().zip(vs) {
+                    *e = (v - m).exp();
+                    z += *e;
+                }
+                let pix = bi * p + p0 + j;
+                let mut disp = T::zero();
+                for i in 0..k {
+                    let wgt = ex[i] / z;
+                    disp += wgt * T::from_f64(is[i] as f64);
+                    // SAFETY: each pixel belongs to exactly one block.
+                    unsafe {
+                        *wp.0.add(pix * k + i) = wgt;
+                        *sp.0.add(pix * k + i) = is[i];
+                    }
+                }
+                unsafe { *yp.0.add(pix) = disp };
+            }
+        }
+    });
+    let y = ArrayD::from_shape_vec(IxDyn(&[s[0], s[2], s[3]]), y).expect("shape");
+    let disp: Vec<T> = y.iter().copied().collect();
+    cost.graph().op("topk_regression", y, &[cost], move |g, _| {
+        let gs = g.as_standard_layout();
+        let gv = gs.as_slice().expect("standard layout");
+        let mut dx = vec![T::zero(); b * d * p];
+        for pix in 0..n {
+            let (bi, q) = (pix / p, pix % p);
+            for i in 0..k {
+                let dd = sel[pix * k + i] as usize;
+                dx[(bi * d + dd) * p + q] = gv[pix] * wts[pix * k + i] * (T::from_f64(dd as f64) - disp[pix]);
+            }
+        }
+        vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
+    })
+}

@@ -1,0 +1,343 @@
+//! Superpixel association ops of SpixelFCN. `q [B, 9, H, W]` holds, per pixel, soft
+//! assignments to the 9 grid cells around the pixel's own cell (side `cell`), in the order
+//! (dy, dx) = (-1,-1) (-1,0) (-1,1) (0,-1) (0,0) (0,1) (1,-1) (1,0) (1,1).
+
+use autograd::ndarray::{ArrayD, IxDyn};
+use autograd::{Float, Var};
+
+use crate::parallel::{map_indices, SharedMut};
+
+/// (dy, dx) of the 9 association channels.
+pub const NEIGHBOURS: [(isize, isize); 9] =
+    [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 0), (0, 1), (1, -1), (1, 0), (1, 1)];
+
+/// The grid `[h, w]` of cells and, per pixel of the (cropped) image and channel k, the
+/// flat id of its k-th neighbour cell, or `u32::MAX` outside the grid.
+struct Grid {
+    h: usize,
+    w: usize,
+    /// pixels covered: `h * cell` rows by `w * cell` columns of an `H x W` image
+    rows: usize,
+    cols: usize,
+    width: usize,
+    /// `[9][rows * cols]`
+    target: Vec<u32>,
+}
+
+impl Grid {
+    fn new(op: &str, height: usize, width: usize, cell: usize) -> Grid {
+        assert!(cell > 0, "{op}: cell must be positive");
+        let (h, w) = (height / cell, width / cell);
+        assert!(h > 0 && w > 0, "{op}: image {height}x{width} is smaller than one cell of {cell}");
+        let (rows, cols) = (h * cell, w * cell);
+        let mut target = vec![u32::MAX; 9 * rows * cols];
+        for (k, &(dy, dx)) in NEIGHBOURS.iter().enumerate() {
+            for y in 0..rows {
+                for x in 0..cols {
+                    let (ty, tx) = ((y / cell) as isize + dy, (x / cell) as isize + dx);
+                    if ty >= 0 && tx >= 0 && (ty as usize) < h && (tx as usize) < w {
+                        target[(k * rows + y) * cols + x] = (ty as usize * w + tx as usize) as u32;
+                    }
+                }
+            }
+        }
+        Grid { h, w, rows, cols, width, target }
+    }
+
+    /// (flat pixel index in the full image, flat index in the covered region) of each
+    /// covered pixel, row-major.
+    fn pixels(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        (0..self.rows).flat_map(move |y| (0..self.cols).map(move |x| (y * self.width + x, y * self.cols + x)))
+    }
+
+    fn target(&self, k: usize, covered: usize) -> Option<usize> {
+        let t = self.target[k * self.rows * self.cols + covered];
+        (t != u32::MAX).then_some(t as usize)
+    }
+}
+
+fn contiguous<T: Float>(a: &ArrayD<T>) -> std::borrow::Cow<'_, [T]> {
+    match a.as_slice() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => std::borrow::Cow::Owned(a.iter().copied().collect()),
+    }
+}
+
+fn check_q<T: Float>(op: &str, q: &Var<T>, b: usize) -> (usize, usize) {
+    let s = q.shape();
+    assert!(s.len() == 4 && s[0] == b && s[1] == 9, "{op}: q {s:?} must be [{b}, 9, H, W]");
+    (s[2], s[3])
+}
+
+/// Superpixel pooling (poolfeat): `feat [B, C, H, W]`, `q [B, 9, H, W]` ->
+/// `[B, C, H/cell, W/cell]`, each cell `A_f / (A_1 + 1e-8)` with
+/// `A_g = sum over pixels p and channels k whose k-th neighbour cell is this cell of
+/// q_k(p) g(p) / cell^2`. Rows and columns beyond whole cells are ignored (as avg_pool2d).
+pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<T> {
+    assert_eq!(feat.ndim(), 4, "spixel_poolfeat: feat {:?} must be [B, C, H, W]", feat.shape());
+    let [b, c, hh, ww] = [feat.shape()[0], feat.shape()[1], feat.shape()[2], feat.shape()[3]];
+    assert_eq!(
+        check_q("spixel_poolfeat", q, b),
+        (hh, ww),
+        "spixel_poolfeat: q {:?} vs feat {:?}",
+        q.shape(),
+        feat.shape()
+    );
+    let grid = Grid::new("spixel_poolfeat", hh, ww, cell);
+    let (fs, qs) = (contiguous(feat.value()), contiguous(q.value()));
+    let (plane, cells) = (hh * ww, grid.h * grid.w);
+    let area = T::from_f64((cell * cell) as f64);
+    let eps = T::from_f64(1e-8);
+    // den[b][cell] = A_1 + 1e-8, num[b][c][cell] = A_f
+    let den: Vec<Vec<T>> = map_indices(b, |bi| {
+        let mut d = vec![T::zero(); cells];
+        for (pix, cov) in grid.pixels() {
+            for k in 0..9 {
+                if let Some(t) = grid.target(k, cov) {
+                    d[t] += qs[(bi * 9 + k) * plane + pix];
+                }
+            }
+        }
+        d.into_iter().map(|v| v / area + eps).collect()
+    });
+    let num: Vec<Vec<T>> = map_indices(b * c, |bc| {
+        let bi = bc / c;
+        let mut n = vec![T::zero(); cells];
+        for (pix, cov) in grid.pixels() {
+            let f = fs[bc * plane + pix];
+            for k in 0..9 {
+                if let Some(t) = grid.target(k, cov) {
+                    n[t] += qs[(bi * 9 + k) * plane + pix] * f;
+                }
+            }
+        }
+        n.into_iter().map(|v| v / area).collect()
+    });
+    let mut y = Vec::with_capacity(b * c * cells);
+    for bc in 0..b * c {
+        y.extend(num[bc].iter().zip(&den[bc / c]).map(|(&n, &d)| n / d));
+    }
+    let y = ArrayD::from_shape_vec(IxDyn(&[b, c, grid.h, grid.w]), y).expect("shape");
+    let (fv, qv) = (feat.shared(), q.shared());
+    feat.graph().op("spixel_poolfeat", y, &[feat, q], move |g, need| {
+        let gs = contiguous(&g);
+        let (fs, qs) = (contiguous(&fv), contiguous(&qv));
+        // dN_c = g_c / D,  dD = -sum_c g_c N_c / D^2 (per cell), both already / cell^2
+        let dn: Vec<T> = (0..b * c * cells).map(|i| gs[i] / den[i / (c * cells)][i % cells] / area).collect();
+        let dd: Vec<Vec<T>> = (0..b)
+            .map(|bi| {
+                (0..cells)
+                    .map(|t| {
+                        let d = den[bi][t];
+                        -(0..c).map(|ch| gs[(bi * c + ch) * cells + t] * num[bi * c + ch][t]).sum::<T>()
+                            / (d * d)
+                            / area
+                    })
+                    .collect()
+            })
+            .collect();
+        let dfeat = need[0].then(|| {
+            let mut out = vec![T::zero(); b * c * plane];
+            let op = SharedMut(out.as_mut_ptr());
+            map_indices(b * c, |bc| {
+                let op = op;
+                let bi = bc / c;
+                for (pix, cov) in grid.pixels() {
+                    let mut acc = T::zero();
+                    for k in 0..9 {
+                        if let Some(t) = grid.target(k, cov) {
+                            acc += qs[(bi * 9 + k) * plane + pix] * dn[bc * cells + t];
+                        }
+                    }
+                    // SAFETY: each (image, channel) writes its own plane.
+                    unsafe { *op.0.add(bc * plane + pix) = acc };
+                }
+            });
+            ArrayD::from_shape_vec(IxDyn(&[b, c, hh, ww]), out).expect("shape")
+        });
+        let dq = need[1].then(|| {
+            let mut out = vec![T::zero(); b * 9 * plane];
+            let op = SharedMut(out.as_mut_ptr());
+            map_indices(b, |bi| {
+                let op = op;
+                for (pix, cov) in grid.pixels() {
+                    for k in 0..9 {
+                        if let Some(t) = grid.target(k, cov) {
+                            let mut acc = dd[bi][t];
+                            for ch in 0..c {
+                                acc += dn[(bi * c + ch) * cells + t] * fs[(bi * c + ch) * plane + pix];
+                            }
+                            // SAFETY: each image writes its own [9, H, W] block.
+                            unsafe { *op.0.add((bi * 9 + k) * plane + pix) = acc };
+                        }
+                    }
+                }
+            });
+            ArrayD::from_shape_vec(IxDyn(&[b, 9, hh, ww]), out).expect("shape")
+        });
+        vec![dfeat, dq]
+    })
+}
+
+/// Superpixel unpooling (upfeat): `cellfeat [B, C, h, w]`, `q [B, 9, h*cell, w*cell]` ->
+/// `[B, C, h*cell, w*cell]`, `y(p) = sum_k q_k(p) F[cell(p) + offset_k]`, 0 outside the grid.
+pub fn spixel_upfeat<T: Float>(cellfeat: &Var<T>, q: &Var<T>, cell: usize) -> Var<T> {
+    assert_eq!(cellfeat.ndim(), 4, "spixel_upfeat: features {:?} must be [B, C, h, w]", cellfeat.shape());
+    let [b, c, h, w] = [cellfeat.shape()[0], cellfeat.shape()[1], cellfeat.shape()[2], cellfeat.shape()[3]];
+    let (hh, ww) = check_q("spixel_upfeat", q, b);
+    assert!(
+        hh == h * cell && ww == w * cell,
+        "spixel_upfeat: q {:?} must be [{b}, 9, {}, {}] for cell features {:?} and cell {cell}",
+        q.shape(),
+        h * cell,
+        w * cell,
+        cellfeat.shape()
+    );
+    let grid = Grid::new("spixel_upfeat", hh, ww, cell);
+    let (fs, qs) = (contiguous(cellfeat.value()), contiguous(q.value()));
+    let (plane, cells) = (hh * ww, h * w);
+    let mut y = vec![T::zero(); b * c * plane];
+    let yp = SharedMut(y.as_mut_ptr());
+    map_indices(b * c, |bc| {
+        let yp = yp;
+        let bi = bc / c;
+        for (pix, cov) in grid.pixels() {
+            let mut acc = T::zero();
+            for k in 0..9 {
+                if let Some(t) = grid.target(k, cov) {
+                    acc += qs[(bi * 9 + k) * plane + pix] * fs[bc * cells + t];
+                }
+            }
+            // SAFETY: each (image, channel) writes its own plane.
+            unsafe { *yp.0.add(bc * plane + pix) = acc };
+        }
+    });
+    let y = ArrayD::from_shape_vec(IxDyn(&[b, c, hh, ww]), y).expect("shape");
+    let (fv, qv) = (cellfeat.shared(), q.shared());
+    cellfeat.graph().op("spixel_upfeat", y, &[cellfeat, q], move |g, need| {
+        let gs = contiguous(&g);
+        let (fs, qs) = (contiguous(&fv), contiguous(&qv));
+        let dfeat = need[0].then(|| {
+            let parts: Vec<Vec<T>> = map_indices(b * c, |bc| {
+                let bi = bc / c;
+                let mut d = vec![T::zero(); cells];
+                for (pix, cov) in grid.pixels() {
+                    let gv = gs[bc * plane + pix];
+                    for k in 0..9 {
+                        if let Some(t) = grid.target(k, cov) {
+                            d[t] += gv * qs[(bi * 9 + k) * plane + pix];
+                        }
+                    }
+                }
+                d
+            });
+            ArrayD::from_shape_vec(IxDyn(&[b, c, h, w]), parts.concat()).expect("shape")
+        });
+        let dq = need[1].then(|| {
+            let mut out = vec![T::zero(); b * 9 * plane];
+            let op = SharedMut(out.as_mut_ptr());
+            map_indices(b, |bi| {
+                let op = op;
+                for (pix, cov) in grid.pixels() {
+                    for k in 0..9 {
+                        if let Some(t) = grid.target(k, cov) {
+                            let acc: T =
+                                (0..c).map(|ch| gs[(bi * c + ch) * plane + pix] * fs[(bi * c + ch) * cells + t]).sum();
+                            // SAFETY: each image writes its own [9, H, W] block.
+                            unsafe { *op.0.add((bi * 9 + k) * plane + pix) = acc };
+                        }
+                    }
+                }
+            });
+            ArrayD::from_shape_vec(IxDyn(&[b, 9, hh, ww]), out).expect("shape")
+        });
+        vec![dfeat, dq]
+    })
+}
+
+/// Hard superpixel labels `[B, H, W]` from `q [B, 9, H, W]`: the argmax channel (the first
+/// on ties) picks a neighbour cell; its row and column are each clamped into the
+/// `(H/cell) x (W/cell)` grid, and the label is `row * (W/cell) + column`. No gradient.
+pub fn spixel_labels<T: Float>(q: &ArrayD<T>, cell: usize) -> ArrayD<i64> {
+    let s = q.shape();
+    assert!(s.len() == 4 && s[1] == 9, "spixel_labels: q {s:?} must be [B, 9, H, W]");
+    let (b, hh, ww) = (s[0], s[2], s[3]);
+    assert!(
+        cell > 0 && hh / cell > 0 && ww / cell > 0,
+        "spixel_labels: image {hh}x{ww} is smaller than one cell of {cell}"
+    );
+    let (h, w) = ((hh / cell) as isize, (ww / cell) as isize);
+    let qs = contiguous(q);
+    let plane = hh * ww;
+    let mut out = vec![0i64; b * plane];
+    for bi in 0..b {
+        for y in 0..hh {
+            for x in 0..ww {
+                let pix = y * ww + x;
+                let mut best = 0;
+                for k in 1..9 {
+                    if qs[(bi * 9 + k) * plane + pix] > qs[(bi * 9 + best) * plane + pix] {
+                        best = k;
+                    }
+                }
+                let (dy, dx) = NEIGHBOURS[best];
+                let cy = ((y / cell) as isize + dy).clamp(0, h - 1);
+                let cx = ((x / cell) as isize + dx).clamp(0, w - 1);
+                out[bi * plane + pix] = (cy * w + cx) as i64;
+            }
+        }
+    }
+    ArrayD::from_shape_vec(IxDyn(&[b, hh, ww]), out).expect("shape")
+}
+
+/// Mean of `values [B, C, N]` per label: `labels [B, N]` in `0..num_segments` ->
+/// `[B, C, num_segments]`; 0 for a segment no element has.
+pub fn scatter_mean<T: Float>(values: &Var<T>, labels: &ArrayD<i64>, num_segments: usize) -> Var<T> {
+    let s = values.shape().to_vec();
+    assert!(
+        s.len() == 3 && labels.shape() == [s[0], s[2]],
+        "scatter_mean: values {s:?} must be [B, C, N] and labels {:?} [B, N]",
+        labels.shape()
+    );
+    let (b, c, n) = (s[0], s[1], s[2]);
+    let ls: Vec<usize> = labels
+        .iter()
+        .map(|&l| {
+            assert!(l >= 0 && (l as usize) < num_segments, "scatter_mean: label {l} outside 0..{num_segments}");
+            l as usize
+        })
+        .collect();
+    let mut count = vec![0usize; b * num_segments];
+    for bi in 0..b {
+        for &l in &ls[bi * n..(bi + 1) * n] {
+            count[bi * num_segments + l] += 1;
+        }
+    }
+    let vs = contiguous(values.value());
+    let mut y = vec![T::zero(); b * c * num_segments];
+    for bi in 0..b {
+        for ch in 0..c {
+            let row = &mut y[(bi * c + ch) * num_segments..][..num_segments];
+            for (j, &l) in ls[bi * n..(bi + 1) * n].iter().enumerate() {
+                row[l] += vs[(bi * c + ch) * n + j];
+            }
+            for (l, v) in row.iter_mut().enumerate() {
+                *v /= T::from_f64(count[bi * num_segments + l].max(1) as f64);
+            }
+        }
+    }
+    let y = ArrayD::from_shape_vec(IxDyn(&[b, c, num_segments]), y).expect("shape");
+    values.graph().op("scatter_mean", y, &[values], move |g, _| {
+        let gs = contiguous(&g);
+        let mut dv = vec![T::zero(); b * c * n];
+        for bi in 0..b {
+            for ch in 0..c {
+                for (j, &l) in ls[bi * n..(bi + 1) * n].iter().enumerate() {
+                    dv[(bi * c + ch) * n + j] =
+                        gs[(bi * c + ch) * num_segments + l] / T::from_f64(count[bi * num_segments + l] as f64);
+                }
+            }
+        }
+        vec![Some(ArrayD::from_shape_vec(IxDyn(&[b, c, n]), dv).expect("shape"))]
+    })
+}
