@@ -95,3 +95,25 @@ impl<T: Float> Var<T> {
         })
     }
 }
+
+impl<T: Float> Var<T> {
+    /// Euclidean norm over `axis`: `sqrt(sum x^2)` (keepdim or not). Its subgradient at a
+    /// zero vector is taken as 0 (not NaN), as `torch.linalg.vector_norm`'s backward does.
+    pub fn norm2_axis(&self, axis: usize, keepdim: bool) -> Var<T> {
+        let shape = self.shape().to_vec();
+        let axes = check_axes("norm2", &shape, &[axis]);
+        let keep = keep_shape(&shape, &axes);
+        let n = self.value().map_axis(Axis(axis), |lane| lane.iter().map(|&v| v * v).sum::<T>().sqrt());
+        let nk = n.clone().insert_axis(Axis(axis));
+        let out_shape = if keepdim { keep.clone() } else { drop_shape(&shape, &axes) };
+        let y = n.into_shape_with_order(IxDyn(&out_shape)).expect("count");
+        let x = self.shared();
+        self.graph().op("norm2", y, &[self], move |g, _| {
+            // d|x|/dx = x / |x|, and 0 where |x| = 0
+            let gk = g.into_shape_with_order(IxDyn(&keep)).expect("count");
+            let q = Zip::from(&gk).and(&nk).map_collect(|&g, &n| if n > T::zero() { g / n } else { T::zero() });
+            let qb = q.broadcast(IxDyn(&shape)).expect("broadcast");
+            vec![Some(Zip::from(&*x).and(&qb).map_collect(|&x, &q| x * q))]
+        })
+    }
+}

@@ -105,6 +105,41 @@ pub fn eval_op<T: Float>(
             Ok(Some(BTreeMap::from([("labels".to_string(), Out::Int(labels))])))
         }
         "laplace_gt" => one("prob", ops::laplace_gt(inp.var("dgt")?, inp.var("sigma")?, attrs.usize("maxdisp")?)),
+        "smooth_l1" => {
+            let mask = inp.var("mask")?.value();
+            one("loss", losses::smooth_l1(inp.var("pred")?, inp.var("target")?, mask).reshape(&[1]))
+        }
+        "pixel_ce" => {
+            let mask = inp.var("mask")?.value();
+            one("loss", losses::pixel_ce(inp.var("prob")?, inp.var("gt_prob")?, mask).reshape(&[1]))
+        }
+        "superpixel_ce" => {
+            let (mask, labels) = (inp.var("mask")?.value(), inp.int("labels")?);
+            let n = attrs.usize("num_segments")?;
+            one("loss", losses::superpixel_ce(inp.var("prob")?, inp.var("gt_prob")?, mask, labels, n).reshape(&[1]))
+        }
+        "conf_nll" => one("loss", losses::conf_nll(inp.var("conf")?, inp.var("mask")?.value()).reshape(&[1])),
+        "recon_loss" => {
+            let norm = match attrs.usize("p")? {
+                1 => losses::FeatureNorm::L1,
+                2 => losses::FeatureNorm::L2,
+                other => return Err(format!("case {}: p = {other} (1 or 2)", attrs.case)),
+            };
+            let (cell, w) = (attrs.usize("cell")?, attrs.f64("pos_weight")?);
+            let l = losses::recon_loss(inp.var("feat")?, inp.var("q")?, inp.var("mask")?.value(), cell, w, norm);
+            one("loss", l.reshape(&[1]))
+        }
+        "metrics" => {
+            let (pred, gt) = (inp.var("pred")?, inp.var("gt")?);
+            let m = losses::metrics(pred.value(), gt.value(), attrs.usize("maxdisp")?);
+            let g = pred.graph();
+            let scalar =
+                |v: f64| Out::Var(g.constant(ArrayD::from_elem(autograd::ndarray::IxDyn(&[1]), T::from_f64(v))));
+            let nan = f64::NAN;
+            let m = m.map_or([nan; 6], |m| [m.epe, m.bad1, m.bad2, m.bad3, m.d1, m.see.unwrap_or(nan)]);
+            let names = ["epe", "bad1", "bad2", "bad3", "d1", "see"];
+            Ok(Some(names.iter().zip(m).map(|(n, v)| (n.to_string(), scalar(v))).collect()))
+        }
         _ => Ok(None),
     }
 }

@@ -1,0 +1,61 @@
+//! The regression loss: masked smooth L1 per stage, and its stage-weighted sum.
+//!
+//! `L_reg = sum_i w_i mean_{p in M} SmoothL1(d_hat_i(p) - d_gt(p))`, with
+//! `SmoothL1(x) = x^2 / 2` for `|x| < 1`, `|x| - 1/2` otherwise (beta 1), `M` the valid
+//! pixels of the whole batch and `w = [0.5, 0.5, 0.7, 1.0]`.
+
+use autograd::ndarray::ArrayD;
+use autograd::{Float, Var};
+
+/// Stage weights of the four outputs, coarse to fine.
+pub const STAGE_WEIGHTS: [f64; 4] = [0.5, 0.5, 0.7, 1.0];
+
+/// `mean_{p: mask(p) = 1} SmoothL1(pred(p) - target(p))`; `pred`, `target`, `mask` of one
+/// shape (`[B, H, W]`). 0 with a zero gradient where no pixel is valid. Fused: one pass,
+/// gradient `clamp(pred - target, -1, 1) / |M|` to `pred` (and its negation to `target`).
+pub fn smooth_l1<T: Float>(pred: &Var<T>, target: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
+    assert!(
+        pred.shape() == target.shape() && pred.shape() == mask.shape(),
+        "smooth_l1: pred {:?}, target {:?} and mask {:?} must agree",
+        pred.shape(),
+        target.shape(),
+        mask.shape()
+    );
+    let n = crate::mask::count(mask);
+    let inv = if n == 0 { T::zero() } else { T::from_f64(1.0 / n as f64) };
+    let half = T::from_f64(0.5);
+    let mut total = T::zero();
+    for ((&p, &t), &m) in pred.value().iter().zip(target.value().iter()).zip(mask.iter()) {
+        if m > half {
+            let x = (p - t).abs();
+            total += if x < T::one() { half * x * x } else { x - half };
+        }
+    }
+    let y = ArrayD::from_elem(autograd::ndarray::IxDyn(&[]), total * inv);
+    let (pv, tv, mv) = (pred.shared(), target.shared(), mask.clone());
+    pred.graph().op("smooth_l1", y, &[pred, target], move |g, need| {
+        let g = *g.iter().next().expect("scalar") * inv;
+        let d = autograd::ndarray::Zip::from(&*pv).and(&*tv).and(&mv).map_collect(|&p, &t, &m| {
+            if m > half {
+                (p - t).max(-T::one()).min(T::one()) * g
+            } else {
+                T::zero()
+            }
+        });
+        let dt = need[1].then(|| d.mapv(|v| -v));
+        vec![need[0].then_some(d), dt]
+    })
+}
+
+/// `L_reg = sum_i w_i smooth_l1(pred_i, d_gt M, M)` over the stages given (their count may
+/// be 1, in evaluation, up to 4).
+pub fn regression_loss<T: Float>(preds: &[Var<T>], dgt_masked: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
+    assert!(!preds.is_empty() && preds.len() <= 4, "regression_loss: {} stages (1 to 4)", preds.len());
+    let offset = 4 - preds.len();
+    let terms: Vec<Var<T>> = preds
+        .iter()
+        .enumerate()
+        .map(|(i, p)| smooth_l1(p, dgt_masked, mask).mul_scalar(T::from_f64(STAGE_WEIGHTS[offset + i])))
+        .collect();
+    terms[1..].iter().fold(terms[0].clone(), |a, t| a.add(t))
+}
