@@ -6,6 +6,11 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use scve::parity::{self, Precision, Summary};
 
+// Large tensors are allocated and freed every step; mimalloc reuses their pages instead of
+// returning them to the kernel, which spares page faults and TLB shootdowns.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "scve", version, about = "Superpixel Cost Volume Excitation for stereo matching: networks, \
 training head and tape autodiff in Rust", long_about = None)]
@@ -63,11 +68,14 @@ struct ParityArgs {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// The suite to run: matmul.
+    /// The suite to run: matmul, conv or stereo.
     suite: String,
     /// Print one JSON array of {"name", "ms", "gflops", "peak_rss_mb", "runs"}.
     #[arg(long)]
     json: bool,
+    /// Only the workloads whose name contains this text.
+    #[arg(long)]
+    filter: Option<String>,
 }
 
 #[derive(Args)]
@@ -85,7 +93,17 @@ fn pending(name: &str, issue: &str) -> ExitCode {
     ExitCode::from(2)
 }
 
+/// Keeps freed pages mapped: a training step frees and reallocates the same large tensors,
+/// and returning them to the kernel would make it zero them again on every touch.
+fn keep_freed_pages() {
+    // `mi_option_purge_delay` in mimalloc v2's option enum (libmimalloc-sys names only some).
+    const PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+    // SAFETY: options may be set at any time; -1 disables purging.
+    unsafe { libmimalloc_sys::mi_option_set(PURGE_DELAY, -1) };
+}
+
 fn main() -> ExitCode {
+    keep_freed_pages();
     let cli = Cli::parse();
     scve::threads::set_threads(cli.threads);
     match cli.command {
@@ -123,7 +141,7 @@ fn run_parity(a: ParityArgs) -> ExitCode {
 }
 
 fn run_bench(a: BenchArgs) -> ExitCode {
-    match scve::bench::run_suite(&a.suite) {
+    match scve::bench::run_suite(&a.suite, a.filter.as_deref()) {
         Ok(ms) if a.json => {
             println!("{}", serde_json::to_string_pretty(&ms).expect("serialisable"));
             ExitCode::SUCCESS

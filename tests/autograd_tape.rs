@@ -61,8 +61,8 @@ fn backward_frees_saved_values() {
     let kept = h.shared();
     let loss = h.log().sum_all(); // log's backward keeps its input (= h)
     drop(h);
-    // the value of h is held by our handle and by log's saved input (exp saved a copy)
-    assert_eq!(Rc::strong_count(&kept), 2);
+    // the value of h is held by our handle, by exp's saved output and by log's saved input
+    assert_eq!(Rc::strong_count(&kept), 3);
     let _ = loss.backward();
     assert_eq!(Rc::strong_count(&kept), 1, "backward must drop the closures it ran");
 }

@@ -179,18 +179,23 @@ impl<T: Float> Graph<T> {
     where
         F: FnOnce(ArrayD<T>, &[bool]) -> Vec<Option<ArrayD<T>>> + 'static,
     {
+        self.op_shared(name, Rc::new(value), inputs, backward)
+    }
+
+    /// [`Graph::op`] for a value the backward keeps too (its output): pass it already
+    /// shared and capture a clone of the `Rc` instead of copying the array.
+    pub fn op_shared<F>(&self, name: &'static str, value: Rc<ArrayD<T>>, inputs: &[&Var<T>], backward: F) -> Var<T>
+    where
+        F: FnOnce(ArrayD<T>, &[bool]) -> Vec<Option<ArrayD<T>>> + 'static,
+    {
         for v in inputs {
-            assert!(
-                Rc::ptr_eq(&v.graph.tape, &self.tape),
-                "{name}: an input belongs to another graph (Var id {})",
-                v.id
-            );
+            assert!(Rc::ptr_eq(&v.graph.tape, &self.tape), "{name}: an input belongs to another graph (Var id {})", v.id);
         }
         if self.needs_grad(inputs) {
             let ids = inputs.iter().map(|v| v.id).collect();
-            self.push(name, Rc::new(value), ids, Some(Box::new(backward)), true)
+            self.push(name, value, ids, Some(Box::new(backward)), true)
         } else {
-            self.push(name, Rc::new(value), Vec::new(), None, false)
+            self.push(name, value, Vec::new(), None, false)
         }
     }
 

@@ -22,16 +22,16 @@ fn unary<T: Float>(
     f: impl Fn(T) -> T,
     df: impl Fn(T) -> T + 'static,
 ) -> Var<T> {
-    let y = x.value().mapv(f);
+    let y = std::rc::Rc::new(x.value().mapv(f));
     let g = x.graph();
     if !g.needs_grad(&[x]) {
-        return g.constant(y);
+        return g.constant_shared(y);
     }
     let saved = match from {
         From::Input => x.shared(),
-        From::Output => std::rc::Rc::new(y.clone()),
+        From::Output => y.clone(),
     };
-    g.op(name, y, &[x], move |mut grad, _| {
+    g.op_shared(name, y, &[x], move |mut grad, _| {
         Zip::from(&mut grad).and(&*saved).for_each(|g, &s| *g *= df(s));
         vec![Some(grad)]
     })

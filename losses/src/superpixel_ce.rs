@@ -15,7 +15,7 @@
 
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
-use ops::parallel::map_indices;
+use ops::parallel::{map_indices, SharedMut};
 
 use crate::pixel_ce::EPS;
 
@@ -96,32 +96,31 @@ pub fn superpixel_ce<T: Float>(
         let (ps, gs) = (pr.as_slice().expect("contiguous"), gt.as_slice().expect("contiguous"));
         // d/d ln P_s(d) = -P_gt,s(d),  d/d ln P_gt,s(d) = -P_gt,s(d) ln P_s(d); each spread
         // over the segment's valid pixels as (1 / n_s) / (x + eps)
-        let planes: Vec<(Vec<T>, Vec<T>)> = map_indices(b * d, |bd| {
+        let mut dprob = vec![T::zero(); if need[0] { b * d * p } else { 0 }];
+        let mut dgt = vec![T::zero(); if need[1] { b * d * p } else { 0 }];
+        let (dpp, dgp) = (SharedMut(dprob.as_mut_ptr()), SharedMut(dgt.as_mut_ptr()));
+        map_indices(b * d, |bd| {
+            let (dpp, dgp) = (dpp, dgp);
             let bi = bd / d;
             let (lp, lg) = &pooled[bd];
-            let (mut dp, mut dg) =
-                (vec![T::zero(); if need[0] { p } else { 0 }], vec![T::zero(); if need[1] { p } else { 0 }]);
             for j in 0..p {
                 if let Some(sg) = seg[bi * p + j] {
                     let inv_c = T::from_f64(1.0 / count[bi * ns + sg] as f64);
                     let pg = lg[sg].exp();
-                    if need[0] {
-                        dp[j] = -pg * inv_c / (ps[bd * p + j] + eps) * g;
-                    }
-                    if need[1] {
-                        dg[j] = -pg * lp[sg] * inv_c / (gs[bd * p + j] + eps) * g;
+                    let i = bd * p + j;
+                    // SAFETY: each (image, disparity) plane is written by one task.
+                    unsafe {
+                        if need[0] {
+                            *dpp.0.add(i) = -pg * inv_c / (ps[i] + eps) * g;
+                        }
+                        if need[1] {
+                            *dgp.0.add(i) = -pg * lp[sg] * inv_c / (gs[i] + eps) * g;
+                        }
                     }
                 }
             }
-            (dp, dg)
         });
-        let gather = |first: bool| {
-            let mut out = Vec::with_capacity(b * d * p);
-            for (dp, dg) in &planes {
-                out.extend_from_slice(if first { dp } else { dg });
-            }
-            ArrayD::from_shape_vec(IxDyn(&s), out).expect("shape")
-        };
-        vec![need[0].then(|| gather(true)), need[1].then(|| gather(false))]
+        let arr = |v: Vec<T>| ArrayD::from_shape_vec(IxDyn(&s), v).expect("shape");
+        vec![need[0].then(|| arr(dprob)), need[1].then(|| arr(dgt))]
     })
 }

@@ -1,10 +1,20 @@
 //! The adaptive Laplace ground-truth distribution (section 3.2; AcfNet's adaptive unimodal
 //! ground truth): `P_gt(d) = softmax_d(-|d - d_gt| / sigma)`, `d = 0..D-1`.
 
+use std::rc::Rc;
+
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
-use crate::parallel::{map_indices, SharedMut};
+use crate::parallel::{for_groups, SharedMut};
+
+/// Pixels per block: each block sweeps the `D` planes over contiguous pixel runs.
+const BLOCK: usize = 512;
+
+/// (image, first pixel, length) of every block.
+fn blocks(b: usize, p: usize) -> Vec<(usize, usize, usize)> {
+    (0..b).flat_map(|bi| (0..p).step_by(BLOCK).map(move |j0| (bi, j0, BLOCK.min(p - j0)))).collect()
+}
 
 /// `dgt, sigma [B, H, W]` -> `[B, D, H, W]`. The gradient flows to `sigma` (the confidence
 /// heads learn through it); `dgt` is ground truth and receives none.
@@ -19,61 +29,73 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
     let (b, p, d) = (s[0], s[1] * s[2], maxdisp);
     let gt: Vec<T> = dgt.value().iter().copied().collect();
     let sg: Vec<T> = sigma.value().iter().copied().collect();
+    let work = blocks(b, p);
     let mut y = vec![T::zero(); b * d * p];
     let yp = SharedMut(y.as_mut_ptr());
-    map_indices(b, |bi| {
+    for_groups(work.len(), |_, range| {
         let yp = yp;
-        // SAFETY: each image writes its own [D, H, W] block.
-        let out = unsafe { std::slice::from_raw_parts_mut(yp.0.add(bi * d * p), d * p) };
-        let (g, sgm) = (&gt[bi * p..(bi + 1) * p], &sg[bi * p..(bi + 1) * p]);
-        let mut m = vec![T::neg_infinity(); p];
-        for k in 0..d {
-            let dk = T::from_f64(k as f64);
-            let plane = &mut out[k * p..(k + 1) * p];
-            for j in 0..p {
-                let z = -(dk - g[j]).abs() / sgm[j];
-                plane[j] = z;
-                m[j] = m[j].max(z);
+        let (mut m, mut sum) = (vec![T::zero(); BLOCK], vec![T::zero(); BLOCK]);
+        for &(bi, j0, len) in &work[range] {
+            let (g, sgm) = (&gt[bi * p + j0..][..len], &sg[bi * p + j0..][..len]);
+            // SAFETY: blocks own disjoint pixel columns of every plane.
+            let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.0.add((bi * d + k) * p + j0), len) };
+            m[..len].fill(T::neg_infinity());
+            for k in 0..d {
+                let dk = T::from_f64(k as f64);
+                for (((o, &gv), &sv), m) in plane(k).iter_mut().zip(g).zip(sgm).zip(&mut m[..len]) {
+                    *o = -(dk - gv).abs() / sv;
+                    *m = m.max(*o);
+                }
             }
-        }
-        let mut sum = vec![T::zero(); p];
-        for k in 0..d {
-            for (j, v) in out[k * p..(k + 1) * p].iter_mut().enumerate() {
-                *v = (*v - m[j]).exp();
-                sum[j] += *v;
+            sum[..len].fill(T::zero());
+            for k in 0..d {
+                for ((o, &m), s) in plane(k).iter_mut().zip(&m[..len]).zip(&mut sum[..len]) {
+                    *o = (*o - m).exp();
+                    *s += *o;
+                }
             }
-        }
-        for k in 0..d {
-            out[k * p..(k + 1) * p].iter_mut().zip(&sum).for_each(|(v, &z)| *v /= z);
+            for k in 0..d {
+                plane(k).iter_mut().zip(&sum[..len]).for_each(|(o, &z)| *o /= z);
+            }
         }
     });
-    let y = ArrayD::from_shape_vec(IxDyn(&[b, d, s[1], s[2]]), y).expect("shape");
-    let prob: Vec<T> = y.iter().copied().collect();
-    dgt.graph().op("laplace_gt", y, &[dgt, sigma], move |g, need| {
+    let y = Rc::new(ArrayD::from_shape_vec(IxDyn(&[b, d, s[1], s[2]]), y).expect("shape"));
+    let prob = y.clone();
+    dgt.graph().op_shared("laplace_gt", y, &[dgt, sigma], move |g, need| {
         if !need[1] {
             return vec![None, None];
         }
         let gs = g.as_standard_layout();
-        let gv = gs.as_slice().expect("standard layout");
+        let (gv, pr) = (gs.as_slice().expect("standard layout"), prob.as_slice().expect("standard layout"));
         // dz_d = P_d (g_d - <g, P>),  d sigma = sum_d dz_d |d - dgt| / sigma^2
-        let parts: Vec<Vec<T>> = map_indices(b, |bi| {
-            let (pr, gg) = (&prob[bi * d * p..(bi + 1) * d * p], &gv[bi * d * p..(bi + 1) * d * p]);
-            let mut dot = vec![T::zero(); p];
-            for k in 0..d {
-                for j in 0..p {
-                    dot[j] += gg[k * p + j] * pr[k * p + j];
+        let mut ds = vec![T::zero(); b * p];
+        let dp = SharedMut(ds.as_mut_ptr());
+        for_groups(work.len(), |_, range| {
+            let dp = dp;
+            let mut dot = vec![T::zero(); BLOCK];
+            for &(bi, j0, len) in &work[range] {
+                let at = |k: usize| (bi * d + k) * p + j0;
+                dot[..len].fill(T::zero());
+                for k in 0..d {
+                    for ((o, &gg), &pp) in dot[..len].iter_mut().zip(&gv[at(k)..][..len]).zip(&pr[at(k)..][..len]) {
+                        *o += gg * pp;
+                    }
+                }
+                // SAFETY: blocks own disjoint pixels.
+                let out = unsafe { std::slice::from_raw_parts_mut(dp.0.add(bi * p + j0), len) };
+                let g0 = &gt[bi * p + j0..][..len];
+                for k in 0..d {
+                    let dk = T::from_f64(k as f64);
+                    let (gk, pk) = (&gv[at(k)..][..len], &pr[at(k)..][..len]);
+                    for j in 0..len {
+                        out[j] += pk[j] * (gk[j] - dot[j]) * (dk - g0[j]).abs();
+                    }
+                }
+                for (o, &sv) in out.iter_mut().zip(&sg[bi * p + j0..][..len]) {
+                    *o /= sv * sv;
                 }
             }
-            let mut ds = vec![T::zero(); p];
-            for k in 0..d {
-                let dk = T::from_f64(k as f64);
-                for j in 0..p {
-                    let dz = pr[k * p + j] * (gg[k * p + j] - dot[j]);
-                    ds[j] += dz * (dk - gt[bi * p + j]).abs();
-                }
-            }
-            ds.iter().enumerate().map(|(j, &v)| v / (sg[bi * p + j] * sg[bi * p + j])).collect()
         });
-        vec![None, Some(ArrayD::from_shape_vec(IxDyn(&s), parts.concat()).expect("shape"))]
+        vec![None, Some(ArrayD::from_shape_vec(IxDyn(&s), ds).expect("shape"))]
     })
 }

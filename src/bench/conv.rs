@@ -16,7 +16,10 @@ fn random(shape: &[usize], seed: u64) -> Rc<ArrayD<f32>> {
 }
 
 /// Times `y = f(x, w)` and the gradients of `<y, dy>` with respect to x and w.
-fn fwd_bwd(name: &str, xs: &[usize], ws: &[usize], f: impl Fn(&Var<f32>, &Var<f32>) -> Var<f32>) -> Measurement {
+fn fwd_bwd(name: &str, xs: &[usize], ws: &[usize], f: impl Fn(&Var<f32>, &Var<f32>) -> Var<f32>) -> Option<Measurement> {
+    if !super::wanted(name) {
+        return None;
+    }
     let (x, w) = (random(xs, 1), random(ws, 2));
     let probe = Graph::<f32>::inference();
     let out = f(&probe.constant_shared(x.clone()), &probe.constant_shared(w.clone()));
@@ -34,7 +37,7 @@ fn fwd_bwd(name: &str, xs: &[usize], ws: &[usize], f: impl Fn(&Var<f32>, &Var<f3
 }
 
 pub fn suite() -> Vec<Measurement> {
-    vec![
+    [
         fwd_bwd("conv3d_fwd_bwd", &[1, 32, 16, 32, 64], &[32, 32, 3, 3, 3], |x, w| {
             ops::conv3d(x, w, None, [1; 3], [1; 3], [1; 3])
         }),
@@ -45,4 +48,7 @@ pub fn suite() -> Vec<Measurement> {
             ops::conv_transpose3d(x, w, None, [2; 3], [1; 3], [1; 3], [1; 3])
         }),
     ]
+    .into_iter()
+    .flatten()
+    .collect()
 }

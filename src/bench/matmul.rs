@@ -14,7 +14,7 @@ fn random(shape: &[usize], seed: u64) -> ArrayD<f32> {
 }
 
 /// `[m,k] x [k,n]` through the raw GEMM.
-fn raw(name: &str, m: usize, k: usize, n: usize) -> Measurement {
+fn raw(name: &str, m: usize, k: usize, n: usize) -> Option<Measurement> {
     let a = random(&[m, k], 1).into_dimensionality::<autograd::ndarray::Ix2>().expect("2-D");
     let b = random(&[k, n], 2).into_dimensionality::<autograd::ndarray::Ix2>().expect("2-D");
     let mut c = Array2::<f32>::zeros((m, n));
@@ -29,10 +29,13 @@ pub fn suite() -> Vec<Measurement> {
         let y = g.constant_shared(a.clone()).matmul(&g.constant_shared(b.clone()));
         std::hint::black_box(y.value());
     });
-    vec![
+    [
         tape,
         raw("gemm_f32_1024x1024x1024", 1024, 1024, 1024),
         raw("gemm_f32_8192x864x32", 8192, 864, 32),
         raw("gemm_f32_32x864x8192", 32, 864, 8192),
     ]
+    .into_iter()
+    .flatten()
+    .collect()
 }

@@ -4,6 +4,7 @@
 
 mod conv;
 mod matmul;
+mod stereo;
 
 use std::time::Instant;
 
@@ -37,8 +38,21 @@ pub fn peak_rss_mb() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
-/// Times `run` (warm-up, then >= 5 repetitions); `flop` is the work of one run.
-pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Measurement {
+thread_local! {
+    static FILTER: std::cell::RefCell<Option<String>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Whether a workload passes the `--filter` of this run.
+pub fn wanted(name: &str) -> bool {
+    FILTER.with(|f| f.borrow().as_deref().is_none_or(|s| name.contains(s)))
+}
+
+/// Times `run` (warm-up, then >= 5 repetitions); `flop` is the work of one run. `None`
+/// when the workload is filtered out.
+pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Option<Measurement> {
+    if !wanted(name) {
+        return None;
+    }
     reset_peak_rss();
     // Warm up caches, pages and worker threads: at least one run and 0.2 s.
     let warm = Instant::now();
@@ -55,23 +69,25 @@ pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Measurem
     }
     times.sort_by(f64::total_cmp);
     let ms = times[times.len() / 2];
-    Measurement {
+    Some(Measurement {
         name: name.to_string(),
         ms,
         gflops: flop.map(|f| f / (ms * 1e-3) / 1e9),
         peak_rss_mb: peak_rss_mb(),
         runs: times.len(),
-    }
+    })
 }
 
 /// The suites `scve bench` knows.
-pub const SUITES: &[&str] = &["matmul", "conv"];
+pub const SUITES: &[&str] = &["matmul", "conv", "stereo"];
 
-/// Runs a suite by name.
-pub fn run_suite(suite: &str) -> Result<Vec<Measurement>, String> {
+/// Runs a suite by name, only the workloads whose name contains `filter` if given.
+pub fn run_suite(suite: &str, filter: Option<&str>) -> Result<Vec<Measurement>, String> {
+    FILTER.with(|f| *f.borrow_mut() = filter.map(str::to_string));
     match suite {
         "matmul" => Ok(matmul::suite()),
         "conv" => Ok(conv::suite()),
+        "stereo" => Ok(stereo::suite()),
         other => Err(format!("unknown bench suite '{other}' (known: {})", SUITES.join(", "))),
     }
 }
