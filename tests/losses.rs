@@ -139,7 +139,7 @@ fn losses_over_no_valid_pixel_are_zero_with_zero_gradient() {
         .add(&losses::smooth_l1(&pred, &g.constant(rand_arr(4, &[b, h, w])), &none));
     assert_eq!(total.item(), 0.0);
     let grads = total.backward();
-    assert!(grads.get(&pred).map_or(true, |a| a.iter().all(|&v| v == 0.0)));
+    assert!(grads.get(&pred).is_none_or(|a| a.iter().all(|&v| v == 0.0)));
 }
 
 #[test]
@@ -151,8 +151,13 @@ fn superpixel_ce_pools_each_image_separately() {
     let one_g = rand_arr(2, &[1, d, h, w]);
     let m1 = mask(3, 1, h, w, 0.7, usize::MAX);
     let l1 = labels_of(&q_logits(4, 1, h, w), 2);
-    let single =
-        losses::superpixel_ce(&g.constant(one_p.clone()).softmax(1), &g.constant(one_g.clone()).softmax(1), &m1, &l1, 4);
+    let single = losses::superpixel_ce(
+        &g.constant(one_p.clone()).softmax(1),
+        &g.constant(one_g.clone()).softmax(1),
+        &m1,
+        &l1,
+        4,
+    );
     let cat = |a: &ArrayD<f64>| autograd::ndarray::concatenate(Axis(0), &[a.view(), a.view()]).unwrap();
     let labels2 = autograd::ndarray::concatenate(Axis(0), &[l1.view(), l1.view()]).unwrap();
     let double = losses::superpixel_ce(

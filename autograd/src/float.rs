@@ -37,6 +37,12 @@ pub trait Float:
     /// Exact widening (f32) or identity (f64).
     fn as_f64(self) -> f64;
 
+    /// `e^x` for the fused kernels: vectorisable within 2 ulp in f32, the standard
+    /// library's in f64 (see `fastmath`).
+    fn exp_fast(self) -> Self;
+    /// `ln x` for the fused kernels, as [`Float::exp_fast`].
+    fn ln_fast(self) -> Self;
+
     /// `C = alpha * A B + beta * C` on strided matrices (strides in elements).
     ///
     /// # Safety
@@ -71,6 +77,14 @@ impl Float for f32 {
     fn as_f64(self) -> f64 {
         self as f64
     }
+    #[inline(always)]
+    fn exp_fast(self) -> f32 {
+        crate::fastmath::exp_f32(self)
+    }
+    #[inline(always)]
+    fn ln_fast(self) -> f32 {
+        crate::fastmath::ln_f32(self)
+    }
     unsafe fn gemm(
         m: usize,
         k: usize,
@@ -100,6 +114,14 @@ impl Float for f64 {
     #[inline]
     fn as_f64(self) -> f64 {
         self
+    }
+    #[inline(always)]
+    fn exp_fast(self) -> f64 {
+        self.exp()
+    }
+    #[inline(always)]
+    fn ln_fast(self) -> f64 {
+        self.ln()
     }
     unsafe fn gemm(
         m: usize,

@@ -18,6 +18,7 @@
 
 pub mod binary;
 pub mod broadcast;
+pub mod fastmath;
 mod float;
 pub mod gradcheck;
 pub mod io;

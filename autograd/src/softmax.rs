@@ -36,6 +36,14 @@ struct Ptr<T>(*mut T);
 unsafe impl<T: Send> Send for Ptr<T> {}
 unsafe impl<T: Send> Sync for Ptr<T> {}
 
+impl<T> Ptr<T> {
+    /// The pointer; a method so that closures capture the `Send` wrapper, not the field.
+    #[inline(always)]
+    fn get(self) -> *mut T {
+        self.0
+    }
+}
+
 /// Per column of a block: the maximum over the `n` planes (0 for an all -inf column, to
 /// keep the shift finite).
 fn column_max<T: Float>(x: &[T], base: usize, len: usize, n: usize, inner: usize) -> Vec<T> {
@@ -52,9 +60,9 @@ fn column_lse<T: Float>(x: &[T], base: usize, len: usize, n: usize, inner: usize
     let m = column_max(x, base, len, n, inner);
     let mut s = vec![T::zero(); len];
     for k in 0..n {
-        s.iter_mut().zip(&x[base + k * inner..][..len]).zip(&m).for_each(|((s, &v), &m)| *s += (v - m).exp());
+        s.iter_mut().zip(&x[base + k * inner..][..len]).zip(&m).for_each(|((s, &v), &m)| *s += (v - m).exp_fast());
     }
-    s.iter_mut().for_each(|s| *s = s.ln());
+    s.iter_mut().for_each(|s| *s = s.ln_fast());
     (m, s)
 }
 
@@ -63,9 +71,8 @@ fn forward<T: Float>(x: &[T], (outer, n, inner): (usize, usize, usize), log: boo
     let mut y = vec![T::zero(); x.len()];
     let yp = Ptr(y.as_mut_ptr());
     blocks(outer, n, inner, |base, len| {
-        let yp = yp;
         // SAFETY: this block alone writes columns base..base+len of every plane.
-        let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.0.add(base + k * inner), len) };
+        let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.get().add(base + k * inner), len) };
         if log {
             let (m, lse) = column_lse(x, base, len, n, inner);
             for k in 0..n {
@@ -79,7 +86,7 @@ fn forward<T: Float>(x: &[T], (outer, n, inner): (usize, usize, usize), log: boo
             let mut s = vec![T::zero(); len];
             for k in 0..n {
                 for (((o, &v), &m), s) in plane(k).iter_mut().zip(&x[base + k * inner..][..len]).zip(&m).zip(&mut s) {
-                    *o = (v - m).exp();
+                    *o = (v - m).exp_fast();
                     *s += *o;
                 }
             }
@@ -96,9 +103,8 @@ fn forward<T: Float>(x: &[T], (outer, n, inner): (usize, usize, usize), log: boo
 fn backward<T: Float>(g: &mut [T], y: &[T], (outer, n, inner): (usize, usize, usize), log: bool) {
     let gp = Ptr(g.as_mut_ptr());
     blocks(outer, n, inner, |base, len| {
-        let gp = gp;
         // SAFETY: as in `forward`, blocks own disjoint columns.
-        let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(gp.0.add(base + k * inner), len) };
+        let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(gp.get().add(base + k * inner), len) };
         let mut acc = vec![T::zero(); len];
         for k in 0..n {
             let (gk, yk) = (plane(k), &y[base + k * inner..][..len]);
@@ -109,7 +115,7 @@ fn backward<T: Float>(g: &mut [T], y: &[T], (outer, n, inner): (usize, usize, us
         for k in 0..n {
             let (gk, yk) = (plane(k), &y[base + k * inner..][..len]);
             for ((g, &y), &a) in gk.iter_mut().zip(yk).zip(&acc) {
-                *g = if log { *g - y.exp() * a } else { y * (*g - a) };
+                *g = if log { *g - y.exp_fast() * a } else { y * (*g - a) };
             }
         }
     });

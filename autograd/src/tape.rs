@@ -189,7 +189,11 @@ impl<T: Float> Graph<T> {
         F: FnOnce(ArrayD<T>, &[bool]) -> Vec<Option<ArrayD<T>>> + 'static,
     {
         for v in inputs {
-            assert!(Rc::ptr_eq(&v.graph.tape, &self.tape), "{name}: an input belongs to another graph (Var id {})", v.id);
+            assert!(
+                Rc::ptr_eq(&v.graph.tape, &self.tape),
+                "{name}: an input belongs to another graph (Var id {})",
+                v.id
+            );
         }
         if self.needs_grad(inputs) {
             let ids = inputs.iter().map(|v| v.id).collect();

@@ -32,7 +32,7 @@ pub fn pixel_ce<T: Float>(prob: &Var<T>, gt_prob: &Var<T>, mask: &ArrayD<T>) -> 
             for j in 0..p {
                 if ms[bi * p + j] {
                     let i = (bi * d + k) * p + j;
-                    total -= gs[i] * (ps[i] + eps).ln();
+                    total -= gs[i] * (ps[i] + eps).ln_fast();
                 }
             }
         }

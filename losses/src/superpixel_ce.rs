@@ -49,6 +49,8 @@ pub fn superpixel_ce<T: Float>(
             (m > T::from_f64(0.5)).then_some(l as usize)
         })
         .collect();
+    // the segment of each pixel, `ns` for an invalid one
+    let seg_idx: Vec<u32> = seg.iter().map(|s| s.unwrap_or(ns) as u32).collect();
     let mut count = vec![0usize; b * ns];
     for (i, sg) in seg.iter().enumerate() {
         if let Some(sg) = sg {
@@ -65,11 +67,14 @@ pub fn superpixel_ce<T: Float>(
         let bi = bd / d;
         let (pp, gp) =
             (&pr.as_slice().expect("contiguous")[bd * p..][..p], &gt.as_slice().expect("contiguous")[bd * p..][..p]);
+        // logs of the whole plane first (a vectorised pass), then the scatter by segment
+        let lnp: Vec<T> = pp.iter().map(|&v| (v + eps).ln_fast()).collect();
+        let lng: Vec<T> = gp.iter().map(|&v| (v + eps).ln_fast()).collect();
         let (mut lp, mut lg) = (vec![T::zero(); ns], vec![T::zero(); ns]);
         for j in 0..p {
             if let Some(sg) = seg[bi * p + j] {
-                lp[sg] += (pp[j] + eps).ln();
-                lg[sg] += (gp[j] + eps).ln();
+                lp[sg] += lnp[j];
+                lg[sg] += lng[j];
             }
         }
         for sg in 0..ns {
@@ -100,23 +105,34 @@ pub fn superpixel_ce<T: Float>(
         let mut dgt = vec![T::zero(); if need[1] { b * d * p } else { 0 }];
         let (dpp, dgp) = (SharedMut(dprob.as_mut_ptr()), SharedMut(dgt.as_mut_ptr()));
         map_indices(b * d, |bd| {
-            let (dpp, dgp) = (dpp, dgp);
             let bi = bd / d;
             let (lp, lg) = &pooled[bd];
-            for j in 0..p {
-                if let Some(sg) = seg[bi * p + j] {
-                    let inv_c = T::from_f64(1.0 / count[bi * ns + sg] as f64);
-                    let pg = lg[sg].exp();
-                    let i = bd * p + j;
-                    // SAFETY: each (image, disparity) plane is written by one task.
-                    unsafe {
-                        if need[0] {
-                            *dpp.0.add(i) = -pg * inv_c / (ps[i] + eps) * g;
-                        }
-                        if need[1] {
-                            *dgp.0.add(i) = -pg * lp[sg] * inv_c / (gs[i] + eps) * g;
-                        }
-                    }
+            // per segment (plus a last, zero entry for invalid pixels) the factor that
+            // multiplies 1 / (x + eps): d/d ln P_s = -P_gt,s, d/d ln P_gt,s = -P_gt,s ln P_s,
+            // each spread over the segment's n_s valid pixels
+            let mut tp = vec![T::zero(); ns + 1];
+            let mut tg = vec![T::zero(); ns + 1];
+            for sg in 0..ns {
+                let c = count[bi * ns + sg];
+                if c > 0 {
+                    let w = -lg[sg].exp() * g / T::from_f64(c as f64);
+                    tp[sg] = w;
+                    tg[sg] = w * lp[sg];
+                }
+            }
+            let idx = &seg_idx[bi * p..(bi + 1) * p];
+            let base = bd * p;
+            // SAFETY: each (image, disparity) plane is written by one task.
+            if need[0] {
+                let out = unsafe { std::slice::from_raw_parts_mut(dpp.get().add(base), p) };
+                for ((o, &k), &x) in out.iter_mut().zip(idx).zip(&ps[base..base + p]) {
+                    *o = tp[k as usize] / (x + eps);
+                }
+            }
+            if need[1] {
+                let out = unsafe { std::slice::from_raw_parts_mut(dgp.get().add(base), p) };
+                for ((o, &k), &x) in out.iter_mut().zip(idx).zip(&gs[base..base + p]) {
+                    *o = tg[k as usize] / (x + eps);
                 }
             }
         });

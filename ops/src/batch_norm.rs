@@ -80,12 +80,11 @@ pub fn batch_norm<T: Float>(
     let mut y = ArrayD::<T>::zeros(x.value().raw_dim());
     let yp = SharedMut(y.as_mut_ptr());
     crate::parallel::map_indices(c, |ch| {
-        let yp = yp;
         let (mean, inv, g, b) = (stats.mean[ch], stats.invstd[ch], gamma[ch], beta[ch]);
         for img in 0..shape[0] {
             let off = (img * c + ch) * s;
             // SAFETY: each channel writes only its own blocks of y.
-            let out = unsafe { std::slice::from_raw_parts_mut(yp.0.add(off), s) };
+            let out = unsafe { std::slice::from_raw_parts_mut(yp.get().add(off), s) };
             for (o, &v) in out.iter_mut().zip(&xd[off..off + s]) {
                 *o = T::from_f64((v.as_f64() - mean) * inv * g + b);
             }
@@ -117,13 +116,12 @@ pub fn batch_norm<T: Float>(
             let mut dx = ArrayD::<T>::zeros(xv.raw_dim());
             let dp = SharedMut(dx.as_mut_ptr());
             crate::parallel::map_indices(c, |ch| {
-                let dp = dp;
                 let (mean, inv, g) = (stats.mean[ch], stats.invstd[ch], gamma[ch]);
                 let (md, mdx) = (sums[ch].0 / n as f64, sums[ch].1 / n as f64);
                 for img in 0..shape[0] {
                     let off = (img * c + ch) * s;
                     // SAFETY: each channel writes only its own blocks of dx.
-                    let out = unsafe { std::slice::from_raw_parts_mut(dp.0.add(off), s) };
+                    let out = unsafe { std::slice::from_raw_parts_mut(dp.get().add(off), s) };
                     for ((o, &xv), &dv) in out.iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]) {
                         let v = if training {
                             let xhat = (xv.as_f64() - mean) * inv;

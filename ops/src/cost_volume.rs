@@ -37,11 +37,11 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
     let mut y = vec![T::zero(); b * vol];
     let yp = SharedMut(y.as_mut_ptr());
     map_indices(b * groups, |bg| {
-        let yp = yp;
         let (bi, g) = (bg / groups, bg % groups);
         for d in 0..maxdisp.min(w) {
             // SAFETY: each (image, group) writes its own [D, H, W] block.
-            let out = unsafe { std::slice::from_raw_parts_mut(yp.0.add(bi * vol + (g * maxdisp + d) * plane), plane) };
+            let out =
+                unsafe { std::slice::from_raw_parts_mut(yp.get().add(bi * vol + (g * maxdisp + d) * plane), plane) };
             for ch in g * cg..(g + 1) * cg {
                 let base = (bi * c + ch) * plane;
                 for row in 0..h {
@@ -64,7 +64,6 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
         let mut dr = vec![T::zero(); if need[1] { b * c * plane } else { 0 }];
         let (dlp, drp) = (SharedMut(dl.as_mut_ptr()), SharedMut(dr.as_mut_ptr()));
         map_indices(b * c, |bc| {
-            let (dlp, drp) = (dlp, drp);
             let (bi, ch) = (bc / c, bc % c);
             let g = ch / cg;
             let base = bc * plane;
@@ -75,13 +74,13 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
                     let (lrow, rrow) = (&ls[base + row * w..][..w], &rs[base + row * w..][..w]);
                     if need[0] {
                         // SAFETY: each (image, channel) writes its own plane.
-                        let o = unsafe { std::slice::from_raw_parts_mut(dlp.0.add(base + row * w), w) };
+                        let o = unsafe { std::slice::from_raw_parts_mut(dlp.get().add(base + row * w), w) };
                         for ((o, &gg), &r) in o[d..].iter_mut().zip(&grow[d..]).zip(&rrow[..w - d]) {
                             *o += gg * r * inv;
                         }
                     }
                     if need[1] {
-                        let o = unsafe { std::slice::from_raw_parts_mut(drp.0.add(base + row * w), w) };
+                        let o = unsafe { std::slice::from_raw_parts_mut(drp.get().add(base + row * w), w) };
                         for ((o, &gg), &l) in o[..w - d].iter_mut().zip(&grow[d..]).zip(&lrow[d..]) {
                             *o += gg * l * inv;
                         }
@@ -104,13 +103,12 @@ pub fn concat_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize) ->
     let mut y = vec![T::zero(); b * 2 * c * maxdisp * plane];
     let yp = SharedMut(y.as_mut_ptr());
     map_indices(b * 2 * c, |bc| {
-        let yp = yp;
         let (bi, ch) = (bc / (2 * c), bc % (2 * c));
         let (src, sc, is_right) = if ch < c { (&ls, ch, false) } else { (&rs, ch - c, true) };
         let base = (bi * c + sc) * plane;
         for d in 0..maxdisp.min(w) {
             // SAFETY: each (image, output channel) writes its own [D, H, W] block.
-            let out = unsafe { std::slice::from_raw_parts_mut(yp.0.add((bc * maxdisp + d) * plane), plane) };
+            let out = unsafe { std::slice::from_raw_parts_mut(yp.get().add((bc * maxdisp + d) * plane), plane) };
             for row in 0..h {
                 let s = &src[base + row * w..][..w];
                 let o = &mut out[row * w..(row + 1) * w];

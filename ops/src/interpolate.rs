@@ -13,11 +13,14 @@ use rayon::prelude::*;
 
 use crate::parallel::SharedMut;
 
-/// Source taps of every output index along one axis: `(i0, w0)` and, when the second
-/// index differs from the first, `(i1, w1)`.
+/// One output index's source taps: `(i0, w0)` and, when the second index differs from the
+/// first, `(i1, w1)`.
+type Tap<T> = (usize, T, Option<(usize, T)>);
+
+/// Source taps of every output index along one axis.
 #[derive(Clone, Debug)]
 struct Taps<T> {
-    taps: Vec<(usize, T, Option<(usize, T)>)>,
+    taps: Vec<Tap<T>>,
 }
 
 impl<T: Float> Taps<T> {
@@ -93,23 +96,23 @@ fn pass_adjoint<T: Float>(dy: &[T], shape_out: &[usize], a: usize, n_in: usize, 
     let n_out = taps.taps.len();
     let inner: usize = shape_out[a + 1..].iter().product();
     let mut dx = vec![T::zero(); outer * n_in * inner];
-    let chunk = inner.min(1024).max(1);
+    let chunk = inner.clamp(1, 1024);
     let per_outer = inner.div_ceil(chunk);
     let dp = SharedMut(dx.as_mut_ptr());
     (0..outer * per_outer).into_par_iter().for_each(|blk| {
-        let dp = dp;
         let (oo, c) = (blk / per_outer, blk % per_outer);
         let (j0, j1) = (c * chunk, ((c + 1) * chunk).min(inner));
         let len = j1 - j0;
         for (o, &(i0, w0, second)) in taps.taps.iter().enumerate() {
             let g = &dy[(oo * n_out + o) * inner + j0..][..len];
             // SAFETY: blocks own disjoint (outer, inner-range) slabs of dx.
-            let d0 = unsafe { std::slice::from_raw_parts_mut(dp.0.add((oo * n_in + i0) * inner + j0), len) };
+            let d0 = unsafe { std::slice::from_raw_parts_mut(dp.get().add((oo * n_in + i0) * inner + j0), len) };
             match second {
                 None => d0.iter_mut().zip(g).for_each(|(d, &v)| *d += v),
                 Some((i1, w1)) => {
                     d0.iter_mut().zip(g).for_each(|(d, &v)| *d += w0 * v);
-                    let d1 = unsafe { std::slice::from_raw_parts_mut(dp.0.add((oo * n_in + i1) * inner + j0), len) };
+                    let d1 =
+                        unsafe { std::slice::from_raw_parts_mut(dp.get().add((oo * n_in + i1) * inner + j0), len) };
                     d1.iter_mut().zip(g).for_each(|(d, &v)| *d += w1 * v);
                 }
             }
@@ -142,7 +145,7 @@ fn resample<T: Float>(op: &'static str, x: &Var<T>, taps: Vec<Taps<T>>) -> Var<T
 }
 
 fn check<T: Float>(op: &str, x: &Var<T>, size: &[usize]) {
-    assert!(x.ndim() >= size.len() + 1, "{op}: input {:?} for output size {size:?}", x.shape());
+    assert!(x.ndim() > size.len(), "{op}: input {:?} for output size {size:?}", x.shape());
     let n = x.ndim() - size.len();
     assert!(
         size.iter().all(|&s| s > 0) && x.shape()[n..].iter().all(|&s| s > 0),

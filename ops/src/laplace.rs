@@ -33,24 +33,26 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
     let mut y = vec![T::zero(); b * d * p];
     let yp = SharedMut(y.as_mut_ptr());
     for_groups(work.len(), |_, range| {
-        let yp = yp;
         let (mut m, mut sum) = (vec![T::zero(); BLOCK], vec![T::zero(); BLOCK]);
         for &(bi, j0, len) in &work[range] {
             let (g, sgm) = (&gt[bi * p + j0..][..len], &sg[bi * p + j0..][..len]);
             // SAFETY: blocks own disjoint pixel columns of every plane.
-            let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.0.add((bi * d + k) * p + j0), len) };
-            m[..len].fill(T::neg_infinity());
-            for k in 0..d {
-                let dk = T::from_f64(k as f64);
-                for (((o, &gv), &sv), m) in plane(k).iter_mut().zip(g).zip(sgm).zip(&mut m[..len]) {
-                    *o = -(dk - gv).abs() / sv;
-                    *m = m.max(*o);
-                }
+            let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.get().add((bi * d + k) * p + j0), len) };
+            // The largest logit sits at the disparity nearest d_gt; computing it there with
+            // the same operations gives exactly the maximum over d (rounding is monotone),
+            // so one pass suffices for the exponentials.
+            let top = T::from_f64((d - 1) as f64);
+            for ((m, &gv), &sv) in m[..len].iter_mut().zip(g).zip(sgm) {
+                let nearest = gv.round().max(T::zero()).min(top);
+                *m = -(nearest - gv).abs() / sv;
             }
             sum[..len].fill(T::zero());
             for k in 0..d {
-                for ((o, &m), s) in plane(k).iter_mut().zip(&m[..len]).zip(&mut sum[..len]) {
-                    *o = (*o - m).exp();
+                let dk = T::from_f64(k as f64);
+                for ((((o, &gv), &sv), &m), s) in
+                    plane(k).iter_mut().zip(g).zip(sgm).zip(&m[..len]).zip(&mut sum[..len])
+                {
+                    *o = (-(dk - gv).abs() / sv - m).exp_fast();
                     *s += *o;
                 }
             }
@@ -71,8 +73,7 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
         let mut ds = vec![T::zero(); b * p];
         let dp = SharedMut(ds.as_mut_ptr());
         for_groups(work.len(), |_, range| {
-            let dp = dp;
-            let mut dot = vec![T::zero(); BLOCK];
+            let mut dot = [T::zero(); BLOCK];
             for &(bi, j0, len) in &work[range] {
                 let at = |k: usize| (bi * d + k) * p + j0;
                 dot[..len].fill(T::zero());
@@ -82,7 +83,7 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
                     }
                 }
                 // SAFETY: blocks own disjoint pixels.
-                let out = unsafe { std::slice::from_raw_parts_mut(dp.0.add(bi * p + j0), len) };
+                let out = unsafe { std::slice::from_raw_parts_mut(dp.get().add(bi * p + j0), len) };
                 let g0 = &gt[bi * p + j0..][..len];
                 for k in 0..d {
                     let dk = T::from_f64(k as f64);

@@ -9,6 +9,15 @@ pub struct SharedMut<T>(pub *mut T);
 unsafe impl<T: Send> Send for SharedMut<T> {}
 unsafe impl<T: Send> Sync for SharedMut<T> {}
 
+impl<T> SharedMut<T> {
+    /// The pointer. A method (not the field) so that closures capture the whole wrapper,
+    /// which is `Send`, rather than the bare pointer.
+    #[inline(always)]
+    pub fn get(self) -> *mut T {
+        self.0
+    }
+}
+
 /// Splits `0..n` into `groups` contiguous ranges (the first ones one longer).
 pub fn ranges(n: usize, groups: usize) -> Vec<std::ops::Range<usize>> {
     let groups = groups.max(1).min(n.max(1));

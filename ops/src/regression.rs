@@ -63,7 +63,6 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
     let blocks: Vec<(usize, usize, usize)> =
         (0..b).flat_map(|bi| (0..p).step_by(BLOCK).map(move |p0| (bi, p0, BLOCK.min(p - p0)))).collect();
     for_groups(blocks.len(), |_, range| {
-        let (yp, sp, wp) = (yp, sp, wp);
         // sorted (descending) top-k values and disparities of each pixel of a block
         let mut vals = vec![T::neg_infinity(); BLOCK * k];
         let mut idx = vec![0u32; BLOCK * k];
@@ -78,6 +77,7 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
                     let f = filled[j];
                     // strictly greater than the k-th: an equal later (higher) disparity
                     // ranks after the earlier one, so it never displaces it
+                    #[allow(clippy::neg_cmp_op_on_partial_ord)] // a NaN never enters a full list
                     if f == k && !(v > vs[k - 1]) {
                         continue;
                     }
@@ -107,11 +107,11 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
                     disp += wgt * T::from_f64(is[i] as f64);
                     // SAFETY: each pixel belongs to exactly one block.
                     unsafe {
-                        *wp.0.add(pix * k + i) = wgt;
-                        *sp.0.add(pix * k + i) = is[i];
+                        *wp.get().add(pix * k + i) = wgt;
+                        *sp.get().add(pix * k + i) = is[i];
                     }
                 }
-                unsafe { *yp.0.add(pix) = disp };
+                unsafe { *yp.get().add(pix) = disp };
             }
         }
     });

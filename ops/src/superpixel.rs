@@ -140,7 +140,6 @@ pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<
             let mut out = vec![T::zero(); b * c * plane];
             let op = SharedMut(out.as_mut_ptr());
             map_indices(b * c, |bc| {
-                let op = op;
                 let bi = bc / c;
                 for (pix, cov) in grid.pixels() {
                     let mut acc = T::zero();
@@ -150,7 +149,7 @@ pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<
                         }
                     }
                     // SAFETY: each (image, channel) writes its own plane.
-                    unsafe { *op.0.add(bc * plane + pix) = acc };
+                    unsafe { *op.get().add(bc * plane + pix) = acc };
                 }
             });
             ArrayD::from_shape_vec(IxDyn(&[b, c, hh, ww]), out).expect("shape")
@@ -159,7 +158,6 @@ pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<
             let mut out = vec![T::zero(); b * 9 * plane];
             let op = SharedMut(out.as_mut_ptr());
             map_indices(b, |bi| {
-                let op = op;
                 for (pix, cov) in grid.pixels() {
                     for k in 0..9 {
                         if let Some(t) = grid.target(k, cov) {
@@ -168,7 +166,7 @@ pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<
                                 acc += dn[(bi * c + ch) * cells + t] * fs[(bi * c + ch) * plane + pix];
                             }
                             // SAFETY: each image writes its own [9, H, W] block.
-                            unsafe { *op.0.add((bi * 9 + k) * plane + pix) = acc };
+                            unsafe { *op.get().add((bi * 9 + k) * plane + pix) = acc };
                         }
                     }
                 }
@@ -199,7 +197,6 @@ pub fn spixel_upfeat<T: Float>(cellfeat: &Var<T>, q: &Var<T>, cell: usize) -> Va
     let mut y = vec![T::zero(); b * c * plane];
     let yp = SharedMut(y.as_mut_ptr());
     map_indices(b * c, |bc| {
-        let yp = yp;
         let bi = bc / c;
         for (pix, cov) in grid.pixels() {
             let mut acc = T::zero();
@@ -209,7 +206,7 @@ pub fn spixel_upfeat<T: Float>(cellfeat: &Var<T>, q: &Var<T>, cell: usize) -> Va
                 }
             }
             // SAFETY: each (image, channel) writes its own plane.
-            unsafe { *yp.0.add(bc * plane + pix) = acc };
+            unsafe { *yp.get().add(bc * plane + pix) = acc };
         }
     });
     let y = ArrayD::from_shape_vec(IxDyn(&[b, c, hh, ww]), y).expect("shape");
@@ -237,14 +234,13 @@ pub fn spixel_upfeat<T: Float>(cellfeat: &Var<T>, q: &Var<T>, cell: usize) -> Va
             let mut out = vec![T::zero(); b * 9 * plane];
             let op = SharedMut(out.as_mut_ptr());
             map_indices(b, |bi| {
-                let op = op;
                 for (pix, cov) in grid.pixels() {
                     for k in 0..9 {
                         if let Some(t) = grid.target(k, cov) {
                             let acc: T =
                                 (0..c).map(|ch| gs[(bi * c + ch) * plane + pix] * fs[(bi * c + ch) * cells + t]).sum();
                             // SAFETY: each image writes its own [9, H, W] block.
-                            unsafe { *op.0.add((bi * 9 + k) * plane + pix) = acc };
+                            unsafe { *op.get().add((bi * 9 + k) * plane + pix) = acc };
                         }
                     }
                 }

@@ -16,7 +16,12 @@ fn random(shape: &[usize], seed: u64) -> Rc<ArrayD<f32>> {
 }
 
 /// Times `y = f(x, w)` and the gradients of `<y, dy>` with respect to x and w.
-fn fwd_bwd(name: &str, xs: &[usize], ws: &[usize], f: impl Fn(&Var<f32>, &Var<f32>) -> Var<f32>) -> Option<Measurement> {
+fn fwd_bwd(
+    name: &str,
+    xs: &[usize],
+    ws: &[usize],
+    f: impl Fn(&Var<f32>, &Var<f32>) -> Var<f32>,
+) -> Option<Measurement> {
     if !super::wanted(name) {
         return None;
     }

@@ -16,7 +16,11 @@ fn random(shape: &[usize], seed: u64, lo: f32, hi: f32) -> Rc<ArrayD<f32>> {
 }
 
 /// Times `f` on fresh leaves and the backward of `<f(..), dy>` (or of the scalar).
-fn fwd_bwd(name: &str, inputs: &[Rc<ArrayD<f32>>], f: impl Fn(&Graph<f32>, &[Var<f32>]) -> Var<f32>) -> Option<Measurement> {
+fn fwd_bwd(
+    name: &str,
+    inputs: &[Rc<ArrayD<f32>>],
+    f: impl Fn(&Graph<f32>, &[Var<f32>]) -> Var<f32>,
+) -> Option<Measurement> {
     if !super::wanted(name) {
         return None;
     }
@@ -41,10 +45,14 @@ pub fn suite() -> Vec<Measurement> {
     let mask = losses::valid_mask(&dgt, d);
     let segments = (h / 16) * (w / 16);
     [
-        fwd_bwd("gwc_volume_fwd_bwd", &[random(&[1, 320, 32, 64], 1, -1.0, 1.0), random(&[1, 320, 32, 64], 2, -1.0, 1.0)], |_, v| {
-            ops::gwc_volume(&v[0], &v[1], 48, 40)
+        fwd_bwd(
+            "gwc_volume_fwd_bwd",
+            &[random(&[1, 320, 32, 64], 1, -1.0, 1.0), random(&[1, 320, 32, 64], 2, -1.0, 1.0)],
+            |_, v| ops::gwc_volume(&v[0], &v[1], 48, 40),
+        ),
+        fwd_bwd("topk_regression_fwd_bwd", &[random(&[1, d, h, w], 3, -4.0, 4.0)], |_, v| {
+            ops::topk_regression(&v[0], 6)
         }),
-        fwd_bwd("topk_regression_fwd_bwd", &[random(&[1, d, h, w], 3, -4.0, 4.0)], |_, v| ops::topk_regression(&v[0], 6)),
         fwd_bwd("trilinear_fwd_bwd", &[random(&[1, 1, 48, 32, 64], 4, -1.0, 1.0)], |_, v| {
             ops::interpolate_trilinear(&v[0], [d, h, w], false)
         }),

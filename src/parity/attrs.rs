@@ -37,11 +37,6 @@ impl Attrs<'_> {
         self.get(key)?.as_bool().ok_or_else(|| self.bad(key, "a boolean"))
     }
 
-    /// A string attribute.
-    pub fn str(&self, key: &str) -> Result<&str, String> {
-        self.get(key)?.as_str().ok_or_else(|| self.bad(key, "a string"))
-    }
-
     /// A list of non-negative integers.
     pub fn usizes(&self, key: &str) -> Result<Vec<usize>, String> {
         let v = self.get(key)?.as_array().ok_or_else(|| self.bad(key, "a list"))?;

@@ -44,7 +44,6 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
     let yp = SharedMut(y.as_mut_ptr());
     let wt = ArrayView2::from_shape((ck, g.cout).strides((1, ck)), w).expect("w^T view");
     for_groups(items.len(), |_, range| {
-        let yp = yp;
         let mut col = vec![T::zero(); ck * tile];
         for &(b, p0, len) in &items[range] {
             im2col(g, &x[b * g.cin * pin..(b + 1) * g.cin * pin], p0, len, &mut col);
@@ -52,7 +51,7 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
             // SAFETY: tiles cover disjoint output positions, so no two threads write the
             // same element of y; the view stays within image b's [cout, pout] block.
             let mut c = unsafe {
-                ArrayViewMut2::from_shape_ptr((len, g.cout).strides((1, pout)), yp.0.add(b * g.cout * pout + p0))
+                ArrayViewMut2::from_shape_ptr((len, g.cout).strides((1, pout)), yp.get().add(b * g.cout * pout + p0))
             };
             gemm_serial(T::one(), &a, &wt, T::zero(), &mut c);
             if let Some(bias) = bias {

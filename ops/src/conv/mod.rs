@@ -122,6 +122,7 @@ fn conv_transpose_nd<T: Float>(
         pad: to3(op, "padding", padding, n, 0),
         dil: to3(op, "dilation", dilation, n, 1),
     };
+    #[allow(clippy::needless_range_loop)] // one index over four per-axis arrays
     for a in 0..3 {
         assert!(
             op3[a] < g.stride[a].max(g.dil[a]),
