@@ -1,0 +1,205 @@
+//! GwcNet-G and GwcNet-GC (Guo et al., CVPR 2019), exactly as published: feature
+//! extraction (BasicBlocks, layers 3/16/3/3), 40-group correlation volume (plus a 12-channel
+//! concatenation volume for GC), `dres0/dres1`, three hourglasses, four `classif` heads, and
+//! trilinear upsampling of the logits to `[maxdisp, H, W]`.
+
+use autograd::store::join;
+use autograd::{concat, Float, ParamStore, Var};
+use rand_chacha::ChaCha8Rng;
+
+use crate::ctx::Ctx;
+use crate::init::Init;
+use crate::layers::{convbn_2d, convbn_3d, Conv, ConvBn, ConvSpec};
+use crate::preset::Preset;
+
+/// A residual block: `conv2(relu(conv1(x))) + downsample(x)`.
+struct BasicBlock {
+    conv1: ConvBn,
+    conv2: ConvBn,
+    downsample: Option<ConvBn>,
+}
+
+impl BasicBlock {
+    fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        let h = self.conv1.forward(c, x).relu();
+        let out = self.conv2.forward(c, &h);
+        let skip = match &self.downsample {
+            Some(d) => d.forward(c, x),
+            None => x.clone(),
+        };
+        out.add(&skip)
+    }
+}
+
+/// GwcNet's feature extraction: 1/4-resolution features for the correlation volume and,
+/// with `concat > 0`, a narrow projection for the concatenation volume.
+pub struct FeatureExtraction {
+    firstconv: [ConvBn; 3],
+    layers: Vec<Vec<BasicBlock>>,
+    lastconv: Option<(ConvBn, Conv)>,
+}
+
+impl FeatureExtraction {
+    pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, p: &Preset, concat: usize) -> Self {
+        let n = |s: &str| join(name, s);
+        let f = p.first;
+        let firstconv = [
+            convbn_2d(store, rng, &n("firstconv.0"), (3, f, 3, 2, 1, 1), Init::Official),
+            convbn_2d(store, rng, &n("firstconv.2"), (f, f, 3, 1, 1, 1), Init::Official),
+            convbn_2d(store, rng, &n("firstconv.4"), (f, f, 3, 1, 1, 1), Init::Official),
+        ];
+        let mut inplanes = f;
+        let specs = [(f, p.blocks[0], 1, 1), (p.planes[0], p.blocks[1], 2, 1), (p.planes[1], p.blocks[2], 1, 1), (p.planes[2], p.blocks[3], 1, 2)];
+        let mut layers = Vec::new();
+        for (li, &(planes, blocks, stride, dil)) in specs.iter().enumerate() {
+            let lname = n(&format!("layer{}", li + 1));
+            let mut layer = Vec::new();
+            for bi in 0..blocks {
+                let bname = join(&lname, &bi.to_string());
+                let (cin, s) = if bi == 0 { (inplanes, stride) } else { (planes, 1) };
+                let downsample = (bi == 0 && (stride != 1 || inplanes != planes)).then(|| {
+                    ConvBn::new(store, rng, &join(&bname, "downsample"), ConvSpec::new(2, cin, planes, 1, s, 0, Init::Official))
+                });
+                let conv1 = convbn_2d(store, rng, &join(&bname, "conv1.0"), (cin, planes, 3, s, 1, dil), Init::Official);
+                let conv2 = convbn_2d(store, rng, &join(&bname, "conv2"), (planes, planes, 3, 1, 1, dil), Init::Official);
+                layer.push(BasicBlock { conv1, conv2, downsample });
+            }
+            inplanes = planes;
+            layers.push(layer);
+        }
+        let lastconv = (concat > 0).then(|| {
+            let a = convbn_2d(store, rng, &n("lastconv.0"), (p.gwc_channels(), p.lastconv, 3, 1, 1, 1), Init::Official);
+            let b = Conv::new(store, rng, &n("lastconv.2"), ConvSpec::new(2, p.lastconv, concat, 1, 1, 0, Init::Official));
+            (a, b)
+        });
+        FeatureExtraction { firstconv, layers, lastconv }
+    }
+
+    /// `x [B, 3, H, W]` -> (gwc features `[B, gwc_channels, H/4, W/4]`, concat features).
+    pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> (Var<T>, Option<Var<T>>) {
+        let mut h = x.clone();
+        for cb in &self.firstconv {
+            h = cb.forward(c, &h).relu();
+        }
+        let mut outs = Vec::new();
+        for layer in &self.layers {
+            for block in layer {
+                h = block.forward(c, &h);
+            }
+            outs.push(h.clone());
+        }
+        let gwc = concat(&[&outs[1], &outs[2], &outs[3]], 1);
+        let cat = self.lastconv.as_ref().map(|(a, b)| {
+            let h = a.forward(c, &gwc).relu();
+            b.forward(c, &h)
+        });
+        (gwc, cat)
+    }
+}
+
+/// The stacked hourglass of GwcNet (`dres2..4`).
+pub struct Hourglass {
+    conv: [ConvBn; 4],
+    conv5: ConvBn,
+    conv6: ConvBn,
+    redir1: ConvBn,
+    redir2: ConvBn,
+}
+
+impl Hourglass {
+    pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, ch: usize) -> Self {
+        let n = |s: &str| join(name, s);
+        let conv = [
+            convbn_3d(store, rng, &n("conv1.0"), (ch, 2 * ch, 3, 2, 1)),
+            convbn_3d(store, rng, &n("conv2.0"), (2 * ch, 2 * ch, 3, 1, 1)),
+            convbn_3d(store, rng, &n("conv3.0"), (2 * ch, 4 * ch, 3, 2, 1)),
+            convbn_3d(store, rng, &n("conv4.0"), (4 * ch, 4 * ch, 3, 1, 1)),
+        ];
+        let up = |cin, cout| ConvSpec::new(3, cin, cout, 3, 2, 1, Init::TorchDefault).transposed(1);
+        Hourglass {
+            conv,
+            conv5: ConvBn::new(store, rng, &n("conv5"), up(4 * ch, 2 * ch)),
+            conv6: ConvBn::new(store, rng, &n("conv6"), up(2 * ch, ch)),
+            redir1: convbn_3d(store, rng, &n("redir1"), (ch, ch, 1, 1, 0)),
+            redir2: convbn_3d(store, rng, &n("redir2"), (2 * ch, 2 * ch, 1, 1, 0)),
+        }
+    }
+
+    pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        let c1 = self.conv[0].forward(c, x).relu();
+        let c2 = self.conv[1].forward(c, &c1).relu();
+        let c3 = self.conv[2].forward(c, &c2).relu();
+        let c4 = self.conv[3].forward(c, &c3).relu();
+        let c5 = self.conv5.forward(c, &c4).add(&self.redir2.forward(c, &c2)).relu();
+        self.conv6.forward(c, &c5).add(&self.redir1.forward(c, x)).relu()
+    }
+}
+
+/// GwcNet's cost volume, 3-D aggregation and heads (shared by GwcNet-G/GC and SCVE).
+pub struct GwcNet {
+    pub maxdisp: usize,
+    pub groups: usize,
+    pub feature_extraction: FeatureExtraction,
+    dres0: [ConvBn; 2],
+    dres1: [ConvBn; 2],
+    hourglass: [Hourglass; 3],
+    classif: Vec<(ConvBn, Conv)>,
+}
+
+impl GwcNet {
+    /// `concat`: channels of the concatenation volume (0 for GwcNet-G).
+    pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, p: &Preset, maxdisp: usize, concat: bool) -> Self {
+        assert!(maxdisp % 16 == 0 && maxdisp > 0, "GwcNet: maxdisp {maxdisp} must be a positive multiple of 16");
+        let cc = if concat { p.concat } else { 0 };
+        let feature_extraction = FeatureExtraction::new(store, rng, "feature_extraction", p, cc);
+        let c = p.c3d;
+        let dres0 = [
+            convbn_3d(store, rng, "dres0.0", (p.groups + 2 * cc, c, 3, 1, 1)),
+            convbn_3d(store, rng, "dres0.2", (c, c, 3, 1, 1)),
+        ];
+        let dres1 = [convbn_3d(store, rng, "dres1.0", (c, c, 3, 1, 1)), convbn_3d(store, rng, "dres1.2", (c, c, 3, 1, 1))];
+        let hourglass = [Hourglass::new(store, rng, "dres2", c), Hourglass::new(store, rng, "dres3", c), Hourglass::new(store, rng, "dres4", c)];
+        let classif = (0..4)
+            .map(|i| {
+                let n = format!("classif{i}");
+                let a = convbn_3d(store, rng, &join(&n, "0"), (c, c, 3, 1, 1));
+                let b = Conv::new(store, rng, &join(&n, "2"), ConvSpec::new(3, c, 1, 3, 1, 1, Init::Official));
+                (a, b)
+            })
+            .collect();
+        GwcNet { maxdisp, groups: p.groups, feature_extraction, dres0, dres1, hourglass, classif }
+    }
+
+    /// The combined cost volume `[B, groups (+ 2 concat), maxdisp/4, H/4, W/4]`. The two
+    /// views pass through the feature extraction separately, left first.
+    pub fn volume<T: Float>(&self, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> Var<T> {
+        let (gl, cl) = self.feature_extraction.forward(c, left);
+        let (gr, cr) = self.feature_extraction.forward(c, right);
+        let d = self.maxdisp / 4;
+        let vol = ops::gwc_volume(&gl, &gr, d, self.groups);
+        match (cl, cr) {
+            (Some(cl), Some(cr)) => concat(&[&vol, &ops::concat_volume(&cl, &cr, d)], 1),
+            _ => vol,
+        }
+    }
+
+    /// The four aggregation outputs `cost0, out1, out2, out3`.
+    pub fn aggregate<T: Float>(&self, c: &mut Ctx<'_, T>, vol: &Var<T>) -> [Var<T>; 4] {
+        let h = self.dres0[0].forward(c, vol).relu();
+        let cost0 = self.dres0[1].forward(c, &h).relu();
+        let h = self.dres1[0].forward(c, &cost0).relu();
+        let cost0 = self.dres1[1].forward(c, &h).add(&cost0);
+        let out1 = self.hourglass[0].forward(c, &cost0);
+        let out2 = self.hourglass[1].forward(c, &out1);
+        let out3 = self.hourglass[2].forward(c, &out2);
+        [cost0, out1, out2, out3]
+    }
+
+    /// Head `i` on an aggregation output, upsampled: `[B, maxdisp, H, W]` logits.
+    pub fn logits<T: Float>(&self, c: &mut Ctx<'_, T>, i: usize, stage: &Var<T>, h: usize, w: usize) -> Var<T> {
+        let (a, b) = &self.classif[i];
+        let hidden = a.forward(c, stage).relu();
+        let x = b.forward(c, &hidden);
+        ops::interpolate_trilinear(&x, [self.maxdisp, h, w], false).squeeze(1)
+    }
+}

@@ -1,0 +1,173 @@
+//! Layers under PyTorch's names: convolutions (2-D/3-D, transposed), batch norm, and the
+//! Sequential-style blocks of GwcNet and SpixelFCN (`convbn` = `[conv, bn]`, so its keys
+//! are `{name}.0.weight` and `{name}.1.*`).
+
+use autograd::ndarray::{ArrayD, IxDyn};
+use autograd::store::join;
+use autograd::{Float, ParamStore, Var};
+use rand_chacha::ChaCha8Rng;
+
+use crate::ctx::Ctx;
+use crate::init::{self, Init};
+
+/// Batch-norm momentum and epsilon (PyTorch's defaults, used by every network here).
+pub const BN_MOMENTUM: f64 = 0.1;
+pub const BN_EPS: f64 = 1e-5;
+
+/// A convolution (or transposed convolution) over 2 or 3 spatial axes.
+#[derive(Clone, Debug)]
+pub struct Conv {
+    pub name: String,
+    pub dims: usize,
+    pub stride: usize,
+    pub pad: usize,
+    pub dil: usize,
+    pub bias: bool,
+    /// Transposed, with this output padding.
+    pub transpose: Option<usize>,
+}
+
+/// Everything that describes a convolution to build.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvSpec {
+    pub dims: usize,
+    pub cin: usize,
+    pub cout: usize,
+    pub k: usize,
+    pub stride: usize,
+    pub pad: usize,
+    pub dil: usize,
+    pub bias: bool,
+    pub transpose: Option<usize>,
+    pub init: Init,
+}
+
+impl ConvSpec {
+    /// A plain convolution without bias, dilation 1.
+    pub fn new(dims: usize, cin: usize, cout: usize, k: usize, stride: usize, pad: usize, init: Init) -> Self {
+        ConvSpec { dims, cin, cout, k, stride, pad, dil: 1, bias: false, transpose: None, init }
+    }
+    pub fn dilation(self, dil: usize) -> Self {
+        ConvSpec { dil, ..self }
+    }
+    pub fn with_bias(self) -> Self {
+        ConvSpec { bias: true, ..self }
+    }
+    pub fn transposed(self, output_padding: usize) -> Self {
+        ConvSpec { transpose: Some(output_padding), ..self }
+    }
+}
+
+impl Conv {
+    /// Registers `{name}.weight` (and `{name}.bias`) in `store`.
+    pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, s: ConvSpec) -> Conv {
+        let mut shape = if s.transpose.is_some() { vec![s.cin, s.cout] } else { vec![s.cout, s.cin] };
+        shape.extend(std::iter::repeat_n(s.k, s.dims));
+        store.add_param(join(name, "weight"), init::weight::<T>(s.init, &shape, s.cout, rng));
+        if s.bias {
+            store.add_param(join(name, "bias"), init::bias::<T>(s.init, s.cout, &shape, rng));
+        }
+        Conv {
+            name: name.to_string(),
+            dims: s.dims,
+            stride: s.stride,
+            pad: s.pad,
+            dil: s.dil,
+            bias: s.bias,
+            transpose: s.transpose,
+        }
+    }
+
+    pub fn forward<T: Float>(&self, c: &Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        let w = c.param(&join(&self.name, "weight"));
+        let b = self.bias.then(|| c.param(&join(&self.name, "bias")));
+        let (s, p, d) = (self.stride, self.pad, self.dil);
+        match (self.dims, self.transpose) {
+            (2, None) => ops::conv2d(x, w, b, [s; 2], [p; 2], [d; 2]),
+            (3, None) => ops::conv3d(x, w, b, [s; 3], [p; 3], [d; 3]),
+            (2, Some(op)) => ops::conv_transpose2d(x, w, b, [s; 2], [p; 2], [op; 2], [d; 2]),
+            (3, Some(op)) => ops::conv_transpose3d(x, w, b, [s; 3], [p; 3], [op; 3], [d; 3]),
+            (n, _) => panic!("{}: {n} spatial axes (2 or 3)", self.name),
+        }
+    }
+}
+
+/// Batch norm over `c` channels: `{name}.weight`, `.bias`, `.running_mean`, `.running_var`,
+/// `.num_batches_tracked`.
+#[derive(Clone, Debug)]
+pub struct BatchNorm {
+    pub name: String,
+}
+
+impl BatchNorm {
+    pub fn new<T: Float>(store: &mut ParamStore<T>, name: &str, c: usize) -> BatchNorm {
+        let v = |x: f64| ArrayD::from_elem(IxDyn(&[c]), T::from_f64(x));
+        store.add_param(join(name, "weight"), v(1.0));
+        store.add_param(join(name, "bias"), v(0.0));
+        store.add_buffer(join(name, "running_mean"), v(0.0));
+        store.add_buffer(join(name, "running_var"), v(1.0));
+        store.add_int_buffer(join(name, "num_batches_tracked"), ArrayD::from_elem(IxDyn(&[]), 0));
+        BatchNorm { name: name.to_string() }
+    }
+
+    /// Normalises `x [B, C, ...]`; in train mode updates the running statistics and counts
+    /// the batch.
+    pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        let (mk, vk) = (join(&self.name, "running_mean"), join(&self.name, "running_var"));
+        let (mut rm, mut rv) = (c.store.buffer(&mk).clone(), c.store.buffer(&vk).clone());
+        let (w, b) = (c.param(&join(&self.name, "weight")).clone(), c.param(&join(&self.name, "bias")).clone());
+        let y = ops::batch_norm(x, Some(&w), Some(&b), &mut rm, &mut rv, c.train, BN_MOMENTUM, BN_EPS);
+        if c.train {
+            *c.store.buffer_mut(&mk) = rm;
+            *c.store.buffer_mut(&vk) = rv;
+            c.store.int_buffer_mut(&join(&self.name, "num_batches_tracked")).mapv_inplace(|n| n + 1);
+        }
+        y
+    }
+}
+
+/// `[conv, bn]` under `{name}.0` and `{name}.1`.
+#[derive(Clone, Debug)]
+pub struct ConvBn {
+    pub conv: Conv,
+    pub bn: BatchNorm,
+}
+
+impl ConvBn {
+    pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, s: ConvSpec) -> ConvBn {
+        let conv = Conv::new(store, rng, &join(name, "0"), s);
+        ConvBn { conv, bn: BatchNorm::new(store, &join(name, "1"), s.cout) }
+    }
+
+    /// Conv then batch norm, under explicit names (`BasicConv2d` uses `conv` / `bn`).
+    pub fn named<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, conv: &str, bn: &str, s: ConvSpec) -> ConvBn {
+        ConvBn { conv: Conv::new(store, rng, conv, s), bn: BatchNorm::new(store, bn, s.cout) }
+    }
+
+    pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        let y = self.conv.forward(c, x);
+        self.bn.forward(c, &y)
+    }
+}
+
+/// GwcNet's `convbn`: padding `dil` when dilated, else `pad`.
+pub fn convbn_2d<T: Float>(
+    store: &mut ParamStore<T>,
+    rng: &mut ChaCha8Rng,
+    name: &str,
+    (cin, cout, k, s, pad, dil): (usize, usize, usize, usize, usize, usize),
+    init: Init,
+) -> ConvBn {
+    let p = if dil > 1 { dil } else { pad };
+    ConvBn::new(store, rng, name, ConvSpec::new(2, cin, cout, k, s, p, init).dilation(dil))
+}
+
+/// GwcNet's `convbn_3d`.
+pub fn convbn_3d<T: Float>(
+    store: &mut ParamStore<T>,
+    rng: &mut ChaCha8Rng,
+    name: &str,
+    (cin, cout, k, s, pad): (usize, usize, usize, usize, usize),
+) -> ConvBn {
+    ConvBn::new(store, rng, name, ConvSpec::new(3, cin, cout, k, s, pad, Init::Official))
+}

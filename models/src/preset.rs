@@ -1,0 +1,88 @@
+//! Network sizes. `official` is the published network; `small` and `tiny` keep every
+//! layer and name but fewer channels and blocks, for training on a CPU.
+
+use std::fmt;
+use std::str::FromStr;
+
+/// Channel and block counts of a network.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Preset {
+    pub name: &'static str,
+    /// Channels of `firstconv` and `layer1`.
+    pub first: usize,
+    /// Planes of `layer2`, `layer3`, `layer4`.
+    pub planes: [usize; 3],
+    /// BasicBlocks in `layer1..4`.
+    pub blocks: [usize; 4],
+    /// Correlation groups of the gwc volume (divides `planes` summed).
+    pub groups: usize,
+    /// Channels of the concatenation features (GC variants).
+    pub concat: usize,
+    /// Middle channels of `lastconv`.
+    pub lastconv: usize,
+    /// Base channels of the 3-D aggregation (`dres*`, hourglasses, `classif*`).
+    pub c3d: usize,
+    /// SpixelNet widths of its five levels.
+    pub spixel: [usize; 5],
+}
+
+impl Preset {
+    /// The published sizes.
+    pub const OFFICIAL: Preset = Preset {
+        name: "official",
+        first: 32,
+        planes: [64, 128, 128],
+        blocks: [3, 16, 3, 3],
+        groups: 40,
+        concat: 12,
+        lastconv: 128,
+        c3d: 32,
+        spixel: [16, 32, 64, 128, 256],
+    };
+    /// About a quarter of the channels, fewer blocks.
+    pub const SMALL: Preset = Preset {
+        name: "small",
+        first: 16,
+        planes: [32, 48, 48],
+        blocks: [1, 4, 1, 1],
+        groups: 16,
+        concat: 8,
+        lastconv: 48,
+        c3d: 16,
+        spixel: [8, 16, 32, 48, 64],
+    };
+    /// The least that keeps every layer: for tests and whole-network gradchecks.
+    pub const TINY: Preset = Preset {
+        name: "tiny",
+        first: 4,
+        planes: [8, 8, 8],
+        blocks: [1, 1, 1, 1],
+        groups: 4,
+        concat: 2,
+        lastconv: 8,
+        c3d: 4,
+        spixel: [2, 4, 4, 8, 8],
+    };
+    /// All presets by name.
+    pub const ALL: [&'static Preset; 3] = [&Self::OFFICIAL, &Self::SMALL, &Self::TINY];
+
+    /// Channels of the gwc features (`layer2 + layer3 + layer4`).
+    pub fn gwc_channels(&self) -> usize {
+        self.planes.iter().sum()
+    }
+}
+
+impl FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.iter().find(|p| p.name == s).map(|p| (*p).clone()).ok_or_else(|| {
+            format!("unknown preset '{s}' (known: {})", Self::ALL.map(|p| p.name).join(", "))
+        })
+    }
+}
+
+impl fmt::Display for Preset {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name)
+    }
+}
