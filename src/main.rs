@@ -121,16 +121,13 @@ fn main() -> ExitCode {
 }
 
 fn run_parity(a: ParityArgs) -> ExitCode {
-    let results = match parity::run_file(&a.file, a.dtype, a.filter.as_deref()) {
+    let results = match parity::run_file_with(&a.file, a.dtype, a.filter.as_deref(), |r| println!("{r}")) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("scve parity: {e}");
             return ExitCode::from(2);
         }
     };
-    for r in &results {
-        println!("{r}");
-    }
     let s = Summary::of(&results);
     println!("{s}");
     if s.failed > 0 {

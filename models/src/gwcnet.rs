@@ -40,7 +40,13 @@ pub struct FeatureExtraction {
 }
 
 impl FeatureExtraction {
-    pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, p: &Preset, concat: usize) -> Self {
+    pub fn new<T: Float>(
+        store: &mut ParamStore<T>,
+        rng: &mut ChaCha8Rng,
+        name: &str,
+        p: &Preset,
+        concat: usize,
+    ) -> Self {
         let n = |s: &str| join(name, s);
         let f = p.first;
         let firstconv = [
@@ -49,7 +55,12 @@ impl FeatureExtraction {
             convbn_2d(store, rng, &n("firstconv.4"), (f, f, 3, 1, 1, 1), Init::Official),
         ];
         let mut inplanes = f;
-        let specs = [(f, p.blocks[0], 1, 1), (p.planes[0], p.blocks[1], 2, 1), (p.planes[1], p.blocks[2], 1, 1), (p.planes[2], p.blocks[3], 1, 2)];
+        let specs = [
+            (f, p.blocks[0], 1, 1),
+            (p.planes[0], p.blocks[1], 2, 1),
+            (p.planes[1], p.blocks[2], 1, 1),
+            (p.planes[2], p.blocks[3], 1, 2),
+        ];
         let mut layers = Vec::new();
         for (li, &(planes, blocks, stride, dil)) in specs.iter().enumerate() {
             let lname = n(&format!("layer{}", li + 1));
@@ -58,10 +69,17 @@ impl FeatureExtraction {
                 let bname = join(&lname, &bi.to_string());
                 let (cin, s) = if bi == 0 { (inplanes, stride) } else { (planes, 1) };
                 let downsample = (bi == 0 && (stride != 1 || inplanes != planes)).then(|| {
-                    ConvBn::new(store, rng, &join(&bname, "downsample"), ConvSpec::new(2, cin, planes, 1, s, 0, Init::Official))
+                    ConvBn::new(
+                        store,
+                        rng,
+                        &join(&bname, "downsample"),
+                        ConvSpec::new(2, cin, planes, 1, s, 0, Init::Official),
+                    )
                 });
-                let conv1 = convbn_2d(store, rng, &join(&bname, "conv1.0"), (cin, planes, 3, s, 1, dil), Init::Official);
-                let conv2 = convbn_2d(store, rng, &join(&bname, "conv2"), (planes, planes, 3, 1, 1, dil), Init::Official);
+                let conv1 =
+                    convbn_2d(store, rng, &join(&bname, "conv1.0"), (cin, planes, 3, s, 1, dil), Init::Official);
+                let conv2 =
+                    convbn_2d(store, rng, &join(&bname, "conv2"), (planes, planes, 3, 1, 1, dil), Init::Official);
                 layer.push(BasicBlock { conv1, conv2, downsample });
             }
             inplanes = planes;
@@ -69,7 +87,8 @@ impl FeatureExtraction {
         }
         let lastconv = (concat > 0).then(|| {
             let a = convbn_2d(store, rng, &n("lastconv.0"), (p.gwc_channels(), p.lastconv, 3, 1, 1, 1), Init::Official);
-            let b = Conv::new(store, rng, &n("lastconv.2"), ConvSpec::new(2, p.lastconv, concat, 1, 1, 0, Init::Official));
+            let b =
+                Conv::new(store, rng, &n("lastconv.2"), ConvSpec::new(2, p.lastconv, concat, 1, 1, 0, Init::Official));
             (a, b)
         });
         FeatureExtraction { firstconv, layers, lastconv }
@@ -148,7 +167,13 @@ pub struct GwcNet {
 
 impl GwcNet {
     /// `concat`: channels of the concatenation volume (0 for GwcNet-G).
-    pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, p: &Preset, maxdisp: usize, concat: bool) -> Self {
+    pub fn new<T: Float>(
+        store: &mut ParamStore<T>,
+        rng: &mut ChaCha8Rng,
+        p: &Preset,
+        maxdisp: usize,
+        concat: bool,
+    ) -> Self {
         assert!(maxdisp % 16 == 0 && maxdisp > 0, "GwcNet: maxdisp {maxdisp} must be a positive multiple of 16");
         let cc = if concat { p.concat } else { 0 };
         let feature_extraction = FeatureExtraction::new(store, rng, "feature_extraction", p, cc);
@@ -157,8 +182,13 @@ impl GwcNet {
             convbn_3d(store, rng, "dres0.0", (p.groups + 2 * cc, c, 3, 1, 1)),
             convbn_3d(store, rng, "dres0.2", (c, c, 3, 1, 1)),
         ];
-        let dres1 = [convbn_3d(store, rng, "dres1.0", (c, c, 3, 1, 1)), convbn_3d(store, rng, "dres1.2", (c, c, 3, 1, 1))];
-        let hourglass = [Hourglass::new(store, rng, "dres2", c), Hourglass::new(store, rng, "dres3", c), Hourglass::new(store, rng, "dres4", c)];
+        let dres1 =
+            [convbn_3d(store, rng, "dres1.0", (c, c, 3, 1, 1)), convbn_3d(store, rng, "dres1.2", (c, c, 3, 1, 1))];
+        let hourglass = [
+            Hourglass::new(store, rng, "dres2", c),
+            Hourglass::new(store, rng, "dres3", c),
+            Hourglass::new(store, rng, "dres4", c),
+        ];
         let classif = (0..4)
             .map(|i| {
                 let n = format!("classif{i}");

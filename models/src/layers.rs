@@ -140,7 +140,13 @@ impl ConvBn {
     }
 
     /// Conv then batch norm, under explicit names (`BasicConv2d` uses `conv` / `bn`).
-    pub fn named<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, conv: &str, bn: &str, s: ConvSpec) -> ConvBn {
+    pub fn named<T: Float>(
+        store: &mut ParamStore<T>,
+        rng: &mut ChaCha8Rng,
+        conv: &str,
+        bn: &str,
+        s: ConvSpec,
+    ) -> ConvBn {
         ConvBn { conv: Conv::new(store, rng, conv, s), bn: BatchNorm::new(store, bn, s.cout) }
     }
 

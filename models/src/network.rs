@@ -50,9 +50,10 @@ impl Kind {
 impl FromStr for Kind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Kind::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
-            format!("unknown model '{s}' (known: {})", Kind::ALL.map(|k| k.name()).join(", "))
-        })
+        Kind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown model '{s}' (known: {})", Kind::ALL.map(|k| k.name()).join(", ")))
     }
 }
 

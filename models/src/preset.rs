@@ -75,9 +75,11 @@ impl Preset {
 impl FromStr for Preset {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.iter().find(|p| p.name == s).map(|p| (*p).clone()).ok_or_else(|| {
-            format!("unknown preset '{s}' (known: {})", Self::ALL.map(|p| p.name).join(", "))
-        })
+        Self::ALL
+            .iter()
+            .find(|p| p.name == s)
+            .map(|p| (*p).clone())
+            .ok_or_else(|| format!("unknown preset '{s}' (known: {})", Self::ALL.map(|p| p.name).join(", ")))
     }
 }
 

@@ -63,7 +63,13 @@ pub struct Scve {
 }
 
 impl Scve {
-    pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, p: &Preset, maxdisp: usize, sgce: bool) -> Self {
+    pub fn new<T: Float>(
+        store: &mut ParamStore<T>,
+        rng: &mut ChaCha8Rng,
+        p: &Preset,
+        maxdisp: usize,
+        sgce: bool,
+    ) -> Self {
         let gwc = GwcNet::new(store, rng, p, maxdisp, true);
         let mid = (maxdisp / 4).max(1);
         let conf = (0..4)
@@ -83,7 +89,12 @@ impl Scve {
                     let s = ConvSpec::new(2, w4, p.c3d, 1, 1, 0, Init::Official);
                     FeatureAtt {
                         basic: ConvBn::named(store, rng, &join(&n, "0.conv"), &join(&n, "0.bn"), s),
-                        out: Conv::new(store, rng, &join(&n, "1"), ConvSpec::new(2, p.c3d, p.c3d, 1, 1, 0, Init::Official).with_bias()),
+                        out: Conv::new(
+                            store,
+                            rng,
+                            &join(&n, "1"),
+                            ConvSpec::new(2, p.c3d, p.c3d, 1, 1, 0, Init::Official).with_bias(),
+                        ),
                     }
                 })
                 .collect::<Vec<_>>()
@@ -106,7 +117,8 @@ impl Scve {
         let (h, w) = (left.shape()[2], left.shape()[3]);
         let sp = self.spixel.forward(c, left);
         let guide = self.guide.as_ref().map(|(g, _)| {
-            let up_add = |x: &Var<T>, y: &Var<T>| ops::interpolate_bilinear(x, [y.shape()[2], y.shape()[3]], true).add(y);
+            let up_add =
+                |x: &Var<T>, y: &Var<T>| ops::interpolate_bilinear(x, [y.shape()[2], y.shape()[3]], true).add(y);
             let a = g.conv0.forward(c, &sp.f16).relu();
             let b = g.conv1.forward(c, &up_add(&a, &sp.f8)).relu();
             g.smooth.forward(c, &up_add(&b, &sp.f4))

@@ -47,7 +47,12 @@ impl SpixelNet {
         let mut dec = Vec::new();
         for lvl in (0..4).rev() {
             let (hi, lo) = (w[lvl + 1], w[lvl]);
-            let deconv = Conv::new(store, rng, &n(&format!("deconv{lvl}.0")), ConvSpec::new(2, hi, lo, 4, 2, 1, INIT).with_bias().transposed(0));
+            let deconv = Conv::new(
+                store,
+                rng,
+                &n(&format!("deconv{lvl}.0")),
+                ConvSpec::new(2, hi, lo, 4, 2, 1, INIT).with_bias().transposed(0),
+            );
             let conv = sconv(store, rng, &format!("conv{lvl}_1"), 2 * lo, lo, 1);
             let pm = ConvSpec::new(2, lo, 9, 3, 1, 1, INIT).with_bias();
             let mask = Conv::new(store, rng, &n(&format!("pred_mask{lvl}")), pm);
@@ -62,7 +67,10 @@ impl SpixelNet {
     /// `image [B, 3, H, W]` (H, W multiples of 16) -> Q and features.
     pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, image: &Var<T>) -> SpixelOut<T> {
         let s = image.shape();
-        assert!(s.len() == 4 && s[2] % 16 == 0 && s[3] % 16 == 0, "SpixelNet: image {s:?} must be [B, 3, H, W] with H, W multiples of 16");
+        assert!(
+            s.len() == 4 && s[2] % 16 == 0 && s[3] % 16 == 0,
+            "SpixelNet: image {s:?} must be [B, 3, H, W] with H, W multiples of 16"
+        );
         let slope = T::from_f64(SLOPE);
         let mut skips = Vec::new();
         let mut h = image.clone();

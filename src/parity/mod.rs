@@ -5,6 +5,7 @@
 //! parity README: every element within `1e-4 * max|want| + 1e-6`.
 
 mod attrs;
+mod model_cases;
 mod op_cases;
 
 use std::collections::BTreeMap;
@@ -81,27 +82,80 @@ impl fmt::Display for Summary {
     }
 }
 
-/// Runs every case of `path` whose name contains `filter`.
-pub fn run_file(path: &Path, precision: Precision, filter: Option<&str>) -> Result<Vec<CaseResult>, IoError> {
+/// How a compared tensor passes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rule {
+    /// Every element within `atol + rtol * max|want|`.
+    All { rtol: f64, atol: f64 },
+    /// At least `frac` of the elements within `atol + rtol * max|want|` (network outputs in
+    /// f32, where top-k may swap two near-equal logits).
+    Most { rtol: f64, atol: f64, frac: f64 },
+    /// `||got - want|| / ||want|| <= tol` (parameter gradients of a network in f32).
+    RelL2(f64),
+}
+
+/// The rules of a run: for values (outputs, losses, buffers) and for gradients.
+#[derive(Clone, Copy, Debug)]
+pub struct Rules {
+    pub values: Rule,
+    pub grads: Rule,
+}
+
+impl Rules {
+    /// The rules for `case` at `precision` (README of the parity files).
+    pub fn for_case(case: &Case, precision: Precision) -> Rules {
+        let own = Rule::All { rtol: case.rtol, atol: case.atol };
+        match (precision, case.op == "model") {
+            (Precision::F64, _) => Rules { values: own, grads: own },
+            (Precision::F32, false) => {
+                let r = Rule::All { rtol: 1e-4, atol: 1e-6 };
+                Rules { values: r, grads: r }
+            }
+            (Precision::F32, true) => {
+                Rules { values: Rule::Most { rtol: 1e-3, atol: 1e-6, frac: 0.999 }, grads: Rule::RelL2(3e-2) }
+            }
+        }
+    }
+}
+
+/// Runs every case of `path` whose name contains `filter`; `on_case` sees each result as
+/// it is made (network cases take seconds).
+pub fn run_file_with(
+    path: &Path,
+    precision: Precision,
+    filter: Option<&str>,
+    mut on_case: impl FnMut(&CaseResult),
+) -> Result<Vec<CaseResult>, IoError> {
     let file = ParityFile::read(path)?;
     Ok(file
         .cases
         .iter()
         .filter(|c| filter.is_none_or(|f| c.name.contains(f)))
-        .map(|c| match precision {
-            Precision::F64 => run_case::<f64>(&file, c, (c.rtol, c.atol)),
-            Precision::F32 => run_case::<f32>(&file, c, (1e-4, 1e-6)),
+        .map(|c| {
+            let rules = Rules::for_case(c, precision);
+            let r = match precision {
+                Precision::F64 => run_case::<f64>(&file, c, rules),
+                Precision::F32 => run_case::<f32>(&file, c, rules),
+            };
+            on_case(&r);
+            r
         })
         .collect())
 }
 
-fn run_case<T: Float>(file: &ParityFile, case: &Case, tol: (f64, f64)) -> CaseResult {
+/// [`run_file_with`] without progress.
+pub fn run_file(path: &Path, precision: Precision, filter: Option<&str>) -> Result<Vec<CaseResult>, IoError> {
+    run_file_with(path, precision, filter, |_| {})
+}
+
+fn run_case<T: Float>(file: &ParityFile, case: &Case, rules: Rules) -> CaseResult {
     let mut result = CaseResult { name: case.name.clone(), status: Status::Pass, max_abs: 0.0, max_rel: 0.0 };
-    if case.op == "model" {
-        result.status = Status::Skip("network cases are not implemented yet".into());
-        return result;
-    }
-    match run_op_case::<T>(file, case, tol, &mut result) {
+    let outcome = if case.op == "model" {
+        model_cases::run::<T>(file, case, rules, &mut result)
+    } else {
+        run_op_case::<T>(file, case, rules, &mut result)
+    };
+    match outcome {
         Ok(Some(())) => {}
         Ok(None) => result.status = Status::Skip(format!("op '{}' is not implemented", case.op)),
         Err(e) => result.status = Status::Fail(e),
@@ -113,28 +167,50 @@ fn as_f64<T: Float>(v: &autograd::ndarray::ArrayD<T>) -> Vec<f64> {
     v.iter().map(|x| x.as_f64()).collect()
 }
 
-/// Compares one tensor, folding its errors into `result`; returns an error for a shape
-/// mismatch, and marks the case failed when outside tolerance.
+/// Compares one tensor by `rule`, folding its errors into `result`; an error for a shape
+/// mismatch, a failed case when outside tolerance.
 fn check(
     result: &mut CaseResult,
     what: &str,
     shape: &[usize],
     got: &[f64],
     want: &TensorData,
-    tol: (f64, f64),
+    rule: Rule,
 ) -> Result<(), String> {
-    if shape != want.shape() {
+    // a scalar may be stored as [1]
+    let same =
+        shape == want.shape() || (shape.iter().product::<usize>() == 1 && want.shape().iter().product::<usize>() == 1);
+    if !same {
         return Err(format!("{what}: shape {shape:?}, expected {:?}", want.shape()));
     }
     let want: Vec<f64> = match want {
         TensorData::I64(a) => a.iter().map(|&v| v as f64).collect(),
         other => other.to_float::<f64>().expect("float").iter().copied().collect(),
     };
-    let (abs, rel, ok) = compare(got, &want, tol.0, tol.1);
+    let (abs, rel, ok, how) = match rule {
+        Rule::All { rtol, atol } => {
+            let (a, r, ok) = compare(got, &want, rtol, atol);
+            (a, r, ok, format!("rtol {rtol:.0e}, atol {atol:.0e}"))
+        }
+        Rule::Most { rtol, atol, frac } => {
+            let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let within = got.iter().zip(&want).filter(|(g, w)| (*g - *w).abs() <= atol + rtol * scale).count();
+            let (a, r, _) = compare(got, &want, rtol, atol);
+            let share = within as f64 / want.len().max(1) as f64;
+            (a, r, share >= frac, format!("{:.3}% within rtol {rtol:.0e}, need {:.1}%", 100.0 * share, 100.0 * frac))
+        }
+        Rule::RelL2(tol) => {
+            let num: f64 = got.iter().zip(&want).map(|(g, w)| (g - w).powi(2)).sum::<f64>().sqrt();
+            let den: f64 = want.iter().map(|w| w * w).sum::<f64>().sqrt();
+            let rel = if den > 0.0 { num / den } else { num };
+            let (a, _, _) = compare(got, &want, 0.0, 0.0);
+            (a, rel, rel <= tol, format!("relative L2 {rel:.2e} (limit {tol:.0e})"))
+        }
+    };
     result.max_abs = result.max_abs.max(abs);
     result.max_rel = result.max_rel.max(rel);
     if !ok && result.status == Status::Pass {
-        result.status = Status::Fail(format!("{what} outside tolerance (rtol {:.0e}, atol {:.0e})", tol.0, tol.1));
+        result.status = Status::Fail(format!("{what} outside tolerance ({how})"));
     }
     Ok(())
 }
@@ -142,7 +218,7 @@ fn check(
 fn run_op_case<T: Float>(
     file: &ParityFile,
     case: &Case,
-    tol: (f64, f64),
+    rules: Rules,
     result: &mut CaseResult,
 ) -> Result<Option<()>, String> {
     let g = Graph::<T>::new();
@@ -164,10 +240,12 @@ fn run_op_case<T: Float>(
     for (name, key) in &case.outputs {
         let want = file.tensor(case, key)?;
         match outputs.get(name) {
-            Some(Out::Var(v)) => check(result, &format!("output {name}"), v.shape(), &as_f64(v.value()), want, tol)?,
+            Some(Out::Var(v)) => {
+                check(result, &format!("output {name}"), v.shape(), &as_f64(v.value()), want, rules.values)?
+            }
             Some(Out::Int(a)) => {
                 let got: Vec<f64> = a.iter().map(|&v| v as f64).collect();
-                check(result, &format!("output {name}"), a.shape(), &got, want, tol)?
+                check(result, &format!("output {name}"), a.shape(), &got, want, rules.values)?
             }
             None => return Err(format!("output '{name}' not produced")),
         }
@@ -191,7 +269,7 @@ fn run_op_case<T: Float>(
     for (name, key) in &case.grads {
         let v = inputs.var(name)?;
         let got = grads.get_or_zeros(v);
-        check(result, &format!("grad {name}"), got.shape(), &as_f64(&got), file.tensor(case, key)?, tol)?;
+        check(result, &format!("grad {name}"), got.shape(), &as_f64(&got), file.tensor(case, key)?, rules.grads)?;
     }
     Ok(Some(()))
 }

@@ -1,0 +1,119 @@
+//! Whole-network parity cases (`"op": "model"`): the official network with the case's
+//! weights (loaded strictly), its outputs, the training loss and its parts, parameter
+//! gradients, and the batch-norm buffers after a train-mode forward.
+
+use std::collections::BTreeMap;
+
+use autograd::parity::{Case, ParityFile};
+use autograd::{Float, Graph, LoadMode, TensorFile};
+use losses::{CeKind, HeadConfig, HeadInputs, ReconKind};
+use models::{Ctx, Kind, Network, Preset};
+
+use super::attrs::Attrs;
+use super::{as_f64, check, CaseResult, Rules};
+
+/// The head configuration a case's attributes describe.
+fn head_config(kind: Kind, a: &Attrs<'_>, maxdisp: usize) -> Result<HeadConfig, String> {
+    if !kind.has_superpixels() {
+        return Ok(HeadConfig::regression_only(maxdisp));
+    }
+    let word = |k: &str| -> Result<String, String> {
+        a.map
+            .get(k)
+            .and_then(|v| v.as_str())
+            .map(str::to_string)
+            .ok_or_else(|| format!("case {}: attribute '{k}' missing", a.case))
+    };
+    Ok(HeadConfig {
+        maxdisp,
+        cell: a.usize("cell")?,
+        lambda: a.f64("lambda")?,
+        mu: a.f64("mu")?,
+        ce: word("ce")?.parse::<CeKind>()?,
+        recon: word("recon")?.parse::<ReconKind>()?,
+        pos_weight: Some(a.f64("pos_weight")?),
+    })
+}
+
+pub fn run<T: Float>(
+    file: &ParityFile,
+    case: &Case,
+    rules: Rules,
+    result: &mut CaseResult,
+) -> Result<Option<()>, String> {
+    let kind: Kind = case.model.as_deref().ok_or("model case without 'model'")?.parse()?;
+    let attrs = Attrs { case: &case.name, map: &case.attrs };
+    let train = match case.attrs.get("mode").and_then(|v| v.as_str()) {
+        Some("train") => true,
+        Some("eval") => false,
+        other => return Err(format!("case {}: mode {other:?} (train or eval)", case.name)),
+    };
+    let maxdisp = if kind.is_stereo() { attrs.usize("maxdisp")? } else { 16 };
+    let weights = file.dir().join(case.weights.as_deref().ok_or("model case without 'weights'")?);
+    let tensors = TensorFile::read(&weights).map_err(|e| e.to_string())?;
+    let (net, mut store) = Network::new::<T>(kind, &Preset::OFFICIAL, maxdisp, 0);
+    store.load_tensors(&tensors.tensors, LoadMode::Strict, &weights).map_err(|e| e.to_string())?;
+    let mut net = net;
+    if let Network::Scve { net: s, .. } = &mut net {
+        s.top_k = attrs.usize("top_k")?;
+        s.cell = attrs.usize("cell")?;
+    }
+    let input = |name: &str| -> Result<_, String> {
+        let key = case.inputs.get(name).ok_or_else(|| format!("case {}: input '{name}' missing", case.name))?;
+        file.tensor(case, key)?.to_float::<T>().ok_or_else(|| format!("input '{name}' is not float"))
+    };
+    let g = Graph::<T>::new();
+    let mut outputs = BTreeMap::new();
+    let mut ctx = Ctx::new(&g, &mut store, train);
+    let leaves = ctx.params.clone();
+    let mut total = None;
+    if kind == Kind::SpixelNet {
+        let image = g.constant(input("image")?);
+        outputs.insert("q".to_string(), net.spixel_q(&mut ctx, &image));
+    } else {
+        let (left, right) = (g.constant(input("left")?), g.constant(input("right")?));
+        let out = net.forward(&mut ctx, &left, &right);
+        if !train {
+            outputs.insert("disp".to_string(), out.disp[0].clone());
+        } else {
+            for (i, d) in out.disp.iter().enumerate() {
+                outputs.insert(format!("disp{i}"), d.clone());
+            }
+            for (i, c) in out.conf.iter().enumerate() {
+                outputs.insert(format!("conf{i}"), c.clone());
+            }
+            if let Some(q) = &out.q {
+                outputs.insert("q".to_string(), q.clone());
+            }
+            let cfg = head_config(kind, &attrs, maxdisp)?;
+            let dgt = input("dgt")?;
+            let head = HeadInputs { disp: out.disp, prob: out.prob, conf: out.conf, q: out.q };
+            let parts = losses::total_loss(&cfg, &head, &left, &dgt);
+            outputs.insert("loss".to_string(), parts.total.clone());
+            outputs.insert("loss_regression".to_string(), parts.regression);
+            outputs.insert("loss_ce".to_string(), parts.ce);
+            outputs.insert("loss_nll".to_string(), parts.nll);
+            outputs.insert("loss_recon".to_string(), parts.recon);
+            total = Some(parts.total);
+        }
+    }
+    drop(ctx);
+    for (name, key) in &case.outputs {
+        let v = outputs.get(name).ok_or_else(|| format!("output '{name}' not produced"))?;
+        check(result, &format!("output {name}"), v.shape(), &as_f64(v.value()), file.tensor(case, key)?, rules.values)?;
+    }
+    for (name, key) in &case.buffers_after {
+        let b = store.buffer(name);
+        check(result, &format!("buffer {name}"), b.shape(), &as_f64(b), file.tensor(case, key)?, rules.values)?;
+    }
+    if !case.grads.is_empty() {
+        let total = total.ok_or("gradients asked of a case without a loss")?;
+        let grads = total.backward();
+        for (name, key) in &case.grads {
+            let leaf = leaves.get(name).ok_or_else(|| format!("gradient of unknown parameter '{name}'"))?;
+            let gv = grads.get_or_zeros(leaf);
+            check(result, &format!("grad {name}"), gv.shape(), &as_f64(&gv), file.tensor(case, key)?, rules.grads)?;
+        }
+    }
+    Ok(Some(()))
+}
