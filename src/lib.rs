@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod demo;
+pub mod netcheck;
 pub mod optim;
 pub mod parity;
 pub mod threads;

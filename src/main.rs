@@ -44,8 +44,8 @@ enum Command {
     Info(Pending),
     /// Run PyTorch reference cases from a parity JSON file and compare.
     Parity(ParityArgs),
-    /// Finite-difference check of a whole network's gradients (not available yet).
-    Gradcheck(Pending),
+    /// Finite-difference check (f64) of a whole network's training-loss gradients.
+    Gradcheck(GradcheckArgs),
     /// Write a synthetic stereo dataset (not available yet).
     Synth(Pending),
     /// Time a benchmark suite.
@@ -64,6 +64,22 @@ struct ParityArgs {
     /// Only the cases whose name contains this text.
     #[arg(long)]
     filter: Option<String>,
+}
+
+#[derive(Args)]
+struct GradcheckArgs {
+    /// Network: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th.
+    #[arg(long)]
+    model: models::Kind,
+    /// Preset: tiny, small or official.
+    #[arg(long, default_value = "tiny")]
+    preset: models::Preset,
+    /// Seed of the weights, inputs and sampled elements.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Elements sampled per parameter tensor (at least 3).
+    #[arg(long, default_value_t = 3)]
+    per_tensor: usize,
 }
 
 #[derive(Args)]
@@ -112,7 +128,7 @@ fn main() -> ExitCode {
         Command::Infer(_) => pending("infer", "the training and evaluation commands"),
         Command::Convert(_) => pending("convert", "the networks and checkpoints"),
         Command::Info(_) => pending("info", "the networks"),
-        Command::Gradcheck(_) => pending("gradcheck", "the networks"),
+        Command::Gradcheck(a) => run_gradcheck(a),
         Command::Synth(_) => pending("synth", "the synthetic data generator"),
         Command::Parity(a) => run_parity(a),
         Command::Bench(a) => run_bench(a),
@@ -166,4 +182,40 @@ fn run_demo(a: DemoArgs) -> ExitCode {
     let (first, last) = (losses.first().copied().unwrap_or(0.0), losses.last().copied().unwrap_or(0.0));
     println!("loss {first:.6} -> {last:.6} ({:.1}x lower)", first / last.max(1e-30));
     ExitCode::SUCCESS
+}
+
+fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
+    use scve::netcheck::{run, NetCheckConfig};
+    if !a.model.is_stereo() {
+        eprintln!("scve gradcheck: --model {} has no training loss; choose a stereo network", a.model);
+        return ExitCode::from(2);
+    }
+    let mut cfg = NetCheckConfig::new(a.model, a.preset, a.seed);
+    cfg.per_tensor = a.per_tensor.max(3);
+    println!(
+        "gradcheck {} ({} preset), {}x{}, maxdisp {}, {} elements per tensor, eps {:e}",
+        cfg.kind, cfg.preset, cfg.height, cfg.width, cfg.maxdisp, cfg.per_tensor, cfg.eps
+    );
+    let report = run(&cfg, |t| {
+        let flag = if t.worst > 1e-5 { "  <- kink?" } else { "" };
+        println!("{:<60} {:>2} checked  worst rel {:>9.2e}{flag}", t.name, t.checked, t.worst);
+    });
+    let verdict = if report.passed() { "PASS" } else { "FAIL" };
+    println!(
+        "{verdict}: loss {:.6}, {} elements of {} tensors, {} outside 1e-5 (allowed {}), worst rel {:.2e} (limit 1e-2), {} redrawn for a top-k change, {} within the noise floor {:.1e}",
+        report.loss,
+        report.checked(),
+        report.tensors.len(),
+        report.misses(),
+        report.checked() / 100,
+        report.worst(),
+        report.redrawn(),
+        report.below_floor(),
+        report.noise_floor
+    );
+    if report.passed() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
 }

@@ -118,6 +118,7 @@ proptest! {
                 prob: v[4..8].iter().map(|l| l.softmax(1)).collect(),
                 conf: v[8..12].iter().map(|c| c.sigmoid()).collect(),
                 q: Some(v[12].softmax(1)),
+                labels: None,
             };
             losses::total_loss(&cfg, &out, &v[13], &dgt).total
         };

@@ -106,6 +106,9 @@ pub struct HeadInputs<T: Float> {
     pub prob: Vec<Var<T>>,
     pub conf: Vec<Var<T>>,
     pub q: Option<Var<T>>,
+    /// Superpixel labels to use instead of `spixel_labels(q)` (a whole-network gradcheck
+    /// holds them fixed while it perturbs the weights).
+    pub labels: Option<ArrayD<i64>>,
 }
 
 /// The total and its parts (`ce` and `nll` are the stage-weighted sums, `recon` is before
@@ -143,7 +146,8 @@ pub fn total_loss<T: Float>(cfg: &HeadConfig, out: &HeadInputs<T>, left: &Var<T>
             "total_loss: ce {} needs a probability volume and a confidence per stage",
             cfg.ce
         );
-        let labels = (cfg.ce == CeKind::Sce).then(|| ops::spixel_labels(q().value(), cfg.cell));
+        let labels = (cfg.ce == CeKind::Sce)
+            .then(|| out.labels.clone().unwrap_or_else(|| ops::spixel_labels(q().value(), cfg.cell)));
         let segments = (s[1] / cfg.cell) * (s[2] / cfg.cell);
         let mut ces = Vec::new();
         let mut nlls = Vec::new();

@@ -77,6 +77,8 @@ pub struct Outputs<T: Float> {
     pub prob: Vec<Var<T>>,
     pub conf: Vec<Var<T>>,
     pub q: Option<Var<T>>,
+    /// Logits of each stage `[B, D, H, W]` (regressed by top-k in SCVE, soft-argmin in GwcNet).
+    pub logits: Vec<Var<T>>,
 }
 
 impl Network {
@@ -119,15 +121,13 @@ impl Network {
                 let vol = net.volume(c, left, right);
                 let stages = net.aggregate(c, &vol);
                 let which: Vec<usize> = if c.train { (0..4).collect() } else { vec![3] };
-                let disp = which
-                    .into_iter()
-                    .map(|i| ops::disparity_regression(&net.logits(c, i, &stages[i], h, w).softmax(1)))
-                    .collect();
-                Outputs { disp, prob: Vec::new(), conf: Vec::new(), q: None }
+                let logits: Vec<Var<T>> = which.into_iter().map(|i| net.logits(c, i, &stages[i], h, w)).collect();
+                let disp = logits.iter().map(|l| ops::disparity_regression(&l.softmax(1))).collect();
+                Outputs { disp, prob: Vec::new(), conf: Vec::new(), q: None, logits }
             }
             Network::Scve { net, .. } => {
                 let o = net.forward(c, left, right);
-                Outputs { disp: o.disp, prob: o.prob, conf: o.conf, q: Some(o.q) }
+                Outputs { disp: o.disp, prob: o.prob, conf: o.conf, q: Some(o.q), logits: o.logits }
             }
             Network::Spixel(_) => panic!("network: spixelnet is not a stereo network; use spixel_q"),
         }

@@ -50,6 +50,8 @@ pub struct ScveOut<T: Float> {
     pub conf: Vec<Var<T>>,
     /// Association `[B, 9, H, W]`.
     pub q: Var<T>,
+    /// The upsampled logits `[B, D, H, W]` the disparities were regressed from.
+    pub logits: Vec<Var<T>>,
 }
 
 /// The network; `sgce = false` is GwcNet-GC-TH.
@@ -126,7 +128,7 @@ impl Scve {
         let vol = self.gwc.volume(c, left, right);
         let stages = self.gwc.aggregate(c, &vol);
         let which: Vec<usize> = if c.train { (0..4).collect() } else { vec![3] };
-        let mut out = ScveOut { disp: Vec::new(), prob: Vec::new(), conf: Vec::new(), q: sp.q };
+        let mut out = ScveOut { disp: Vec::new(), prob: Vec::new(), conf: Vec::new(), q: sp.q, logits: Vec::new() };
         for i in which {
             let stage = match (&self.guide, &guide) {
                 (Some((_, atts)), Some(g)) => {
@@ -139,6 +141,7 @@ impl Scve {
             };
             let logits = self.gwc.logits(c, i, &stage, h, w);
             out.disp.push(ops::topk_regression(&logits, self.top_k));
+            out.logits.push(logits.clone());
             if c.train {
                 let prob = logits.softmax(1);
                 let head = &self.conf[i];

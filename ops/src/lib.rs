@@ -19,5 +19,5 @@ pub use cost_volume::{concat_volume, gwc_volume};
 pub use interpolate::{interpolate_bilinear, interpolate_nearest, interpolate_trilinear};
 pub use laplace::laplace_gt;
 pub use pool::avg_pool2d;
-pub use regression::{disparity_regression, topk_regression};
+pub use regression::{disparity_regression, topk_regression, topk_selection};
 pub use superpixel::{scatter_mean, spixel_labels, spixel_poolfeat, spixel_upfeat};

@@ -131,3 +131,26 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
         vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
     })
 }
+
+/// The disparities top-k regression selects per pixel of `cost [B, D, H, W]`, in rank
+/// order (`[B * H * W * k]`); no gradient. Used to detect a perturbation that changes the
+/// selection.
+pub fn topk_selection<T: Float>(cost: &ArrayD<T>, k: usize) -> Vec<u32> {
+    let s = cost.shape();
+    assert!(s.len() == 4 && k >= 1 && k <= s[1], "topk_selection: cost {s:?} with k = {k}");
+    let (b, d, p) = (s[0], s[1], s[2] * s[3]);
+    let x = cost.as_standard_layout();
+    let xs = x.as_slice().expect("standard layout");
+    let mut out = Vec::with_capacity(b * p * k);
+    let mut lane: Vec<(T, u32)> = Vec::with_capacity(d);
+    for bi in 0..b {
+        for j in 0..p {
+            lane.clear();
+            lane.extend((0..d).map(|dd| (xs[(bi * d + dd) * p + j], dd as u32)));
+            // descending by value, ties by lower disparity (a stable sort keeps index order)
+            lane.sort_by(|a, b| b.0.partial_cmp(&a.0).unwrap_or(std::cmp::Ordering::Equal));
+            out.extend(lane[..k].iter().map(|e| e.1));
+        }
+    }
+    out
+}
