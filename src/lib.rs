@@ -2,11 +2,14 @@
 //! data, training and evaluation. The binary `scve` is a thin command line over it.
 
 pub mod bench;
+pub mod checkpoint;
 pub mod demo;
+pub mod info;
 pub mod netcheck;
 pub mod optim;
 pub mod parity;
 pub mod threads;
+pub mod torch;
 
 pub use autograd;
 pub use losses;

@@ -38,10 +38,10 @@ enum Command {
     Eval(Pending),
     /// Predict the disparity of one stereo pair (not available yet).
     Infer(Pending),
-    /// Convert a PyTorch checkpoint to safetensors (not available yet).
-    Convert(Pending),
-    /// Parameter count and FLOPs of a network (not available yet).
-    Info(Pending),
+    /// Convert a published PyTorch checkpoint (torch.save, zip or legacy) to safetensors.
+    Convert(ConvertArgs),
+    /// Parameter count and the FLOPs of a training step of a network.
+    Info(InfoArgs),
     /// Run PyTorch reference cases from a parity JSON file and compare.
     Parity(ParityArgs),
     /// Finite-difference check (f64) of a whole network's training-loss gradients.
@@ -64,6 +64,47 @@ struct ParityArgs {
     /// Only the cases whose name contains this text.
     #[arg(long)]
     filter: Option<String>,
+}
+
+#[derive(Args)]
+struct ConvertArgs {
+    /// The PyTorch checkpoint (e.g. checkpoint_000015.ckpt, SpixelNet_bsd_ckpt.tar).
+    ckpt: PathBuf,
+    /// Where to write the safetensors file.
+    out: PathBuf,
+    /// Network the checkpoint holds: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, spixelnet.
+    #[arg(long)]
+    model: models::Kind,
+    /// Maximum disparity the network was built for (required except for spixelnet).
+    #[arg(long)]
+    maxdisp: Option<usize>,
+    /// Entry of the checkpoint that holds the state dict (default: 'model', else
+    /// 'state_dict', else the checkpoint itself).
+    #[arg(long)]
+    key: Option<String>,
+}
+
+#[derive(Args)]
+struct InfoArgs {
+    /// Network: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, spixelnet.
+    #[arg(long)]
+    model: models::Kind,
+    /// Preset: official, small or tiny.
+    #[arg(long, default_value = "official")]
+    preset: models::Preset,
+    /// Maximum disparity (a multiple of 16).
+    #[arg(long, default_value_t = 192)]
+    maxdisp: usize,
+    /// Image size of the training step, HxW (multiples of 16).
+    #[arg(long, default_value = "256x512", value_parser = parse_size)]
+    size: (usize, usize),
+}
+
+/// Parses `HxW`.
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (h, w) = s.split_once('x').ok_or_else(|| format!("'{s}' is not HxW (e.g. 256x512)"))?;
+    let p = |v: &str| v.trim().parse::<usize>().map_err(|_| format!("'{s}' is not HxW (e.g. 256x512)"));
+    Ok((p(h)?, p(w)?))
 }
 
 #[derive(Args)]
@@ -126,8 +167,8 @@ fn main() -> ExitCode {
         Command::Train(_) => pending("train", "the training command (until then, `scve demo` shows the training loop)"),
         Command::Eval(_) => pending("eval", "the training and evaluation commands"),
         Command::Infer(_) => pending("infer", "the training and evaluation commands"),
-        Command::Convert(_) => pending("convert", "the networks and checkpoints"),
-        Command::Info(_) => pending("info", "the networks"),
+        Command::Convert(a) => run_convert(a),
+        Command::Info(a) => run_info(a),
         Command::Gradcheck(a) => run_gradcheck(a),
         Command::Synth(_) => pending("synth", "the synthetic data generator"),
         Command::Parity(a) => run_parity(a),
@@ -218,4 +259,64 @@ fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
     } else {
         ExitCode::from(1)
     }
+}
+
+fn run_convert(a: ConvertArgs) -> ExitCode {
+    let maxdisp = match (a.model.is_stereo(), a.maxdisp) {
+        (true, None) => {
+            eprintln!("scve convert: --maxdisp is required for {}", a.model);
+            return ExitCode::from(2);
+        }
+        (_, m) => m.unwrap_or(0),
+    };
+    match scve::checkpoint::convert(&a.ckpt, &a.out, a.model, maxdisp, a.key.as_deref()) {
+        Ok(c) => {
+            println!(
+                "{}: {} format, {} tensors{}, {} preset -> {}",
+                a.ckpt.display(),
+                c.format,
+                c.tensors,
+                if c.stripped_prefix { " ('module.' stripped)" } else { "" },
+                c.preset,
+                a.out.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("scve convert: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn run_info(a: InfoArgs) -> ExitCode {
+    let (h, w) = a.size;
+    if a.model.is_stereo() && a.maxdisp % 16 != 0 || h % 16 != 0 || w % 16 != 0 || h == 0 || w == 0 {
+        eprintln!("scve info: --maxdisp ({}) and --size ({h}x{w}) must be multiples of 16", a.maxdisp);
+        return ExitCode::from(2);
+    }
+    let i = scve::info::measure(a.model, &a.preset, a.maxdisp, h, w, 1);
+    let g = |m: u64| 2.0 * m as f64 / 1e9;
+    println!("model {} ({} preset), maxdisp {}", a.model, a.preset, a.maxdisp);
+    println!("parameters: {} ({} buffers)", group_digits(i.parameters), i.buffers);
+    println!(
+        "training step at {h}x{w}, batch 1: {:.1} GFLOP forward + {:.1} GFLOP backward = {:.1} GFLOP (convolutions)",
+        g(i.forward_macs),
+        g(i.backward_macs),
+        i.step_flops() / 1e9
+    );
+    ExitCode::SUCCESS
+}
+
+/// 9309508 -> "9,309,508".
+fn group_digits(n: usize) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, ch) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(ch);
+    }
+    out
 }

@@ -54,3 +54,25 @@ fn demo_loss_falls() {
     let nums: Vec<f64> = last.split_whitespace().filter_map(|w| w.parse().ok()).collect();
     assert!(nums.len() >= 2 && nums[1] < nums[0] / 10.0, "{last}");
 }
+
+#[test]
+fn info_prints_the_official_parameter_counts() {
+    for (model, maxdisp, want) in
+        [("gwcnet-gc", "192", "6,909,728"), ("gwcnet-g", "192", "6,518,560"), ("scve", "48", "9,309,508")]
+    {
+        let out = scve(&["info", "--model", model, "--maxdisp", maxdisp, "--size", "64x128"]);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success() && text.contains(&format!("parameters: {want}")), "{model}: {text}");
+        assert!(text.contains("GFLOP"), "{text}");
+    }
+    let bad = scve(&["info", "--model", "scve", "--maxdisp", "50"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--maxdisp"));
+}
+
+#[test]
+fn convert_requires_maxdisp_for_stereo_networks() {
+    let out = scve(&["convert", "in.ckpt", "out.safetensors", "--model", "scve"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--maxdisp is required"));
+}

@@ -12,12 +12,39 @@ pub mod geometry;
 mod im2col;
 
 use std::borrow::Cow;
+use std::cell::Cell;
 
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
 pub use engine::tile_len;
 use geometry::{conv_out, conv_transpose_out, to3, Geom};
+
+thread_local! {
+    /// Multiply-adds counted instead of computed, while [`count_macs`] runs.
+    static COUNTING: Cell<Option<u64>> = const { Cell::new(None) };
+}
+
+/// Runs `f` with every convolution on this thread counting its multiply-adds instead of
+/// computing them (outputs and gradients are zeros); returns `f`'s result and the count.
+/// `scve info` measures a network's work this way, from its actual definition.
+pub fn count_macs<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    let previous = COUNTING.with(|c| c.replace(Some(0)));
+    let r = f();
+    let n = COUNTING.with(|c| c.replace(previous)).unwrap_or(0);
+    (r, n)
+}
+
+/// In counting mode: adds `macs` and returns true (the caller skips the arithmetic).
+fn counted(macs: usize) -> bool {
+    COUNTING.with(|c| match c.get() {
+        Some(n) => {
+            c.set(Some(n + macs as u64));
+            true
+        }
+        None => false,
+    })
+}
 
 fn contiguous<T: Float>(a: &ArrayD<T>) -> Cow<'_, [T]> {
     match a.as_slice() {
@@ -78,12 +105,22 @@ fn conv_nd<T: Float>(
     let mut out_shape = vec![batch, g.cout];
     out_shape.extend_from_slice(&g.out[3 - n..]);
     let bias = b.map(|b| contiguous(b.value()).into_owned());
-    let y = engine::forward(&g, batch, &contiguous(x.value()), &contiguous(w.value()), bias.as_deref());
+    let macs = batch * g.macs();
+    let y = if counted(macs) {
+        vec![T::zero(); batch * g.cout * g.pout()]
+    } else {
+        engine::forward(&g, batch, &contiguous(x.value()), &contiguous(w.value()), bias.as_deref())
+    };
     let (xv, wv) = (x.shared(), w.shared());
     let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
     x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
         let dy = contiguous(&dy);
-        let (dx, dw) = engine::backward(&g, batch, Some(&contiguous(&xv)), &contiguous(&wv), &dy, need[0], need[1]);
+        let (dx, dw) = if counted(macs * (usize::from(need[0]) + usize::from(need[1]))) {
+            let zeros = |n: usize, on: bool| on.then(|| vec![T::zero(); n]);
+            (zeros(xv.len(), need[0]), zeros(wv.len(), need[1]))
+        } else {
+            engine::backward(&g, batch, Some(&contiguous(&xv)), &contiguous(&wv), &dy, need[0], need[1])
+        };
         let mut grads = vec![dx.map(|d| array(xv.shape(), d)), dw.map(|d| array(wv.shape(), d))];
         if need.len() == 3 {
             grads.push(need[2].then(|| array(&[g.cout], engine::bias_grad(&dy, batch, g.cout, g.pout()))));
@@ -133,8 +170,13 @@ fn conv_transpose_nd<T: Float>(
     }
     let mut out_shape = vec![batch, g.cin];
     out_shape.extend_from_slice(&g.inp[3 - n..]);
-    let (y, _) = engine::backward(&g, batch, None, &contiguous(w.value()), &contiguous(x.value()), true, false);
-    let mut y = y.expect("input gradient requested");
+    let macs = batch * g.macs();
+    let mut y = if counted(macs) {
+        vec![T::zero(); batch * g.cin * g.pin()]
+    } else {
+        let (y, _) = engine::backward(&g, batch, None, &contiguous(w.value()), &contiguous(x.value()), true, false);
+        y.expect("input gradient requested")
+    };
     if let Some(b) = b {
         let bias = contiguous(b.value());
         for (i, v) in y.iter_mut().enumerate() {
@@ -146,8 +188,17 @@ fn conv_transpose_nd<T: Float>(
     x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
         let dy = contiguous(&dy);
         let wc = contiguous(&wv);
-        let dx = need[0].then(|| array(xv.shape(), engine::forward(&g, batch, &dy, &wc, None)));
+        let count_only = counted(macs * (usize::from(need[0]) + usize::from(need[1])));
+        let dx = need[0].then(|| {
+            if count_only {
+                return ArrayD::zeros(xv.raw_dim());
+            }
+            array(xv.shape(), engine::forward(&g, batch, &dy, &wc, None))
+        });
         let dw = need[1].then(|| {
+            if count_only {
+                return ArrayD::zeros(wv.raw_dim());
+            }
             let (_, dw) = engine::backward(&g, batch, Some(&dy), &wc, &contiguous(&xv), false, true);
             array(wv.shape(), dw.expect("weight gradient requested"))
         });

@@ -1,0 +1,131 @@
+//! Checkpoints: one safetensors file holding the model state under its PyTorch key names
+//! (so `load_state_dict` takes it as is), the optimiser state under keys that begin with
+//! `optimizer.`, and a metadata map (model, preset, maxdisp, epoch, step, the run's config
+//! as JSON). Written atomically. Also the conversion of published PyTorch checkpoints.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use autograd::{Float, LoadMode, LoadReport, ParamStore, TensorData, TensorFile};
+use models::{Kind, Network, Preset};
+
+use crate::optim::Adam;
+use crate::torch::{strip_prefix, TorchCheckpoint};
+
+/// What a checkpoint says about itself.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Meta {
+    pub model: Kind,
+    pub preset: String,
+    pub maxdisp: usize,
+    pub epoch: usize,
+    pub step: usize,
+    /// The run's configuration as JSON (empty for converted files).
+    pub config: String,
+}
+
+impl Meta {
+    pub fn to_map(&self) -> BTreeMap<String, String> {
+        BTreeMap::from([
+            ("format".into(), "scve/1".into()),
+            ("model".into(), self.model.to_string()),
+            ("preset".into(), self.preset.clone()),
+            ("maxdisp".into(), self.maxdisp.to_string()),
+            ("epoch".into(), self.epoch.to_string()),
+            ("step".into(), self.step.to_string()),
+            ("config".into(), self.config.clone()),
+        ])
+    }
+
+    /// Reads the metadata of a checkpoint file; `None` where a key is absent (a plain
+    /// state dict), an error where one is malformed.
+    pub fn from_map(m: &BTreeMap<String, String>) -> Result<Option<Meta>, String> {
+        let (Some(model), Some(maxdisp)) = (m.get("model"), m.get("maxdisp")) else { return Ok(None) };
+        let num =
+            |k: &str| m.get(k).map_or(Ok(0), |v| v.parse::<usize>().map_err(|e| format!("metadata {k} '{v}': {e}")));
+        Ok(Some(Meta {
+            model: model.parse()?,
+            preset: m.get("preset").cloned().unwrap_or_else(|| "official".into()),
+            maxdisp: maxdisp.parse().map_err(|e| format!("metadata maxdisp '{maxdisp}': {e}"))?,
+            epoch: num("epoch")?,
+            step: num("step")?,
+            config: m.get("config").cloned().unwrap_or_default(),
+        }))
+    }
+}
+
+/// Writes the model state, the optimiser state (if any) and `meta` to `path` atomically.
+pub fn save<T: Float>(path: &Path, store: &ParamStore<T>, opt: Option<&Adam<T>>, meta: &Meta) -> Result<(), String> {
+    let mut tensors = store.to_tensors("");
+    if let Some(opt) = opt {
+        tensors.extend(opt.to_tensors());
+    }
+    TensorFile { tensors, metadata: meta.to_map() }.write(path).map_err(|e| e.to_string())
+}
+
+/// The model tensors of a file (everything but `optimizer.*`).
+pub fn model_tensors(file: &TensorFile) -> BTreeMap<String, TensorData> {
+    file.tensors.iter().filter(|(k, _)| !k.starts_with("optimizer.")).map(|(k, v)| (k.clone(), v.clone())).collect()
+}
+
+/// Loads weights into `store`: strictly, or with `allow_fresh` (fine-tuning one network
+/// from another, e.g. SCVE from GwcNet-GC) letting keys the file lacks keep their fresh
+/// initialisation; the report lists them. Unexpected or mis-shaped keys are always errors.
+pub fn load_weights<T: Float>(store: &mut ParamStore<T>, path: &Path, allow_fresh: bool) -> Result<LoadReport, String> {
+    let file = TensorFile::read(path).map_err(|e| e.to_string())?;
+    let tensors = model_tensors(&file);
+    if !allow_fresh {
+        return store.load_tensors(&tensors, LoadMode::Strict, path).map_err(|e| e.to_string());
+    }
+    let report = store.load_tensors(&tensors, LoadMode::Partial, path).map_err(|e| e.to_string())?;
+    if !report.unexpected.is_empty() || !report.mismatched.is_empty() {
+        return Err(format!("{}: does not fit the model even with fresh keys allowed: {report}", path.display()));
+    }
+    Ok(report)
+}
+
+/// The preset whose network takes `tensors` strictly, trying official, small and tiny.
+pub fn detect_preset(
+    kind: Kind,
+    maxdisp: usize,
+    tensors: &BTreeMap<String, TensorData>,
+    source: &Path,
+) -> Result<Preset, String> {
+    let mut first_err = None;
+    for p in Preset::ALL {
+        let (_, mut store) = Network::new::<f32>(kind, p, maxdisp, 0);
+        match store.load_tensors(tensors, LoadMode::Strict, source) {
+            Ok(_) => return Ok(p.clone()),
+            Err(e) => {
+                first_err.get_or_insert(e.to_string());
+            }
+        }
+    }
+    Err(format!(
+        "the checkpoint's keys do not match {kind} (maxdisp {maxdisp}) at any preset; against official: {}",
+        first_err.unwrap_or_default()
+    ))
+}
+
+/// What [`convert`] found and wrote.
+pub struct Converted {
+    pub format: &'static str,
+    pub tensors: usize,
+    pub preset: Preset,
+    pub stripped_prefix: bool,
+}
+
+/// Reads a PyTorch checkpoint (zip or legacy; `{'model': ..}`, `{'state_dict': ..}` or a
+/// bare state dict, with or without `module.`), checks it against `kind`, and writes our
+/// safetensors with the metadata.
+pub fn convert(src: &Path, out: &Path, kind: Kind, maxdisp: usize, key: Option<&str>) -> Result<Converted, String> {
+    let ckpt = TorchCheckpoint::read(src)?;
+    let raw = ckpt.state_dict(key).map_err(|e| format!("{}: {e}", src.display()))?;
+    let stripped_prefix = raw.keys().all(|k| k.starts_with("module."));
+    let tensors = if stripped_prefix { strip_prefix(raw, "module.") } else { raw };
+    let preset = detect_preset(kind, maxdisp, &tensors, src)?;
+    let meta = Meta { model: kind, preset: preset.name.to_string(), maxdisp, epoch: 0, step: 0, config: String::new() };
+    let n = tensors.len();
+    TensorFile { tensors, metadata: meta.to_map() }.write(out).map_err(|e| e.to_string())?;
+    Ok(Converted { format: ckpt.format, tensors: n, preset, stripped_prefix })
+}

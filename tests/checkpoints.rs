@@ -1,0 +1,115 @@
+//! Checkpoints: the published PyTorch files (zip and legacy torch.save formats) convert to
+//! exactly the reference tensors; bad files get clear errors; our checkpoints round-trip
+//! with optimiser state and metadata; a GwcNet-GC checkpoint fine-tunes into SCVE only
+//! with fresh keys allowed, and the fresh keys are listed.
+
+mod common;
+
+use std::path::PathBuf;
+
+use autograd::{TensorData, TensorFile};
+use models::{Kind, Network, Preset};
+use scve::checkpoint::{convert, load_weights, save, Meta};
+use scve::optim::Adam;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("scve-ckpt-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+#[test]
+fn published_checkpoints_convert_to_the_reference_tensors() {
+    let Some(list) = common::shared_file("parity/checkpoints.json") else { return };
+    let spec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&list).unwrap()).unwrap();
+    let dir = list.parent().unwrap();
+    for c in spec["checkpoints"].as_array().unwrap() {
+        let src = dir.join(c["file"].as_str().unwrap());
+        let out = tmp(&format!("{}.safetensors", c["file"].as_str().unwrap()));
+        let done = convert(&src, &out, Kind::SpixelNet, 0, c["state_key"].as_str()).unwrap();
+        assert_eq!(done.format, c["format"].as_str().unwrap());
+        assert_eq!(done.stripped_prefix, !c["prefix"].as_str().unwrap().is_empty());
+        let got = TensorFile::read(&out).unwrap();
+        let want = TensorFile::read(dir.join(c["equals"].as_str().unwrap())).unwrap();
+        assert_eq!(got.tensors.len(), want.tensors.len());
+        for (k, w) in &want.tensors {
+            assert_eq!(got.tensors.get(k), Some(w), "{k} differs after converting {}", src.display());
+        }
+        assert_eq!(got.metadata.get("model").map(String::as_str), Some("spixelnet"));
+    }
+}
+
+#[test]
+fn truncated_and_foreign_files_get_clear_errors() {
+    let Some(src) = common::shared_file("parity/SpixelNet_bsd_ckpt.tar") else { return };
+    let bytes = std::fs::read(&src).unwrap();
+    let cut = tmp("cut.tar");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e = convert(&cut, &tmp("cut.out"), Kind::SpixelNet, 0, None).err().unwrap();
+    assert!(e.contains("cut.tar") && e.contains("truncated"), "{e}");
+    let zip = common::shared_file("parity/checkpoint_000015.ckpt").unwrap();
+    let zbytes = std::fs::read(zip).unwrap();
+    let zcut = tmp("cut.ckpt");
+    std::fs::write(&zcut, &zbytes[..zbytes.len() / 3]).unwrap();
+    let e = convert(&zcut, &tmp("zcut.out"), Kind::SpixelNet, 0, None).err().unwrap();
+    assert!(e.contains("cut.ckpt"), "{e}");
+    let foreign = tmp("notes.txt");
+    std::fs::write(&foreign, b"just some text, not a checkpoint").unwrap();
+    let e = convert(&foreign, &tmp("f.out"), Kind::SpixelNet, 0, None).err().unwrap();
+    assert!(e.contains("notes.txt") && e.contains("not a PyTorch checkpoint"), "{e}");
+    // a real checkpoint of another network: the key mismatch is named
+    let e = convert(&src, &tmp("wrong.out"), Kind::GwcNetGc, 48, None).err().unwrap();
+    assert!(e.contains("do not match gwcnet-gc") && e.contains("missing"), "{e}");
+}
+
+#[test]
+fn our_checkpoint_round_trips_with_optimizer_state_and_metadata() {
+    let (_, mut store) = Network::new::<f32>(Kind::Scve, &Preset::TINY, 32, 3);
+    let mut opt = Adam::new(1e-3);
+    let grads = store.param_names().into_iter().map(|n| {
+        let g = store.param(&n).mapv(|v| v * 0.5 + 0.1);
+        (n, g)
+    });
+    let grads = grads.collect();
+    opt.update(&mut store, &grads);
+    let meta = Meta {
+        model: Kind::Scve,
+        preset: "tiny".into(),
+        maxdisp: 32,
+        epoch: 2,
+        step: 17,
+        config: "{\"lr\":0.001}".into(),
+    };
+    let path = tmp("run.safetensors");
+    save(&path, &store, Some(&opt), &meta).unwrap();
+    let file = TensorFile::read(&path).unwrap();
+    assert_eq!(Meta::from_map(&file.metadata).unwrap(), Some(meta));
+    assert!(file.tensors.keys().any(|k| k.starts_with("optimizer.exp_avg.")));
+    let (_, mut fresh) = Network::new::<f32>(Kind::Scve, &Preset::TINY, 32, 9);
+    load_weights(&mut fresh, &path, false).unwrap();
+    for n in store.param_names() {
+        assert_eq!(fresh.param(&n), store.param(&n));
+    }
+    let mut opt2 = Adam::<f32>::new(1e-3);
+    opt2.load_tensors(&file.tensors).unwrap();
+    assert_eq!(opt2.step, 1);
+    assert_eq!(opt2.to_tensors(), opt.to_tensors());
+}
+
+#[test]
+fn gwcnet_gc_weights_fine_tune_into_scve_only_with_fresh_keys_allowed() {
+    let Some(path) = common::shared_file("parity/gwcnet-gc.safetensors") else { return };
+    let (_, mut store) = Network::new::<f32>(Kind::Scve, &Preset::OFFICIAL, 48, 0);
+    let strict = load_weights(&mut store, &path, false).err().unwrap();
+    assert!(strict.contains("missing"), "{strict}");
+    let report = load_weights(&mut store, &path, true).unwrap();
+    assert_eq!(report.loaded.len(), 533);
+    assert!(report
+        .missing
+        .iter()
+        .all(|k| k.starts_with("branch.") || k.starts_with("attention.") || k.starts_with("conf.")));
+    assert!(report.missing.iter().any(|k| k.starts_with("attention.")));
+    let want = TensorFile::read(&path).unwrap();
+    let TensorData::F32(w) = &want.tensors["dres0.0.0.weight"] else { panic!("F32 weights") };
+    assert_eq!(store.param("dres0.0.0.weight"), w);
+}
