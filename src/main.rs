@@ -46,8 +46,8 @@ enum Command {
     Parity(ParityArgs),
     /// Finite-difference check (f64) of a whole network's training-loss gradients.
     Gradcheck(GradcheckArgs),
-    /// Write a synthetic stereo dataset (not available yet).
-    Synth(Pending),
+    /// Write a synthetic stereo dataset in Scene Flow layout (PNG, PFM, list file).
+    Synth(SynthArgs),
     /// Time a benchmark suite.
     Bench(BenchArgs),
     /// Fit a small MLP with the autograd and Adam, printing the loss as it falls.
@@ -82,6 +82,28 @@ struct ConvertArgs {
     /// 'state_dict', else the checkpoint itself).
     #[arg(long)]
     key: Option<String>,
+}
+
+#[derive(Args)]
+struct SynthArgs {
+    /// Output folder (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of pairs.
+    #[arg(long, default_value_t = 100)]
+    count: usize,
+    /// Image size HxW.
+    #[arg(long, default_value = "256x512", value_parser = parse_size)]
+    size: (usize, usize),
+    /// Disparities stay below this.
+    #[arg(long, default_value_t = 64)]
+    maxdisp: usize,
+    /// Seed of the dataset (pair i uses a seed derived from it).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// No photometric noise and no left/right gain differences.
+    #[arg(long)]
+    clean: bool,
 }
 
 #[derive(Args)]
@@ -170,7 +192,7 @@ fn main() -> ExitCode {
         Command::Convert(a) => run_convert(a),
         Command::Info(a) => run_info(a),
         Command::Gradcheck(a) => run_gradcheck(a),
-        Command::Synth(_) => pending("synth", "the synthetic data generator"),
+        Command::Synth(a) => run_synth(a),
         Command::Parity(a) => run_parity(a),
         Command::Bench(a) => run_bench(a),
         Command::Demo(a) => run_demo(a),
@@ -319,4 +341,33 @@ fn group_digits(n: usize) -> String {
         out.push(ch);
     }
     out
+}
+
+fn run_synth(a: SynthArgs) -> ExitCode {
+    let (h, w) = a.size;
+    if h == 0 || w == 0 || a.maxdisp < 4 {
+        eprintln!("scve synth: --size must be positive and --maxdisp at least 4");
+        return ExitCode::from(2);
+    }
+    let mut cfg = scve::data::synthetic::SynthConfig::new(h, w, a.maxdisp);
+    if a.clean {
+        cfg = cfg.clean();
+    }
+    let t = std::time::Instant::now();
+    match scve::data::synth_cmd::write_dataset(&a.out, a.count, &cfg, a.seed) {
+        Ok(list) => {
+            println!(
+                "wrote {} pairs of {h}x{w} (maxdisp {}) in {:.1} s; list: {}",
+                a.count,
+                a.maxdisp,
+                t.elapsed().as_secs_f64(),
+                list.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("scve synth: {e}");
+            ExitCode::from(1)
+        }
+    }
 }

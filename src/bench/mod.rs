@@ -3,6 +3,7 @@
 //! with GFLOP/s where the work is known and the peak resident memory of the workload.
 
 mod conv;
+mod data;
 mod matmul;
 mod stereo;
 
@@ -79,7 +80,7 @@ pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Option<M
 }
 
 /// The suites `scve bench` knows.
-pub const SUITES: &[&str] = &["matmul", "conv", "stereo"];
+pub const SUITES: &[&str] = &["matmul", "conv", "stereo", "data"];
 
 /// Runs a suite by name, only the workloads whose name contains `filter` if given.
 pub fn run_suite(suite: &str, filter: Option<&str>) -> Result<Vec<Measurement>, String> {
@@ -88,6 +89,7 @@ pub fn run_suite(suite: &str, filter: Option<&str>) -> Result<Vec<Measurement>, 
         "matmul" => Ok(matmul::suite()),
         "conv" => Ok(conv::suite()),
         "stereo" => Ok(stereo::suite()),
+        "data" => Ok(data::suite()),
         other => Err(format!("unknown bench suite '{other}' (known: {})", SUITES.join(", "))),
     }
 }

@@ -1,0 +1,38 @@
+//! `scve synth`: writes a synthetic dataset in Scene Flow layout: `left/NNNNNN.png`,
+//! `right/NNNNNN.png`, `disp/NNNNNN.pfm`, and a GwcNet list file `list.txt` with one
+//! `left right disp` line per pair (paths relative to the folder).
+
+use std::path::Path;
+
+use rayon::prelude::*;
+
+use super::synthetic::{generate, SynthConfig};
+use super::{pfm, png_io, DataError};
+
+/// The seed of pair `i` of a dataset seeded with `seed`.
+pub fn pair_seed(seed: u64, i: usize) -> u64 {
+    seed.wrapping_mul(1_000_003).wrapping_add(i as u64)
+}
+
+/// Writes `count` pairs under `out`; returns the list file's path.
+pub fn write_dataset(out: &Path, count: usize, cfg: &SynthConfig, seed: u64) -> Result<std::path::PathBuf, DataError> {
+    for sub in ["left", "right", "disp"] {
+        std::fs::create_dir_all(out.join(sub)).map_err(|e| DataError::io(&out.join(sub), e))?;
+    }
+    let lines: Vec<String> = (0..count)
+        .into_par_iter()
+        .map(|i| {
+            let pair = generate(cfg, pair_seed(seed, i));
+            let name = format!("{i:06}");
+            let (l, r, d) = (format!("left/{name}.png"), format!("right/{name}.png"), format!("disp/{name}.pfm"));
+            png_io::write_rgb(&out.join(&l), &pair.left)?;
+            png_io::write_rgb(&out.join(&r), &pair.right)?;
+            pfm::write_pfm(&out.join(&d), &pair.disp.into_dyn())?;
+            Ok(format!("{l} {r} {d}"))
+        })
+        .collect::<Result<_, DataError>>()?;
+    let list = out.join("list.txt");
+    autograd::io::write_atomic(&list, (lines.join("\n") + "\n").as_bytes())
+        .map_err(|e| DataError::format(&list, e.to_string()))?;
+    Ok(list)
+}
