@@ -1,6 +1,8 @@
 //! Data: the synthetic generator, image and disparity files (PFM, PNG), and errors that
 //! name the file at fault.
 
+pub mod dataset;
+pub mod loader;
 pub mod pfm;
 pub mod png_io;
 pub mod synth_cmd;
