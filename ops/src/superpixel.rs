@@ -56,6 +56,30 @@ impl Grid {
     }
 }
 
+/// `y_c(p) = sum_k q_k(p) F_c[k-th neighbour cell of p]` for cell values `F [B, C, cells]`:
+/// upfeat's forward, and poolfeat's gradient to its features. Pixels beyond whole cells
+/// get 0.
+fn spread<T: Float>(grid: &Grid, qs: &[T], f: &[T], b: usize, c: usize) -> Vec<T> {
+    let plane = qs.len() / (b * 9);
+    let cells = grid.h * grid.w;
+    let mut y = vec![T::zero(); b * c * plane];
+    let yp = SharedMut(y.as_mut_ptr());
+    map_indices(b * c, |bc| {
+        let bi = bc / c;
+        for (pix, cov) in grid.pixels() {
+            let mut acc = T::zero();
+            for k in 0..9 {
+                if let Some(t) = grid.target(k, cov) {
+                    acc += qs[(bi * 9 + k) * plane + pix] * f[bc * cells + t];
+                }
+            }
+            // SAFETY: each (image, channel) writes its own plane.
+            unsafe { *yp.get().add(bc * plane + pix) = acc };
+        }
+    });
+    y
+}
+
 fn contiguous<T: Float>(a: &ArrayD<T>) -> std::borrow::Cow<'_, [T]> {
     match a.as_slice() {
         Some(s) => std::borrow::Cow::Borrowed(s),
@@ -136,24 +160,9 @@ pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<
                     .collect()
             })
             .collect();
-        let dfeat = need[0].then(|| {
-            let mut out = vec![T::zero(); b * c * plane];
-            let op = SharedMut(out.as_mut_ptr());
-            map_indices(b * c, |bc| {
-                let bi = bc / c;
-                for (pix, cov) in grid.pixels() {
-                    let mut acc = T::zero();
-                    for k in 0..9 {
-                        if let Some(t) = grid.target(k, cov) {
-                            acc += qs[(bi * 9 + k) * plane + pix] * dn[bc * cells + t];
-                        }
-                    }
-                    // SAFETY: each (image, channel) writes its own plane.
-                    unsafe { *op.get().add(bc * plane + pix) = acc };
-                }
-            });
-            ArrayD::from_shape_vec(IxDyn(&[b, c, hh, ww]), out).expect("shape")
-        });
+        // the gradient to feat is dN spread back exactly as upfeat spreads cell values
+        let dfeat = need[0]
+            .then(|| ArrayD::from_shape_vec(IxDyn(&[b, c, hh, ww]), spread(&grid, &qs, &dn, b, c)).expect("shape"));
         let dq = need[1].then(|| {
             let mut out = vec![T::zero(); b * 9 * plane];
             let op = SharedMut(out.as_mut_ptr());
@@ -194,21 +203,7 @@ pub fn spixel_upfeat<T: Float>(cellfeat: &Var<T>, q: &Var<T>, cell: usize) -> Va
     let grid = Grid::new("spixel_upfeat", hh, ww, cell);
     let (fs, qs) = (contiguous(cellfeat.value()), contiguous(q.value()));
     let (plane, cells) = (hh * ww, h * w);
-    let mut y = vec![T::zero(); b * c * plane];
-    let yp = SharedMut(y.as_mut_ptr());
-    map_indices(b * c, |bc| {
-        let bi = bc / c;
-        for (pix, cov) in grid.pixels() {
-            let mut acc = T::zero();
-            for k in 0..9 {
-                if let Some(t) = grid.target(k, cov) {
-                    acc += qs[(bi * 9 + k) * plane + pix] * fs[bc * cells + t];
-                }
-            }
-            // SAFETY: each (image, channel) writes its own plane.
-            unsafe { *yp.get().add(bc * plane + pix) = acc };
-        }
-    });
+    let y = spread(&grid, &qs, &fs, b, c);
     let y = ArrayD::from_shape_vec(IxDyn(&[b, c, hh, ww]), y).expect("shape");
     let (fv, qv) = (cellfeat.shared(), q.shared());
     cellfeat.graph().op("spixel_upfeat", y, &[cellfeat, q], move |g, need| {
