@@ -11,6 +11,7 @@ pub mod optim;
 pub mod parity;
 pub mod threads;
 pub mod torch;
+pub mod train;
 
 pub use autograd;
 pub use losses;

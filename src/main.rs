@@ -32,8 +32,8 @@ struct Pending {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Train a network (not available yet).
-    Train(Pending),
+    /// Train a network (defaults: SCVE, small preset, maxdisp 64, built-in synthetic data).
+    Train(TrainArgs),
     /// Evaluate a checkpoint on a dataset (not available yet).
     Eval(Pending),
     /// Predict the disparity of one stereo pair (not available yet).
@@ -64,6 +64,19 @@ struct ParityArgs {
     /// Only the cases whose name contains this text.
     #[arg(long)]
     filter: Option<String>,
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// A TOML file with any of the options below (keys as the flags, '-' written '_');
+    /// flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue from the newest checkpoint in --out (same options).
+    #[arg(long)]
+    resume: bool,
+    #[command(flatten)]
+    options: scve::train::config::TrainOptions,
 }
 
 #[derive(Args)]
@@ -186,7 +199,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     scve::threads::set_threads(cli.threads);
     match cli.command {
-        Command::Train(_) => pending("train", "the training command (until then, `scve demo` shows the training loop)"),
+        Command::Train(a) => run_train(a),
         Command::Eval(_) => pending("eval", "the training and evaluation commands"),
         Command::Infer(_) => pending("infer", "the training and evaluation commands"),
         Command::Convert(a) => run_convert(a),
@@ -367,6 +380,90 @@ fn run_synth(a: SynthArgs) -> ExitCode {
         }
         Err(e) => {
             eprintln!("scve synth: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn run_train(a: TrainArgs) -> ExitCode {
+    use scve::train::{config::TrainConfig, config::TrainOptions, Event};
+    let from_file = match &a.config {
+        Some(p) => match std::fs::read_to_string(p)
+            .map_err(|e| e.to_string())
+            .and_then(|t| toml::from_str::<TrainOptions>(&t).map_err(|e| e.to_string()))
+        {
+            Ok(o) => o,
+            Err(e) => {
+                eprintln!("scve train: --config {}: {e}", p.display());
+                return ExitCode::from(2);
+            }
+        },
+        None => TrainOptions::default(),
+    };
+    let cfg = match TrainConfig::resolve(a.options.over(from_file)) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("scve train: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    println!(
+        "training {} ({} preset), maxdisp {}, {} data, crop {}x{}, batch {}, {} epochs, lr {} ({:?}), ce {} recon {} -> {}",
+        cfg.model, cfg.preset, cfg.head.maxdisp, cfg.dataset, cfg.crop.0, cfg.crop.1, cfg.batch_size, cfg.epochs, cfg.lr,
+        cfg.schedule.milestones, cfg.head.ce, cfg.head.recon, cfg.out.display()
+    );
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} {msg}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    // a hidden bar (no terminal) drops its println, so print directly then
+    let say = |msg: String| if bar.is_hidden() { println!("{msg}") } else { bar.println(msg) };
+    let table = |epoch: usize, m: &Option<losses::Metrics>| match m {
+        Some(m) => format!(
+            "{epoch:>5}  {:>8.3} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7}",
+            m.epe,
+            m.bad1,
+            m.bad2,
+            m.bad3,
+            m.d1,
+            m.see.map_or("-".into(), |v| format!("{v:.3}"))
+        ),
+        None => format!("{epoch:>5}  (no valid pixel)"),
+    };
+    let result = scve::train::run(&cfg, a.resume, |e| match e {
+        Event::Resumed { from, epoch } => println!("resumed from {} (after epoch {epoch})", from.display()),
+        Event::FreshKeys(keys) => println!("initialised fresh ({}): {}", keys.len(), keys.join(", ")),
+        Event::Step { epoch, step, of, loss, epe, pairs_per_s } => {
+            if step == 1 {
+                bar.reset();
+                bar.set_length(of as u64);
+                bar.set_prefix(epoch.to_string());
+            }
+            bar.set_position(step as u64);
+            bar.set_message(format!("loss {loss:.4}  epe {epe:.3}  {pairs_per_s:.1} pairs/s"));
+        }
+        Event::Validation { epoch, mean } => say(format!("val   {}", table(epoch, mean))),
+        Event::Checkpoint(p) => say(format!("saved {}", p.display())),
+        Event::EpochDone { epoch, seconds, data_wait } => {
+            say(format!("epoch {epoch} took {seconds:.1} s (waited {data_wait:.2} s for data)"))
+        }
+    });
+    bar.finish_and_clear();
+    match result {
+        Ok(out) => {
+            println!("validation (mean over images):\nepoch       epe    bad1    bad2    bad3      d1     see");
+            for (epoch, m) in &out.validation {
+                println!("{}", table(*epoch, m));
+            }
+            if let Some(p) = out.last_checkpoint {
+                println!("last checkpoint: {}", p.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("scve train: {e}");
             ExitCode::from(1)
         }
     }

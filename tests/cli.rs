@@ -21,7 +21,7 @@ fn help_lists_every_subcommand() {
 
 #[test]
 fn unavailable_subcommands_say_so_and_fail() {
-    let out = scve(&["synth", "--out", "x"]);
+    let out = scve(&["eval", "--weights", "x"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not available yet"));
 }
@@ -75,4 +75,45 @@ fn convert_requires_maxdisp_for_stereo_networks() {
     let out = scve(&["convert", "in.ckpt", "out.safetensors", "--model", "scve"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--maxdisp is required"));
+}
+
+#[test]
+fn synth_writes_a_sceneflow_layout() {
+    let dir = std::env::temp_dir().join(format!("scve-cli-synth-{}", std::process::id()));
+    let out = scve(&[
+        "synth",
+        "--out",
+        dir.to_str().unwrap(),
+        "--count",
+        "3",
+        "--size",
+        "32x48",
+        "--maxdisp",
+        "16",
+        "--seed",
+        "4",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let list = std::fs::read_to_string(dir.join("list.txt")).unwrap();
+    assert_eq!(list.lines().count(), 3);
+    assert!(list.lines().next().unwrap() == "left/000000.png right/000000.png disp/000000.pfm");
+    assert!(dir.join("disp/000002.pfm").exists());
+}
+
+#[test]
+fn train_rejects_bad_flags_by_name() {
+    for (args, flag) in [
+        (vec!["--crop", "100x192"], "--crop"),
+        (vec!["--maxdisp", "50"], "--maxdisp"),
+        (vec!["--model", "gwcnet-gc", "--ce", "sce"], "--ce"),
+        (vec!["--lrepochs", "3,x:2"], "--lrepochs"),
+        (vec!["--preset", "huge"], "--preset"),
+    ] {
+        let mut a = vec!["train"];
+        a.extend(args);
+        let out = scve(&a);
+        assert_eq!(out.status.code(), Some(2), "{a:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(flag), "{a:?}: {err}");
+    }
 }

@@ -1,0 +1,236 @@
+//! `scve train`: the training loop. Adam over the network's parameters, GwcNet's
+//! learning-rate schedule, validation before training (epoch 0) and after every epoch,
+//! one checkpoint per epoch (atomic), `metrics.jsonl`, `config.toml`, exact resume.
+
+pub mod config;
+pub mod schedule;
+pub mod step;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use losses::Metrics;
+use models::Network;
+use serde_json::json;
+
+use crate::checkpoint::{self, Meta};
+use crate::data::dataset::Dataset;
+use crate::data::loader::{train_batches, Prefetch};
+use crate::data::synthetic::SynthConfig;
+use crate::optim::Adam;
+use config::TrainConfig;
+
+/// Seeds of the synthetic splits: fixed, so that validation is the same in every run.
+pub const SYNTH_TRAIN_SEED: u64 = 11;
+pub const SYNTH_VAL_SEED: u64 = 22;
+
+/// The newest `checkpoint_NNNNNN.safetensors` in `dir`.
+pub fn newest_checkpoint(dir: &Path) -> Option<PathBuf> {
+    let mut found: Vec<(usize, PathBuf)> = std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().to_string();
+            let n = name.strip_prefix("checkpoint_")?.strip_suffix(".safetensors")?.parse().ok()?;
+            Some((n, e.path()))
+        })
+        .collect();
+    found.sort();
+    found.pop().map(|(_, p)| p)
+}
+
+/// The datasets of a run.
+pub fn datasets(cfg: &TrainConfig) -> Result<(Dataset, Dataset), String> {
+    if cfg.dataset == crate::data::dataset::DatasetKind::Synthetic {
+        let (h, w) = cfg.crop;
+        // training pairs a little larger than the crop, so that crops vary
+        let train = SynthConfig::new(h + 16, w + 32, cfg.head.maxdisp);
+        let val = SynthConfig::new(h, w, cfg.head.maxdisp);
+        return Ok((
+            Dataset::synthetic(train, cfg.synthetic_train, SYNTH_TRAIN_SEED),
+            Dataset::synthetic(val, cfg.synthetic_test, SYNTH_VAL_SEED),
+        ));
+    }
+    let root = cfg.datapath.as_deref().expect("checked by resolve");
+    let tr =
+        Dataset::files(cfg.dataset, root, cfg.trainlist.as_deref().expect("checked")).map_err(|e| e.to_string())?;
+    let va = Dataset::files(cfg.dataset, root, cfg.testlist.as_deref().expect("checked")).map_err(|e| e.to_string())?;
+    Ok((tr, va))
+}
+
+fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
+    match m {
+        Some(m) => json!({"epe": m.epe, "bad1": m.bad1, "bad2": m.bad2, "bad3": m.bad3, "d1": m.d1, "see": m.see}),
+        None => json!({"epe": null, "bad1": null, "bad2": null, "bad3": null, "d1": null, "see": null}),
+    }
+}
+
+/// Progress events for the caller to print.
+pub enum Event<'a> {
+    Resumed { from: &'a Path, epoch: usize },
+    FreshKeys(&'a [String]),
+    Step { epoch: usize, step: usize, of: usize, loss: f64, epe: f64, pairs_per_s: f64 },
+    Validation { epoch: usize, mean: &'a Option<Metrics> },
+    Checkpoint(&'a Path),
+    EpochDone { epoch: usize, seconds: f64, data_wait: f64 },
+}
+
+/// What a run ended with.
+pub struct Outcome {
+    /// Validation means by epoch (0 = before training).
+    pub validation: Vec<(usize, Option<Metrics>)>,
+    pub last_checkpoint: Option<PathBuf>,
+}
+
+fn append(path: &Path, line: serde_json::Value) -> Result<(), String> {
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    writeln!(f, "{line}").map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Validation: per-image metrics, their mean logged as a `val` line.
+fn validate(
+    net: &Network,
+    store: &mut autograd::ParamStore<f32>,
+    ds: &Dataset,
+    maxdisp: usize,
+    log: &Path,
+    epoch: usize,
+    step: usize,
+) -> Result<Option<Metrics>, String> {
+    let per = step::evaluate(net, store, ds, maxdisp)?;
+    let ms: Vec<Option<Metrics>> = per.iter().map(|(_, m)| *m).collect();
+    let mean = losses::mean_over_images(&ms);
+    let mut line = metrics_json(&mean);
+    line["epoch"] = json!(epoch);
+    line["step"] = json!(step);
+    line["split"] = json!("val");
+    append(log, line)?;
+    Ok(mean)
+}
+
+/// Runs training; `resume` continues from the newest checkpoint in the output folder.
+pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Result<Outcome, String> {
+    std::fs::create_dir_all(&cfg.out).map_err(|e| format!("{}: {e}", cfg.out.display()))?;
+    let toml_text = toml::to_string(&cfg.options).map_err(|e| e.to_string())?;
+    autograd::io::write_atomic(&cfg.out.join("config.toml"), toml_text.as_bytes()).map_err(|e| e.to_string())?;
+    let config_json = serde_json::to_string(&cfg.options).map_err(|e| e.to_string())?;
+    let (train_ds, val_ds) = datasets(cfg)?;
+    let (net, mut store) = Network::new::<f32>(cfg.model, &cfg.preset, cfg.head.maxdisp, cfg.seed);
+    let mut opt = Adam::<f32>::new(cfg.lr);
+    let mut start_epoch = 0;
+    let mut step = 0usize;
+    let log = cfg.out.join("metrics.jsonl");
+    let mut last_checkpoint = None;
+    if resume {
+        let path = newest_checkpoint(&cfg.out)
+            .ok_or_else(|| format!("--resume: no checkpoint_*.safetensors in {}", cfg.out.display()))?;
+        let file = autograd::TensorFile::read(&path).map_err(|e| e.to_string())?;
+        let meta = Meta::from_map(&file.metadata)?.ok_or_else(|| format!("{}: no run metadata", path.display()))?;
+        if meta.model != cfg.model || meta.preset != cfg.preset.name || meta.maxdisp != cfg.head.maxdisp {
+            return Err(format!(
+                "--resume: {} holds {} ({}, maxdisp {}), the run asks for {} ({}, maxdisp {})",
+                path.display(),
+                meta.model,
+                meta.preset,
+                meta.maxdisp,
+                cfg.model,
+                cfg.preset.name,
+                cfg.head.maxdisp
+            ));
+        }
+        checkpoint::load_weights(&mut store, &path, false)?;
+        opt.load_tensors(&file.tensors).map_err(|e| format!("{}: {e}", path.display()))?;
+        start_epoch = meta.epoch;
+        step = meta.step;
+        on(Event::Resumed { from: &path, epoch: start_epoch });
+        last_checkpoint = Some(path);
+    } else {
+        if log.exists() {
+            std::fs::remove_file(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+        }
+        if let Some(init) = &cfg.loadckpt {
+            let report = checkpoint::load_weights(&mut store, init, cfg.allow_fresh)?;
+            if !report.missing.is_empty() {
+                on(Event::FreshKeys(&report.missing));
+            }
+        }
+    }
+    let mut validation = Vec::new();
+    if !resume {
+        let mean = validate(&net, &mut store, &val_ds, cfg.head.maxdisp, &log, 0, step)?;
+        on(Event::Validation { epoch: 0, mean: &mean });
+        validation.push((0, mean));
+    }
+    for epoch in start_epoch..cfg.epochs {
+        opt.lr = cfg.schedule.lr(cfg.lr, epoch);
+        let t0 = Instant::now();
+        let ds = train_ds.clone();
+        let (batch, crop, seed) = (cfg.batch_size, cfg.crop, cfg.seed);
+        let mut batches = Prefetch::new(2, move || Box::new(train_batches(ds, batch, crop, seed, epoch)));
+        let of = train_ds.len().div_ceil(cfg.batch_size);
+        let (mut pairs, mut epe_sum, mut epe_n) = (0usize, 0.0, 0usize);
+        let mut i = 0;
+        while let Some(b) = batches.next() {
+            let b = b.map_err(|e| e.to_string())?;
+            let stats = step::train_step(&net, &mut store, &mut opt, &cfg.head, &b).map_err(|e| {
+                let kept = last_checkpoint.as_ref().map_or("none yet".to_string(), |p| p.display().to_string());
+                format!(
+                    "step {} (epoch {}): {e}; training stopped, the last good checkpoint is {kept}",
+                    step + 1,
+                    epoch + 1
+                )
+            })?;
+            step += 1;
+            i += 1;
+            pairs += b.names.len();
+            if let Some(m) = &stats.metrics {
+                epe_sum += m.epe;
+                epe_n += 1;
+            }
+            let mut line = metrics_json(&stats.metrics);
+            line["epoch"] = json!(epoch + 1);
+            line["step"] = json!(step);
+            line["split"] = json!("train");
+            line["loss"] = json!(stats.loss);
+            line["loss_regression"] = json!(stats.regression);
+            line["loss_ce"] = json!(stats.ce);
+            line["loss_nll"] = json!(stats.nll);
+            line["loss_recon"] = json!(stats.recon);
+            line["lr"] = json!(opt.lr);
+            append(&log, line)?;
+            let rate = pairs as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+            on(Event::Step {
+                epoch: epoch + 1,
+                step: i,
+                of,
+                loss: stats.loss,
+                epe: epe_sum / epe_n.max(1) as f64,
+                pairs_per_s: rate,
+            });
+        }
+        let data_wait = batches.waited().as_secs_f64();
+        drop(batches);
+        let meta = Meta {
+            model: cfg.model,
+            preset: cfg.preset.name.to_string(),
+            maxdisp: cfg.head.maxdisp,
+            epoch: epoch + 1,
+            step,
+            config: config_json.clone(),
+        };
+        let path = cfg.out.join(format!("checkpoint_{:06}.safetensors", epoch + 1));
+        checkpoint::save(&path, &store, Some(&opt), &meta)?;
+        on(Event::Checkpoint(&path));
+        last_checkpoint = Some(path);
+        on(Event::EpochDone { epoch: epoch + 1, seconds: t0.elapsed().as_secs_f64(), data_wait });
+        let mean = validate(&net, &mut store, &val_ds, cfg.head.maxdisp, &log, epoch + 1, step)?;
+        on(Event::Validation { epoch: epoch + 1, mean: &mean });
+        validation.push((epoch + 1, mean));
+    }
+    Ok(Outcome { validation, last_checkpoint })
+}

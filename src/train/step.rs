@@ -1,0 +1,101 @@
+//! One training step and one evaluation pass, shared by `scve train`, `scve eval` and the
+//! benchmarks.
+
+use std::collections::HashMap;
+
+use autograd::ndarray::{ArrayD, Axis};
+use autograd::{Float, Graph, ParamStore};
+use losses::{HeadConfig, HeadInputs, Metrics};
+use models::{Ctx, Network};
+
+use crate::data::dataset::{unpad, Dataset};
+use crate::data::loader::{eval_batch, Batch};
+use crate::optim::Adam;
+
+/// What one step measured.
+#[derive(Clone, Copy, Debug)]
+pub struct StepStats {
+    pub loss: f64,
+    pub regression: f64,
+    pub ce: f64,
+    pub nll: f64,
+    pub recon: f64,
+    /// Metrics of the final stage on the batch's valid pixels (`None` without one).
+    pub metrics: Option<Metrics>,
+}
+
+fn to_t<T: Float>(a: &ArrayD<f32>) -> ArrayD<T> {
+    a.mapv(|v| T::from_f64(v as f64))
+}
+
+/// Forward, Eq. 8, backward and one Adam update. A non-finite loss returns an error and
+/// leaves the parameters untouched.
+pub fn train_step<T: Float>(
+    net: &Network,
+    store: &mut ParamStore<T>,
+    opt: &mut Adam<T>,
+    head: &HeadConfig,
+    batch: &Batch,
+) -> Result<StepStats, String> {
+    let g = Graph::<T>::new();
+    let (left, right) =
+        (g.constant(to_t(&batch.left.clone().into_dyn())), g.constant(to_t(&batch.right.clone().into_dyn())));
+    let dgt: ArrayD<T> = to_t(&batch.disp.clone().into_dyn());
+    let (parts, leaves, last) = {
+        let mut c = Ctx::new(&g, store, true);
+        let out = net.forward(&mut c, &left, &right);
+        let last = out.disp.last().expect("four stages").value().clone();
+        let inputs = HeadInputs { disp: out.disp, prob: out.prob, conf: out.conf, q: out.q, labels: None };
+        (losses::total_loss(head, &inputs, &left, &dgt), c.params, last)
+    };
+    let stats = StepStats {
+        loss: parts.total.item().as_f64(),
+        regression: parts.regression.item().as_f64(),
+        ce: parts.ce.item().as_f64(),
+        nll: parts.nll.item().as_f64(),
+        recon: parts.recon.item().as_f64(),
+        metrics: losses::metrics(&last, &dgt, head.maxdisp),
+    };
+    if !stats.loss.is_finite() {
+        return Err(format!(
+            "the loss is {} (regression {}, ce {}, nll {}, recon {})",
+            stats.loss, stats.regression, stats.ce, stats.nll, stats.recon
+        ));
+    }
+    let grads = parts.total.backward();
+    drop(parts);
+    let by_name: HashMap<String, ArrayD<T>> =
+        leaves.iter().filter_map(|(k, v)| grads.get(v).map(|a| (k.clone(), a.clone()))).collect();
+    drop((grads, leaves));
+    opt.update(store, &by_name);
+    Ok(stats)
+}
+
+/// The network's disparity `[H, W]` for one evaluation batch (padded input), cropped back.
+pub fn predict<T: Float>(net: &Network, store: &mut ParamStore<T>, batch: &Batch) -> ArrayD<f32> {
+    let g = Graph::<T>::inference();
+    let (left, right) =
+        (g.constant(to_t(&batch.left.clone().into_dyn())), g.constant(to_t(&batch.right.clone().into_dyn())));
+    let mut c = Ctx::new(&g, store, false);
+    let out = net.forward(&mut c, &left, &right);
+    let d = out.disp[0].value().index_axis(Axis(0), 0).mapv(|v| v.as_f64() as f32);
+    let d = d.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
+    unpad(&d, batch.pad.0, batch.pad.1).into_dyn()
+}
+
+/// Per-image metrics over a dataset (image name, metrics or `None` without valid pixels).
+pub fn evaluate<T: Float>(
+    net: &Network,
+    store: &mut ParamStore<T>,
+    ds: &Dataset,
+    maxdisp: usize,
+) -> Result<Vec<(String, Option<Metrics>)>, String> {
+    (0..ds.len())
+        .map(|i| {
+            let b = eval_batch(ds, i).map_err(|e| e.to_string())?;
+            let pred = predict(net, store, &b);
+            let gt = b.disp.index_axis(Axis(0), 0).to_owned().into_dyn();
+            Ok((b.names[0].clone(), losses::metrics(&pred, &gt, maxdisp)))
+        })
+        .collect()
+}
