@@ -222,5 +222,39 @@ impl TrainConfig {
             head,
             options: o,
         })
+        .map(|mut c| {
+            c.options = c.resolved_options();
+            c
+        })
+    }
+
+    /// Every option with the value in force, for `config.toml` and the checkpoints.
+    fn resolved_options(&self) -> TrainOptions {
+        let h = &self.head;
+        TrainOptions {
+            model: Some(self.model.to_string()),
+            preset: Some(self.preset.name.to_string()),
+            maxdisp: Some(h.maxdisp),
+            dataset: Some(self.dataset.to_string()),
+            datapath: self.datapath.clone(),
+            trainlist: self.trainlist.clone(),
+            testlist: self.testlist.clone(),
+            synthetic_train: Some(self.synthetic_train),
+            synthetic_test: Some(self.synthetic_test),
+            crop: Some(format!("{}x{}", self.crop.0, self.crop.1)),
+            batch_size: Some(self.batch_size),
+            epochs: Some(self.epochs),
+            lr: Some(self.lr),
+            lrepochs: self.options.lrepochs.clone().or_else(|| Some("6,7:2".into())),
+            seed: Some(self.seed),
+            out: Some(self.out.clone()),
+            loadckpt: self.loadckpt.clone(),
+            allow_fresh: self.allow_fresh,
+            ce: Some(h.ce.to_string()),
+            recon: Some(h.recon.to_string()),
+            lambda: Some(h.lambda),
+            mu: Some(h.mu),
+            pos_weight: Some(h.pos_weight()),
+        }
     }
 }
