@@ -75,6 +75,18 @@ proptest! {
     }
 
     #[test]
+    fn conf_nll_from_logits(b in 1usize..=2, h in 1usize..=4, w in 1usize..=4, p in 0.0f64..1.0, seed in any::<u64>()) {
+        let m = mask(seed ^ 2, b, h, w, p, usize::MAX);
+        let x = rand_arr(seed, &[b, h, w]).mapv(|v| v * 6.0);
+        assert_grad(|_, v| losses::conf_nll_logits(&v[0], &m), std::slice::from_ref(&x));
+        // the same value as the probability form
+        let g = Graph::<f64>::inference();
+        let xv = g.constant(x);
+        let (a, c) = (losses::conf_nll_logits(&xv, &m).item(), losses::conf_nll(&xv.sigmoid(), &m).item());
+        prop_assert!((a - c).abs() <= 1e-12 * a.abs().max(1.0));
+    }
+
+    #[test]
     fn recon_loss(b in 1usize..=2, c in 1usize..=3, cell in 1usize..=3, gh in 1usize..=3, gw in 1usize..=3,
                   p in 0.0f64..1.0, empty in 0usize..3, l2 in any::<bool>(), weight in 0.0f64..5.0, seed in any::<u64>()) {
         let (h, w) = (gh * cell, gw * cell);
@@ -117,6 +129,7 @@ proptest! {
                 disp: v[0..4].to_vec(),
                 prob: v[4..8].iter().map(|l| l.softmax(1)).collect(),
                 conf: v[8..12].iter().map(|c| c.sigmoid()).collect(),
+                conf_logit: v[8..12].to_vec(),
                 q: Some(v[12].softmax(1)),
                 labels: None,
             };
@@ -183,4 +196,14 @@ fn metrics_pool_valid_pixels_and_average_images() {
     let per = losses::per_image(&pred, &gt, 192);
     let mean = losses::mean_over_images(&per).unwrap();
     assert!((mean.epe - ((5.0 / 2.0) + (1.5 / 3.0)) / 2.0).abs() < 1e-12);
+}
+
+#[test]
+fn conf_nll_from_logits_stays_finite_where_the_sigmoid_underflows() {
+    let g = Graph::<f32>::new();
+    let x = g.param(ArrayD::from_shape_vec(IxDyn(&[1, 1, 2]), vec![-120.0f32, 3.0]).unwrap());
+    let m = ArrayD::from_shape_vec(IxDyn(&[1, 1, 2]), vec![0.0f32, 1.0]).unwrap();
+    let l = losses::conf_nll_logits(&x, &m);
+    let grads = l.backward();
+    assert!(l.item().is_finite() && grads.get(&x).unwrap().iter().all(|v| v.is_finite()));
 }

@@ -10,3 +10,11 @@ pub fn conf_nll<T: Float>(conf: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
     assert_eq!(conf.shape(), mask.shape(), "conf_nll: conf {:?} and mask {:?}", conf.shape(), mask.shape());
     conf.log().mul(&conf.graph().constant(mask.clone())).neg().mean_all()
 }
+
+/// [`conf_nll`] from the logits `x` of `conf = sigmoid(x)`: `mean(softplus(-x) * mask)`,
+/// the same value (`-ln sigmoid(x) = softplus(-x)`) and gradient (`-(1 - conf)`), finite
+/// where the sigmoid underflows in f32.
+pub fn conf_nll_logits<T: Float>(logit: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
+    assert_eq!(logit.shape(), mask.shape(), "conf_nll: logits {:?} and mask {:?}", logit.shape(), mask.shape());
+    logit.neg().softplus().mul(&logit.graph().constant(mask.clone())).mean_all()
+}

@@ -18,7 +18,7 @@ pub mod smooth_l1;
 pub mod superpixel_ce;
 pub mod total;
 
-pub use conf_nll::conf_nll;
+pub use conf_nll::{conf_nll, conf_nll_logits};
 pub use mask::{masked_mean, valid_mask};
 pub use metrics::{mean_over_images, metrics, per_image, Metrics};
 pub use ops;

@@ -105,6 +105,10 @@ pub struct HeadInputs<T: Float> {
     pub disp: Vec<Var<T>>,
     pub prob: Vec<Var<T>>,
     pub conf: Vec<Var<T>>,
+    /// The confidences' logits, when the network has them: the NLL is then computed as
+    /// `softplus(-logit)`, equal to `-ln(sigmoid(logit))` but finite with a bounded gradient
+    /// where the sigmoid underflows (its `-ln` would give `0 * inf` on masked pixels).
+    pub conf_logit: Vec<Var<T>>,
     pub q: Option<Var<T>>,
     /// Superpixel labels to use instead of `spixel_labels(q)` (a whole-network gradcheck
     /// holds them fixed while it perturbs the weights).
@@ -151,7 +155,7 @@ pub fn total_loss<T: Float>(cfg: &HeadConfig, out: &HeadInputs<T>, left: &Var<T>
         let segments = (s[1] / cfg.cell) * (s[2] / cfg.cell);
         let mut ces = Vec::new();
         let mut nlls = Vec::new();
-        for (p, c) in out.prob.iter().zip(&out.conf) {
+        for (i, (p, c)) in out.prob.iter().zip(&out.conf).enumerate() {
             // sigma = 3 (1 - conf) + 0.5
             let sigma = c.mul_scalar(T::from_f64(-3.0)).add_scalar(T::from_f64(3.5));
             let gt_p = ops::laplace_gt(&d, &sigma, cfg.maxdisp);
@@ -159,7 +163,10 @@ pub fn total_loss<T: Float>(cfg: &HeadConfig, out: &HeadInputs<T>, left: &Var<T>
                 Some(l) => crate::superpixel_ce::superpixel_ce(p, &gt_p, &mask, l, segments),
                 None => crate::pixel_ce::pixel_ce(p, &gt_p, &mask),
             });
-            nlls.push(crate::conf_nll::conf_nll(c, &mask));
+            nlls.push(match out.conf_logit.get(i) {
+                Some(logit) => crate::conf_nll::conf_nll_logits(logit, &mask),
+                None => crate::conf_nll::conf_nll(c, &mask),
+            });
         }
         (weighted_sum(ces), weighted_sum(nlls))
     };

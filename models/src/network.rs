@@ -76,6 +76,8 @@ pub struct Outputs<T: Float> {
     pub disp: Vec<Var<T>>,
     pub prob: Vec<Var<T>>,
     pub conf: Vec<Var<T>>,
+    /// The confidences' logits.
+    pub conf_logit: Vec<Var<T>>,
     pub q: Option<Var<T>>,
     /// Logits of each stage `[B, D, H, W]` (regressed by top-k in SCVE, soft-argmin in GwcNet).
     pub logits: Vec<Var<T>>,
@@ -123,11 +125,11 @@ impl Network {
                 let which: Vec<usize> = if c.train { (0..4).collect() } else { vec![3] };
                 let logits: Vec<Var<T>> = which.into_iter().map(|i| net.logits(c, i, &stages[i], h, w)).collect();
                 let disp = logits.iter().map(|l| ops::disparity_regression(&l.softmax(1))).collect();
-                Outputs { disp, prob: Vec::new(), conf: Vec::new(), q: None, logits }
+                Outputs { disp, prob: Vec::new(), conf: Vec::new(), conf_logit: Vec::new(), q: None, logits }
             }
             Network::Scve { net, .. } => {
                 let o = net.forward(c, left, right);
-                Outputs { disp: o.disp, prob: o.prob, conf: o.conf, q: Some(o.q), logits: o.logits }
+                Outputs { disp: o.disp, prob: o.prob, conf: o.conf, conf_logit: o.conf_logit, q: Some(o.q), logits: o.logits }
             }
             Network::Spixel(_) => panic!("network: spixelnet is not a stereo network; use spixel_q"),
         }

@@ -48,6 +48,8 @@ pub struct ScveOut<T: Float> {
     pub prob: Vec<Var<T>>,
     /// Confidences `[B, H, W]` (train mode).
     pub conf: Vec<Var<T>>,
+    /// Their logits (before the sigmoid), for a stable `-ln(conf)`.
+    pub conf_logit: Vec<Var<T>>,
     /// Association `[B, 9, H, W]`.
     pub q: Var<T>,
     /// The upsampled logits `[B, D, H, W]` the disparities were regressed from.
@@ -128,7 +130,7 @@ impl Scve {
         let vol = self.gwc.volume(c, left, right);
         let stages = self.gwc.aggregate(c, &vol);
         let which: Vec<usize> = if c.train { (0..4).collect() } else { vec![3] };
-        let mut out = ScveOut { disp: Vec::new(), prob: Vec::new(), conf: Vec::new(), q: sp.q, logits: Vec::new() };
+        let mut out = ScveOut { disp: Vec::new(), prob: Vec::new(), conf: Vec::new(), conf_logit: Vec::new(), q: sp.q, logits: Vec::new() };
         for i in which {
             let stage = match (&self.guide, &guide) {
                 (Some((_, atts)), Some(g)) => {
@@ -146,9 +148,10 @@ impl Scve {
                 let prob = logits.softmax(1);
                 let head = &self.conf[i];
                 let h = head.conv.forward(c, &prob).relu();
-                let conf = head.out.forward(c, &h).sigmoid().squeeze(1);
+                let logit = head.out.forward(c, &h).squeeze(1);
                 out.prob.push(prob);
-                out.conf.push(conf);
+                out.conf.push(logit.sigmoid());
+                out.conf_logit.push(logit);
             }
         }
         out
