@@ -129,3 +129,36 @@ pub fn convert(src: &Path, out: &Path, kind: Kind, maxdisp: usize, key: Option<&
     TensorFile { tensors, metadata: meta.to_map() }.write(out).map_err(|e| e.to_string())?;
     Ok(Converted { format: ckpt.format, tensors: n, preset, stripped_prefix })
 }
+
+/// A network built from a checkpoint: model, preset and maxdisp from its metadata (the
+/// overrides for files without them), weights loaded strictly.
+pub fn load_network(
+    path: &Path,
+    model: Option<Kind>,
+    maxdisp: Option<usize>,
+) -> Result<(Network, ParamStore<f32>, Meta), String> {
+    let file = TensorFile::read(path).map_err(|e| e.to_string())?;
+    let meta = Meta::from_map(&file.metadata)?;
+    let kind = model
+        .or(meta.as_ref().map(|m| m.model))
+        .ok_or_else(|| format!("{}: no model in the metadata; pass --model", path.display()))?;
+    let maxdisp = maxdisp
+        .or(meta.as_ref().map(|m| m.maxdisp))
+        .ok_or_else(|| format!("{}: no maxdisp in the metadata; pass --maxdisp", path.display()))?;
+    let tensors = model_tensors(&file);
+    let preset = match meta.as_ref().map(|m| m.preset.parse::<Preset>()) {
+        Some(Ok(p)) if model.is_none() => p,
+        _ => detect_preset(kind, maxdisp, &tensors, path)?,
+    };
+    let (net, mut store) = Network::new::<f32>(kind, &preset, maxdisp, 0);
+    store.load_tensors(&tensors, LoadMode::Strict, path).map_err(|e| e.to_string())?;
+    let meta = meta.unwrap_or(Meta {
+        model: kind,
+        preset: preset.name.to_string(),
+        maxdisp,
+        epoch: 0,
+        step: 0,
+        config: String::new(),
+    });
+    Ok((net, store, Meta { model: kind, maxdisp, preset: preset.name.to_string(), ..meta }))
+}

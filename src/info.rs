@@ -42,7 +42,14 @@ pub fn measure(kind: Kind, preset: &Preset, maxdisp: usize, h: usize, w: usize, 
             let cfg =
                 if kind.has_superpixels() { HeadConfig::scve(maxdisp) } else { HeadConfig::regression_only(maxdisp) };
             let dgt = ArrayD::from_elem(IxDyn(&[batch, h, w]), maxdisp as f32 / 2.0);
-            let head = HeadInputs { disp: out.disp, prob: out.prob, conf: out.conf, conf_logit: out.conf_logit, q: out.q, labels: None };
+            let head = HeadInputs {
+                disp: out.disp,
+                prob: out.prob,
+                conf: out.conf,
+                conf_logit: out.conf_logit,
+                q: out.q,
+                labels: None,
+            };
             losses::total_loss(&cfg, &head, &left, &dgt).total
         });
         ((), macs, loss)

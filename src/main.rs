@@ -23,21 +23,14 @@ struct Cli {
     command: Command,
 }
 
-/// Arguments of a subcommand that is not available yet (accepted, then refused plainly).
-#[derive(Args)]
-struct Pending {
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    args: Vec<String>,
-}
-
 #[derive(Subcommand)]
 enum Command {
     /// Train a network (defaults: SCVE, small preset, maxdisp 64, built-in synthetic data).
     Train(TrainArgs),
-    /// Evaluate a checkpoint on a dataset (not available yet).
-    Eval(Pending),
-    /// Predict the disparity of one stereo pair (not available yet).
-    Infer(Pending),
+    /// Evaluate a checkpoint on a dataset: metrics per image and their mean.
+    Eval(EvalArgs),
+    /// Predict the disparity of one stereo pair (PNG views of any size).
+    Infer(InferArgs),
     /// Convert a published PyTorch checkpoint (torch.save, zip or legacy) to safetensors.
     Convert(ConvertArgs),
     /// Parameter count and the FLOPs of a training step of a network.
@@ -77,6 +70,60 @@ struct TrainArgs {
     resume: bool,
     #[command(flatten)]
     options: scve::train::config::TrainOptions,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// The checkpoint (ours, or converted with scve convert).
+    #[arg(long)]
+    weights: PathBuf,
+    /// Dataset: synthetic (the fixed validation split), sceneflow, kitti, middlebury.
+    #[arg(long, default_value = "synthetic")]
+    dataset: String,
+    /// Folder the list's paths are relative to.
+    #[arg(long)]
+    datapath: Option<PathBuf>,
+    /// List file (`left right disp` per line).
+    #[arg(long)]
+    testlist: Option<PathBuf>,
+    /// Synthetic pairs to evaluate.
+    #[arg(long, default_value_t = 16)]
+    synthetic_test: usize,
+    /// Size of the synthetic pairs, HxW.
+    #[arg(long, default_value = "96x192", value_parser = parse_size)]
+    size: (usize, usize),
+    /// Override the checkpoint's model.
+    #[arg(long)]
+    model: Option<models::Kind>,
+    /// Override the checkpoint's maxdisp.
+    #[arg(long)]
+    maxdisp: Option<usize>,
+    /// Print one JSON object (means and per-image metrics).
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct InferArgs {
+    /// The checkpoint.
+    #[arg(long)]
+    weights: PathBuf,
+    /// Left view (PNG).
+    left: PathBuf,
+    /// Right view (PNG).
+    right: PathBuf,
+    /// Colour-mapped disparity (PNG).
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Also the raw disparity as PFM.
+    #[arg(long)]
+    pfm: Option<PathBuf>,
+    /// Override the checkpoint's model.
+    #[arg(long)]
+    model: Option<models::Kind>,
+    /// Override the checkpoint's maxdisp.
+    #[arg(long)]
+    maxdisp: Option<usize>,
 }
 
 #[derive(Args)]
@@ -180,9 +227,15 @@ struct DemoArgs {
     seed: u64,
 }
 
-fn pending(name: &str, issue: &str) -> ExitCode {
-    eprintln!("scve {name}: not available yet: it arrives with {issue}. Nothing was done.");
-    ExitCode::from(2)
+/// Prints an error of a command and turns it into exit code 1.
+fn report(r: Result<(), String>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("scve: {e}");
+            ExitCode::from(1)
+        }
+    }
 }
 
 /// Keeps freed pages mapped: a training step frees and reallocates the same large tensors,
@@ -200,8 +253,8 @@ fn main() -> ExitCode {
     scve::threads::set_threads(cli.threads);
     match cli.command {
         Command::Train(a) => run_train(a),
-        Command::Eval(_) => pending("eval", "the training and evaluation commands"),
-        Command::Infer(_) => pending("infer", "the training and evaluation commands"),
+        Command::Eval(a) => report(run_eval(a)),
+        Command::Infer(a) => report(run_infer(a)),
         Command::Convert(a) => run_convert(a),
         Command::Info(a) => run_info(a),
         Command::Gradcheck(a) => run_gradcheck(a),
@@ -467,4 +520,96 @@ fn run_train(a: TrainArgs) -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+fn run_eval(a: EvalArgs) -> Result<(), String> {
+    use scve::data::dataset::{Dataset, DatasetKind};
+    let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
+    let kind: DatasetKind = a.dataset.parse().map_err(|e| format!("--dataset: {e}"))?;
+    let ds = if kind == DatasetKind::Synthetic {
+        let cfg = scve::data::synthetic::SynthConfig::new(a.size.0, a.size.1, meta.maxdisp);
+        Dataset::synthetic(cfg, a.synthetic_test, scve::train::SYNTH_VAL_SEED)
+    } else {
+        let (Some(root), Some(list)) = (&a.datapath, &a.testlist) else {
+            return Err(format!("--dataset {kind} needs --datapath and --testlist"));
+        };
+        Dataset::files(kind, root, list).map_err(|e| e.to_string())?
+    };
+    let per = scve::train::step::evaluate(&net, &mut store, &ds, meta.maxdisp)?;
+    let ms: Vec<_> = per.iter().map(|(_, m)| *m).collect();
+    let mean = losses::mean_over_images(&ms);
+    let fields = |m: &Option<losses::Metrics>| match m {
+        Some(m) => {
+            serde_json::json!({"epe": m.epe, "bad1": m.bad1, "bad2": m.bad2, "bad3": m.bad3, "d1": m.d1, "see": m.see})
+        }
+        None => serde_json::json!({"epe": null, "bad1": null, "bad2": null, "bad3": null, "d1": null, "see": null}),
+    };
+    if a.json {
+        let mut out = fields(&mean);
+        out["images"] = serde_json::Value::Array(
+            per.iter()
+                .map(|(name, m)| {
+                    let mut v = fields(m);
+                    v["left"] = serde_json::json!(name);
+                    v
+                })
+                .collect(),
+        );
+        println!("{}", serde_json::to_string_pretty(&out).expect("serialisable"));
+        return Ok(());
+    }
+    println!("{:<40} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7}", "image", "epe", "bad1", "bad2", "bad3", "d1", "see");
+    let row = |name: &str, m: &Option<losses::Metrics>| match m {
+        Some(m) => format!(
+            "{name:<40} {:>8.3} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7}",
+            m.epe,
+            m.bad1,
+            m.bad2,
+            m.bad3,
+            m.d1,
+            m.see.map_or("-".into(), |v| format!("{v:.3}"))
+        ),
+        None => format!("{name:<40} (no valid pixel)"),
+    };
+    for (name, m) in &per {
+        println!("{}", row(name, m));
+    }
+    println!("{}", row("mean", &mean));
+    Ok(())
+}
+
+fn run_infer(a: InferArgs) -> Result<(), String> {
+    use scve::data::dataset::{normalise, pad16};
+    use scve::data::{colormap, pfm, png_io};
+    let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
+    let (l, r) =
+        (png_io::read_rgb(&a.left).map_err(|e| e.to_string())?, png_io::read_rgb(&a.right).map_err(|e| e.to_string())?);
+    if l.dim() != r.dim() {
+        return Err(format!("{} is {:?} but {} is {:?}", a.left.display(), l.dim(), a.right.display(), r.dim()));
+    }
+    let (lp, top, right) = pad16(&normalise(&l));
+    let (rp, _, _) = pad16(&normalise(&r));
+    let batch = scve::data::loader::Batch {
+        left: lp.insert_axis(autograd::ndarray::Axis(0)),
+        right: rp.insert_axis(autograd::ndarray::Axis(0)),
+        disp: autograd::ndarray::Array3::zeros((1, l.dim().1, l.dim().2)),
+        names: vec![a.left.display().to_string()],
+        pad: (top, right),
+    };
+    let d = scve::train::step::predict(&net, &mut store, &batch);
+    let d2 = d.clone().into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
+    png_io::write_rgb(&a.out, &colormap::disparity_colours(&d2, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
+    if let Some(p) = &a.pfm {
+        pfm::write_pfm(p, &d).map_err(|e| e.to_string())?;
+    }
+    println!(
+        "{} ({}x{}, {} maxdisp {}) -> {}",
+        a.left.display(),
+        l.dim().1,
+        l.dim().2,
+        meta.model,
+        meta.maxdisp,
+        a.out.display()
+    );
+    Ok(())
 }

@@ -132,7 +132,14 @@ fn evaluate(
         Vec::new()
     };
     let q = out.q.as_ref().map(|q| q.value().clone());
-    let head = HeadInputs { disp: out.disp, prob: out.prob, conf: out.conf, conf_logit: out.conf_logit, q: out.q, labels: pb.labels.clone() };
+    let head = HeadInputs {
+        disp: out.disp,
+        prob: out.prob,
+        conf: out.conf,
+        conf_logit: out.conf_logit,
+        q: out.q,
+        labels: pb.labels.clone(),
+    };
     let loss = losses::total_loss(&pb.head, &head, &l, &pb.dgt).total;
     (loss, sel, q, leaves)
 }

@@ -1,5 +1,5 @@
-//! The `scve` command line: help, version, plain refusals of what is not there yet, and
-//! the machine-readable outputs.
+//! The `scve` command line: help, version, errors naming the flag at fault, and the
+//! machine-readable outputs.
 
 use std::process::Command;
 
@@ -17,13 +17,6 @@ fn help_lists_every_subcommand() {
     }
     let v = scve(&["--version"]);
     assert!(String::from_utf8_lossy(&v.stdout).contains(env!("CARGO_PKG_VERSION")));
-}
-
-#[test]
-fn unavailable_subcommands_say_so_and_fail() {
-    let out = scve(&["eval", "--weights", "x"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("not available yet"));
 }
 
 #[test]
@@ -116,4 +109,61 @@ fn train_rejects_bad_flags_by_name() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(flag), "{a:?}: {err}");
     }
+}
+
+#[test]
+fn train_then_eval_and_infer_from_the_checkpoint() {
+    let dir = std::env::temp_dir().join(format!("scve-cli-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let d = dir.to_str().unwrap();
+    let out = scve(&[
+        "train",
+        "--preset",
+        "tiny",
+        "--maxdisp",
+        "16",
+        "--crop",
+        "32x64",
+        "--synthetic-train",
+        "4",
+        "--synthetic-test",
+        "2",
+        "--epochs",
+        "1",
+        "--out",
+        d,
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("validation (mean over images)"), "{text}");
+    let ckpt = dir.join("checkpoint_000001.safetensors");
+    let out =
+        scve(&["eval", "--weights", ckpt.to_str().unwrap(), "--synthetic-test", "2", "--size", "32x64", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["images"].as_array().unwrap().len(), 2);
+    for key in ["epe", "bad1", "bad2", "bad3", "d1", "see"] {
+        assert!(v.get(key).is_some() && v["images"][0].get(key).is_some(), "{key}");
+    }
+    // infer on an odd-sized pair (padded to 16 and cropped back)
+    let syn = dir.join("pair");
+    assert!(scve(&["synth", "--out", syn.to_str().unwrap(), "--count", "1", "--size", "37x61", "--maxdisp", "16"])
+        .status
+        .success());
+    let (png, pfm) = (dir.join("d.png"), dir.join("d.pfm"));
+    let out = scve(&[
+        "infer",
+        "--weights",
+        ckpt.to_str().unwrap(),
+        syn.join("left/000000.png").to_str().unwrap(),
+        syn.join("right/000000.png").to_str().unwrap(),
+        "-o",
+        png.to_str().unwrap(),
+        "--pfm",
+        pfm.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let d = scve::data::pfm::read_pfm(&pfm).unwrap();
+    assert_eq!(d.dim(), (1, 37, 61));
+    assert_eq!(scve::data::png_io::read_rgb(&png).unwrap().dim(), (3, 37, 61));
 }

@@ -129,7 +129,14 @@ impl Network {
             }
             Network::Scve { net, .. } => {
                 let o = net.forward(c, left, right);
-                Outputs { disp: o.disp, prob: o.prob, conf: o.conf, conf_logit: o.conf_logit, q: Some(o.q), logits: o.logits }
+                Outputs {
+                    disp: o.disp,
+                    prob: o.prob,
+                    conf: o.conf,
+                    conf_logit: o.conf_logit,
+                    q: Some(o.q),
+                    logits: o.logits,
+                }
             }
             Network::Spixel(_) => panic!("network: spixelnet is not a stereo network; use spixel_q"),
         }

@@ -130,7 +130,14 @@ impl Scve {
         let vol = self.gwc.volume(c, left, right);
         let stages = self.gwc.aggregate(c, &vol);
         let which: Vec<usize> = if c.train { (0..4).collect() } else { vec![3] };
-        let mut out = ScveOut { disp: Vec::new(), prob: Vec::new(), conf: Vec::new(), conf_logit: Vec::new(), q: sp.q, logits: Vec::new() };
+        let mut out = ScveOut {
+            disp: Vec::new(),
+            prob: Vec::new(),
+            conf: Vec::new(),
+            conf_logit: Vec::new(),
+            q: sp.q,
+            logits: Vec::new(),
+        };
         for i in which {
             let stage = match (&self.guide, &guide) {
                 (Some((_, atts)), Some(g)) => {

@@ -1,6 +1,7 @@
 //! Data: the synthetic generator, image and disparity files (PFM, PNG), and errors that
 //! name the file at fault.
 
+pub mod colormap;
 pub mod dataset;
 pub mod loader;
 pub mod pfm;

@@ -87,7 +87,14 @@ pub fn run<T: Float>(
             }
             let cfg = head_config(kind, &attrs, maxdisp)?;
             let dgt = input("dgt")?;
-            let head = HeadInputs { disp: out.disp, prob: out.prob, conf: out.conf, conf_logit: out.conf_logit, q: out.q, labels: None };
+            let head = HeadInputs {
+                disp: out.disp,
+                prob: out.prob,
+                conf: out.conf,
+                conf_logit: out.conf_logit,
+                q: out.q,
+                labels: None,
+            };
             let parts = losses::total_loss(&cfg, &head, &left, &dgt);
             outputs.insert("loss".to_string(), parts.total.clone());
             outputs.insert("loss_regression".to_string(), parts.regression);

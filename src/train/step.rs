@@ -45,7 +45,14 @@ pub fn train_step<T: Float>(
         let mut c = Ctx::new(&g, store, true);
         let out = net.forward(&mut c, &left, &right);
         let last = out.disp.last().expect("four stages").value().clone();
-        let inputs = HeadInputs { disp: out.disp, prob: out.prob, conf: out.conf, conf_logit: out.conf_logit, q: out.q, labels: None };
+        let inputs = HeadInputs {
+            disp: out.disp,
+            prob: out.prob,
+            conf: out.conf,
+            conf_logit: out.conf_logit,
+            q: out.q,
+            labels: None,
+        };
         (losses::total_loss(head, &inputs, &left, &dgt), c.params, last)
     };
     let stats = StepStats {
@@ -68,10 +75,16 @@ pub fn train_step<T: Float>(
         leaves.iter().filter_map(|(k, v)| grads.get(v).map(|a| (k.clone(), a.clone()))).collect();
     drop((grads, leaves));
     // a non-finite gradient would poison the weights: stop before the update, naming it
-    let mut bad: Vec<&String> = by_name.iter().filter(|(_, g)| g.iter().any(|v| !v.is_finite())).map(|(k, _)| k).collect();
+    let mut bad: Vec<&String> =
+        by_name.iter().filter(|(_, g)| g.iter().any(|v| !v.is_finite())).map(|(k, _)| k).collect();
     if !bad.is_empty() {
         bad.sort();
-        return Err(format!("the loss is {} but {} gradients are not finite (first: {})", stats.loss, bad.len(), bad[0]));
+        return Err(format!(
+            "the loss is {} but {} gradients are not finite (first: {})",
+            stats.loss,
+            bad.len(),
+            bad[0]
+        ));
     }
     opt.update(store, &by_name);
     Ok(stats)
