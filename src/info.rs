@@ -3,7 +3,7 @@
 
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::Graph;
-use losses::{HeadConfig, HeadInputs};
+use losses::HeadConfig;
 use models::{Ctx, Kind, Network, Preset};
 
 /// A network's size and cost.
@@ -42,15 +42,7 @@ pub fn measure(kind: Kind, preset: &Preset, maxdisp: usize, h: usize, w: usize, 
             let cfg =
                 if kind.has_superpixels() { HeadConfig::scve(maxdisp) } else { HeadConfig::regression_only(maxdisp) };
             let dgt = ArrayD::from_elem(IxDyn(&[batch, h, w]), maxdisp as f32 / 2.0);
-            let head = HeadInputs {
-                disp: out.disp,
-                prob: out.prob,
-                conf: out.conf,
-                conf_logit: out.conf_logit,
-                q: out.q,
-                labels: None,
-            };
-            losses::total_loss(&cfg, &head, &left, &dgt).total
+            crate::train::step::network_loss(&cfg, out, &left, &dgt, None).total
         });
         ((), macs, loss)
     };

@@ -473,18 +473,7 @@ fn run_train(a: TrainArgs) -> ExitCode {
     );
     // a hidden bar (no terminal) drops its println, so print directly then
     let say = |msg: String| if bar.is_hidden() { println!("{msg}") } else { bar.println(msg) };
-    let table = |epoch: usize, m: &Option<losses::Metrics>| match m {
-        Some(m) => format!(
-            "{epoch:>5}  {:>8.3} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7}",
-            m.epe,
-            m.bad1,
-            m.bad2,
-            m.bad3,
-            m.d1,
-            m.see.map_or("-".into(), |v| format!("{v:.3}"))
-        ),
-        None => format!("{epoch:>5}  (no valid pixel)"),
-    };
+    let table = |epoch: usize, m: &Option<losses::Metrics>| metrics_row(&format!("{epoch:>5}"), 5, m);
     let result = scve::train::run(&cfg, a.resume, |e| match e {
         Event::Resumed { from, epoch } => println!("resumed from {} (after epoch {epoch})", from.display()),
         Event::FreshKeys(keys) => println!("initialised fresh ({}): {}", keys.len(), keys.join(", ")),
@@ -559,18 +548,7 @@ fn run_eval(a: EvalArgs) -> Result<(), String> {
         return Ok(());
     }
     println!("{:<40} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7}", "image", "epe", "bad1", "bad2", "bad3", "d1", "see");
-    let row = |name: &str, m: &Option<losses::Metrics>| match m {
-        Some(m) => format!(
-            "{name:<40} {:>8.3} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7}",
-            m.epe,
-            m.bad1,
-            m.bad2,
-            m.bad3,
-            m.d1,
-            m.see.map_or("-".into(), |v| format!("{v:.3}"))
-        ),
-        None => format!("{name:<40} (no valid pixel)"),
-    };
+    let row = |name: &str, m: &Option<losses::Metrics>| metrics_row(name, 40, m);
     for (name, m) in &per {
         println!("{}", row(name, m));
     }
@@ -612,4 +590,20 @@ fn run_infer(a: InferArgs) -> Result<(), String> {
         a.out.display()
     );
     Ok(())
+}
+
+/// One table row: a label padded to `width`, then EPE, bad-1/2/3, D1 and SEE.
+fn metrics_row(label: &str, width: usize, m: &Option<losses::Metrics>) -> String {
+    match m {
+        Some(m) => format!(
+            "{label:<width$}  {:>8.3} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7}",
+            m.epe,
+            m.bad1,
+            m.bad2,
+            m.bad3,
+            m.d1,
+            m.see.map_or("-".into(), |v| format!("{v:.3}"))
+        ),
+        None => format!("{label:<width$}  (no valid pixel)"),
+    }
 }

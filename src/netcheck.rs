@@ -14,7 +14,7 @@
 
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Graph, ParamStore};
-use losses::{HeadConfig, HeadInputs};
+use losses::HeadConfig;
 use models::{Ctx, Kind, Network, Preset};
 use rand::seq::index::sample;
 use rand::{Rng, SeedableRng};
@@ -132,15 +132,7 @@ fn evaluate(
         Vec::new()
     };
     let q = out.q.as_ref().map(|q| q.value().clone());
-    let head = HeadInputs {
-        disp: out.disp,
-        prob: out.prob,
-        conf: out.conf,
-        conf_logit: out.conf_logit,
-        q: out.q,
-        labels: pb.labels.clone(),
-    };
-    let loss = losses::total_loss(&pb.head, &head, &l, &pb.dgt).total;
+    let loss = crate::train::step::network_loss(&pb.head, out, &l, &pb.dgt, pb.labels.clone()).total;
     (loss, sel, q, leaves)
 }
 

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use autograd::parity::{Case, ParityFile};
 use autograd::{Float, Graph, LoadMode, TensorFile};
-use losses::{CeKind, HeadConfig, HeadInputs, ReconKind};
+use losses::{CeKind, HeadConfig, ReconKind};
 use models::{Ctx, Kind, Network, Preset};
 
 use super::attrs::Attrs;
@@ -87,15 +87,7 @@ pub fn run<T: Float>(
             }
             let cfg = head_config(kind, &attrs, maxdisp)?;
             let dgt = input("dgt")?;
-            let head = HeadInputs {
-                disp: out.disp,
-                prob: out.prob,
-                conf: out.conf,
-                conf_logit: out.conf_logit,
-                q: out.q,
-                labels: None,
-            };
-            let parts = losses::total_loss(&cfg, &head, &left, &dgt);
+            let parts = crate::train::step::network_loss(&cfg, out, &left, &dgt, None);
             outputs.insert("loss".to_string(), parts.total.clone());
             outputs.insert("loss_regression".to_string(), parts.regression);
             outputs.insert("loss_ce".to_string(), parts.ce);

@@ -28,6 +28,19 @@ fn to_t<T: Float>(a: &ArrayD<f32>) -> ArrayD<T> {
     a.mapv(|v| T::from_f64(v as f64))
 }
 
+/// Eq. 8 on a network's outputs (`labels`: superpixel labels to hold fixed, else from q).
+pub fn network_loss<T: Float>(
+    head: &HeadConfig,
+    out: models::Outputs<T>,
+    left: &autograd::Var<T>,
+    dgt: &ArrayD<T>,
+    labels: Option<ArrayD<i64>>,
+) -> losses::LossParts<T> {
+    let inputs =
+        HeadInputs { disp: out.disp, prob: out.prob, conf: out.conf, conf_logit: out.conf_logit, q: out.q, labels };
+    losses::total_loss(head, &inputs, left, dgt)
+}
+
 /// Forward, Eq. 8, backward and one Adam update. A non-finite loss returns an error and
 /// leaves the parameters untouched.
 pub fn train_step<T: Float>(
@@ -45,15 +58,7 @@ pub fn train_step<T: Float>(
         let mut c = Ctx::new(&g, store, true);
         let out = net.forward(&mut c, &left, &right);
         let last = out.disp.last().expect("four stages").value().clone();
-        let inputs = HeadInputs {
-            disp: out.disp,
-            prob: out.prob,
-            conf: out.conf,
-            conf_logit: out.conf_logit,
-            q: out.q,
-            labels: None,
-        };
-        (losses::total_loss(head, &inputs, &left, &dgt), c.params, last)
+        (network_loss(head, out, &left, &dgt, None), c.params, last)
     };
     let stats = StepStats {
         loss: parts.total.item().as_f64(),
