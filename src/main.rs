@@ -207,7 +207,7 @@ struct GradcheckArgs {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// The suite to run: matmul, conv or stereo.
+    /// The suite to run: matmul, conv, stereo, data or train.
     suite: String,
     /// Print one JSON array of {"name", "ms", "gflops", "peak_rss_mb", "runs"}.
     #[arg(long)]

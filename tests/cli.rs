@@ -35,7 +35,7 @@ fn parity_prints_a_summary_line_and_fails_on_a_missing_file() {
 fn bench_rejects_an_unknown_suite() {
     let out = scve(&["bench", "nope"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("known: matmul"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("known: matmul, conv, stereo, data, train"));
 }
 
 #[test]

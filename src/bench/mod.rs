@@ -6,6 +6,7 @@ mod conv;
 mod data;
 mod matmul;
 mod stereo;
+mod train;
 
 use std::time::Instant;
 
@@ -80,7 +81,7 @@ pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Option<M
 }
 
 /// The suites `scve bench` knows.
-pub const SUITES: &[&str] = &["matmul", "conv", "stereo", "data"];
+pub const SUITES: &[&str] = &["matmul", "conv", "stereo", "data", "train"];
 
 /// Runs a suite by name, only the workloads whose name contains `filter` if given.
 pub fn run_suite(suite: &str, filter: Option<&str>) -> Result<Vec<Measurement>, String> {
@@ -90,6 +91,7 @@ pub fn run_suite(suite: &str, filter: Option<&str>) -> Result<Vec<Measurement>, 
         "conv" => Ok(conv::suite()),
         "stereo" => Ok(stereo::suite()),
         "data" => Ok(data::suite()),
+        "train" => Ok(train::suite()),
         other => Err(format!("unknown bench suite '{other}' (known: {})", SUITES.join(", "))),
     }
 }
