@@ -3,6 +3,7 @@
 //! one checkpoint per epoch (atomic), `metrics.jsonl`, `config.toml`, exact resume.
 
 pub mod config;
+pub mod plots;
 pub mod schedule;
 pub mod step;
 
@@ -113,6 +114,81 @@ fn validate(
     Ok(mean)
 }
 
+/// Curves of a run, for its plots.
+#[derive(Default)]
+struct Curves {
+    loss: Vec<(f64, f64)>,
+    val_epe: Vec<(f64, f64)>,
+    train_epe: Vec<(f64, f64)>,
+}
+
+impl Curves {
+    /// The curves so far of a run being resumed, from its `metrics.jsonl`.
+    fn from_log(log: &Path) -> Curves {
+        let mut c = Curves::default();
+        let mut by_epoch: std::collections::BTreeMap<u64, (f64, usize)> = Default::default();
+        for line in std::fs::read_to_string(log).unwrap_or_default().lines() {
+            let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
+            let (epoch, step) = (v["epoch"].as_u64().unwrap_or(0), v["step"].as_f64().unwrap_or(0.0));
+            match v["split"].as_str() {
+                Some("train") => {
+                    if let Some(l) = v["loss"].as_f64() {
+                        c.loss.push((step, l));
+                    }
+                    if let Some(e) = v["epe"].as_f64() {
+                        let slot = by_epoch.entry(epoch).or_default();
+                        *slot = (slot.0 + e, slot.1 + 1);
+                    }
+                }
+                Some("val") => c.val_epe.extend(v["epe"].as_f64().map(|e| (epoch as f64, e))),
+                _ => {}
+            }
+        }
+        c.train_epe = by_epoch.into_iter().map(|(e, (s, n))| (e as f64, s / n as f64)).collect();
+        c
+    }
+}
+
+/// Rewrites `plots/`: the curves, and the first validation image with its prediction, ground
+/// truth, error and superpixels.
+fn write_plots(
+    cfg: &TrainConfig,
+    net: &Network,
+    store: &mut autograd::ParamStore<f32>,
+    val: &Dataset,
+    c: &Curves,
+) -> Result<(), String> {
+    let dir = cfg.out.join("plots");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    plots::save(&dir, "loss.png", &plots::line_plot(&[(c.loss.clone(), [0.1, 0.3, 0.8])]))?;
+    plots::save(
+        &dir,
+        "epe.png",
+        &plots::line_plot(&[(c.val_epe.clone(), [0.8, 0.2, 0.1]), (c.train_epe.clone(), [0.1, 0.3, 0.8])]),
+    )?;
+    if val.is_empty() {
+        return Ok(());
+    }
+    let b = crate::data::loader::eval_batch(val, 0).map_err(|e| e.to_string())?;
+    let cell = if cfg.model.has_superpixels() { cfg.head.cell } else { 0 };
+    let (pred, labels) = step::predict_with_labels(net, store, &b, cell);
+    let pred = pred.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
+    let gt = b.disp.index_axis(autograd::ndarray::Axis(0), 0).to_owned();
+    let (h, w) = gt.dim();
+    let left = b.left.index_axis(autograd::ndarray::Axis(0), 0).to_owned();
+    let (top, _) = b.pad;
+    let left = plots::denormalise(&left.slice(autograd::ndarray::s![.., top..top + h, 0..w]).to_owned());
+    let md = cfg.head.maxdisp as f32;
+    plots::save(&dir, "val_left.png", &left)?;
+    plots::save(&dir, "val_pred.png", &crate::data::colormap::disparity_colours(&pred, md))?;
+    plots::save(&dir, "val_gt.png", &crate::data::colormap::disparity_colours(&gt, md))?;
+    plots::save(&dir, "val_error.png", &plots::error_map(&pred, &gt, cfg.head.maxdisp))?;
+    if let Some(l) = labels {
+        plots::save(&dir, "val_superpixels.png", &plots::boundaries(&left, &l))?;
+    }
+    Ok(())
+}
+
 /// Runs training; `resume` continues from the newest checkpoint in the output folder.
 pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Result<Outcome, String> {
     std::fs::create_dir_all(&cfg.out).map_err(|e| format!("{}: {e}", cfg.out.display()))?;
@@ -161,10 +237,13 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         }
     }
     let mut validation = Vec::new();
+    let mut curves = if resume { Curves::from_log(&log) } else { Curves::default() };
     if !resume {
         let mean = validate(&net, &mut store, &val_ds, cfg.head.maxdisp, &log, 0, step)?;
         on(Event::Validation { epoch: 0, mean: &mean });
+        curves.val_epe.extend(mean.map(|m| (0.0, m.epe)));
         validation.push((0, mean));
+        write_plots(cfg, &net, &mut store, &val_ds, &curves)?;
     }
     for epoch in start_epoch..cfg.epochs {
         opt.lr = cfg.schedule.lr(cfg.lr, epoch);
@@ -187,6 +266,7 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             })?;
             step += 1;
             i += 1;
+            curves.loss.push((step as f64, stats.loss));
             pairs += b.names.len();
             if let Some(m) = &stats.metrics {
                 epe_sum += m.epe;
@@ -230,7 +310,12 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         on(Event::EpochDone { epoch: epoch + 1, seconds: t0.elapsed().as_secs_f64(), data_wait });
         let mean = validate(&net, &mut store, &val_ds, cfg.head.maxdisp, &log, epoch + 1, step)?;
         on(Event::Validation { epoch: epoch + 1, mean: &mean });
+        curves.val_epe.extend(mean.map(|m| ((epoch + 1) as f64, m.epe)));
+        if epe_n > 0 {
+            curves.train_epe.push(((epoch + 1) as f64, epe_sum / epe_n as f64));
+        }
         validation.push((epoch + 1, mean));
+        write_plots(cfg, &net, &mut store, &val_ds, &curves)?;
     }
     Ok(Outcome { validation, last_checkpoint })
 }

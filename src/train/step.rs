@@ -97,6 +97,17 @@ pub fn train_step<T: Float>(
 
 /// The network's disparity `[H, W]` for one evaluation batch (padded input), cropped back.
 pub fn predict<T: Float>(net: &Network, store: &mut ParamStore<T>, batch: &Batch) -> ArrayD<f32> {
+    predict_with_labels(net, store, batch, 0).0
+}
+
+/// [`predict`], plus the superpixel labels `[H, W]` (of the padded image, cropped back)
+/// for networks with a superpixel branch, at cell size `cell` (0: none wanted).
+pub fn predict_with_labels<T: Float>(
+    net: &Network,
+    store: &mut ParamStore<T>,
+    batch: &Batch,
+    cell: usize,
+) -> (ArrayD<f32>, Option<autograd::ndarray::Array2<i64>>) {
     let g = Graph::<T>::inference();
     let (left, right) =
         (g.constant(to_t(&batch.left.clone().into_dyn())), g.constant(to_t(&batch.right.clone().into_dyn())));
@@ -104,7 +115,14 @@ pub fn predict<T: Float>(net: &Network, store: &mut ParamStore<T>, batch: &Batch
     let out = net.forward(&mut c, &left, &right);
     let d = out.disp[0].value().index_axis(Axis(0), 0).mapv(|v| v.as_f64() as f32);
     let d = d.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
-    unpad(&d, batch.pad.0, batch.pad.1).into_dyn()
+    let (top, right_pad) = batch.pad;
+    let labels = out.q.filter(|_| cell > 0).map(|q| {
+        let l = ops::spixel_labels(q.value(), cell).index_axis(Axis(0), 0).to_owned();
+        let l = l.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
+        let (h, w) = l.dim();
+        l.slice(autograd::ndarray::s![top..h, 0..w - right_pad]).to_owned()
+    });
+    (unpad(&d, top, right_pad).into_dyn(), labels)
 }
 
 /// Per-image metrics over a dataset (image name, metrics or `None` without valid pixels).
