@@ -123,6 +123,13 @@ proptest! {
     }
 
     #[test]
+    fn norm2_axis(s in shape(4, 4), seed in any::<u64>(), keep in any::<bool>(), strided in any::<bool>()) {
+        let axis = (seed as usize) % s.len();
+        let x = storage(&rand_arr(seed, &s), strided);
+        assert_grad(|_, v| logical(&v[0], strided).norm2_axis(axis, keep), std::slice::from_ref(&x));
+    }
+
+    #[test]
     fn softmax_family(s in shape(4, 5), seed in any::<u64>(), keep in any::<bool>(), strided in any::<bool>()) {
         let axis = (seed as usize) % s.len();
         let x = storage(&rand_arr(seed, &s).mapv(|v| v * 4.0), strided);
@@ -142,4 +149,12 @@ impl SwapLastTwo for autograd::ndarray::ArrayViewD<'_, f64> {
         self.swap_axes(rank - 2, rank - 1);
         self.as_standard_layout().into_owned()
     }
+}
+
+#[test]
+fn norm2_of_a_zero_vector_has_zero_gradient() {
+    let g = autograd::Graph::<f64>::new();
+    let x = g.param(ArrayD::zeros(IxDyn(&[2, 3])));
+    let grads = x.norm2_axis(1, false).sum_all().backward();
+    assert!(grads.get(&x).unwrap().iter().all(|&v| v == 0.0));
 }
