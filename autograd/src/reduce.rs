@@ -103,13 +103,16 @@ impl<T: Float> Var<T> {
         let shape = self.shape().to_vec();
         let axes = check_axes("norm2", &shape, &[axis]);
         let keep = keep_shape(&shape, &axes);
+        // map_axis keeps a strided input's layout; reshapes below need a standard one
         let n = self.value().map_axis(Axis(axis), |lane| lane.iter().map(|&v| v * v).sum::<T>().sqrt());
+        let n = if n.is_standard_layout() { n } else { n.as_standard_layout().into_owned() };
         let nk = n.clone().insert_axis(Axis(axis));
         let out_shape = if keepdim { keep.clone() } else { drop_shape(&shape, &axes) };
         let y = n.into_shape_with_order(IxDyn(&out_shape)).expect("count");
         let x = self.shared();
         self.graph().op("norm2", y, &[self], move |g, _| {
             // d|x|/dx = x / |x|, and 0 where |x| = 0
+            let g = if g.is_standard_layout() { g } else { g.as_standard_layout().into_owned() };
             let gk = g.into_shape_with_order(IxDyn(&keep)).expect("count");
             let q = Zip::from(&gk).and(&nk).map_collect(|&g, &n| if n > T::zero() { g / n } else { T::zero() });
             let qb = q.broadcast(IxDyn(&shape)).expect("broadcast");
