@@ -152,6 +152,16 @@ impl SwapLastTwo for autograd::ndarray::ArrayViewD<'_, f64> {
 }
 
 #[test]
+fn reductions_take_strided_upstream_gradients() {
+    // the gradient reaching sum/max/norm2 comes through a permute, so it is strided
+    let x = rand_arr(3, &[3, 4, 5]);
+    assert_grad(|_, v| v[0].sum_axes(&[1], false).permute(&[1, 0]).exp(), std::slice::from_ref(&x));
+    assert_grad(|_, v| v[0].max_axes(&[2], true).permute(&[2, 1, 0]).sigmoid(), std::slice::from_ref(&x));
+    assert_grad(|_, v| v[0].norm2_axis(0, false).permute(&[1, 0]).tanh(), std::slice::from_ref(&x));
+    assert_grad(|_, v| v[0].add(&v[0].narrow(0, 0, 1)).permute(&[2, 0, 1]).exp(), std::slice::from_ref(&x));
+}
+
+#[test]
 fn norm2_of_a_zero_vector_has_zero_gradient() {
     let g = autograd::Graph::<f64>::new();
     let x = g.param(ArrayD::zeros(IxDyn(&[2, 3])));

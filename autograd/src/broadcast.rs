@@ -1,7 +1,7 @@
 //! NumPy broadcasting: the common shape of two operands, and the reduction of a gradient
 //! back to an operand's shape.
 
-use ndarray::{ArrayD, Axis, IxDyn};
+use ndarray::{ArrayD, Axis};
 
 use crate::Float;
 
@@ -39,5 +39,5 @@ pub fn sum_to_shape<T: Float>(g: ArrayD<T>, shape: &[usize]) -> ArrayD<T> {
         }
     }
     debug_assert_eq!(r.shape(), shape);
-    r.into_shape_with_order(IxDyn(shape)).expect("same element count")
+    crate::shape::reshaped("broadcast", r, shape)
 }

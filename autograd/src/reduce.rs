@@ -2,6 +2,7 @@
 
 use ndarray::{ArrayD, Axis, IxDyn, Zip};
 
+use crate::shape::reshaped;
 use crate::{Float, Var};
 
 /// Checks the axes (in range, no repeats) and returns them sorted.
@@ -36,7 +37,7 @@ fn sum_keep<T: Float>(x: &ArrayD<T>, axes: &[usize]) -> ArrayD<T> {
 
 /// Spreads a reduced gradient (reduced shape) back over `shape` by broadcasting.
 fn spread<T: Float>(g: ArrayD<T>, keep: &[usize], shape: &[usize]) -> ArrayD<T> {
-    let g = g.into_shape_with_order(IxDyn(keep)).expect("same element count");
+    let g = reshaped("sum", g, keep);
     g.broadcast(IxDyn(shape)).expect("broadcast back").to_owned()
 }
 
@@ -47,7 +48,7 @@ impl<T: Float> Var<T> {
         let axes = check_axes("sum", &shape, axes);
         let keep = keep_shape(&shape, &axes);
         let out_shape = if keepdim { keep.clone() } else { drop_shape(&shape, &axes) };
-        let y = sum_keep(self.value(), &axes).into_shape_with_order(IxDyn(&out_shape)).expect("count");
+        let y = reshaped("sum", sum_keep(self.value(), &axes), &out_shape);
         self.graph().op("sum", y, &[self], move |g, _| vec![Some(spread(g, &keep, &shape))])
     }
 
@@ -81,15 +82,13 @@ impl<T: Float> Var<T> {
             m = m.fold_axis(Axis(a), T::neg_infinity(), |&acc, &v| acc.max(v)).insert_axis(Axis(a));
         }
         let out_shape = if keepdim { keep.clone() } else { drop_shape(&shape, &axes) };
-        let y = m.clone().into_shape_with_order(IxDyn(&out_shape)).expect("count");
+        let y = reshaped("max", m.clone(), &out_shape);
         let x = self.shared();
         self.graph().op("max", y, &[self], move |g, _| {
             let mb = m.broadcast(IxDyn(&shape)).expect("broadcast");
             let hit = Zip::from(&*x).and(&mb).map_collect(|&v, &mx| if v == mx { T::one() } else { T::zero() });
             let count = sum_keep(&hit, &axes);
-            let share = Zip::from(&g.into_shape_with_order(IxDyn(&keep)).expect("count"))
-                .and(&count)
-                .map_collect(|&g, &n| g / n);
+            let share = Zip::from(&reshaped("max", g, &keep)).and(&count).map_collect(|&g, &n| g / n);
             let sb = share.broadcast(IxDyn(&shape)).expect("broadcast");
             vec![Some(Zip::from(&hit).and(&sb).map_collect(|&h, &s| h * s))]
         })
@@ -103,17 +102,14 @@ impl<T: Float> Var<T> {
         let shape = self.shape().to_vec();
         let axes = check_axes("norm2", &shape, &[axis]);
         let keep = keep_shape(&shape, &axes);
-        // map_axis keeps a strided input's layout; reshapes below need a standard one
         let n = self.value().map_axis(Axis(axis), |lane| lane.iter().map(|&v| v * v).sum::<T>().sqrt());
-        let n = if n.is_standard_layout() { n } else { n.as_standard_layout().into_owned() };
         let nk = n.clone().insert_axis(Axis(axis));
         let out_shape = if keepdim { keep.clone() } else { drop_shape(&shape, &axes) };
-        let y = n.into_shape_with_order(IxDyn(&out_shape)).expect("count");
+        let y = reshaped("norm2", n, &out_shape);
         let x = self.shared();
         self.graph().op("norm2", y, &[self], move |g, _| {
             // d|x|/dx = x / |x|, and 0 where |x| = 0
-            let g = if g.is_standard_layout() { g } else { g.as_standard_layout().into_owned() };
-            let gk = g.into_shape_with_order(IxDyn(&keep)).expect("count");
+            let gk = reshaped("norm2", g, &keep);
             let q = Zip::from(&gk).and(&nk).map_collect(|&g, &n| if n > T::zero() { g / n } else { T::zero() });
             let qb = q.broadcast(IxDyn(&shape)).expect("broadcast");
             vec![Some(Zip::from(&*x).and(&qb).map_collect(|&x, &q| x * q))]

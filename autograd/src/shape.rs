@@ -7,7 +7,7 @@ use crate::broadcast::sum_to_shape;
 use crate::{Float, Var};
 
 /// Reshape an array (any layout) to `shape`, copying only when it is not contiguous.
-fn reshaped<T: Float>(op: &str, a: ArrayD<T>, shape: &[usize]) -> ArrayD<T> {
+pub(crate) fn reshaped<T: Float>(op: &str, a: ArrayD<T>, shape: &[usize]) -> ArrayD<T> {
     let n: usize = shape.iter().product();
     assert_eq!(n, a.len(), "{op}: cannot reshape {:?} into {shape:?}", a.shape());
     let a = if a.is_standard_layout() { a } else { a.as_standard_layout().into_owned() };
