@@ -56,6 +56,27 @@ impl Grid {
     }
 }
 
+/// The adjoint of [`spread`]: `F_c[t] = sum over pixels p and channels k whose k-th
+/// neighbour cell is t of q_k(p) f_c(p)`, per (image, channel), for pixel values
+/// `f [B, C, H, W]` (`None`: all ones). Poolfeat's sums and upfeat's feature gradient.
+fn collect<T: Float>(grid: &Grid, qs: &[T], f: Option<&[T]>, b: usize, c: usize) -> Vec<Vec<T>> {
+    let plane = qs.len() / (b * 9);
+    let cells = grid.h * grid.w;
+    map_indices(b * c, |bc| {
+        let bi = bc / c;
+        let mut acc = vec![T::zero(); cells];
+        for (pix, cov) in grid.pixels() {
+            let fv = f.map_or(T::one(), |f| f[bc * plane + pix]);
+            for k in 0..9 {
+                if let Some(t) = grid.target(k, cov) {
+                    acc[t] += qs[(bi * 9 + k) * plane + pix] * fv;
+                }
+            }
+        }
+        acc
+    })
+}
+
 /// `y_c(p) = sum_k q_k(p) F_c[k-th neighbour cell of p]` for cell values `F [B, C, cells]`:
 /// upfeat's forward, and poolfeat's gradient to its features. Pixels beyond whole cells
 /// get 0.
@@ -113,30 +134,10 @@ pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<
     let area = T::from_f64((cell * cell) as f64);
     let eps = T::from_f64(1e-8);
     // den[b][cell] = A_1 + 1e-8, num[b][c][cell] = A_f
-    let den: Vec<Vec<T>> = map_indices(b, |bi| {
-        let mut d = vec![T::zero(); cells];
-        for (pix, cov) in grid.pixels() {
-            for k in 0..9 {
-                if let Some(t) = grid.target(k, cov) {
-                    d[t] += qs[(bi * 9 + k) * plane + pix];
-                }
-            }
-        }
-        d.into_iter().map(|v| v / area + eps).collect()
-    });
-    let num: Vec<Vec<T>> = map_indices(b * c, |bc| {
-        let bi = bc / c;
-        let mut n = vec![T::zero(); cells];
-        for (pix, cov) in grid.pixels() {
-            let f = fs[bc * plane + pix];
-            for k in 0..9 {
-                if let Some(t) = grid.target(k, cov) {
-                    n[t] += qs[(bi * 9 + k) * plane + pix] * f;
-                }
-            }
-        }
-        n.into_iter().map(|v| v / area).collect()
-    });
+    let den: Vec<Vec<T>> =
+        collect(&grid, &qs, None, b, 1).into_iter().map(|d| d.into_iter().map(|v| v / area + eps).collect()).collect();
+    let num: Vec<Vec<T>> =
+        collect(&grid, &qs, Some(&fs), b, c).into_iter().map(|n| n.into_iter().map(|v| v / area).collect()).collect();
     let mut y = Vec::with_capacity(b * c * cells);
     for bc in 0..b * c {
         y.extend(num[bc].iter().zip(&den[bc / c]).map(|(&n, &d)| n / d));
@@ -210,19 +211,7 @@ pub fn spixel_upfeat<T: Float>(cellfeat: &Var<T>, q: &Var<T>, cell: usize) -> Va
         let gs = contiguous(&g);
         let (fs, qs) = (contiguous(&fv), contiguous(&qv));
         let dfeat = need[0].then(|| {
-            let parts: Vec<Vec<T>> = map_indices(b * c, |bc| {
-                let bi = bc / c;
-                let mut d = vec![T::zero(); cells];
-                for (pix, cov) in grid.pixels() {
-                    let gv = gs[bc * plane + pix];
-                    for k in 0..9 {
-                        if let Some(t) = grid.target(k, cov) {
-                            d[t] += gv * qs[(bi * 9 + k) * plane + pix];
-                        }
-                    }
-                }
-                d
-            });
+            let parts = collect(&grid, &qs, Some(&gs), b, c);
             ArrayD::from_shape_vec(IxDyn(&[b, c, h, w]), parts.concat()).expect("shape")
         });
         let dq = need[1].then(|| {
