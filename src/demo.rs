@@ -54,7 +54,7 @@ pub fn step<T: Float>(store: &mut ParamStore<T>, opt: &mut Adam<T>, x: &ArrayD<T
     let l = loss(&leaves, &g.constant(x.clone()), &g.constant(y.clone()));
     let value = l.item().as_f64();
     let grads = l.backward();
-    let by_name = leaves.iter().filter_map(|(k, v)| grads.get(v).map(|a| (k.clone(), a.clone()))).collect();
+    let by_name = grads.into_named(&leaves);
     drop(leaves);
     opt.update(store, &by_name);
     value

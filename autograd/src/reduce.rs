@@ -28,8 +28,10 @@ fn drop_shape(shape: &[usize], axes: &[usize]) -> Vec<usize> {
 }
 
 fn sum_keep<T: Float>(x: &ArrayD<T>, axes: &[usize]) -> ArrayD<T> {
-    let mut r = x.to_owned();
-    for &a in axes {
+    // the first reduction reads the input in place; only its (smaller) result is owned
+    let Some((&first, rest)) = axes.split_first() else { return x.to_owned() };
+    let mut r = x.sum_axis(Axis(first)).insert_axis(Axis(first));
+    for &a in rest {
         r = r.sum_axis(Axis(a)).insert_axis(Axis(a));
     }
     r

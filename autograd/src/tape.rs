@@ -346,6 +346,12 @@ impl<T: Float> Gradients<T> {
         self.grads.remove(&v.id)
     }
 
+    /// Moves the gradients of named leaves (as [`crate::ParamStore::leaves`] gives them) out,
+    /// by name; leaves the output does not depend on are absent.
+    pub fn into_named(mut self, leaves: &HashMap<String, Var<T>>) -> HashMap<String, ArrayD<T>> {
+        leaves.iter().filter_map(|(k, v)| self.take(v).map(|g| (k.clone(), g))).collect()
+    }
+
     /// How many leaves received a gradient.
     pub fn len(&self) -> usize {
         self.grads.len()

@@ -76,9 +76,8 @@ pub fn train_step<T: Float>(
     }
     let grads = parts.total.backward();
     drop(parts);
-    let by_name: HashMap<String, ArrayD<T>> =
-        leaves.iter().filter_map(|(k, v)| grads.get(v).map(|a| (k.clone(), a.clone()))).collect();
-    drop((grads, leaves));
+    let by_name: HashMap<String, ArrayD<T>> = grads.into_named(&leaves);
+    drop(leaves);
     // a non-finite gradient would poison the weights: stop before the update, naming it
     let mut bad: Vec<&String> =
         by_name.iter().filter(|(_, g)| g.iter().any(|v| !v.is_finite())).map(|(k, _)| k).collect();
