@@ -24,8 +24,9 @@ pub struct StepStats {
     pub metrics: Option<Metrics>,
 }
 
-fn to_t<T: Float>(a: &ArrayD<f32>) -> ArrayD<T> {
-    a.mapv(|v| T::from_f64(v as f64))
+/// A batch array in the run's element type (one copy).
+fn to_t<T: Float, D: autograd::ndarray::Dimension>(a: &autograd::ndarray::Array<f32, D>) -> ArrayD<T> {
+    a.mapv(|v| T::from_f64(v as f64)).into_dyn()
 }
 
 /// Eq. 8 on a network's outputs (`labels`: superpixel labels to hold fixed, else from q).
@@ -51,13 +52,12 @@ pub fn train_step<T: Float>(
     batch: &Batch,
 ) -> Result<StepStats, String> {
     let g = Graph::<T>::new();
-    let (left, right) =
-        (g.constant(to_t(&batch.left.clone().into_dyn())), g.constant(to_t(&batch.right.clone().into_dyn())));
-    let dgt: ArrayD<T> = to_t(&batch.disp.clone().into_dyn());
+    let (left, right) = (g.constant(to_t(&batch.left)), g.constant(to_t(&batch.right)));
+    let dgt: ArrayD<T> = to_t(&batch.disp);
     let (parts, leaves, last) = {
         let mut c = Ctx::new(&g, store, true);
         let out = net.forward(&mut c, &left, &right);
-        let last = out.disp.last().expect("four stages").value().clone();
+        let last = out.disp.last().expect("four stages").shared();
         (network_loss(head, out, &left, &dgt, None), c.params, last)
     };
     let stats = StepStats {
@@ -108,8 +108,7 @@ pub fn predict_with_labels<T: Float>(
     cell: usize,
 ) -> (ArrayD<f32>, Option<autograd::ndarray::Array2<i64>>) {
     let g = Graph::<T>::inference();
-    let (left, right) =
-        (g.constant(to_t(&batch.left.clone().into_dyn())), g.constant(to_t(&batch.right.clone().into_dyn())));
+    let (left, right) = (g.constant(to_t(&batch.left)), g.constant(to_t(&batch.right)));
     let mut c = Ctx::new(&g, store, false);
     let out = net.forward(&mut c, &left, &right);
     let d = out.disp[0].value().index_axis(Axis(0), 0).mapv(|v| v.as_f64() as f32);
