@@ -149,54 +149,21 @@ impl TorchCheckpoint {
             }
             idx.push(at);
         }
-        let dim = IxDyn(&t.shape);
-        let at = |i: usize| &raw[i * size..(i + 1) * size];
-        let shape_err = |e: autograd::ndarray::ShapeError| format!("{name}: {e}");
+        // every element of the view, decoded from its little-endian bytes
+        fn read<A, const N: usize>(raw: &[u8], idx: &[usize], shape: &[usize], f: impl Fn([u8; N]) -> A) -> ArrayD<A> {
+            let v = idx.iter().map(|&i| f(raw[i * N..(i + 1) * N].try_into().expect("N bytes"))).collect();
+            ArrayD::from_shape_vec(IxDyn(shape), v).expect("one element per index")
+        }
+        let (idx, sh) = (&idx[..], &t.shape[..]);
         Ok(match t.storage.kind.as_str() {
-            "FloatStorage" => TensorData::F32(
-                ArrayD::from_shape_vec(
-                    dim,
-                    idx.iter().map(|&i| f32::from_le_bytes(at(i).try_into().expect("4"))).collect(),
-                )
-                .map_err(shape_err)?,
-            ),
-            "DoubleStorage" => TensorData::F64(
-                ArrayD::from_shape_vec(
-                    dim,
-                    idx.iter().map(|&i| f64::from_le_bytes(at(i).try_into().expect("8"))).collect(),
-                )
-                .map_err(shape_err)?,
-            ),
-            "LongStorage" => TensorData::I64(
-                ArrayD::from_shape_vec(
-                    dim,
-                    idx.iter().map(|&i| i64::from_le_bytes(at(i).try_into().expect("8"))).collect(),
-                )
-                .map_err(shape_err)?,
-            ),
-            "IntStorage" => TensorData::I64(
-                ArrayD::from_shape_vec(
-                    dim,
-                    idx.iter().map(|&i| i32::from_le_bytes(at(i).try_into().expect("4")) as i64).collect(),
-                )
-                .map_err(shape_err)?,
-            ),
-            "HalfStorage" => TensorData::F32(
-                ArrayD::from_shape_vec(
-                    dim,
-                    idx.iter().map(|&i| f16_to_f32(u16::from_le_bytes(at(i).try_into().expect("2")))).collect(),
-                )
-                .map_err(shape_err)?,
-            ),
-            "BFloat16Storage" => TensorData::F32(
-                ArrayD::from_shape_vec(
-                    dim,
-                    idx.iter()
-                        .map(|&i| f32::from_bits((u16::from_le_bytes(at(i).try_into().expect("2")) as u32) << 16))
-                        .collect(),
-                )
-                .map_err(shape_err)?,
-            ),
+            "FloatStorage" => TensorData::F32(read(raw, idx, sh, f32::from_le_bytes)),
+            "DoubleStorage" => TensorData::F64(read(raw, idx, sh, f64::from_le_bytes)),
+            "LongStorage" => TensorData::I64(read(raw, idx, sh, i64::from_le_bytes)),
+            "IntStorage" => TensorData::I64(read(raw, idx, sh, |b| i32::from_le_bytes(b) as i64)),
+            "HalfStorage" => TensorData::F32(read(raw, idx, sh, |b| f16_to_f32(u16::from_le_bytes(b)))),
+            "BFloat16Storage" => {
+                TensorData::F32(read(raw, idx, sh, |b| f32::from_bits((u16::from_le_bytes(b) as u32) << 16)))
+            }
             other => return Err(format!("{name}: storage type {other} is not supported")),
         })
     }
