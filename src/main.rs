@@ -86,12 +86,14 @@ struct EvalArgs {
     /// List file (`left right disp` per line).
     #[arg(long)]
     testlist: Option<PathBuf>,
-    /// Synthetic pairs to evaluate.
-    #[arg(long, default_value_t = 16)]
-    synthetic_test: usize,
-    /// Size of the synthetic pairs, HxW.
-    #[arg(long, default_value = "96x192", value_parser = parse_size)]
-    size: (usize, usize),
+    /// Synthetic pairs to evaluate (default: the checkpoint's run's --synthetic-test, else
+    /// 32, the default run's split).
+    #[arg(long)]
+    synthetic_test: Option<usize>,
+    /// Size of the synthetic pairs, HxW (default: the checkpoint's run's --crop, else
+    /// 64x128).
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(usize, usize)>,
     /// Override the checkpoint's model.
     #[arg(long)]
     model: Option<models::Kind>,
@@ -516,8 +518,16 @@ fn run_eval(a: EvalArgs) -> Result<(), String> {
     let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
     let kind: DatasetKind = a.dataset.parse().map_err(|e| format!("--dataset: {e}"))?;
     let ds = if kind == DatasetKind::Synthetic {
-        let cfg = scve::data::synthetic::SynthConfig::new(a.size.0, a.size.1, meta.maxdisp);
-        Dataset::synthetic(cfg, a.synthetic_test, scve::train::SYNTH_VAL_SEED)
+        // by default the validation split of the run that wrote the checkpoint
+        let run = scve::train::config::TrainOptions::from_meta(&meta);
+        let size = match a.size {
+            Some(s) => s,
+            None => run.crop.as_deref().map(parse_size).transpose()?.unwrap_or((64, 128)),
+        };
+        let count = a.synthetic_test.or(run.synthetic_test).unwrap_or(32);
+        eprintln!("synthetic validation split: {count} pairs of {}x{}", size.0, size.1);
+        let cfg = scve::data::synthetic::SynthConfig::new(size.0, size.1, meta.maxdisp);
+        Dataset::synthetic(cfg, count, scve::train::SYNTH_VAL_SEED)
     } else {
         let (Some(root), Some(list)) = (&a.datapath, &a.testlist) else {
             return Err(format!("--dataset {kind} needs --datapath and --testlist"));

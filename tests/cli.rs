@@ -145,6 +145,20 @@ fn train_then_eval_and_infer_from_the_checkpoint() {
     for key in ["epe", "bad1", "bad2", "bad3", "d1", "see"] {
         assert!(v.get(key).is_some() && v["images"][0].get(key).is_some(), "{key}");
     }
+    // by default eval takes the checkpoint's own validation split: it repeats the run's
+    // last validation exactly
+    let out = scve(&["eval", "--weights", ckpt.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let log = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
+    let last_val: serde_json::Value = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|l| l["split"] == "val")
+        .last()
+        .unwrap();
+    assert_eq!(v["images"].as_array().unwrap().len(), 2);
+    assert_eq!(v["epe"], last_val["epe"], "eval {v} vs the run's validation {last_val}");
     // infer on an odd-sized pair (padded to 16 and cropped back)
     let syn = dir.join("pair");
     assert!(scve(&["synth", "--out", syn.to_str().unwrap(), "--count", "1", "--size", "37x61", "--maxdisp", "16"])

@@ -3,7 +3,7 @@
 //! A scene is a slanted background plane and several objects (rectangles, ellipses, thin
 //! bars), each a plane in disparity space `d(x, y) = a + b x + c y` over a shape drawn in
 //! left-view coordinates, with its own texture (multi-scale value noise, stripes, smooth
-//! gradients, near-textureless) mixing two colours. Both views are ray-cast: a left pixel
+//! gradients, near-textureless; the background always noise) mixing two colours. Both views are ray-cast: a left pixel
 //! `x` sees the surface of largest disparity covering it; a right pixel `x_r` sees, per
 //! surface, the point `x_l = (x_r + a + c y) / (1 - b)` (the solution of
 //! `x_r = x_l - d(x_l, y)`), again the largest disparity wins. Textures are evaluated at
@@ -156,8 +156,9 @@ impl Lattice {
 
 #[derive(Clone, Debug)]
 enum Texture {
-    /// Octaves of value noise: (1 / wavelength, weight, lattice).
-    Noise(Vec<(f32, f32, Lattice)>),
+    /// Octaves of value noise: (1 / wavelength, weight, lattice), and the contrast gain
+    /// that spreads their sum (which averages towards 0.5) back over [0, 1].
+    Noise(Vec<(f32, f32, Lattice)>, f32),
     Stripes {
         kx: f32,
         ky: f32,
@@ -176,23 +177,33 @@ enum Texture {
 }
 
 impl Texture {
+    /// Multi-scale value noise: the base wavelength in `[16, 48)` px, then octaves halving
+    /// it down to 4 px with slowly falling weights, so that there is fine structure to
+    /// match at the networks' quarter-resolution features.
+    fn noise(rng: &mut ChaCha8Rng) -> Texture {
+        let octaves = rng.random_range(3..=5);
+        let mut wl = rng.random_range(16.0..48.0f32);
+        let mut w = 1.0;
+        let mut v = Vec::new();
+        for _ in 0..octaves {
+            v.push((1.0 / wl, w, Lattice::new(rng, 64)));
+            wl = (wl * 0.5).max(4.0);
+            w *= rng.random_range(0.6..0.85);
+        }
+        let total: f32 = v.iter().map(|o| o.1).sum();
+        v.iter_mut().for_each(|o| o.1 /= total);
+        // one smoothed lattice has a standard deviation of about 0.2; the weighted sum of
+        // independent ones sqrt(sum w^2) times that: bring it to about 0.3
+        let spread = v.iter().map(|o| o.1 * o.1).sum::<f32>().sqrt() * 0.2;
+        Texture::Noise(v, 0.3 / spread)
+    }
+
+    /// Mostly noise; stripes (repetitive), gradients and near-flat surfaces (ambiguous)
+    /// are the minority, as in real scenes.
     fn random(rng: &mut ChaCha8Rng) -> Texture {
         match rng.random_range(0..20) {
-            0..=9 => {
-                let octaves = rng.random_range(2..=4);
-                let mut wl = rng.random_range(24.0..64.0f32);
-                let mut w = 1.0;
-                let mut v = Vec::new();
-                for _ in 0..octaves {
-                    v.push((1.0 / wl, w, Lattice::new(rng, 64)));
-                    wl = (wl * 0.5).max(4.0);
-                    w *= rng.random_range(0.45..0.7);
-                }
-                let total: f32 = v.iter().map(|o| o.1).sum();
-                v.iter_mut().for_each(|o| o.1 /= total);
-                Texture::Noise(v)
-            }
-            10..=13 => {
+            0..=12 => Texture::noise(rng),
+            13..=15 => {
                 let period = rng.random_range(6.0..40.0f32);
                 let ang = rng.random_range(0.0..std::f32::consts::PI);
                 let k = std::f32::consts::TAU / period;
@@ -202,7 +213,7 @@ impl Texture {
                     phase: rng.random_range(0.0..std::f32::consts::TAU),
                 }
             }
-            14..=16 => Texture::Gradient {
+            16..=17 => Texture::Gradient {
                 gx: rng.random_range(-1.0..1.0) / 200.0,
                 gy: rng.random_range(-1.0..1.0) / 200.0,
                 offset: rng.random_range(0.2..0.8),
@@ -215,7 +226,10 @@ impl Texture {
     #[inline]
     fn at(&self, x: f32, y: f32) -> f32 {
         match self {
-            Texture::Noise(oct) => oct.iter().map(|(f, w, l)| w * l.at(x * f, y * f)).sum(),
+            Texture::Noise(oct, gain) => {
+                let t: f32 = oct.iter().map(|(f, w, l)| w * l.at(x * f, y * f)).sum();
+                (0.5 + gain * (t - 0.5)).clamp(0.0, 1.0)
+            }
             Texture::Stripes { kx, ky, phase } => 0.5 + 0.5 * (kx * x + ky * y + phase).sin(),
             Texture::Gradient { gx, gy, offset } => (offset + gx * x + gy * y).clamp(0.0, 1.0),
             Texture::Flat { level, lattice } => level + 0.02 * (lattice.at(x / 48.0, y / 48.0) - 0.5),
@@ -272,6 +286,18 @@ fn colour(rng: &mut ChaCha8Rng) -> [f32; 3] {
     [0, 1, 2].map(|_| rng.random_range(0.05..0.95))
 }
 
+/// The two colours a texture mixes, at least 0.25 apart on average over the channels, so
+/// that a texture is visible (redrawn until they are; the seed still fixes the result).
+fn colours(rng: &mut ChaCha8Rng) -> ([f32; 3], [f32; 3]) {
+    let c0 = colour(rng);
+    loop {
+        let c1 = colour(rng);
+        if (0..3).map(|i| (c1[i] - c0[i]).abs()).sum::<f32>() >= 0.75 {
+            return (c0, c1);
+        }
+    }
+}
+
 fn scene(cfg: &SynthConfig, rng: &mut ChaCha8Rng) -> Vec<Surface> {
     let (w, h, d) = (cfg.width as f32, cfg.height as f32, cfg.maxdisp as f32);
     assert!(
@@ -286,16 +312,10 @@ fn scene(cfg: &SynthConfig, rng: &mut ChaCha8Rng) -> Vec<Surface> {
     let bg_hi = lo + (hi - lo) * 0.35;
     // the background spans the right view's reach too: x in [0, W + maxdisp]
     let (a, b, c) = plane(rng, (0.0, w + d, 0.0, h), lo, bg_hi, 0.15);
-    let mut surfaces = vec![Surface {
-        a,
-        b,
-        c,
-        inv: 1.0 / (1.0 - b),
-        shape: Shape::All,
-        texture: Texture::random(rng),
-        c0: colour(rng),
-        c1: colour(rng),
-    }];
+    // the background covers most of a view: always textured
+    let texture = Texture::noise(rng);
+    let (c0, c1) = colours(rng);
+    let mut surfaces = vec![Surface { a, b, c, inv: 1.0 / (1.0 - b), shape: Shape::All, texture, c0, c1 }];
     let n = rng.random_range(cfg.objects.0..=cfg.objects.1.max(cfg.objects.0));
     for _ in 0..n {
         let (cx, cy) = (rng.random_range(0.0..w + 0.3 * d), rng.random_range(0.0..h));
@@ -322,16 +342,9 @@ fn scene(cfg: &SynthConfig, rng: &mut ChaCha8Rng) -> Vec<Surface> {
         };
         let bbox = (cx - 2.0 * size, cx + 2.0 * size, cy - 2.0 * size, cy + 2.0 * size);
         let (a, b, c) = plane(rng, bbox, bg_hi.min(hi - 1.0), hi, 0.08);
-        surfaces.push(Surface {
-            a,
-            b,
-            c,
-            inv: 1.0 / (1.0 - b),
-            shape,
-            texture: Texture::random(rng),
-            c0: colour(rng),
-            c1: colour(rng),
-        });
+        let texture = Texture::random(rng);
+        let (c0, c1) = colours(rng);
+        surfaces.push(Surface { a, b, c, inv: 1.0 / (1.0 - b), shape, texture, c0, c1 });
     }
     surfaces
 }

@@ -38,14 +38,14 @@ pub struct TrainOptions {
     /// Synthetic training pairs (default 256).
     #[arg(long)]
     pub synthetic_train: Option<usize>,
-    /// Synthetic validation pairs (default 16).
+    /// Synthetic validation pairs (default 32).
     #[arg(long)]
     pub synthetic_test: Option<usize>,
-    /// Training crop HxW, multiples of 16 (default 96x192; synthetic pairs are generated at
-    /// this size plus a margin).
+    /// Training crop HxW, multiples of 16 (default 64x128; synthetic training pairs are
+    /// generated at this size plus a margin, validation pairs at this size).
     #[arg(long)]
     pub crop: Option<String>,
-    /// Batch size (default 2).
+    /// Batch size (default 4).
     #[arg(long)]
     pub batch_size: Option<usize>,
     /// Epochs (default 8).
@@ -89,6 +89,12 @@ pub struct TrainOptions {
 }
 
 impl TrainOptions {
+    /// The options of the run that wrote a checkpoint (empty for converted files, or when
+    /// the stored configuration does not parse).
+    pub fn from_meta(meta: &crate::checkpoint::Meta) -> TrainOptions {
+        serde_json::from_str(&meta.config).unwrap_or_default()
+    }
+
     /// `self` where set, else `base`.
     pub fn over(self, base: TrainOptions) -> TrainOptions {
         macro_rules! pick { ($($f:ident),*) => { TrainOptions { $($f: self.$f.or(base.$f),)* allow_fresh: self.allow_fresh || base.allow_fresh } } }
@@ -162,7 +168,7 @@ impl TrainConfig {
         }
         let dataset: DatasetKind =
             o.dataset.as_deref().unwrap_or("synthetic").parse().map_err(|e| bad("dataset", e))?;
-        let crop_s = o.crop.clone().unwrap_or_else(|| "96x192".into());
+        let crop_s = o.crop.clone().unwrap_or_else(|| "64x128".into());
         let crop = crop_s
             .split_once('x')
             .and_then(|(h, w)| Some((h.trim().parse::<usize>().ok()?, w.trim().parse::<usize>().ok()?)))
@@ -174,7 +180,7 @@ impl TrainConfig {
         {
             return Err(format!("--dataset {dataset} needs --datapath, --trainlist and --testlist"));
         }
-        let batch_size = o.batch_size.unwrap_or(2);
+        let batch_size = o.batch_size.unwrap_or(4);
         if batch_size == 0 {
             return Err(bad("batch-size", "must be at least 1"));
         }
@@ -209,7 +215,7 @@ impl TrainConfig {
             trainlist: o.trainlist.clone(),
             testlist: o.testlist.clone(),
             synthetic_train: o.synthetic_train.unwrap_or(256),
-            synthetic_test: o.synthetic_test.unwrap_or(16),
+            synthetic_test: o.synthetic_test.unwrap_or(32),
             crop,
             batch_size,
             epochs: o.epochs.unwrap_or(8),
