@@ -14,6 +14,22 @@ pub(crate) fn reshaped<T: Float>(op: &str, a: ArrayD<T>, shape: &[usize]) -> Arr
     a.into_shape_with_order(IxDyn(shape)).expect("standard layout")
 }
 
+/// The elements of `a` in row-major order: borrowed when `a` is already contiguous in that
+/// order, else one copy. The copy goes through ndarray's folding iterator, which walks the
+/// innermost axis as a plain loop; `iter().collect()` would step (and clone the index of)
+/// every element, which costs several times as much on the strided gradients that
+/// permutes and broadcasts hand back.
+pub fn standard_slice<T: Copy>(a: &ArrayD<T>) -> std::borrow::Cow<'_, [T]> {
+    match a.as_slice() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => {
+            let mut v = Vec::with_capacity(a.len());
+            a.iter().for_each(|&x| v.push(x));
+            std::borrow::Cow::Owned(v)
+        }
+    }
+}
+
 impl<T: Float> Var<T> {
     /// Same elements in row-major order, new shape (element counts must agree).
     pub fn reshape(&self, shape: &[usize]) -> Var<T> {

@@ -8,6 +8,7 @@
 use ndarray::{ArrayD, Axis, IxDyn, Zip};
 use rayon::prelude::*;
 
+use crate::shape::standard_slice;
 use crate::{Float, Var};
 
 /// Inner positions per block.
@@ -121,18 +122,11 @@ fn backward<T: Float>(g: &mut [T], y: &[T], (outer, n, inner): (usize, usize, us
     });
 }
 
-fn contiguous<T: Float>(a: &ArrayD<T>) -> std::borrow::Cow<'_, [T]> {
-    match a.as_slice() {
-        Some(s) => std::borrow::Cow::Borrowed(s),
-        None => std::borrow::Cow::Owned(a.iter().copied().collect()),
-    }
-}
-
 fn softmax_op<T: Float>(x: &Var<T>, axis: usize, log: bool) -> Var<T> {
     let name = if log { "log_softmax" } else { "softmax" };
     let dims = check_axis(name, x.shape(), axis);
     let shape = x.shape().to_vec();
-    let y = forward(&contiguous(x.value()), dims, log);
+    let y = forward(&standard_slice(x.value()), dims, log);
     let y = std::rc::Rc::new(ArrayD::from_shape_vec(IxDyn(&shape), y).expect("shape"));
     let saved = y.clone();
     x.graph().op_shared(name, y, &[x], move |g, _| {
@@ -156,7 +150,7 @@ impl<T: Float> Var<T> {
     /// `log sum_i e^{x_i}` along `axis` (keepdim or not).
     pub fn logsumexp(&self, axis: usize, keepdim: bool) -> Var<T> {
         let (outer, n, inner) = check_axis("logsumexp", self.shape(), axis);
-        let x = contiguous(self.value());
+        let x = standard_slice(self.value());
         let mut lse = vec![T::zero(); outer * inner];
         for o in 0..outer {
             for c in (0..inner).step_by(BLOCK) {

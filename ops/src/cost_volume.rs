@@ -6,6 +6,7 @@ use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
 use crate::parallel::{map_indices, SharedMut};
+use autograd::shape::standard_slice;
 
 fn check<T: Float>(op: &str, l: &Var<T>, r: &Var<T>) -> [usize; 4] {
     assert!(
@@ -17,13 +18,6 @@ fn check<T: Float>(op: &str, l: &Var<T>, r: &Var<T>) -> [usize; 4] {
     [l.shape()[0], l.shape()[1], l.shape()[2], l.shape()[3]]
 }
 
-fn slice_of<T: Float>(a: &ArrayD<T>) -> std::borrow::Cow<'_, [T]> {
-    match a.as_slice() {
-        Some(s) => std::borrow::Cow::Borrowed(s),
-        None => std::borrow::Cow::Owned(a.iter().copied().collect()),
-    }
-}
-
 /// Group-wise correlation: `left, right [B, C, H, W]` -> `[B, G, D, H, W]`,
 /// `V[b,g,d,y,x] = mean_{c in group g} L[b,c,y,x] R[b,c,y,x-d]` (0 where x < d).
 pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, groups: usize) -> Var<T> {
@@ -31,7 +25,7 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
     assert!(groups > 0 && c % groups == 0, "gwc_volume: {groups} groups do not divide {c} channels");
     let cg = c / groups;
     let inv = T::from_f64(1.0 / cg as f64);
-    let (ls, rs) = (slice_of(left.value()), slice_of(right.value()));
+    let (ls, rs) = (standard_slice(left.value()), standard_slice(right.value()));
     let plane = h * w;
     let vol = groups * maxdisp * plane;
     let mut y = vec![T::zero(); b * vol];
@@ -58,8 +52,8 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
     let y = ArrayD::from_shape_vec(IxDyn(&[b, groups, maxdisp, h, w]), y).expect("shape");
     let (lv, rv) = (left.shared(), right.shared());
     left.graph().op("gwc_volume", y, &[left, right], move |dy, need| {
-        let dys = slice_of(&dy);
-        let (ls, rs) = (slice_of(&lv), slice_of(&rv));
+        let dys = standard_slice(&dy);
+        let (ls, rs) = (standard_slice(&lv), standard_slice(&rv));
         let mut dl = vec![T::zero(); if need[0] { b * c * plane } else { 0 }];
         let mut dr = vec![T::zero(); if need[1] { b * c * plane } else { 0 }];
         let (dlp, drp) = (SharedMut(dl.as_mut_ptr()), SharedMut(dr.as_mut_ptr()));
@@ -98,7 +92,7 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
 /// hold `L[x]`, channels `C..2C` hold `R[x - d]`, 0 where x < d.
 pub fn concat_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize) -> Var<T> {
     let [b, c, h, w] = check("concat_volume", left, right);
-    let (ls, rs) = (slice_of(left.value()), slice_of(right.value()));
+    let (ls, rs) = (standard_slice(left.value()), standard_slice(right.value()));
     let plane = h * w;
     let mut y = vec![T::zero(); b * 2 * c * maxdisp * plane];
     let yp = SharedMut(y.as_mut_ptr());
@@ -122,7 +116,7 @@ pub fn concat_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize) ->
     });
     let y = ArrayD::from_shape_vec(IxDyn(&[b, 2 * c, maxdisp, h, w]), y).expect("shape");
     left.graph().op("concat_volume", y, &[left, right], move |dy, need| {
-        let dys = slice_of(&dy);
+        let dys = standard_slice(&dy);
         let grads: Vec<Vec<T>> = map_indices(b * 2 * c, |bc| {
             let ch = bc % (2 * c);
             let mut g = vec![T::zero(); if need[usize::from(ch >= c)] { plane } else { 0 }];

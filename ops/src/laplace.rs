@@ -7,6 +7,7 @@ use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
 use crate::parallel::{for_groups, SharedMut};
+use autograd::shape::standard_slice;
 
 /// Pixels per block: each block sweeps the `D` planes over contiguous pixel runs.
 const BLOCK: usize = 512;
@@ -27,8 +28,8 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
     );
     assert!(maxdisp > 0, "laplace_gt: maxdisp must be positive");
     let (b, p, d) = (s[0], s[1] * s[2], maxdisp);
-    let gt: Vec<T> = dgt.value().iter().copied().collect();
-    let sg: Vec<T> = sigma.value().iter().copied().collect();
+    // owned: the backward keeps them
+    let (gt, sg) = (standard_slice(dgt.value()).into_owned(), standard_slice(sigma.value()).into_owned());
     let work = blocks(b, p);
     let mut y = vec![T::zero(); b * d * p];
     let yp = SharedMut(y.as_mut_ptr());

@@ -6,6 +6,7 @@ use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
 use crate::parallel::{map_indices, SharedMut};
+use autograd::shape::standard_slice;
 
 /// (dy, dx) of the 9 association channels.
 pub const NEIGHBOURS: [(isize, isize); 9] =
@@ -101,13 +102,6 @@ fn spread<T: Float>(grid: &Grid, qs: &[T], f: &[T], b: usize, c: usize) -> Vec<T
     y
 }
 
-fn contiguous<T: Float>(a: &ArrayD<T>) -> std::borrow::Cow<'_, [T]> {
-    match a.as_slice() {
-        Some(s) => std::borrow::Cow::Borrowed(s),
-        None => std::borrow::Cow::Owned(a.iter().copied().collect()),
-    }
-}
-
 fn check_q<T: Float>(op: &str, q: &Var<T>, b: usize) -> (usize, usize) {
     let s = q.shape();
     assert!(s.len() == 4 && s[0] == b && s[1] == 9, "{op}: q {s:?} must be [{b}, 9, H, W]");
@@ -129,7 +123,7 @@ pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<
         feat.shape()
     );
     let grid = Grid::new("spixel_poolfeat", hh, ww, cell);
-    let (fs, qs) = (contiguous(feat.value()), contiguous(q.value()));
+    let (fs, qs) = (standard_slice(feat.value()), standard_slice(q.value()));
     let (plane, cells) = (hh * ww, grid.h * grid.w);
     let area = T::from_f64((cell * cell) as f64);
     let eps = T::from_f64(1e-8);
@@ -145,8 +139,8 @@ pub fn spixel_poolfeat<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<
     let y = ArrayD::from_shape_vec(IxDyn(&[b, c, grid.h, grid.w]), y).expect("shape");
     let (fv, qv) = (feat.shared(), q.shared());
     feat.graph().op("spixel_poolfeat", y, &[feat, q], move |g, need| {
-        let gs = contiguous(&g);
-        let (fs, qs) = (contiguous(&fv), contiguous(&qv));
+        let gs = standard_slice(&g);
+        let (fs, qs) = (standard_slice(&fv), standard_slice(&qv));
         // dN_c = g_c / D,  dD = -sum_c g_c N_c / D^2 (per cell), both already / cell^2
         let dn: Vec<T> = (0..b * c * cells).map(|i| gs[i] / den[i / (c * cells)][i % cells] / area).collect();
         let dd: Vec<Vec<T>> = (0..b)
@@ -202,14 +196,14 @@ pub fn spixel_upfeat<T: Float>(cellfeat: &Var<T>, q: &Var<T>, cell: usize) -> Va
         cellfeat.shape()
     );
     let grid = Grid::new("spixel_upfeat", hh, ww, cell);
-    let (fs, qs) = (contiguous(cellfeat.value()), contiguous(q.value()));
+    let (fs, qs) = (standard_slice(cellfeat.value()), standard_slice(q.value()));
     let (plane, cells) = (hh * ww, h * w);
     let y = spread(&grid, &qs, &fs, b, c);
     let y = ArrayD::from_shape_vec(IxDyn(&[b, c, hh, ww]), y).expect("shape");
     let (fv, qv) = (cellfeat.shared(), q.shared());
     cellfeat.graph().op("spixel_upfeat", y, &[cellfeat, q], move |g, need| {
-        let gs = contiguous(&g);
-        let (fs, qs) = (contiguous(&fv), contiguous(&qv));
+        let gs = standard_slice(&g);
+        let (fs, qs) = (standard_slice(&fv), standard_slice(&qv));
         let dfeat = need[0].then(|| {
             let parts = collect(&grid, &qs, Some(&gs), b, c);
             ArrayD::from_shape_vec(IxDyn(&[b, c, h, w]), parts.concat()).expect("shape")
@@ -247,7 +241,7 @@ pub fn spixel_labels<T: Float>(q: &ArrayD<T>, cell: usize) -> ArrayD<i64> {
         "spixel_labels: image {hh}x{ww} is smaller than one cell of {cell}"
     );
     let (h, w) = ((hh / cell) as isize, (ww / cell) as isize);
-    let qs = contiguous(q);
+    let qs = standard_slice(q);
     let plane = hh * ww;
     let mut out = vec![0i64; b * plane];
     for bi in 0..b {
@@ -293,7 +287,7 @@ pub fn scatter_mean<T: Float>(values: &Var<T>, labels: &ArrayD<i64>, num_segment
             count[bi * num_segments + l] += 1;
         }
     }
-    let vs = contiguous(values.value());
+    let vs = standard_slice(values.value());
     let mut y = vec![T::zero(); b * c * num_segments];
     for bi in 0..b {
         for ch in 0..c {
@@ -308,7 +302,7 @@ pub fn scatter_mean<T: Float>(values: &Var<T>, labels: &ArrayD<i64>, num_segment
     }
     let y = ArrayD::from_shape_vec(IxDyn(&[b, c, num_segments]), y).expect("shape");
     values.graph().op("scatter_mean", y, &[values], move |g, _| {
-        let gs = contiguous(&g);
+        let gs = standard_slice(&g);
         let mut dv = vec![T::zero(); b * c * n];
         for bi in 0..b {
             for ch in 0..c {

@@ -1,5 +1,6 @@
 //! The `train` suite: one Adam step of the official networks (batch 1, 128x256, maxdisp
-//! 192, the full training loss) and one evaluation forward, in f32.
+//! 192, the full training loss) and one evaluation forward, in f32; and one step of the
+//! main job (`scve train` with its defaults: SCVE small, batch 4, 64x128, maxdisp 64).
 
 use losses::HeadConfig;
 use models::{Kind, Network, Preset};
@@ -15,15 +16,23 @@ const H: usize = 128;
 const W: usize = 256;
 const MAXDISP: usize = 192;
 
-fn step_workload(name: &str, kind: Kind) -> Option<Measurement> {
+/// One Adam step of `kind` at `preset`, on a batch of `batch` synthetic crops of `h x w`.
+fn step_workload(
+    name: &str,
+    kind: Kind,
+    preset: &Preset,
+    batch: usize,
+    (h, w): (usize, usize),
+    maxdisp: usize,
+) -> Option<Measurement> {
     if !super::wanted(name) {
         return None;
     }
-    let (net, mut store) = Network::new::<f32>(kind, &Preset::OFFICIAL, MAXDISP, 0);
+    let (net, mut store) = Network::new::<f32>(kind, preset, maxdisp, 0);
     let mut opt = Adam::new(1e-3);
-    let ds = Dataset::synthetic(SynthConfig::new(H, W, MAXDISP), 1, 5);
-    let batch = train_batches(ds, 1, (H, W), 0, 0).next().expect("one batch").expect("synthetic data");
-    let head = if kind.has_superpixels() { HeadConfig::scve(MAXDISP) } else { HeadConfig::regression_only(MAXDISP) };
+    let ds = Dataset::synthetic(SynthConfig::new(h, w, maxdisp), batch, 5);
+    let batch = train_batches(ds, batch, (h, w), 0, 0).next().expect("one batch").expect("synthetic data");
+    let head = if kind.has_superpixels() { HeadConfig::scve(maxdisp) } else { HeadConfig::regression_only(maxdisp) };
     measure(name, None, || {
         train_step(&net, &mut store, &mut opt, &head, &batch).expect("finite step");
     })
@@ -41,7 +50,13 @@ pub fn suite() -> Vec<Measurement> {
             std::hint::black_box(predict(&net, &mut store, &batch));
         })
     };
-    [step_workload("train_step_gwcnet_gc", Kind::GwcNetGc), step_workload("train_step_scve", Kind::Scve), infer()]
+    let official = |name, kind| step_workload(name, kind, &Preset::OFFICIAL, 1, (H, W), MAXDISP);
+    [
+        official("train_step_gwcnet_gc", Kind::GwcNetGc),
+        official("train_step_scve", Kind::Scve),
+        infer(),
+        step_workload("train_step_main_job", Kind::Scve, &Preset::SMALL, 4, (64, 128), 64),
+    ]
         .into_iter()
         .flatten()
         .collect()

@@ -11,12 +11,12 @@ mod engine;
 pub mod geometry;
 mod im2col;
 
-use std::borrow::Cow;
 use std::cell::Cell;
 
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
+use autograd::shape::standard_slice;
 pub use engine::tile_len;
 use geometry::{conv_out, conv_transpose_out, to3, Geom};
 
@@ -44,13 +44,6 @@ fn counted(macs: usize) -> bool {
         }
         None => false,
     })
-}
-
-fn contiguous<T: Float>(a: &ArrayD<T>) -> Cow<'_, [T]> {
-    match a.as_slice() {
-        Some(s) => Cow::Borrowed(s),
-        None => Cow::Owned(a.iter().copied().collect()),
-    }
 }
 
 fn array<T: Float>(shape: &[usize], data: Vec<T>) -> ArrayD<T> {
@@ -104,22 +97,22 @@ fn conv_nd<T: Float>(
     }
     let mut out_shape = vec![batch, g.cout];
     out_shape.extend_from_slice(&g.out[3 - n..]);
-    let bias = b.map(|b| contiguous(b.value()).into_owned());
+    let bias = b.map(|b| standard_slice(b.value()).into_owned());
     let macs = batch * g.macs();
     let y = if counted(macs) {
         vec![T::zero(); batch * g.cout * g.pout()]
     } else {
-        engine::forward(&g, batch, &contiguous(x.value()), &contiguous(w.value()), bias.as_deref())
+        engine::forward(&g, batch, &standard_slice(x.value()), &standard_slice(w.value()), bias.as_deref())
     };
     let (xv, wv) = (x.shared(), w.shared());
     let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
     x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
-        let dy = contiguous(&dy);
+        let dy = standard_slice(&dy);
         let (dx, dw) = if counted(macs * (usize::from(need[0]) + usize::from(need[1]))) {
             let zeros = |n: usize, on: bool| on.then(|| vec![T::zero(); n]);
             (zeros(xv.len(), need[0]), zeros(wv.len(), need[1]))
         } else {
-            engine::backward(&g, batch, Some(&contiguous(&xv)), &contiguous(&wv), &dy, need[0], need[1])
+            engine::backward(&g, batch, Some(&standard_slice(&xv)), &standard_slice(&wv), &dy, need[0], need[1])
         };
         let mut grads = vec![dx.map(|d| array(xv.shape(), d)), dw.map(|d| array(wv.shape(), d))];
         if need.len() == 3 {
@@ -174,11 +167,12 @@ fn conv_transpose_nd<T: Float>(
     let mut y = if counted(macs) {
         vec![T::zero(); batch * g.cin * g.pin()]
     } else {
-        let (y, _) = engine::backward(&g, batch, None, &contiguous(w.value()), &contiguous(x.value()), true, false);
+        let (y, _) =
+            engine::backward(&g, batch, None, &standard_slice(w.value()), &standard_slice(x.value()), true, false);
         y.expect("input gradient requested")
     };
     if let Some(b) = b {
-        let bias = contiguous(b.value());
+        let bias = standard_slice(b.value());
         for (i, v) in y.iter_mut().enumerate() {
             *v += bias[(i / g.pin()) % g.cin];
         }
@@ -186,8 +180,8 @@ fn conv_transpose_nd<T: Float>(
     let (xv, wv) = (x.shared(), w.shared());
     let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
     x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
-        let dy = contiguous(&dy);
-        let wc = contiguous(&wv);
+        let dy = standard_slice(&dy);
+        let wc = standard_slice(&wv);
         let count_only = counted(macs * (usize::from(need[0]) + usize::from(need[1])));
         let dx = need[0].then(|| {
             if count_only {
@@ -199,7 +193,7 @@ fn conv_transpose_nd<T: Float>(
             if count_only {
                 return ArrayD::zeros(wv.raw_dim());
             }
-            let (_, dw) = engine::backward(&g, batch, Some(&dy), &wc, &contiguous(&xv), false, true);
+            let (_, dw) = engine::backward(&g, batch, Some(&dy), &wc, &standard_slice(&xv), false, true);
             array(wv.shape(), dw.expect("weight gradient requested"))
         });
         let mut grads = vec![dx, dw];
