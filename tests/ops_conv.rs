@@ -158,3 +158,114 @@ fn itertools(k: isize) -> Vec<(isize, isize, isize)> {
     }
     v
 }
+
+/// f32 (the AVX-512 tile kernels where the CPU has them) equals f64 to f32 rounding, over
+/// random shapes: channel counts that leave a partial register block (1 to 29), position
+/// counts that leave a partial vector, strides, padding, dilation, bias. Checked: the
+/// convolution's forward, its input gradient (the second kernel use), and the transposed
+/// convolution's forward (which is that input gradient). With the kernels switched off,
+/// f32 takes the general GEMM, which must agree too.
+fn f32_matches_f64(c: &Case) -> Result<(), TestCaseError> {
+    use autograd::Graph;
+    let inputs = conv_inputs(c, false);
+    let want = {
+        let g = Graph::<f64>::new();
+        let v: Vec<_> = inputs.iter().map(|a| g.param(a.clone())).collect();
+        run_n(&g, &v, c)
+    };
+    let ck = (c.cin.max(c.cout) * c.k.iter().product::<usize>()) as f64;
+    for kernel in [true, false] {
+        ops::conv::kernel::set_enabled(kernel);
+        let g = Graph::<f32>::new();
+        let v: Vec<_> = inputs.iter().map(|a| g.param(a.mapv(|x| x as f32))).collect();
+        let got = run_n(&g, &v, c);
+        ops::conv::kernel::set_enabled(true);
+        for (what, (a, b)) in ["forward", "input gradient", "transposed forward"].iter().zip(got.iter().zip(&want)) {
+            prop_assert_eq!(a.shape(), b.shape());
+            for (x, y) in a.iter().zip(b.iter()) {
+                // each value sums at most ck products of values below 1 in magnitude
+                prop_assert!((*x as f64 - y).abs() <= 1e-6 * (ck + 1.0), "kernel {}: {} {} vs {}", kernel, what, x, y);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The forward, the input gradient of `sum(y * y) / 2` (upstream gradient y), and the
+/// transposed convolution of `y` with the same weight (stride 1, so any padding fits).
+fn run_n<T: autograd::Float>(
+    g: &autograd::Graph<T>,
+    v: &[autograd::Var<T>],
+    c: &Case,
+) -> Vec<autograd::ndarray::ArrayD<T>> {
+    let y = if c.size.len() == 2 {
+        ops::conv2d(&v[0], &v[1], v.get(2), a2(&c.stride), a2(&c.pad), a2(&c.dil))
+    } else {
+        ops::conv3d(&v[0], &v[1], v.get(2), a3(&c.stride), a3(&c.pad), a3(&c.dil))
+    };
+    let dx = y.backward_with(y.value().clone()).get(&v[0]).expect("x gradient").clone();
+    // [cout, cin, k..] is a transposed convolution's [in, out, k..] from cout to cin channels
+    let yc = g.constant(y.value().clone());
+    let one = vec![1; c.size.len()];
+    let zero = vec![0; c.size.len()];
+    let t = if c.size.len() == 2 {
+        ops::conv_transpose2d(&yc, &v[1], None, a2(&one), a2(&zero), a2(&zero), a2(&c.dil))
+    } else {
+        ops::conv_transpose3d(&yc, &v[1], None, a3(&one), a3(&zero), a3(&zero), a3(&c.dil))
+    };
+    vec![y.value().clone(), dx, t.value().clone()]
+}
+
+/// Wider cases than the gradchecks: up to 29 output channels and 70 positions a row.
+fn wide_case(n: usize) -> impl Strategy<Value = Case> {
+    (case(n), 1usize..=29, 1usize..=8, prop::collection::vec(3usize..=12, n), 20usize..=70).prop_map(
+        |(mut c, cout, cin, mut size, last)| {
+            c.cout = cout;
+            c.cin = cin;
+            *size.last_mut().expect("n > 0") = last;
+            c.size = size;
+            c
+        },
+    )
+}
+
+/// Stride-1 cases whose output lines are 29-32 or 57-64 wide: the direct (im2col-free)
+/// forward's cases, with padding and dilation.
+fn direct_case(n: usize) -> impl Strategy<Value = Case> {
+    (wide_case(n), prop_oneof![29usize..=32, 57usize..=64]).prop_map(move |(mut c, width)| {
+        c.stride = vec![1; n];
+        let last = n - 1;
+        let span = c.dil[last] * (c.k[last] - 1);
+        // an input width that gives this output width (padding may have to shrink)
+        c.pad[last] = c.pad[last].min((width + span) / 2);
+        c.size[last] = (width + span).saturating_sub(2 * c.pad[last]).max(1);
+        c
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn conv2d_direct_f32_matches_f64(c in direct_case(2)) {
+        prop_assume!(fits(&c));
+        f32_matches_f64(&c)?;
+    }
+
+    #[test]
+    fn conv3d_direct_f32_matches_f64(c in direct_case(3)) {
+        prop_assume!(fits(&c));
+        f32_matches_f64(&c)?;
+    }
+
+    #[test]
+    fn conv2d_f32_matches_f64(c in wide_case(2)) {
+        prop_assume!(fits(&c));
+        f32_matches_f64(&c)?;
+    }
+
+    #[test]
+    fn conv3d_f32_matches_f64(c in wide_case(3)) {
+        prop_assume!(fits(&c));
+        f32_matches_f64(&c)?;
+    }
+}

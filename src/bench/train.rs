@@ -57,7 +57,7 @@ pub fn suite() -> Vec<Measurement> {
         infer(),
         step_workload("train_step_main_job", Kind::Scve, &Preset::SMALL, 4, (64, 128), 64),
     ]
-        .into_iter()
-        .flatten()
-        .collect()
+    .into_iter()
+    .flatten()
+    .collect()
 }

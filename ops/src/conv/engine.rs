@@ -37,16 +37,36 @@ fn tiles(g: &Geom, batch: usize, tile: usize) -> Vec<(usize, usize, usize)> {
 
 /// `y [B, cout, out] = conv(x [B, cin, inp], w [cout, cin, k]) + bias`.
 pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(y) = forward_direct(g, batch, x, w, bias) {
+        return y;
+    }
     let (ck, pout, pin) = (g.ck(), g.pout(), g.pin());
     let mut y = vec![T::zero(); batch * g.cout * pout];
     let tile = tile_len(ck);
     let items = tiles(g, batch, tile);
     let yp = SharedMut(y.as_mut_ptr());
     let wt = ArrayView2::from_shape((ck, g.cout).strides((1, ck)), w).expect("w^T view");
+    // f32 on AVX-512: the tile kernel, on the weight transposed once to [ck, cout]
+    let fast = as_f32(w).filter(|_| super::kernel::enabled());
+    let wt32: Option<Vec<f32>> = fast.map(|w| (0..ck * g.cout).map(|i| w[(i % g.cout) * ck + i / g.cout]).collect());
+    let bias32 = bias.and_then(as_f32);
     for_groups(items.len(), |_, range| {
         let mut col = vec![T::zero(); ck * tile];
         for &(b, p0, len) in &items[range] {
             im2col(g, &x[b * g.cin * pin..(b + 1) * g.cin * pin], p0, len, &mut col);
+            #[cfg(target_arch = "x86_64")]
+            if let Some(wt32) = &wt32 {
+                let col32 = as_f32(&col[..ck * len]).expect("T is f32");
+                // SAFETY: the kernel is available (checked above); tiles cover disjoint
+                // output positions of image b's [cout, pout] block.
+                unsafe {
+                    let out = (yp.get() as *mut f32).add(b * g.cout * pout + p0);
+                    let offs = super::kernel::strided_rows(ck, len);
+                    super::kernel::tile_gemm(len, col32.as_ptr(), &offs, g.cout, wt32, bias32, out, pout);
+                }
+                continue;
+            }
             let a = ArrayView2::from_shape((len, ck).strides((1, len)), &col[..ck * len]).expect("col^T view");
             // SAFETY: tiles cover disjoint output positions, so no two threads write the
             // same element of y; the view stays within image b's [cout, pout] block.
@@ -62,6 +82,91 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
         }
     });
     y
+}
+
+/// The forward of a stride-1 f32 convolution on the tile kernel without im2col. Each
+/// output line (image b, depth od, row oh, columns `0..W'`) is one kernel call: under tap
+/// (ci, kd, kh, kw) its `W'` inputs are consecutive values of the zero-padded input, line
+/// (ci, od + kd dd, oh + kh dh) from column kw dw, so the tap's "column row" is a pointer
+/// into the padded input, not a copy. The padded input is 1 + O(padding / size) times the
+/// input, where im2col writes (and the GEMM then packs) `kvol` times it. `None` when the
+/// case is not one for it (other types or strides, no kernel, or output lines so short
+/// that the 32-wide register block would idle more than an eighth of its lanes; im2col
+/// tiles then pack positions across lines).
+#[cfg(target_arch = "x86_64")]
+fn forward_direct<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Option<Vec<T>> {
+    let (x32, w32) = (as_f32(x)?, as_f32(w)?);
+    let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
+    let ow_n = g.out[2];
+    let lanes = ow_n.div_ceil(32) * 32;
+    if !super::kernel::enabled() || g.stride != [1, 1, 1] || (lanes - ow_n) * 8 > lanes {
+        return None;
+    }
+    let (ck, pout, cin, cout) = (g.ck(), g.pout(), g.cin, g.cout);
+    let (xp, [dp, hp, wp]) = padded(g, batch, x32);
+    let plane = dp * hp * wp;
+    let mut offs = Vec::with_capacity(ck);
+    for ci in 0..cin {
+        for kd in 0..g.k[0] {
+            for kh in 0..g.k[1] {
+                for kw in 0..g.k[2] {
+                    offs.push(ci * plane + (kd * g.dil[0] * hp + kh * g.dil[1]) * wp + kw * g.dil[2]);
+                }
+            }
+        }
+    }
+    let wt: Vec<f32> = (0..ck * cout).map(|i| w32[(i % cout) * ck + i / cout]).collect();
+    let [od_n, oh_n, _] = g.out;
+    let mut y = vec![0f32; batch * cout * pout];
+    let yp = SharedMut(y.as_mut_ptr());
+    let xpp = SharedMut(xp.as_ptr() as *mut f32);
+    for_groups(batch * od_n * oh_n, |_, lines| {
+        for line in lines {
+            let (b, od, oh) = (line / (od_n * oh_n), (line / oh_n) % od_n, line % oh_n);
+            // SAFETY: the kernel is available (checked above). Reads: tap s of column
+            // ow < W' is at offs[s] + ow from the line's start, inside image b's padded
+            // block because every tap of a valid output lies in the padded input. Writes:
+            // line (b, od, oh) of every output channel, which no other line touches.
+            unsafe {
+                let src = (xpp.get() as *const f32).add(b * cin * plane + (od * hp + oh) * wp);
+                let out = yp.get().add(b * cout * pout + (od * oh_n + oh) * ow_n);
+                super::kernel::tile_gemm(ow_n, src, &offs, cout, &wt, bias32, out, pout);
+            }
+        }
+    });
+    // T is f32 (checked by as_f32 above): hand the buffer over as Vec<T>
+    let mut y = std::mem::ManuallyDrop::new(y);
+    // SAFETY: same type, so the same layout and allocation
+    Some(unsafe { Vec::from_raw_parts(y.as_mut_ptr() as *mut T, y.len(), y.capacity()) })
+}
+
+/// `x [B, cin, D, H, W]` zero-padded by the convolution's padding on every side (borrowed
+/// when there is none), and its padded sizes.
+fn padded<'a>(g: &Geom, batch: usize, x: &'a [f32]) -> (std::borrow::Cow<'a, [f32]>, [usize; 3]) {
+    let [dn, hn, wn] = g.inp;
+    let [pd, ph, pw] = g.pad;
+    let (dp, hp, wp) = (dn + 2 * pd, hn + 2 * ph, wn + 2 * pw);
+    if g.pad == [0, 0, 0] {
+        return (std::borrow::Cow::Borrowed(x), [dp, hp, wp]);
+    }
+    let mut out = vec![0f32; batch * g.cin * dp * hp * wp];
+    let op = SharedMut(out.as_mut_ptr());
+    for_groups(batch * g.cin, |_, planes| {
+        for pl in planes {
+            let src = &x[pl * dn * hn * wn..(pl + 1) * dn * hn * wn];
+            for d in 0..dn {
+                for h in 0..hn {
+                    let from = &src[(d * hn + h) * wn..][..wn];
+                    // SAFETY: plane pl's padded block, which only this iteration writes
+                    let to = unsafe {
+                        std::slice::from_raw_parts_mut(op.get().add(((pl * dp + d + pd) * hp + h + ph) * wp + pw), wn)
+                    };
+                    to.copy_from_slice(from);
+                }
+            }
+        }
+    });
+    (std::borrow::Cow::Owned(out), [dp, hp, wp])
 }
 
 /// Gradients of a convolution from `dy [B, cout, out]`: the input gradient (needs `w`) and
@@ -80,6 +185,8 @@ pub fn backward<T: Float>(
     let tile = tile_len(ck);
     let items = tiles(g, batch, tile);
     let wm = ArrayView2::from_shape((g.cout, ck), w).expect("w view");
+    let fast = super::kernel::enabled();
+    let dy_rows = super::kernel::strided_rows(g.cout, pout);
     let parts = for_groups(items.len(), |_, range| {
         let mut col = vec![T::zero(); if need_dw { ck * tile } else { 0 }];
         let mut dcol = vec![T::zero(); if need_dx { ck * tile } else { 0 }];
@@ -96,10 +203,23 @@ pub fn backward<T: Float>(
                 gemm_serial(T::one(), &a, &bt, T::one(), &mut c);
             }
             if need_dx {
-                let a = ArrayView2::from_shape((len, g.cout).strides((1, pout)), &dyb[p0..]).expect("dy^T tile");
-                let mut c =
-                    ArrayViewMut2::from_shape((len, ck).strides((1, len)), &mut dcol[..ck * len]).expect("dcol^T");
-                gemm_serial(T::one(), &a, &wm, T::zero(), &mut c);
+                match (as_f32(dyb).filter(|_| fast), as_f32(w)) {
+                    #[cfg(target_arch = "x86_64")]
+                    (Some(dy32), Some(w32)) => {
+                        // dcol[k, p] = sum_co w[co, k] dy[co, p0 + p]
+                        let out = as_f32_mut(&mut dcol[..ck * len]).expect("T is f32").as_mut_ptr();
+                        // SAFETY: the kernel is available; dcol is this group's own buffer
+                        unsafe {
+                            super::kernel::tile_gemm(len, dy32[p0..].as_ptr(), &dy_rows, ck, w32, None, out, len)
+                        };
+                    }
+                    _ => {
+                        let a = ArrayView2::from_shape((len, g.cout).strides((1, pout)), &dyb[p0..]).expect("dy^T");
+                        let mut c = ArrayViewMut2::from_shape((len, ck).strides((1, len)), &mut dcol[..ck * len])
+                            .expect("dcol^T");
+                        gemm_serial(T::one(), &a, &wm, T::zero(), &mut c);
+                    }
+                }
                 col2im(g, &dcol[..ck * len], p0, len, &mut dx[b * g.cin * pin..(b + 1) * g.cin * pin]);
             }
         }
@@ -124,4 +244,18 @@ pub fn bias_grad<T: Float>(dy: &[T], batch: usize, c: usize, p: usize) -> Vec<T>
         }
     }
     out
+}
+
+/// `a` as f32 when `T` is f32 (the tile kernel's element type).
+fn as_f32<T: Float>(a: &[T]) -> Option<&[f32]> {
+    (std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>())
+        // SAFETY: T is f32, so the slice is one of f32
+        .then(|| unsafe { std::slice::from_raw_parts(a.as_ptr() as *const f32, a.len()) })
+}
+
+/// `a` as mutable f32 when `T` is f32.
+fn as_f32_mut<T: Float>(a: &mut [T]) -> Option<&mut [f32]> {
+    (std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>())
+        // SAFETY: T is f32, so the slice is one of f32
+        .then(|| unsafe { std::slice::from_raw_parts_mut(a.as_mut_ptr() as *mut f32, a.len()) })
 }

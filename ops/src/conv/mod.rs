@@ -10,6 +10,7 @@
 mod engine;
 pub mod geometry;
 mod im2col;
+pub mod kernel;
 
 use std::cell::Cell;
 

@@ -1,0 +1,175 @@
+//! The f32 convolution kernel on AVX-512, a GEMM `out[o, p] = bias[o] + sum_s wt[s, o]
+//! src_s[p]` whose right operand is given as rows `src_s` with positions contiguous, each
+//! at its own offset. That covers three uses without a packing copy:
+//! - forward on an im2col tile (`src_s` = the tile's rows);
+//! - forward without im2col for stride-1 convolutions (`src_s` = the padded input's line
+//!   under kernel tap s; see `engine.rs`);
+//! - the input gradient's `w^T dy` (`src_s` = the rows of `dy`).
+//!
+//! A general GEMM would first copy the operand into its packed panel layout (about a third
+//! of the multiply's own time); here the rows already are that layout for a kernel that
+//! vectorises over positions, and the bias is the accumulators' start instead of a pass
+//! over the output.
+//!
+//! Register block: 32 positions (two 16-lane vectors) by up to [`NR`] outputs, 24
+//! accumulators; each step over `s` loads two source vectors and broadcasts `NR` weights.
+//! Each output is summed in the order s = 0, 1, ..., so results do not depend on threads.
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+use std::cell::Cell;
+
+/// Output channels per register block.
+const NR: usize = 12;
+/// 16-lane position vectors per register block.
+const V: usize = 2;
+
+thread_local! {
+    static ENABLED: Cell<bool> = const { Cell::new(true) };
+}
+
+/// Turns the tile kernel on (the default) or off for convolutions called from this
+/// thread; off, f32 convolutions take the general GEMM like f64 ones. For comparing the
+/// two (benchmarks, tests).
+pub fn set_enabled(on: bool) {
+    ENABLED.with(|e| e.set(on));
+}
+
+/// Whether f32 convolution forwards called from this thread use the tile kernel: enabled
+/// and available.
+pub fn enabled() -> bool {
+    ENABLED.with(|e| e.get()) && available()
+}
+
+/// Whether this CPU runs the kernel (checked once by the standard library's cache).
+pub fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `out[o * ldo + p] = bias[o] + sum_{s < offs.len()} wt[s * no + o] * src[offs[s] + p]`
+/// for `o < no`, `p < len`.
+///
+/// # Safety
+/// [`available`] must be true; `src` is valid for reads at `offs[s] + p` for every `s` and
+/// `p < len`, `wt` holds `offs.len() * no` values, and `out` is valid for writes at
+/// `o * ldo + p` for every `o < no`, `p < len`, with no other thread touching those.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn tile_gemm(
+    len: usize,
+    src: *const f32,
+    offs: &[usize],
+    no: usize,
+    wt: &[f32],
+    bias: Option<&[f32]>,
+    out: *mut f32,
+    ldo: usize,
+) {
+    debug_assert!(wt.len() >= offs.len() * no && bias.is_none_or(|b| b.len() >= no));
+    tile_gemm_avx512(len, src, offs, no, wt.as_ptr(), bias, out, ldo)
+}
+
+/// Row offsets `0, ld, 2 ld, ...` of `n` rows at a fixed stride.
+pub fn strided_rows(n: usize, ld: usize) -> Vec<usize> {
+    (0..n).map(|s| s * ld).collect()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_gemm_avx512(
+    len: usize,
+    src: *const f32,
+    offs: &[usize],
+    no: usize,
+    wt: *const f32,
+    bias: Option<&[f32]>,
+    out: *mut f32,
+    ldo: usize,
+) {
+    let mut p = 0;
+    while p < len {
+        let n = (len - p).min(16 * V);
+        // lanes of the vectors that hold positions of this tile
+        let mut m = [0 as __mmask16; V];
+        for (v, mv) in m.iter_mut().enumerate() {
+            let lanes = n.saturating_sub(16 * v).min(16);
+            *mv = ((1u32 << lanes) - 1) as u16;
+        }
+        let mut o = 0;
+        while o < no {
+            let nr = (no - o).min(NR);
+            let blk = Block { src: src.add(p), offs, no, wt: wt.add(o), out: out.add(o * ldo + p), ldo, m };
+            let b = bias.map(|b| &b[o..o + nr]);
+            match nr {
+                12 => blk.run::<12>(b),
+                11 => blk.run::<11>(b),
+                10 => blk.run::<10>(b),
+                9 => blk.run::<9>(b),
+                8 => blk.run::<8>(b),
+                7 => blk.run::<7>(b),
+                6 => blk.run::<6>(b),
+                5 => blk.run::<5>(b),
+                4 => blk.run::<4>(b),
+                3 => blk.run::<3>(b),
+                2 => blk.run::<2>(b),
+                _ => blk.run::<1>(b),
+            }
+            o += nr;
+        }
+        p += n;
+    }
+}
+
+/// One register block: `16 V` positions from `src`, `N` outputs from `wt`, into `out`.
+#[cfg(target_arch = "x86_64")]
+struct Block<'a> {
+    src: *const f32,
+    offs: &'a [usize],
+    no: usize,
+    wt: *const f32,
+    out: *mut f32,
+    ldo: usize,
+    m: [__mmask16; V],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Block<'_> {
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn run<const N: usize>(&self, bias: Option<&[f32]>) {
+        let mut acc = [[_mm512_setzero_ps(); V]; N];
+        if let Some(b) = bias {
+            for j in 0..N {
+                acc[j] = [_mm512_set1_ps(b[j]); V];
+            }
+        }
+        for (k, &off) in self.offs.iter().enumerate() {
+            let row = self.src.add(off);
+            let mut a = [_mm512_setzero_ps(); V];
+            for v in 0..V {
+                a[v] = _mm512_maskz_loadu_ps(self.m[v], row.add(16 * v));
+            }
+            let w = self.wt.add(k * self.no);
+            for j in 0..N {
+                let b = _mm512_set1_ps(*w.add(j));
+                for v in 0..V {
+                    acc[j][v] = _mm512_fmadd_ps(a[v], b, acc[j][v]);
+                }
+            }
+        }
+        for (j, a) in acc.iter().enumerate() {
+            let o = self.out.add(j * self.ldo);
+            for v in 0..V {
+                _mm512_mask_storeu_ps(o.add(16 * v), self.m[v], a[v]);
+            }
+        }
+    }
+}
