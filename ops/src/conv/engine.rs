@@ -11,6 +11,10 @@
 //!
 //! A transposed convolution is the adjoint of a convolution: its forward is this input
 //! gradient and its input gradient is this forward (see `conv/mod.rs`).
+//!
+//! In f32 on AVX-512 (`kernel.rs`) the forward and the input gradient's GEMM run on a
+//! kernel that reads their right operand in place; stride-1 forwards skip im2col too, the
+//! kernel reading the zero-padded input directly ([`forward_direct`]).
 
 use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
 use autograd::{gemm_serial, Float};
