@@ -186,6 +186,12 @@ pub fn backward<T: Float>(
 ) -> (Option<Vec<T>>, Option<Vec<T>>) {
     let (ck, pout, pin) = (g.ck(), g.pout(), g.pin());
     assert!(!need_dw || x.is_some(), "conv backward: the weight gradient needs the input");
+    #[cfg(target_arch = "x86_64")]
+    let direct_dx = if need_dx { input_grad_direct(g, batch, w, dy) } else { None };
+    #[cfg(not(target_arch = "x86_64"))]
+    let direct_dx: Option<Vec<T>> = None;
+    // the tiles compute the input gradient only when the direct way does not apply
+    let need_dx = need_dx && direct_dx.is_none();
     let tile = tile_len(ck);
     let items = tiles(g, batch, tile);
     let wm = ArrayView2::from_shape((g.cout, ck), w).expect("w view");
@@ -236,7 +242,33 @@ pub fn backward<T: Float>(
         dx.iter_mut().zip(&px).for_each(|(a, &b)| *a += b);
         dw.iter_mut().zip(&pw).for_each(|(a, &b)| *a += b);
     }
-    (need_dx.then_some(dx), need_dw.then_some(dw))
+    (direct_dx.or(need_dx.then_some(dx)), need_dw.then_some(dw))
+}
+
+/// The input gradient of a stride-1 convolution as a stride-1 convolution itself, run by
+/// [`forward_direct`] (so without `dcol` and col2im): `dx[ci, i] = sum_{co, t} w[co, ci, t]
+/// dy[co, i + pad - t dil]`, that is `dy` convolved with the kernel flipped on every axis
+/// and its channel axes swapped, under padding `dil (k - 1) - pad`. `None` when that
+/// padding would be negative or [`forward_direct`] declines.
+#[cfg(target_arch = "x86_64")]
+fn input_grad_direct<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Option<Vec<T>> {
+    if g.stride != [1, 1, 1] {
+        return None;
+    }
+    let mut pad = [0; 3];
+    for a in 0..3 {
+        pad[a] = (g.dil[a] * (g.k[a] - 1)).checked_sub(g.pad[a])?;
+    }
+    let gt = Geom { cin: g.cout, cout: g.cin, inp: g.out, out: g.inp, k: g.k, stride: [1; 3], pad, dil: g.dil };
+    let kvol = g.kvol();
+    // w'[ci, co, t] = w[co, ci, kvol - 1 - t]: reversing the flat tap index flips every axis
+    let wf: Vec<T> = (0..g.cin * g.cout * kvol)
+        .map(|i| {
+            let (ci, co, t) = (i / (g.cout * kvol), (i / kvol) % g.cout, i % kvol);
+            w[(co * g.cin + ci) * kvol + kvol - 1 - t]
+        })
+        .collect();
+    forward_direct(&gt, batch, dy, &wf, None)
 }
 
 /// Per-channel sum of `dy [B, c, p]`: the bias gradient.
