@@ -14,7 +14,8 @@
 //!
 //! In f32 on AVX-512 (`kernel.rs`) the forward and the input gradient's GEMM run on a
 //! kernel that reads their right operand in place; stride-1 forwards skip im2col too, the
-//! kernel reading the zero-padded input directly ([`forward_direct`]).
+//! kernel reading the zero-padded input directly ([`forward_direct`]), and so do stride-1
+//! input gradients, which are such a convolution of `dy` ([`input_grad_direct`]).
 
 use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
 use autograd::{gemm_serial, Float};
