@@ -122,7 +122,9 @@ fn forward_direct<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Opti
     }
     let wt: Vec<f32> = (0..ck * cout).map(|i| w32[(i % cout) * ck + i / cout]).collect();
     let [od_n, oh_n, _] = g.out;
-    let mut y = vec![0f32; batch * cout * pout];
+    // uninitialised: the lines below write every element (zeroing would be a wasted pass)
+    let n = batch * cout * pout;
+    let mut y: Vec<f32> = Vec::with_capacity(n);
     let yp = SharedMut(y.as_mut_ptr());
     let xpp = SharedMut(xp.as_ptr() as *mut f32);
     for_groups(batch * od_n * oh_n, |_, lines| {
@@ -139,6 +141,8 @@ fn forward_direct<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Opti
             }
         }
     });
+    // SAFETY: the lines (b, od, oh) times the channels and columns cover [B, cout, pout]
+    unsafe { y.set_len(n) };
     // T is f32 (checked by as_f32 above): hand the buffer over as Vec<T>
     let mut y = std::mem::ManuallyDrop::new(y);
     // SAFETY: same type, so the same layout and allocation
