@@ -3,8 +3,9 @@
 //! at its own offset. That covers three uses without a packing copy:
 //! - forward on an im2col tile (`src_s` = the tile's rows);
 //! - forward without im2col for stride-1 convolutions (`src_s` = the padded input's line
-//!   under kernel tap s; see `engine.rs`);
-//! - the input gradient's `w^T dy` (`src_s` = the rows of `dy`).
+//!   under kernel tap s; see `engine.rs`), which also runs their input gradients (a
+//!   stride-1 convolution of `dy`);
+//! - the other input gradients' `w^T dy` (`src_s` = the rows of `dy`), before col2im.
 //!
 //! A general GEMM would first copy the operand into its packed panel layout (about a third
 //! of the multiply's own time); here the rows already are that layout for a kernel that
