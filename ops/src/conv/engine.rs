@@ -54,20 +54,24 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
     let wt = ArrayView2::from_shape((ck, g.cout).strides((1, ck)), w).expect("w^T view");
     // f32 on AVX-512: the tile kernel, on the weight transposed once to [ck, cout]
     let fast = as_f32(w).filter(|_| super::kernel::enabled());
-    let wt32: Option<Vec<f32>> = fast.map(|w| (0..ck * g.cout).map(|i| w[(i % g.cout) * ck + i / g.cout]).collect());
+    let wt32: Option<Vec<f32>> = fast.map(|w| transposed(w, g.cout, ck));
     let bias32 = bias.and_then(as_f32);
     for_groups(items.len(), |_, range| {
         let mut col = vec![T::zero(); ck * tile];
+        // the kernel's row offsets into `col`: only a partial last tile changes them
+        let (mut offs, mut offs_len) = (Vec::new(), 0);
         for &(b, p0, len) in &items[range] {
             im2col(g, &x[b * g.cin * pin..(b + 1) * g.cin * pin], p0, len, &mut col);
             #[cfg(target_arch = "x86_64")]
             if let Some(wt32) = &wt32 {
                 let col32 = as_f32(&col[..ck * len]).expect("T is f32");
+                if offs_len != len {
+                    (offs, offs_len) = (super::kernel::strided_rows(ck, len), len);
+                }
                 // SAFETY: the kernel is available (checked above); tiles cover disjoint
                 // output positions of image b's [cout, pout] block.
                 unsafe {
                     let out = (yp.get() as *mut f32).add(b * g.cout * pout + p0);
-                    let offs = super::kernel::strided_rows(ck, len);
                     super::kernel::tile_gemm(len, col32.as_ptr(), &offs, g.cout, wt32, bias32, out, pout);
                 }
                 continue;
@@ -120,7 +124,7 @@ fn forward_direct<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Opti
             }
         }
     }
-    let wt: Vec<f32> = (0..ck * cout).map(|i| w32[(i % cout) * ck + i / cout]).collect();
+    let wt = transposed(w32, cout, ck);
     let [od_n, oh_n, _] = g.out;
     // uninitialised: the lines below write every element (zeroing would be a wasted pass)
     let n = batch * cout * pout;
@@ -285,6 +289,12 @@ pub fn bias_grad<T: Float>(dy: &[T], batch: usize, c: usize, p: usize) -> Vec<T>
         }
     }
     out
+}
+
+/// `w [rows, cols]` transposed to `[cols, rows]` (the kernel wants the weight's output
+/// channels contiguous for each tap).
+fn transposed(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    (0..rows * cols).map(|i| w[(i % rows) * cols + i / rows]).collect()
 }
 
 /// `a` as f32 when `T` is f32 (the tile kernel's element type).
