@@ -518,13 +518,14 @@ fn run_eval(a: EvalArgs) -> Result<(), String> {
     let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
     let kind: DatasetKind = a.dataset.parse().map_err(|e| format!("--dataset: {e}"))?;
     let ds = if kind == DatasetKind::Synthetic {
-        // by default the validation split of the run that wrote the checkpoint
-        let run = scve::train::config::TrainOptions::from_meta(&meta);
-        let size = match a.size {
-            Some(s) => s,
-            None => run.crop.as_deref().map(parse_size).transpose()?.unwrap_or((64, 128)),
-        };
-        let count = a.synthetic_test.or(run.synthetic_test).unwrap_or(32);
+        // by default the validation split of the run that wrote the checkpoint, else that
+        // of a default run (both through the training configuration's own defaults)
+        use scve::train::config::{TrainConfig, TrainOptions};
+        let run = TrainConfig::resolve(TrainOptions::from_meta(&meta))
+            .or_else(|_| TrainConfig::resolve(TrainOptions::default()))
+            .expect("the default training options resolve");
+        let size = a.size.unwrap_or(run.crop);
+        let count = a.synthetic_test.unwrap_or(run.synthetic_test);
         eprintln!("synthetic validation split: {count} pairs of {}x{}", size.0, size.1);
         let cfg = scve::data::synthetic::SynthConfig::new(size.0, size.1, meta.maxdisp);
         Dataset::synthetic(cfg, count, scve::train::SYNTH_VAL_SEED)
