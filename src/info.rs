@@ -3,7 +3,6 @@
 
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::Graph;
-use losses::HeadConfig;
 use models::{Ctx, Kind, Network, Preset};
 
 /// A network's size and cost.
@@ -39,10 +38,9 @@ pub fn measure(kind: Kind, preset: &Preset, maxdisp: usize, h: usize, w: usize, 
             }
             let left = image();
             let out = net.forward(&mut c, &left, &image());
-            let cfg =
-                if kind.has_superpixels() { HeadConfig::scve(maxdisp) } else { HeadConfig::regression_only(maxdisp) };
+            let cfg = crate::train::step::default_head(kind, maxdisp);
             let dgt = ArrayD::from_elem(IxDyn(&[batch, h, w]), maxdisp as f32 / 2.0);
-            crate::train::step::network_loss(&cfg, out, &left, &dgt, None).total
+            crate::train::step::network_loss(&cfg, &out, &left, &dgt, None).total
         });
         ((), macs, loss)
     };

@@ -132,7 +132,7 @@ fn evaluate(
         Vec::new()
     };
     let q = out.q.as_ref().map(|q| q.value().clone());
-    let loss = crate::train::step::network_loss(&pb.head, out, &l, &pb.dgt, pb.labels.clone()).total;
+    let loss = crate::train::step::network_loss(&pb.head, &out, &l, &pb.dgt, pb.labels.as_ref()).total;
     (loss, sel, q, leaves)
 }
 
@@ -150,11 +150,7 @@ pub fn run(cfg: &NetCheckConfig, mut progress: impl FnMut(&TensorCheck)) -> NetC
         1 => d + 3.0,
         _ => rng.random_range(0.5..d - 0.5),
     });
-    let head = if cfg.kind.has_superpixels() {
-        HeadConfig::scve(cfg.maxdisp)
-    } else {
-        HeadConfig::regression_only(cfg.maxdisp)
-    };
+    let head = crate::train::step::default_head(cfg.kind, cfg.maxdisp);
     let mut pb = Problem { left, right, dgt, head, labels: None, top_k: 6 };
     // the base point: backprop gradients, labels and selections
     let g = Graph::new();

@@ -7,7 +7,8 @@ mod common;
 use autograd::ndarray::{ArrayD, Axis, IxDyn};
 use autograd::{Graph, Var};
 use common::*;
-use losses::{CeKind, HeadConfig, HeadInputs, ReconKind};
+use losses::{CeKind, HeadConfig, ReconKind};
+use ops::StereoOutputs;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -125,15 +126,16 @@ proptest! {
         inputs.push(q_logits(seed ^ 40, b, h, w));
         inputs.push(rand_arr(seed ^ 41, &[b, 3, h, w]));
         let f = |_: &Graph<f64>, v: &[Var<f64>]| {
-            let out = HeadInputs {
+            let out = StereoOutputs {
                 disp: v[0..4].to_vec(),
+                logits: v[4..8].to_vec(),
+                weights: vec![0.5, 0.5, 0.7, 1.0],
                 prob: v[4..8].iter().map(|l| l.softmax(1)).collect(),
                 conf: v[8..12].iter().map(|c| c.sigmoid()).collect(),
                 conf_logit: v[8..12].to_vec(),
                 q: Some(v[12].softmax(1)),
-                labels: None,
             };
-            losses::total_loss(&cfg, &out, &v[13], &dgt).total
+            losses::total_loss(&cfg, &out, None, &v[13], &dgt).total
         };
         assert_grad(f, &inputs);
     }

@@ -1,15 +1,16 @@
-//! The whole-network PyTorch cases (../shared/parity/models.json, with the official
-//! weights) pass in f64 with the cases' tolerance and in f32 by the f32 rule. The files are
-//! large and stay in ../shared: outside CI a missing file skips with a notice, in CI it fails.
+//! The whole-network PyTorch cases (../shared/parity/models.json and universality.json, with
+//! the official weights) pass in f64 with the cases' tolerance and in f32 by the f32 rule.
+//! The files are large and stay in ../shared: outside CI a missing file skips with a
+//! notice, in CI it fails. Any case the runner skips fails the test.
 
 mod common;
 
 use scve::parity::{run_file, Precision, Status};
 
-fn check(precision: Precision) {
-    let Some(path) = common::shared_file("parity/models.json") else { return };
-    let results = run_file(&path, precision, None).expect("models.json readable");
-    assert_eq!(results.len(), 6, "six network cases");
+fn check(file: &str, cases: usize, precision: Precision) {
+    let Some(path) = common::shared_file(file) else { return };
+    let results = run_file(&path, precision, None).unwrap_or_else(|e| panic!("{file}: {e}"));
+    assert_eq!(results.len(), cases, "{file}: {cases} network cases");
     for r in &results {
         eprintln!("{precision:?} {r}");
         assert_eq!(r.status, Status::Pass, "{r}");
@@ -18,10 +19,21 @@ fn check(precision: Precision) {
 
 #[test]
 fn network_cases_pass_in_f64() {
-    check(Precision::F64);
+    check("parity/models.json", 6, Precision::F64);
 }
 
 #[test]
 fn network_cases_pass_in_f32() {
-    check(Precision::F32);
+    check("parity/models.json", 6, Precision::F32);
+}
+
+/// PSMNet and PSMNet-TH (eval and train), at 256x512.
+#[test]
+fn universality_cases_pass_in_f64() {
+    check("parity/universality.json", 4, Precision::F64);
+}
+
+#[test]
+fn universality_cases_pass_in_f32() {
+    check("parity/universality.json", 4, Precision::F32);
 }

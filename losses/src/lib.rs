@@ -24,6 +24,6 @@ pub use metrics::{mean_over_images, metrics, per_image, Metrics};
 pub use ops;
 pub use pixel_ce::pixel_ce;
 pub use recon::{recon_loss, FeatureNorm};
-pub use smooth_l1::{regression_loss, smooth_l1, STAGE_WEIGHTS};
+pub use smooth_l1::{regression_loss, smooth_l1};
 pub use superpixel_ce::superpixel_ce;
-pub use total::{total_loss, CeKind, HeadConfig, HeadInputs, LossParts, ReconKind};
+pub use total::{total_loss, CeKind, HeadConfig, LossParts, ReconKind};

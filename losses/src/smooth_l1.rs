@@ -2,13 +2,11 @@
 //!
 //! `L_reg = sum_i w_i mean_{p in M} SmoothL1(d_hat_i(p) - d_gt(p))`, with
 //! `SmoothL1(x) = x^2 / 2` for `|x| < 1`, `|x| - 1/2` otherwise (beta 1), `M` the valid
-//! pixels of the whole batch and `w = [0.5, 0.5, 0.7, 1.0]`.
+//! pixels of the whole batch and `w_i` the network's stage weights (GwcNet's four
+//! `[0.5, 0.5, 0.7, 1.0]`, PSMNet's three `[0.5, 0.7, 1.0]`).
 
 use autograd::ndarray::ArrayD;
 use autograd::{Float, Var};
-
-/// Stage weights of the four outputs, coarse to fine.
-pub const STAGE_WEIGHTS: [f64; 4] = [0.5, 0.5, 0.7, 1.0];
 
 /// `mean_{p: mask(p) = 1} SmoothL1(pred(p) - target(p))`; `pred`, `target`, `mask` of one
 /// shape (`[B, H, W]`). 0 with a zero gradient where no pixel is valid. Fused: one pass,
@@ -47,15 +45,9 @@ pub fn smooth_l1<T: Float>(pred: &Var<T>, target: &Var<T>, mask: &ArrayD<T>) -> 
     })
 }
 
-/// `L_reg = sum_i w_i smooth_l1(pred_i, d_gt M, M)` over the stages given (their count may
-/// be 1, in evaluation, up to 4).
-pub fn regression_loss<T: Float>(preds: &[Var<T>], dgt_masked: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
-    assert!(!preds.is_empty() && preds.len() <= 4, "regression_loss: {} stages (1 to 4)", preds.len());
-    let offset = 4 - preds.len();
-    let terms: Vec<Var<T>> = preds
-        .iter()
-        .enumerate()
-        .map(|(i, p)| smooth_l1(p, dgt_masked, mask).mul_scalar(T::from_f64(STAGE_WEIGHTS[offset + i])))
-        .collect();
-    terms[1..].iter().fold(terms[0].clone(), |a, t| a.add(t))
+/// `L_reg = sum_i w_i smooth_l1(pred_i, d_gt M, M)` over the stages given, `weights[i]`
+/// the weight of `preds[i]`.
+pub fn regression_loss<T: Float>(preds: &[Var<T>], weights: &[f64], dgt_masked: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
+    let terms = preds.iter().map(|p| smooth_l1(p, dgt_masked, mask)).collect();
+    crate::total::weighted_sum(terms, weights)
 }

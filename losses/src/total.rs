@@ -5,17 +5,18 @@
 //! with, per stage `i`, `conf_i = sigmoid(conf head(P_i))`, `sigma_i = 3 (1 - conf_i) + 0.5`
 //! and `P_gt,i = laplace_gt(d_gt M, sigma_i)`; `CE_i` is `L_sce` (Eq. 6, default), `L_ce`
 //! (pixel) or absent (then no NLL either); `L_recon` (Eq. 7) on the disparity (default), on
-//! the colour image, or absent. Defaults `lambda = 1`, `mu = 0.1`, `w = [0.5, 0.5, 0.7, 1]`.
+//! the colour image, or absent. Defaults `lambda = 1`, `mu = 0.1`; the stage weights `w_i`
+//! are the network's own (`StereoOutputs::weights`), so the head serves any network.
 
 use std::fmt;
 use std::str::FromStr;
 
 use autograd::ndarray::{ArrayD, Axis};
 use autograd::{Float, Var};
+use ops::StereoOutputs;
 
 use crate::mask::valid_mask;
 use crate::recon::FeatureNorm;
-use crate::smooth_l1::STAGE_WEIGHTS;
 
 /// Which cross-entropy term the head uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -99,22 +100,6 @@ impl HeadConfig {
     }
 }
 
-/// What the network hands the head: per stage the disparity `[B, H, W]`, the probability
-/// volume `[B, D, H, W]` and the confidence `[B, H, W]`, and the association `q`.
-pub struct HeadInputs<T: Float> {
-    pub disp: Vec<Var<T>>,
-    pub prob: Vec<Var<T>>,
-    pub conf: Vec<Var<T>>,
-    /// The confidences' logits, when the network has them: the NLL is then computed as
-    /// `softplus(-logit)`, equal to `-ln(sigmoid(logit))` but finite with a bounded gradient
-    /// where the sigmoid underflows (its `-ln` would give `0 * inf` on masked pixels).
-    pub conf_logit: Vec<Var<T>>,
-    pub q: Option<Var<T>>,
-    /// Superpixel labels to use instead of `spixel_labels(q)` (a whole-network gradcheck
-    /// holds them fixed while it perturbs the weights).
-    pub labels: Option<ArrayD<i64>>,
-}
-
 /// The total and its parts (`ce` and `nll` are the stage-weighted sums, `recon` is before
 /// `mu`).
 pub struct LossParts<T: Float> {
@@ -125,20 +110,36 @@ pub struct LossParts<T: Float> {
     pub recon: Var<T>,
 }
 
-fn weighted_sum<T: Float>(terms: Vec<Var<T>>) -> Var<T> {
-    let offset = 4 - terms.len();
-    let mut it = terms.into_iter().enumerate().map(|(i, t)| t.mul_scalar(T::from_f64(STAGE_WEIGHTS[offset + i])));
+/// `sum_i weights[i] terms[i]`, summed in stage order.
+pub(crate) fn weighted_sum<T: Float>(terms: Vec<Var<T>>, weights: &[f64]) -> Var<T> {
+    assert!(
+        !terms.is_empty() && terms.len() == weights.len(),
+        "stage-weighted sum: {} stages but {} weights",
+        terms.len(),
+        weights.len()
+    );
+    let mut it = terms.into_iter().zip(weights).map(|(t, &w)| t.mul_scalar(T::from_f64(w)));
     let first = it.next().expect("at least one stage");
     it.fold(first, |a, t| a.add(&t))
 }
 
-/// Eq. 8 from the head inputs, the normalised left image `[B, 3, H, W]` and `d_gt [B, H, W]`
-/// (0 marks an invalid pixel). Panics naming the missing input when a switch needs one.
-pub fn total_loss<T: Float>(cfg: &HeadConfig, out: &HeadInputs<T>, left: &Var<T>, dgt: &ArrayD<T>) -> LossParts<T> {
+/// Eq. 8 from a network's outputs, the normalised left image `[B, 3, H, W]` and
+/// `d_gt [B, H, W]` (0 marks an invalid pixel). `labels`: superpixel labels to use instead of
+/// `spixel_labels(q)` (a whole-network gradcheck holds them fixed while it perturbs the
+/// weights). Where the outputs carry confidence logits the NLL is `softplus(-logit)`, equal
+/// to `-ln(sigmoid(logit))` but finite with a bounded gradient where the sigmoid underflows.
+/// Panics naming the missing output when a switch needs one.
+pub fn total_loss<T: Float>(
+    cfg: &HeadConfig,
+    out: &StereoOutputs<T>,
+    labels: Option<&ArrayD<i64>>,
+    left: &Var<T>,
+    dgt: &ArrayD<T>,
+) -> LossParts<T> {
     let g = left.graph();
     let mask = valid_mask(dgt, cfg.maxdisp);
     let d = g.constant(dgt * &mask);
-    let regression = crate::smooth_l1::regression_loss(&out.disp, &d, &mask);
+    let regression = crate::smooth_l1::regression_loss(&out.disp, &out.weights, &d, &mask);
     let zero = || g.scalar(T::zero());
     let s = dgt.shape();
     let q = || out.q.as_ref().unwrap_or_else(|| panic!("total_loss: ce {} / recon {} need q", cfg.ce, cfg.recon));
@@ -151,7 +152,7 @@ pub fn total_loss<T: Float>(cfg: &HeadConfig, out: &HeadInputs<T>, left: &Var<T>
             cfg.ce
         );
         let labels = (cfg.ce == CeKind::Sce)
-            .then(|| out.labels.clone().unwrap_or_else(|| ops::spixel_labels(q().value(), cfg.cell)));
+            .then(|| labels.cloned().unwrap_or_else(|| ops::spixel_labels(q().value(), cfg.cell)));
         let segments = (s[1] / cfg.cell) * (s[2] / cfg.cell);
         let mut ces = Vec::new();
         let mut nlls = Vec::new();
@@ -168,7 +169,7 @@ pub fn total_loss<T: Float>(cfg: &HeadConfig, out: &HeadInputs<T>, left: &Var<T>
                 None => crate::conf_nll::conf_nll(c, &mask),
             });
         }
-        (weighted_sum(ces), weighted_sum(nlls))
+        (weighted_sum(ces, &out.weights), weighted_sum(nlls, &out.weights))
     };
     let recon = match cfg.recon {
         ReconKind::None => zero(),

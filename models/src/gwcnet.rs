@@ -11,6 +11,7 @@ use crate::ctx::Ctx;
 use crate::init::Init;
 use crate::layers::{convbn_2d, convbn_3d, Conv, ConvBn, ConvSpec};
 use crate::preset::Preset;
+use crate::stereo::{last_stage_weights, upsample_logits, CostNet, Excite};
 
 /// A residual block: `conv2(relu(conv1(x))) + downsample(x)`.
 struct BasicBlock {
@@ -94,8 +95,9 @@ impl FeatureExtraction {
         FeatureExtraction { firstconv, layers, lastconv }
     }
 
-    /// `x [B, 3, H, W]` -> (gwc features `[B, gwc_channels, H/4, W/4]`, concat features).
-    pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> (Var<T>, Option<Var<T>>) {
+    /// The residual trunk: `x [B, 3, H, W]` -> the outputs of `layer1..4` (`layer1` at 1/2
+    /// resolution, the others at 1/4).
+    pub fn trunk<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Vec<Var<T>> {
         let mut h = x.clone();
         for cb in &self.firstconv {
             h = cb.forward(c, &h).relu();
@@ -107,6 +109,12 @@ impl FeatureExtraction {
             }
             outs.push(h.clone());
         }
+        outs
+    }
+
+    /// `x [B, 3, H, W]` -> (gwc features `[B, gwc_channels, H/4, W/4]`, concat features).
+    pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> (Var<T>, Option<Var<T>>) {
+        let outs = self.trunk(c, x);
         let gwc = concat(&[&outs[1], &outs[2], &outs[3]], 1);
         let cat = self.lastconv.as_ref().map(|(a, b)| {
             let h = a.forward(c, &gwc).relu();
@@ -154,19 +162,74 @@ impl Hourglass {
     }
 }
 
-/// GwcNet's cost volume, 3-D aggregation and heads (shared by GwcNet-G/GC and SCVE).
+/// `dres0` and `dres1` of GwcNet and PSMNet: the first 3-D convolutions over the volume,
+/// `cost0 = dres1(dres0(vol)) + dres0(vol)`.
+pub(crate) struct Dres {
+    dres0: [ConvBn; 2],
+    dres1: [ConvBn; 2],
+}
+
+impl Dres {
+    pub(crate) fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, cin: usize, c: usize) -> Self {
+        let cb = |store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, n: &str, cin| convbn_3d(store, rng, n, (cin, c, 3, 1, 1));
+        let dres0 = [cb(store, rng, "dres0.0", cin), cb(store, rng, "dres0.2", c)];
+        let dres1 = [cb(store, rng, "dres1.0", c), cb(store, rng, "dres1.2", c)];
+        Dres { dres0, dres1 }
+    }
+
+    pub(crate) fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, vol: &Var<T>) -> Var<T> {
+        let h = self.dres0[0].forward(c, vol).relu();
+        let cost0 = self.dres0[1].forward(c, &h).relu();
+        let h = self.dres1[0].forward(c, &cost0).relu();
+        self.dres1[1].forward(c, &h).add(&cost0)
+    }
+}
+
+/// A classification head (`classif*`): convbn_3d + ReLU + Conv3d to one channel,
+/// `[B, c, D', H', W']` -> `[B, 1, D', H', W']` logits.
+pub(crate) struct Classif {
+    hidden: ConvBn,
+    out: Conv,
+}
+
+impl Classif {
+    pub(crate) fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, c: usize) -> Self {
+        let hidden = convbn_3d(store, rng, &join(name, "0"), (c, c, 3, 1, 1));
+        let out = Conv::new(store, rng, &join(name, "2"), ConvSpec::new(3, c, 1, 3, 1, 1, Init::Official));
+        Classif { hidden, out }
+    }
+
+    pub(crate) fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        let h = self.hidden.forward(c, x).relu();
+        self.out.forward(c, &h)
+    }
+}
+
+/// GwcNet's cost volume, 3-D aggregation and heads (GwcNet-G/GC, and under the training
+/// head GwcNet-GC-TH and SCVE).
 pub struct GwcNet {
     pub maxdisp: usize,
     pub groups: usize,
+    /// Channels of the 3-D aggregation.
+    pub channels: usize,
     pub feature_extraction: FeatureExtraction,
-    dres0: [ConvBn; 2],
-    dres1: [ConvBn; 2],
+    dres: Dres,
     hourglass: [Hourglass; 3],
-    classif: Vec<(ConvBn, Conv)>,
+    classif: Vec<Classif>,
 }
 
 impl GwcNet {
-    /// `concat`: channels of the concatenation volume (0 for GwcNet-G).
+    /// GwcNet-G: the correlation volume alone.
+    pub fn g<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, p: &Preset, maxdisp: usize) -> Self {
+        Self::new(store, rng, p, maxdisp, false)
+    }
+
+    /// GwcNet-GC: correlation plus concatenation volume.
+    pub fn gc<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, p: &Preset, maxdisp: usize) -> Self {
+        Self::new(store, rng, p, maxdisp, true)
+    }
+
+    /// `concat`: with the concatenation volume (GC).
     pub fn new<T: Float>(
         store: &mut ParamStore<T>,
         rng: &mut ChaCha8Rng,
@@ -178,26 +241,14 @@ impl GwcNet {
         let cc = if concat { p.concat } else { 0 };
         let feature_extraction = FeatureExtraction::new(store, rng, "feature_extraction", p, cc);
         let c = p.c3d;
-        let dres0 = [
-            convbn_3d(store, rng, "dres0.0", (p.groups + 2 * cc, c, 3, 1, 1)),
-            convbn_3d(store, rng, "dres0.2", (c, c, 3, 1, 1)),
-        ];
-        let dres1 =
-            [convbn_3d(store, rng, "dres1.0", (c, c, 3, 1, 1)), convbn_3d(store, rng, "dres1.2", (c, c, 3, 1, 1))];
+        let dres = Dres::new(store, rng, p.groups + 2 * cc, c);
         let hourglass = [
             Hourglass::new(store, rng, "dres2", c),
             Hourglass::new(store, rng, "dres3", c),
             Hourglass::new(store, rng, "dres4", c),
         ];
-        let classif = (0..4)
-            .map(|i| {
-                let n = format!("classif{i}");
-                let a = convbn_3d(store, rng, &join(&n, "0"), (c, c, 3, 1, 1));
-                let b = Conv::new(store, rng, &join(&n, "2"), ConvSpec::new(3, c, 1, 3, 1, 1, Init::Official));
-                (a, b)
-            })
-            .collect();
-        GwcNet { maxdisp, groups: p.groups, feature_extraction, dres0, dres1, hourglass, classif }
+        let classif = (0..4).map(|i| Classif::new(store, rng, &format!("classif{i}"), c)).collect();
+        GwcNet { maxdisp, groups: p.groups, channels: c, feature_extraction, dres, hourglass, classif }
     }
 
     /// The combined cost volume `[B, groups (+ 2 concat), maxdisp/4, H/4, W/4]`. The two
@@ -215,10 +266,7 @@ impl GwcNet {
 
     /// The four aggregation outputs `cost0, out1, out2, out3`.
     pub fn aggregate<T: Float>(&self, c: &mut Ctx<'_, T>, vol: &Var<T>) -> [Var<T>; 4] {
-        let h = self.dres0[0].forward(c, vol).relu();
-        let cost0 = self.dres0[1].forward(c, &h).relu();
-        let h = self.dres1[0].forward(c, &cost0).relu();
-        let cost0 = self.dres1[1].forward(c, &h).add(&cost0);
+        let cost0 = self.dres.forward(c, vol);
         let out1 = self.hourglass[0].forward(c, &cost0);
         let out2 = self.hourglass[1].forward(c, &out1);
         let out3 = self.hourglass[2].forward(c, &out2);
@@ -226,10 +274,45 @@ impl GwcNet {
     }
 
     /// Head `i` on an aggregation output, upsampled: `[B, maxdisp, H, W]` logits.
-    pub fn logits<T: Float>(&self, c: &mut Ctx<'_, T>, i: usize, stage: &Var<T>, h: usize, w: usize) -> Var<T> {
-        let (a, b) = &self.classif[i];
-        let hidden = a.forward(c, stage).relu();
-        let x = b.forward(c, &hidden);
-        ops::interpolate_trilinear(&x, [self.maxdisp, h, w], false).squeeze(1)
+    pub fn head_logits<T: Float>(&self, c: &mut Ctx<'_, T>, i: usize, stage: &Var<T>, h: usize, w: usize) -> Var<T> {
+        upsample_logits(&self.classif[i].forward(c, stage), self.maxdisp, h, w)
+    }
+}
+
+impl CostNet for GwcNet {
+    fn maxdisp(&self) -> usize {
+        self.maxdisp
+    }
+
+    /// cost0, out1, out2, out3: 0.5, 0.5, 0.7, 1.0.
+    fn stage_weights(&self) -> Vec<f64> {
+        last_stage_weights(4)
+    }
+
+    fn stage_channels(&self) -> usize {
+        self.channels
+    }
+
+    /// In train mode, the heads of all four aggregation outputs; in eval, the last.
+    fn logits<T: Float>(
+        &self,
+        c: &mut Ctx<'_, T>,
+        left: &Var<T>,
+        right: &Var<T>,
+        excite: Option<&Excite<'_, T>>,
+    ) -> Vec<Var<T>> {
+        let (h, w) = (left.shape()[2], left.shape()[3]);
+        let vol = self.volume(c, left, right);
+        let stages = self.aggregate(c, &vol);
+        let which = if c.train { 0..4 } else { 3..4 };
+        which
+            .map(|i| {
+                let stage = match excite {
+                    Some(e) => e(c, i, &stages[i]),
+                    None => stages[i].clone(),
+                };
+                self.head_logits(c, i, &stage, h, w)
+            })
+            .collect()
     }
 }

@@ -1,15 +1,21 @@
-//! Layers and the stereo networks under PyTorch's parameter names: GwcNet-G/GC, SpixelNet,
-//! SCVE and GwcNet-GC-TH, with the published weight initialisation and presets.
+//! Layers and the stereo networks under PyTorch's parameter names: GwcNet-G/GC, PSMNet,
+//! SpixelNet, and the training head that attaches to any of them through [`CostNet`]
+//! (SCVE, GwcNet-GC-TH, PSMNet-TH), with the published weight initialisation and presets.
 
 pub mod ctx;
 pub mod gwcnet;
+pub mod head;
 pub mod init;
 pub mod layers;
 pub mod network;
 pub mod preset;
-pub mod scve;
+pub mod psmnet;
 pub mod spixelnet;
+pub mod stereo;
 
 pub use ctx::Ctx;
-pub use network::{Kind, Network, Outputs};
+pub use head::{TrainingHead, WithHead};
+pub use network::{HeadKind, Kind, Network};
+pub use ops::StereoOutputs;
 pub use preset::Preset;
+pub use stereo::{CostNet, Excite, StereoModel, STAGE_WEIGHTS};

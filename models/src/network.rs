@@ -1,49 +1,171 @@
-//! One handle over the five networks: build (with the published initialisation), run, and
-//! the facts the command line needs (kind names, which loss terms apply).
+//! The registry of networks: each stereo network is a [`CostNet`] and a choice of head,
+//! written as one line of the `networks!` table below. From it come the command-line names,
+//! the build (with the published initialisation) and the forward pass.
 
 use std::fmt;
 use std::str::FromStr;
 
 use autograd::{Float, ParamStore, Var};
+use ops::StereoOutputs;
+use rand_chacha::ChaCha8Rng;
 
 use crate::ctx::Ctx;
 use crate::gwcnet::GwcNet;
+use crate::head::TrainingHead;
 use crate::init;
 use crate::preset::Preset;
-use crate::scve::Scve;
+use crate::psmnet::PsmNet;
 use crate::spixelnet::SpixelNet;
+use crate::stereo::{regress, CostNet, StereoModel};
 
-/// The network kinds, by their command-line names.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Kind {
-    GwcNetG,
-    GwcNetGc,
-    SpixelNet,
-    Scve,
-    GwcNetGcTh,
+/// What a stereo network carries after its cost logits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HeadKind {
+    /// Soft-argmin regression and the regression loss only.
+    None,
+    /// The training head (superpixel branch, confidence heads, top-k regression).
+    Head,
+    /// The training head and SGCE (the head's guide excites every aggregation output).
+    HeadSgce,
+}
+
+/// Declares the stereo networks: `Variant "cli-name": CostNetType::constructor, head;`.
+/// The constructor takes `(store, rng, preset, maxdisp)`.
+macro_rules! networks {
+    ($($kind:ident $name:literal: $net:ident :: $ctor:ident, $head:ident;)+) => {
+        /// The network kinds, by their command-line names.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+        pub enum Kind {
+            /// SpixelFCN's superpixel network alone (not a stereo network).
+            SpixelNet,
+            $($kind,)+
+        }
+
+        impl Kind {
+            pub const ALL: &'static [Kind] = &[Kind::SpixelNet, $(Kind::$kind,)+];
+
+            pub fn name(self) -> &'static str {
+                match self {
+                    Kind::SpixelNet => "spixelnet",
+                    $(Kind::$kind => $name,)+
+                }
+            }
+
+            /// What the network carries after its logits (`None` for SpixelNet).
+            pub fn head(self) -> Option<HeadKind> {
+                match self {
+                    Kind::SpixelNet => None,
+                    $(Kind::$kind => Some(HeadKind::$head),)+
+                }
+            }
+        }
+
+        /// The cost network of each stereo kind.
+        enum Body {
+            $($kind($net),)+
+        }
+
+        impl Body {
+            fn build<T: Float>(kind: Kind, store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, p: &Preset, maxdisp: usize) -> Body {
+                match kind {
+                    Kind::SpixelNet => unreachable!("spixelnet has no cost network"),
+                    $(Kind::$kind => Body::$kind($net::$ctor(store, rng, p, maxdisp)),)+
+                }
+            }
+
+            fn visit<V: Visit>(&self, v: V) -> V::Out {
+                match self {
+                    $(Body::$kind(n) => v.visit(n),)+
+                }
+            }
+        }
+    };
+}
+
+networks! {
+    GwcNetG    "gwcnet-g":     GwcNet::g,   None;
+    GwcNetGc   "gwcnet-gc":    GwcNet::gc,  None;
+    GwcNetGcTh "gwcnet-gc-th": GwcNet::gc,  Head;
+    Scve       "scve":         GwcNet::gc,  HeadSgce;
+    PsmNet     "psmnet":       PsmNet::new, None;
+    PsmNetTh   "psmnet-th":    PsmNet::new, Head;
+}
+
+/// A computation over whichever cost network a [`Network`] holds (generic methods keep
+/// [`CostNet`] from being a trait object, so each call is a small visitor).
+trait Visit {
+    type Out;
+    fn visit<N: CostNet>(self, net: &N) -> Self::Out;
+}
+
+struct BuildHead<'s, T: Float> {
+    store: &'s mut ParamStore<T>,
+    rng: &'s mut ChaCha8Rng,
+    preset: &'s Preset,
+    sgce: bool,
+}
+
+impl<T: Float> Visit for BuildHead<'_, T> {
+    type Out = TrainingHead;
+    fn visit<N: CostNet>(self, net: &N) -> TrainingHead {
+        TrainingHead::new(self.store, self.rng, self.preset, net, self.sgce)
+    }
+}
+
+struct Forward<'c, 'a, 'v, T: Float> {
+    c: &'c mut Ctx<'a, T>,
+    left: &'v Var<T>,
+    right: &'v Var<T>,
+    head: Option<&'v TrainingHead>,
+}
+
+impl<T: Float> Visit for Forward<'_, '_, '_, T> {
+    type Out = StereoOutputs<T>;
+    fn visit<N: CostNet>(self, net: &N) -> StereoOutputs<T> {
+        match self.head {
+            Some(h) => h.forward(net, self.c, self.left, self.right),
+            None => regress(net, self.c, self.left, self.right),
+        }
+    }
+}
+
+struct CheckInput {
+    batch: usize,
+    h: usize,
+    w: usize,
+    train: bool,
+}
+
+impl Visit for CheckInput {
+    type Out = Result<(), String>;
+    fn visit<N: CostNet>(self, net: &N) -> Result<(), String> {
+        net.check_input(self.batch, self.h, self.w, self.train)
+    }
+}
+
+struct StageWeights;
+
+impl Visit for StageWeights {
+    type Out = Vec<f64>;
+    fn visit<N: CostNet>(self, net: &N) -> Vec<f64> {
+        net.stage_weights()
+    }
 }
 
 impl Kind {
-    pub const ALL: [Kind; 5] = [Kind::GwcNetG, Kind::GwcNetGc, Kind::SpixelNet, Kind::Scve, Kind::GwcNetGcTh];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Kind::GwcNetG => "gwcnet-g",
-            Kind::GwcNetGc => "gwcnet-gc",
-            Kind::SpixelNet => "spixelnet",
-            Kind::Scve => "scve",
-            Kind::GwcNetGcTh => "gwcnet-gc-th",
-        }
-    }
-
     /// Whether the network has the superpixel branch (and so the training head's terms).
     pub fn has_superpixels(self) -> bool {
-        matches!(self, Kind::Scve | Kind::GwcNetGcTh)
+        matches!(self.head(), Some(HeadKind::Head | HeadKind::HeadSgce))
     }
 
     /// Whether it is a stereo network (takes a pair and a maxdisp).
     pub fn is_stereo(self) -> bool {
-        self != Kind::SpixelNet
+        self.head().is_some()
+    }
+
+    /// The command-line names, comma-separated.
+    pub fn names() -> String {
+        Kind::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
     }
 }
 
@@ -51,9 +173,10 @@ impl FromStr for Kind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         Kind::ALL
-            .into_iter()
+            .iter()
+            .copied()
             .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown model '{s}' (known: {})", Kind::ALL.map(|k| k.name()).join(", ")))
+            .ok_or_else(|| format!("unknown model '{s}' (known: {})", Kind::names()))
     }
 }
 
@@ -63,90 +186,98 @@ impl fmt::Display for Kind {
     }
 }
 
-/// A built network.
-pub enum Network {
-    Gwc { net: GwcNet, kind: Kind },
-    Spixel(SpixelNet),
-    Scve { net: Scve, kind: Kind },
-}
+/// A built network: SpixelNet, or a stereo network's cost network and, where its kind has
+/// one, the training head.
+pub struct Network(Inner);
 
-/// A stereo network's outputs (see [`crate::scve::ScveOut`]); `prob`, `conf` and `q` are
-/// empty or `None` where a network has no such output.
-pub struct Outputs<T: Float> {
-    pub disp: Vec<Var<T>>,
-    pub prob: Vec<Var<T>>,
-    pub conf: Vec<Var<T>>,
-    /// The confidences' logits.
-    pub conf_logit: Vec<Var<T>>,
-    pub q: Option<Var<T>>,
-    /// Logits of each stage `[B, D, H, W]` (regressed by top-k in SCVE, soft-argmin in GwcNet).
-    pub logits: Vec<Var<T>>,
+enum Inner {
+    Spixel(SpixelNet),
+    Stereo { kind: Kind, body: Body, head: Option<TrainingHead> },
 }
 
 impl Network {
     /// Builds `kind` at `preset` and registers its parameters, initialised from `seed` as
-    /// the published code does (maxdisp is ignored by SpixelNet).
+    /// the published code does (maxdisp is ignored by SpixelNet): the cost network first,
+    /// then the head.
     pub fn new<T: Float>(kind: Kind, preset: &Preset, maxdisp: usize, seed: u64) -> (Network, ParamStore<T>) {
         let mut store = ParamStore::new();
         let mut rng = init::rng(seed);
-        let net = match kind {
-            Kind::GwcNetG | Kind::GwcNetGc => {
-                Network::Gwc { net: GwcNet::new(&mut store, &mut rng, preset, maxdisp, kind == Kind::GwcNetGc), kind }
-            }
-            Kind::SpixelNet => Network::Spixel(SpixelNet::new(&mut store, &mut rng, "", preset.spixel)),
-            Kind::Scve | Kind::GwcNetGcTh => {
-                Network::Scve { net: Scve::new(&mut store, &mut rng, preset, maxdisp, kind == Kind::Scve), kind }
-            }
+        let Some(head_kind) = kind.head() else {
+            return (Network(Inner::Spixel(SpixelNet::new(&mut store, &mut rng, "", preset.spixel))), store);
         };
-        (net, store)
+        let body = Body::build(kind, &mut store, &mut rng, preset, maxdisp);
+        let head = (head_kind != HeadKind::None).then(|| {
+            let sgce = head_kind == HeadKind::HeadSgce;
+            body.visit(BuildHead { store: &mut store, rng: &mut rng, preset, sgce })
+        });
+        (Network(Inner::Stereo { kind, body, head }), store)
     }
 
     pub fn kind(&self) -> Kind {
-        match self {
-            Network::Gwc { kind, .. } | Network::Scve { kind, .. } => *kind,
-            Network::Spixel(_) => Kind::SpixelNet,
+        match &self.0 {
+            Inner::Stereo { kind, .. } => *kind,
+            Inner::Spixel(_) => Kind::SpixelNet,
         }
     }
 
-    /// Runs a stereo network: 4 disparity stages in train mode, the last in eval. GwcNet-G/GC
-    /// regress by soft-argmin, SCVE and GwcNet-GC-TH by top-k. Panics for SpixelNet.
-    pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> Outputs<T> {
+    /// The training head, for networks that carry one.
+    pub fn head_mut(&mut self) -> Option<&mut TrainingHead> {
+        match &mut self.0 {
+            Inner::Stereo { head, .. } => head.as_mut(),
+            Inner::Spixel(_) => None,
+        }
+    }
+
+    /// Whether a `batch x 3 x h x w` input is valid for this network in this mode, with an
+    /// error naming the size and the rule.
+    pub fn check_input(&self, batch: usize, h: usize, w: usize, train: bool) -> Result<(), String> {
+        match &self.0 {
+            Inner::Stereo { kind, body, .. } => {
+                body.visit(CheckInput { batch, h, w, train }).map_err(|e| format!("{kind}: {e}"))
+            }
+            Inner::Spixel(_) if h % 16 == 0 && w % 16 == 0 && h > 0 && w > 0 => Ok(()),
+            Inner::Spixel(_) => Err(format!("spixelnet: input {h}x{w} must be positive multiples of 16")),
+        }
+    }
+
+    /// Weights of the train-mode stages in a multi-stage loss (empty for SpixelNet).
+    pub fn stage_weights(&self) -> Vec<f64> {
+        match &self.0 {
+            Inner::Stereo { body, .. } => body.visit(StageWeights),
+            Inner::Spixel(_) => Vec::new(),
+        }
+    }
+
+    /// Runs a stereo network: every stage in train mode, the last in eval; soft-argmin
+    /// without the head, top-k with it. Panics for SpixelNet and for inputs
+    /// [`Network::check_input`] rejects.
+    pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> StereoOutputs<T> {
         let s = left.shape();
         assert!(
-            s.len() == 4 && s[1] == 3 && right.shape() == s && s[2] % 16 == 0 && s[3] % 16 == 0,
-            "network: left {s:?} and right {:?} must be equal [B, 3, H, W] with H, W multiples of 16",
+            s.len() == 4 && s[1] == 3 && right.shape() == s,
+            "network: left {s:?} and right {:?} must be equal [B, 3, H, W]",
             right.shape()
         );
-        match self {
-            Network::Gwc { net, .. } => {
-                let (h, w) = (s[2], s[3]);
-                let vol = net.volume(c, left, right);
-                let stages = net.aggregate(c, &vol);
-                let which: Vec<usize> = if c.train { (0..4).collect() } else { vec![3] };
-                let logits: Vec<Var<T>> = which.into_iter().map(|i| net.logits(c, i, &stages[i], h, w)).collect();
-                let disp = logits.iter().map(|l| ops::disparity_regression(&l.softmax(1))).collect();
-                Outputs { disp, prob: Vec::new(), conf: Vec::new(), conf_logit: Vec::new(), q: None, logits }
-            }
-            Network::Scve { net, .. } => {
-                let o = net.forward(c, left, right);
-                Outputs {
-                    disp: o.disp,
-                    prob: o.prob,
-                    conf: o.conf,
-                    conf_logit: o.conf_logit,
-                    q: Some(o.q),
-                    logits: o.logits,
-                }
-            }
-            Network::Spixel(_) => panic!("network: spixelnet is not a stereo network; use spixel_q"),
+        if let Err(e) = self.check_input(s[0], s[2], s[3], c.train) {
+            panic!("{e}");
+        }
+        match &self.0 {
+            Inner::Stereo { body, head, .. } => body.visit(Forward { c, left, right, head: head.as_ref() }),
+            Inner::Spixel(_) => panic!("network: spixelnet is not a stereo network; use spixel_q"),
         }
     }
 
     /// SpixelNet's association `q [B, 9, H, W]` (SpixelNet only).
     pub fn spixel_q<T: Float>(&self, c: &mut Ctx<'_, T>, image: &Var<T>) -> Var<T> {
-        match self {
-            Network::Spixel(net) => net.forward(c, image).q,
-            _ => panic!("network: spixel_q is for spixelnet"),
+        match &self.0 {
+            Inner::Spixel(net) => net.forward(c, image).q,
+            Inner::Stereo { kind, .. } => panic!("network: spixel_q is for spixelnet, not {kind}"),
         }
+    }
+}
+
+impl StereoModel for Network {
+    fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> StereoOutputs<T> {
+        Network::forward(self, c, left, right)
     }
 }

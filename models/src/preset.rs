@@ -1,5 +1,7 @@
 //! Network sizes. `official` is the published network; `small` and `tiny` keep every
-//! layer and name but fewer channels and blocks, for training on a CPU.
+//! layer and name but fewer channels and blocks, for training on a CPU. PSMNet's pyramid
+//! pools shrink with them (official 64/32/16/8, small 16/8/4/2, tiny 8/4/2/1 on the 1/4
+//! map), so that its smallest input shrinks too: 256x256 official, 64x64 small, 32x32 tiny.
 
 use std::fmt;
 use std::str::FromStr;
@@ -24,6 +26,13 @@ pub struct Preset {
     pub c3d: usize,
     /// SpixelNet widths of its five levels.
     pub spixel: [usize; 5],
+    /// PSMNet: kernels of the four average pools of its spatial pyramid (`branch1..4`), on
+    /// the 1/4 map; the largest sets the smallest input.
+    pub pools: [usize; 4],
+    /// PSMNet: channels of each pyramid branch.
+    pub spp: usize,
+    /// PSMNet: channels of the features (the concatenation volume has twice as many).
+    pub psm_features: usize,
 }
 
 impl Preset {
@@ -38,6 +47,9 @@ impl Preset {
         lastconv: 128,
         c3d: 32,
         spixel: [16, 32, 64, 128, 256],
+        pools: [64, 32, 16, 8],
+        spp: 32,
+        psm_features: 32,
     };
     /// About a quarter of the channels, fewer blocks.
     pub const SMALL: Preset = Preset {
@@ -50,6 +62,9 @@ impl Preset {
         lastconv: 48,
         c3d: 16,
         spixel: [8, 16, 32, 48, 64],
+        pools: [16, 8, 4, 2],
+        spp: 8,
+        psm_features: 16,
     };
     /// The least that keeps every layer: for tests and whole-network gradchecks.
     pub const TINY: Preset = Preset {
@@ -62,6 +77,9 @@ impl Preset {
         lastconv: 8,
         c3d: 4,
         spixel: [2, 4, 4, 8, 8],
+        pools: [8, 4, 2, 1],
+        spp: 2,
+        psm_features: 4,
     };
     /// All presets by name.
     pub const ALL: [&'static Preset; 3] = [&Self::OFFICIAL, &Self::SMALL, &Self::TINY];

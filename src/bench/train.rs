@@ -2,7 +2,6 @@
 //! 192, the full training loss) and one evaluation forward, in f32; and one step of the
 //! main job (`scve train` with its defaults: SCVE small, batch 4, 64x128, maxdisp 64).
 
-use losses::HeadConfig;
 use models::{Kind, Network, Preset};
 
 use super::{measure, Measurement};
@@ -32,7 +31,7 @@ fn step_workload(
     let mut opt = Adam::new(1e-3);
     let ds = Dataset::synthetic(SynthConfig::new(h, w, maxdisp), batch, 5);
     let batch = train_batches(ds, batch, (h, w), 0, 0).next().expect("one batch").expect("synthetic data");
-    let head = if kind.has_superpixels() { HeadConfig::scve(maxdisp) } else { HeadConfig::regression_only(maxdisp) };
+    let head = crate::train::step::default_head(kind, maxdisp);
     measure(name, None, || {
         train_step(&net, &mut store, &mut opt, &head, &batch).expect("finite step");
     })

@@ -15,7 +15,7 @@ use super::{as_f64, check, CaseResult, Rules};
 /// The head configuration a case's attributes describe.
 fn head_config(kind: Kind, a: &Attrs<'_>, maxdisp: usize) -> Result<HeadConfig, String> {
     if !kind.has_superpixels() {
-        return Ok(HeadConfig::regression_only(maxdisp));
+        return Ok(crate::train::step::default_head(kind, maxdisp));
     }
     let word = |k: &str| -> Result<String, String> {
         a.map
@@ -54,9 +54,9 @@ pub fn run<T: Float>(
     let (net, mut store) = Network::new::<T>(kind, &Preset::OFFICIAL, maxdisp, 0);
     store.load_tensors(&tensors.tensors, LoadMode::Strict, &weights).map_err(|e| e.to_string())?;
     let mut net = net;
-    if let Network::Scve { net: s, .. } = &mut net {
-        s.top_k = attrs.usize("top_k")?;
-        s.cell = attrs.usize("cell")?;
+    if let Some(head) = net.head_mut() {
+        head.top_k = attrs.usize("top_k")?;
+        head.cell = attrs.usize("cell")?;
     }
     let input = |name: &str| -> Result<_, String> {
         let key = case.inputs.get(name).ok_or_else(|| format!("case {}: input '{name}' missing", case.name))?;
@@ -87,7 +87,7 @@ pub fn run<T: Float>(
             }
             let cfg = head_config(kind, &attrs, maxdisp)?;
             let dgt = input("dgt")?;
-            let parts = crate::train::step::network_loss(&cfg, out, &left, &dgt, None);
+            let parts = crate::train::step::network_loss(&cfg, &out, &left, &dgt, None);
             outputs.insert("loss".to_string(), parts.total.clone());
             outputs.insert("loss_regression".to_string(), parts.regression);
             outputs.insert("loss_ce".to_string(), parts.ce);

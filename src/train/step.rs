@@ -5,8 +5,8 @@ use std::collections::HashMap;
 
 use autograd::ndarray::{ArrayD, Axis};
 use autograd::{Float, Graph, ParamStore};
-use losses::{HeadConfig, HeadInputs, Metrics};
-use models::{Ctx, Network};
+use losses::{HeadConfig, Metrics};
+use models::{Ctx, Kind, Network, StereoModel, StereoOutputs};
 
 use crate::data::dataset::{unpad, Dataset};
 use crate::data::loader::{eval_batch, Batch};
@@ -29,23 +29,31 @@ fn to_t<T: Float, D: autograd::ndarray::Dimension>(a: &autograd::ndarray::Array<
     a.mapv(|v| T::from_f64(v as f64)).into_dyn()
 }
 
+/// The loss a network trains with by default: Eq. 8 with the paper's switches for networks
+/// with the training head, the regression loss alone for the others.
+pub fn default_head(kind: Kind, maxdisp: usize) -> HeadConfig {
+    if kind.has_superpixels() {
+        HeadConfig::scve(maxdisp)
+    } else {
+        HeadConfig::regression_only(maxdisp)
+    }
+}
+
 /// Eq. 8 on a network's outputs (`labels`: superpixel labels to hold fixed, else from q).
 pub fn network_loss<T: Float>(
     head: &HeadConfig,
-    out: models::Outputs<T>,
+    out: &StereoOutputs<T>,
     left: &autograd::Var<T>,
     dgt: &ArrayD<T>,
-    labels: Option<ArrayD<i64>>,
+    labels: Option<&ArrayD<i64>>,
 ) -> losses::LossParts<T> {
-    let inputs =
-        HeadInputs { disp: out.disp, prob: out.prob, conf: out.conf, conf_logit: out.conf_logit, q: out.q, labels };
-    losses::total_loss(head, &inputs, left, dgt)
+    losses::total_loss(head, out, labels, left, dgt)
 }
 
 /// Forward, Eq. 8, backward and one Adam update. A non-finite loss returns an error and
 /// leaves the parameters untouched.
-pub fn train_step<T: Float>(
-    net: &Network,
+pub fn train_step<T: Float, M: StereoModel>(
+    net: &M,
     store: &mut ParamStore<T>,
     opt: &mut Adam<T>,
     head: &HeadConfig,
@@ -57,8 +65,8 @@ pub fn train_step<T: Float>(
     let (parts, leaves, last) = {
         let mut c = Ctx::new(&g, store, true);
         let out = net.forward(&mut c, &left, &right);
-        let last = out.disp.last().expect("four stages").shared();
-        (network_loss(head, out, &left, &dgt, None), c.params, last)
+        let last = out.last_disp().shared();
+        (network_loss(head, &out, &left, &dgt, None), c.params, last)
     };
     let stats = StepStats {
         loss: parts.total.item().as_f64(),

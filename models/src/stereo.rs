@@ -1,0 +1,89 @@
+//! The one interface between a cost-volume network and everything after it.
+//!
+//! A [`CostNet`] turns a stereo pair into per-stage full-resolution cost logits, says how
+//! much each stage weighs in a loss, and lets a caller excite (reweight) each aggregation
+//! output before its classification head. The training head ([`crate::head`]) attaches to
+//! any `CostNet` through this alone; so does plain soft-argmin regression ([`regress`]).
+
+use autograd::{Float, Var};
+use ops::StereoOutputs;
+
+use crate::ctx::Ctx;
+
+/// Weights of the four outputs (coarse to fine) in every multi-stage loss of the published
+/// code; a network with fewer outputs takes the last ones (PSMNet's three: 0.5, 0.7, 1.0).
+pub const STAGE_WEIGHTS: [f64; 4] = [0.5, 0.5, 0.7, 1.0];
+
+/// The last `n` of [`STAGE_WEIGHTS`].
+pub fn last_stage_weights(n: usize) -> Vec<f64> {
+    assert!((1..=4).contains(&n), "stage weights: {n} stages (1 to 4)");
+    STAGE_WEIGHTS[4 - n..].to_vec()
+}
+
+/// Excitation of aggregation output `stage`: `(ctx, stage, cost [B, C, D', H', W']) -> cost'`
+/// of the same shape (SCVE's SGCE, Eq. 1).
+pub type Excite<'e, T> = dyn Fn(&mut Ctx<'_, T>, usize, &Var<T>) -> Var<T> + 'e;
+
+/// A network that produces cost logits over disparities.
+pub trait CostNet {
+    /// Disparities of the logits (`D` of `[B, D, H, W]`).
+    fn maxdisp(&self) -> usize;
+
+    /// Weight of each train-mode stage in a multi-stage loss, coarse to fine; its length is
+    /// the number of stages.
+    fn stage_weights(&self) -> Vec<f64>;
+
+    /// Channels of the aggregation outputs an [`Excite`] receives.
+    fn stage_channels(&self) -> usize;
+
+    /// Whether a `batch x 3 x h x w` input is valid, with an error that names the size and
+    /// the rule it breaks. Every network needs `h` and `w` to be multiples of 16.
+    fn check_input(&self, batch: usize, h: usize, w: usize, train: bool) -> Result<(), String> {
+        let _ = (batch, train);
+        if h == 0 || w == 0 || h % 16 != 0 || w % 16 != 0 {
+            return Err(format!("input {h}x{w}: height and width must be positive multiples of 16"));
+        }
+        Ok(())
+    }
+
+    /// Full-resolution cost logits `[B, maxdisp, H, W]` of `left, right [B, 3, H, W]`: every
+    /// stage in train mode, the last in eval. `excite` (when given) is applied to each
+    /// aggregation output before its classification head.
+    fn logits<T: Float>(
+        &self,
+        c: &mut Ctx<'_, T>,
+        left: &Var<T>,
+        right: &Var<T>,
+        excite: Option<&Excite<'_, T>>,
+    ) -> Vec<Var<T>>;
+
+    /// The weights of the stages [`CostNet::logits`] returns in this mode.
+    fn returned_weights(&self, train: bool) -> Vec<f64> {
+        let w = self.stage_weights();
+        if train {
+            w
+        } else {
+            w[w.len() - 1..].to_vec()
+        }
+    }
+}
+
+/// Anything that maps a stereo pair to [`StereoOutputs`]: a plain network, a network with
+/// the training head, or [`crate::Network`] over all of them.
+pub trait StereoModel {
+    fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> StereoOutputs<T>;
+}
+
+/// Regression as GwcNet and PSMNet publish it: softmax over disparities, then soft-argmin,
+/// per stage.
+pub fn regress<N: CostNet, T: Float>(net: &N, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> StereoOutputs<T> {
+    let logits = net.logits(c, left, right, None);
+    let disp = logits.iter().map(|l| ops::disparity_regression(&l.softmax(1))).collect();
+    StereoOutputs::plain(disp, logits, net.returned_weights(c.train))
+}
+
+/// Head logits `[B, 1, D/4, H/4, W/4]` upsampled to `[B, maxdisp, H, W]` (trilinear,
+/// align_corners false), as both published networks do.
+pub fn upsample_logits<T: Float>(x: &Var<T>, maxdisp: usize, h: usize, w: usize) -> Var<T> {
+    ops::interpolate_trilinear(x, [maxdisp, h, w], false).squeeze(1)
+}
