@@ -113,6 +113,8 @@ pub struct Converted {
     pub tensors: usize,
     pub preset: Preset,
     pub stripped_prefix: bool,
+    /// Batch norms whose missing `num_batches_tracked` was set to 0.
+    pub filled_batch_counts: usize,
 }
 
 /// Reads a PyTorch checkpoint (zip or legacy; `{'model': ..}`, `{'state_dict': ..}` or a
@@ -122,12 +124,29 @@ pub fn convert(src: &Path, out: &Path, kind: Kind, maxdisp: usize, key: Option<&
     let ckpt = TorchCheckpoint::read(src)?;
     let raw = ckpt.state_dict(key).map_err(|e| format!("{}: {e}", src.display()))?;
     let stripped_prefix = raw.keys().all(|k| k.starts_with("module."));
-    let tensors = if stripped_prefix { strip_prefix(raw, "module.") } else { raw };
+    let mut tensors = if stripped_prefix { strip_prefix(raw, "module.") } else { raw };
+    let filled_batch_counts = fill_batch_counts(&mut tensors);
     let preset = detect_preset(kind, maxdisp, &tensors, src)?;
     let meta = Meta { model: kind, preset: preset.name.to_string(), maxdisp, epoch: 0, step: 0, config: String::new() };
     let n = tensors.len();
     TensorFile { tensors, metadata: meta.to_map() }.write(out).map_err(|e| e.to_string())?;
-    Ok(Converted { format: ckpt.format, tensors: n, preset, stripped_prefix })
+    Ok(Converted { format: ckpt.format, tensors: n, preset, stripped_prefix, filled_batch_counts })
+}
+
+/// Adds `num_batches_tracked = 0` beside every batch norm that lacks it (checkpoints written
+/// by PyTorch before 0.4.1, such as the published PSMNet ones, have none); returns how many.
+/// The count only matters to a batch norm without momentum, which these networks never use.
+fn fill_batch_counts(tensors: &mut BTreeMap<String, TensorData>) -> usize {
+    let missing: Vec<String> = tensors
+        .keys()
+        .filter_map(|k| k.strip_suffix(".running_mean"))
+        .map(|bn| format!("{bn}.num_batches_tracked"))
+        .filter(|k| !tensors.contains_key(k))
+        .collect();
+    for k in &missing {
+        tensors.insert(k.clone(), TensorData::I64(autograd::ndarray::ArrayD::zeros(autograd::ndarray::IxDyn(&[]))));
+    }
+    missing.len()
 }
 
 /// A network built from a checkpoint: model, preset and maxdisp from its metadata (the

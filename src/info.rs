@@ -23,9 +23,11 @@ impl Info {
     }
 }
 
-/// Measures `kind` at `preset` on a `batch x 3 x h x w` pair.
-pub fn measure(kind: Kind, preset: &Preset, maxdisp: usize, h: usize, w: usize, batch: usize) -> Info {
+/// Measures `kind` at `preset` on a `batch x 3 x h x w` pair; an error where the network
+/// does not take that size.
+pub fn measure(kind: Kind, preset: &Preset, maxdisp: usize, h: usize, w: usize, batch: usize) -> Result<Info, String> {
     let (net, mut store) = Network::new::<f32>(kind, preset, maxdisp, 0);
+    net.check_input(batch, h, w, true)?;
     let parameters = store.num_parameters();
     let buffers = store.entries().count() - store.param_names().len();
     let g = Graph::<f32>::new();
@@ -45,5 +47,5 @@ pub fn measure(kind: Kind, preset: &Preset, maxdisp: usize, h: usize, w: usize, 
         ((), macs, loss)
     };
     let (_, backward_macs) = ops::count_macs(|| loss.backward());
-    Info { parameters, buffers, forward_macs, backward_macs }
+    Ok(Info { parameters, buffers, forward_macs, backward_macs })
 }

@@ -134,7 +134,8 @@ struct ConvertArgs {
     ckpt: PathBuf,
     /// Where to write the safetensors file.
     out: PathBuf,
-    /// Network the checkpoint holds: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, spixelnet.
+    /// Network the checkpoint holds: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet,
+    /// psmnet-th, spixelnet.
     #[arg(long)]
     model: models::Kind,
     /// Maximum disparity the network was built for (required except for spixelnet).
@@ -170,7 +171,7 @@ struct SynthArgs {
 
 #[derive(Args)]
 struct InfoArgs {
-    /// Network: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, spixelnet.
+    /// Network: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet, psmnet-th, spixelnet.
     #[arg(long)]
     model: models::Kind,
     /// Preset: official, small or tiny.
@@ -193,7 +194,7 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
 
 #[derive(Args)]
 struct GradcheckArgs {
-    /// Network: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th.
+    /// Network: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet, psmnet-th.
     #[arg(long)]
     model: models::Kind,
     /// Preset: tiny, small or official.
@@ -209,7 +210,7 @@ struct GradcheckArgs {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// The suite to run: matmul, conv, stereo, data or train.
+    /// The suite to run: matmul, conv, stereo, data, train or psmnet.
     suite: String,
     /// Print one JSON array of {"name", "ms", "gflops", "peak_rss_mb", "runs"}.
     #[arg(long)]
@@ -361,6 +362,12 @@ fn run_convert(a: ConvertArgs) -> ExitCode {
     };
     match scve::checkpoint::convert(&a.ckpt, &a.out, a.model, maxdisp, a.key.as_deref()) {
         Ok(c) => {
+            if c.filled_batch_counts > 0 {
+                println!(
+                    "notice: {} batch norms had no num_batches_tracked (a checkpoint of PyTorch before 0.4.1); set to 0",
+                    c.filled_batch_counts
+                );
+            }
             println!(
                 "{}: {} format, {} tensors{}, {} preset -> {}",
                 a.ckpt.display(),
@@ -385,7 +392,13 @@ fn run_info(a: InfoArgs) -> ExitCode {
         eprintln!("scve info: --maxdisp ({}) and --size ({h}x{w}) must be multiples of 16", a.maxdisp);
         return ExitCode::from(2);
     }
-    let i = scve::info::measure(a.model, &a.preset, a.maxdisp, h, w, 1);
+    let i = match scve::info::measure(a.model, &a.preset, a.maxdisp, h, w, 1) {
+        Ok(i) => i,
+        Err(e) => {
+            eprintln!("scve info: --size {h}x{w}: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let g = |m: u64| 2.0 * m as f64 / 1e9;
     println!("model {} ({} preset), maxdisp {}", a.model, a.preset, a.maxdisp);
     println!("parameters: {} ({} buffers)", group_digits(i.parameters), i.buffers);
@@ -585,6 +598,8 @@ fn run_infer(a: InferArgs) -> Result<(), String> {
         names: vec![a.left.display().to_string()],
         pad: (top, right),
     };
+    let (h, w) = (batch.left.dim().2, batch.left.dim().3);
+    net.check_input(1, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", a.left.display()))?;
     let d = scve::train::step::predict(&net, &mut store, &batch);
     let d2 = d.clone().into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
     png_io::write_rgb(&a.out, &colormap::disparity_colours(&d2, meta.maxdisp as f32)).map_err(|e| e.to_string())?;

@@ -41,15 +41,22 @@ pub struct NetCheckConfig {
 }
 
 impl NetCheckConfig {
-    /// The defaults for a preset: 32x32 images, maxdisp 16, 3 elements a tensor.
+    /// The defaults for a preset: maxdisp 16, 3 elements a tensor, and square images of the
+    /// smallest size from 32 up on which no pool degenerates: half of it must be a valid
+    /// input, so PSMNet's largest pyramid pool yields 2x2 values (64x64 for the tiny preset).
     pub fn new(kind: Kind, preset: Preset, seed: u64) -> Self {
+        let (net, _) = Network::new::<f32>(kind, &preset, 16, seed);
+        let mut size = 32;
+        while net.check_input(1, size / 2, size / 2, false).is_err() && size < 4096 {
+            size *= 2;
+        }
         NetCheckConfig {
             kind,
             preset,
             seed,
             per_tensor: 3,
-            height: 32,
-            width: 32,
+            height: size,
+            width: size,
             maxdisp: 16,
             eps: 1e-6,
             corrupt: None,

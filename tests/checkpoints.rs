@@ -113,3 +113,23 @@ fn gwcnet_gc_weights_fine_tune_into_scve_only_with_fresh_keys_allowed() {
     let TensorData::F32(w) = &want.tensors["dres0.0.0.weight"] else { panic!("F32 weights") };
     assert_eq!(store.param("dres0.0.0.weight"), w);
 }
+
+/// A checkpoint as the published PSMNet code saved it (PyTorch 0.4: legacy format,
+/// `{'epoch', 'state_dict', 'train_loss'}`, DataParallel's `module.` keys, no
+/// `num_batches_tracked`), here of the tiny preset: it converts, the missing counts become 0,
+/// and every tensor equals the source weights.
+#[test]
+fn published_psmnet_checkpoints_convert_with_zero_batch_counts() {
+    let fixtures = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let out = tmp("psmnet_tiny.safetensors");
+    let done = convert(&fixtures.join("psmnet_tiny_legacy.tar"), &out, Kind::PsmNet, 16, None).unwrap();
+    assert_eq!((done.format, done.stripped_prefix, done.preset.name), ("legacy", true, "tiny"));
+    let got = TensorFile::read(&out).unwrap();
+    let want = TensorFile::read(fixtures.join("psmnet_tiny.safetensors")).unwrap();
+    let counts = want.tensors.keys().filter(|k| k.ends_with("num_batches_tracked")).count();
+    assert_eq!(done.filled_batch_counts, counts);
+    assert!(counts > 40);
+    assert_eq!(got.tensors, want.tensors);
+    let (net, _, meta) = scve::checkpoint::load_network(&out, None, None).unwrap();
+    assert_eq!((net.kind(), meta.maxdisp, meta.preset.as_str()), (Kind::PsmNet, 16, "tiny"));
+}

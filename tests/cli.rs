@@ -35,7 +35,7 @@ fn parity_prints_a_summary_line_and_fails_on_a_missing_file() {
 fn bench_rejects_an_unknown_suite() {
     let out = scve(&["bench", "nope"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("known: matmul, conv, stereo, data, train"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("known: matmul, conv, stereo, data, train, psmnet"));
 }
 
 #[test]
@@ -50,10 +50,16 @@ fn demo_loss_falls() {
 
 #[test]
 fn info_prints_the_official_parameter_counts() {
-    for (model, maxdisp, want) in
-        [("gwcnet-gc", "192", "6,909,728"), ("gwcnet-g", "192", "6,518,560"), ("scve", "48", "9,309,508")]
-    {
-        let out = scve(&["info", "--model", model, "--maxdisp", maxdisp, "--size", "64x128"]);
+    for (model, maxdisp, want) in [
+        ("gwcnet-gc", "192", "6,909,728"),
+        ("gwcnet-g", "192", "6,518,560"),
+        ("scve", "48", "9,309,508"),
+        ("psmnet", "192", "5,224,768"),
+        ("psmnet-th", "192", "7,761,988"),
+        ("psmnet-th", "48", "7,528,384"),
+    ] {
+        let size = if model.starts_with("psmnet") { "256x512" } else { "64x128" };
+        let out = scve(&["info", "--model", model, "--maxdisp", maxdisp, "--size", size]);
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success() && text.contains(&format!("parameters: {want}")), "{model}: {text}");
         assert!(text.contains("GFLOP"), "{text}");
@@ -111,13 +117,16 @@ fn train_rejects_bad_flags_by_name() {
     }
 }
 
-#[test]
-fn train_then_eval_and_infer_from_the_checkpoint() {
-    let dir = std::env::temp_dir().join(format!("scve-cli-train-{}", std::process::id()));
+/// `model` (a network with the training head) trains a tiny epoch, then eval and infer run
+/// from its checkpoint.
+fn train_then_eval_and_infer(model: &str) {
+    let dir = std::env::temp_dir().join(format!("scve-cli-train-{model}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let d = dir.to_str().unwrap();
     let out = scve(&[
         "train",
+        "--model",
+        model,
         "--preset",
         "tiny",
         "--maxdisp",
@@ -136,6 +145,9 @@ fn train_then_eval_and_infer_from_the_checkpoint() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("validation (mean over images)"), "{text}");
+    let log = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
+    let first: serde_json::Value = serde_json::from_str(log.lines().find(|l| l.contains("train")).unwrap()).unwrap();
+    assert!(first["loss_ce"].as_f64().unwrap() > 0.0 && first["loss_recon"].as_f64().unwrap() > 0.0, "{first}");
     let ckpt = dir.join("checkpoint_000001.safetensors");
     let out =
         scve(&["eval", "--weights", ckpt.to_str().unwrap(), "--synthetic-test", "2", "--size", "32x64", "--json"]);
@@ -180,4 +192,50 @@ fn train_then_eval_and_infer_from_the_checkpoint() {
     let d = scve::data::pfm::read_pfm(&pfm).unwrap();
     assert_eq!(d.dim(), (1, 37, 61));
     assert_eq!(scve::data::png_io::read_rgb(&png).unwrap().dim(), (3, 37, 61));
+}
+
+#[test]
+fn scve_trains_then_evaluates_and_infers_from_the_checkpoint() {
+    train_then_eval_and_infer("scve");
+}
+
+/// The same through PSMNet-TH: the head on a second network, by the ordinary commands.
+#[test]
+fn psmnet_th_trains_then_evaluates_and_infers_from_the_checkpoint() {
+    train_then_eval_and_infer("psmnet-th");
+}
+
+/// PSMNet's input limits are errors naming the size and the rule, before any work.
+#[test]
+fn psmnet_input_limits_are_clear_errors() {
+    let out = scve(&["info", "--model", "psmnet", "--size", "64x128"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("64x128") && err.contains("16x32") && err.contains("at least 256x256"), "{err}");
+    let dir = std::env::temp_dir().join(format!("scve-cli-psm-{}", std::process::id()));
+    for (crop, batch, want) in [("16x64", "2", "at least 32x32"), ("32x32", "1", "at least 2 values per channel")] {
+        let out = scve(&[
+            "train",
+            "--model",
+            "psmnet",
+            "--preset",
+            "tiny",
+            "--maxdisp",
+            "16",
+            "--crop",
+            crop,
+            "--batch-size",
+            batch,
+            "--synthetic-train",
+            "2",
+            "--synthetic-test",
+            "1",
+            "--epochs",
+            "1",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(crop) && err.contains(want), "{crop}: {err}");
+    }
 }

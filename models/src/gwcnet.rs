@@ -171,7 +171,8 @@ pub(crate) struct Dres {
 
 impl Dres {
     pub(crate) fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, cin: usize, c: usize) -> Self {
-        let cb = |store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, n: &str, cin| convbn_3d(store, rng, n, (cin, c, 3, 1, 1));
+        let cb =
+            |store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, n: &str, cin| convbn_3d(store, rng, n, (cin, c, 3, 1, 1));
         let dres0 = [cb(store, rng, "dres0.0", cin), cb(store, rng, "dres0.2", c)];
         let dres1 = [cb(store, rng, "dres1.0", c), cb(store, rng, "dres1.2", c)];
         Dres { dres0, dres1 }

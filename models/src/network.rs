@@ -16,7 +16,7 @@ use crate::init;
 use crate::preset::Preset;
 use crate::psmnet::PsmNet;
 use crate::spixelnet::SpixelNet;
-use crate::stereo::{regress, CostNet, StereoModel};
+use crate::stereo::{check_multiple_of_16, regress, CostNet, StereoModel};
 
 /// What a stereo network carries after its cost logits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -235,8 +235,7 @@ impl Network {
             Inner::Stereo { kind, body, .. } => {
                 body.visit(CheckInput { batch, h, w, train }).map_err(|e| format!("{kind}: {e}"))
             }
-            Inner::Spixel(_) if h % 16 == 0 && w % 16 == 0 && h > 0 && w > 0 => Ok(()),
-            Inner::Spixel(_) => Err(format!("spixelnet: input {h}x{w} must be positive multiples of 16")),
+            Inner::Spixel(_) => check_multiple_of_16(h, w).map_err(|e| format!("spixelnet: {e}")),
         }
     }
 

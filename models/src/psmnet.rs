@@ -19,7 +19,7 @@ use crate::gwcnet::{Classif, Dres, FeatureExtraction};
 use crate::init::Init;
 use crate::layers::{convbn_2d, convbn_3d, Conv, ConvBn, ConvSpec};
 use crate::preset::Preset;
-use crate::stereo::{last_stage_weights, upsample_logits, CostNet, Excite};
+use crate::stereo::{check_multiple_of_16, last_stage_weights, upsample_logits, CostNet, Excite};
 
 /// PSMNet's hourglass: `forward(x, presqu, postsqu) -> (out, pre, post)`.
 struct Hourglass {
@@ -105,7 +105,12 @@ impl PsmNet {
         let cat = p.planes[0] + p.planes[2] + 4 * p.spp;
         let lastconv = (
             convbn_2d(store, rng, &fe("lastconv.0"), (cat, p.lastconv, 3, 1, 1, 1), Init::Official),
-            Conv::new(store, rng, &fe("lastconv.2"), ConvSpec::new(2, p.lastconv, p.psm_features, 1, 1, 0, Init::Official)),
+            Conv::new(
+                store,
+                rng,
+                &fe("lastconv.2"),
+                ConvSpec::new(2, p.lastconv, p.psm_features, 1, 1, 0, Init::Official),
+            ),
         );
         let c = p.c3d;
         let dres = Dres::new(store, rng, 2 * p.psm_features, c);
@@ -150,9 +155,7 @@ impl CostNet for PsmNet {
     }
 
     fn check_input(&self, batch: usize, h: usize, w: usize, train: bool) -> Result<(), String> {
-        if h == 0 || w == 0 || h % 16 != 0 || w % 16 != 0 {
-            return Err(format!("input {h}x{w}: height and width must be positive multiples of 16"));
-        }
+        check_multiple_of_16(h, w)?;
         let k = self.branches[0].pool;
         let (mh, mw) = (h / 4, w / 4);
         if mh < k || mw < k {

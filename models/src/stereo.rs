@@ -14,6 +14,14 @@ use crate::ctx::Ctx;
 /// code; a network with fewer outputs takes the last ones (PSMNet's three: 0.5, 0.7, 1.0).
 pub const STAGE_WEIGHTS: [f64; 4] = [0.5, 0.5, 0.7, 1.0];
 
+/// The rule every network here shares: height and width positive multiples of 16.
+pub fn check_multiple_of_16(h: usize, w: usize) -> Result<(), String> {
+    if h == 0 || w == 0 || h % 16 != 0 || w % 16 != 0 {
+        return Err(format!("input {h}x{w}: height and width must be positive multiples of 16"));
+    }
+    Ok(())
+}
+
 /// The last `n` of [`STAGE_WEIGHTS`].
 pub fn last_stage_weights(n: usize) -> Vec<f64> {
     assert!((1..=4).contains(&n), "stage weights: {n} stages (1 to 4)");
@@ -40,10 +48,7 @@ pub trait CostNet {
     /// the rule it breaks. Every network needs `h` and `w` to be multiples of 16.
     fn check_input(&self, batch: usize, h: usize, w: usize, train: bool) -> Result<(), String> {
         let _ = (batch, train);
-        if h == 0 || w == 0 || h % 16 != 0 || w % 16 != 0 {
-            return Err(format!("input {h}x{w}: height and width must be positive multiples of 16"));
-        }
-        Ok(())
+        check_multiple_of_16(h, w)
     }
 
     /// Full-resolution cost logits `[B, maxdisp, H, W]` of `left, right [B, 3, H, W]`: every

@@ -81,7 +81,7 @@ pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Option<M
 }
 
 /// The suites `scve bench` knows.
-pub const SUITES: &[&str] = &["matmul", "conv", "stereo", "data", "train"];
+pub const SUITES: &[&str] = &["matmul", "conv", "stereo", "data", "train", "psmnet"];
 
 /// Runs a suite by name, only the workloads whose name contains `filter` if given.
 pub fn run_suite(suite: &str, filter: Option<&str>) -> Result<Vec<Measurement>, String> {
@@ -92,6 +92,7 @@ pub fn run_suite(suite: &str, filter: Option<&str>) -> Result<Vec<Measurement>, 
         "stereo" => Ok(stereo::suite()),
         "data" => Ok(data::suite()),
         "train" => Ok(train::suite()),
+        "psmnet" => Ok(train::psmnet_suite()),
         other => Err(format!("unknown bench suite '{other}' (known: {})", SUITES.join(", "))),
     }
 }

@@ -1,6 +1,8 @@
 //! The `train` suite: one Adam step of the official networks (batch 1, 128x256, maxdisp
 //! 192, the full training loss) and one evaluation forward, in f32; and one step of the
 //! main job (`scve train` with its defaults: SCVE small, batch 4, 64x128, maxdisp 64).
+//! The `psmnet` suite: the same for official PSMNet-TH at 256x512 (its pyramid pooling
+//! needs a 1/4 map of at least 64x64, and batch norm two values behind the 64x64 pool).
 
 use models::{Kind, Network, Preset};
 
@@ -37,24 +39,38 @@ fn step_workload(
     })
 }
 
+/// One evaluation forward (to the disparity map) of `kind` at the official preset.
+fn infer_workload(name: &str, kind: Kind, (h, w): (usize, usize), maxdisp: usize) -> Option<Measurement> {
+    if !super::wanted(name) {
+        return None;
+    }
+    let (net, mut store) = Network::new::<f32>(kind, &Preset::OFFICIAL, maxdisp, 0);
+    let ds = Dataset::synthetic(SynthConfig::new(h, w, maxdisp), 1, 5);
+    let batch = eval_batch(&ds, 0).expect("synthetic data");
+    measure(name, None, || {
+        std::hint::black_box(predict(&net, &mut store, &batch));
+    })
+}
+
 pub fn suite() -> Vec<Measurement> {
-    let infer = || {
-        if !super::wanted("infer_gwcnet_gc") {
-            return None;
-        }
-        let (net, mut store) = Network::new::<f32>(Kind::GwcNetGc, &Preset::OFFICIAL, MAXDISP, 0);
-        let ds = Dataset::synthetic(SynthConfig::new(H, W, MAXDISP), 1, 5);
-        let batch = eval_batch(&ds, 0).expect("synthetic data");
-        measure("infer_gwcnet_gc", None, || {
-            std::hint::black_box(predict(&net, &mut store, &batch));
-        })
-    };
     let official = |name, kind| step_workload(name, kind, &Preset::OFFICIAL, 1, (H, W), MAXDISP);
     [
         official("train_step_gwcnet_gc", Kind::GwcNetGc),
         official("train_step_scve", Kind::Scve),
-        infer(),
+        infer_workload("infer_gwcnet_gc", Kind::GwcNetGc, (H, W), MAXDISP),
         step_workload("train_step_main_job", Kind::Scve, &Preset::SMALL, 4, (64, 128), 64),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// PSMNet-TH, official, maxdisp 192, 256x512, batch 1.
+pub fn psmnet_suite() -> Vec<Measurement> {
+    let size = (256, 512);
+    [
+        step_workload("train_step_psmnet_th", Kind::PsmNetTh, &Preset::OFFICIAL, 1, size, MAXDISP),
+        infer_workload("infer_psmnet_th", Kind::PsmNetTh, size, MAXDISP),
     ]
     .into_iter()
     .flatten()

@@ -14,7 +14,7 @@ use crate::train::schedule::LrSchedule;
 #[derive(Clone, Debug, Default, Serialize, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct TrainOptions {
-    /// Network: scve (default), gwcnet-gc, gwcnet-g, gwcnet-gc-th.
+    /// Network: scve (default), gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet, psmnet-th.
     #[arg(long)]
     pub model: Option<String>,
     /// Preset: small (default), tiny, official.

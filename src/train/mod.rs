@@ -197,6 +197,14 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
     let config_json = serde_json::to_string(&cfg.options).map_err(|e| e.to_string())?;
     let (train_ds, val_ds) = datasets(cfg)?;
     let (net, mut store) = Network::new::<f32>(cfg.model, &cfg.preset, cfg.head.maxdisp, cfg.seed);
+    // the sizes this run feeds the network, checked before any work (PSMNet's pyramid has
+    // limits); the last batch of an epoch may be smaller
+    let smallest = match train_ds.len() % cfg.batch_size {
+        0 => cfg.batch_size,
+        r => r,
+    };
+    net.check_input(smallest, cfg.crop.0, cfg.crop.1, true)
+        .map_err(|e| format!("--crop {}x{} with batches of {smallest}: {e}", cfg.crop.0, cfg.crop.1))?;
     let mut opt = Adam::<f32>::new(cfg.lr);
     let mut start_epoch = 0;
     let mut step = 0usize;

@@ -141,6 +141,8 @@ pub fn evaluate<T: Float>(
     (0..ds.len())
         .map(|i| {
             let b = eval_batch(ds, i).map_err(|e| e.to_string())?;
+            let (h, w) = (b.left.dim().2, b.left.dim().3);
+            net.check_input(1, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", b.names[0]))?;
             let pred = predict(net, store, &b);
             let gt = b.disp.index_axis(Axis(0), 0).to_owned().into_dyn();
             Ok((b.names[0].clone(), losses::metrics(&pred, &gt, maxdisp)))
