@@ -230,6 +230,18 @@ struct DemoArgs {
     seed: u64,
 }
 
+/// The loss terms, their defaults and equations, for `scve train --help`.
+fn terms_help() -> String {
+    let mut s = String::from(
+        "Loss terms (--term NAME=WEIGHT; the total is the weighted sum, Eq. 8 with the defaults; the defaults \
+         shown are for networks with the training head, the others default to regression alone):\n",
+    );
+    for t in losses::registry::<f32>() {
+        s += &format!("  {:<12} {:<5} {}\n", t.name(), t.default_weight(true), t.help());
+    }
+    s
+}
+
 /// Prints an error of a command and turns it into exit code 1.
 fn report(r: Result<(), String>) -> ExitCode {
     match r {
@@ -252,7 +264,9 @@ fn keep_freed_pages() {
 
 fn main() -> ExitCode {
     keep_freed_pages();
-    let cli = Cli::parse();
+    // `scve train --help` lists the loss terms from the registry
+    let cmd = <Cli as clap::CommandFactory>::command().mut_subcommand("train", |c| c.after_help(terms_help()));
+    let cli = <Cli as clap::FromArgMatches>::from_arg_matches(&cmd.get_matches()).unwrap_or_else(|e| e.exit());
     scve::threads::set_threads(cli.threads);
     match cli.command {
         Command::Train(a) => run_train(a),
@@ -468,17 +482,20 @@ fn run_train(a: TrainArgs) -> ExitCode {
         },
         None => TrainOptions::default(),
     };
-    let cfg = match TrainConfig::resolve(a.options.over(from_file)) {
+    let cfg = match a.options.over(from_file).and_then(TrainConfig::resolve) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("scve train: {e}");
             return ExitCode::from(2);
         }
     };
+    let terms: Vec<String> =
+        cfg.head.weights.iter().filter(|(_, w)| *w != 0.0).map(|(n, w)| format!("{n} {w}")).collect();
     println!(
-        "training {} ({} preset), maxdisp {}, {} data, crop {}x{}, batch {}, {} epochs, lr {} ({:?}), ce {} recon {} -> {}",
+        "training {} ({} preset), maxdisp {}, {} data, crop {}x{}, batch {}, {} epochs, lr {} ({:?}), loss: {} (ce {}, recon {}{}) -> {}",
         cfg.model, cfg.preset, cfg.head.maxdisp, cfg.dataset, cfg.crop.0, cfg.crop.1, cfg.batch_size, cfg.epochs, cfg.lr,
-        cfg.schedule.milestones, cfg.head.ce, cfg.head.recon, cfg.out.display()
+        cfg.schedule.milestones, terms.join(" + "), cfg.head.ce, cfg.head.recon,
+        if cfg.head.kernels.is_reference() { ", reference ops" } else { "" }, cfg.out.display()
     );
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
@@ -492,14 +509,15 @@ fn run_train(a: TrainArgs) -> ExitCode {
     let result = scve::train::run(&cfg, a.resume, |e| match e {
         Event::Resumed { from, epoch } => println!("resumed from {} (after epoch {epoch})", from.display()),
         Event::FreshKeys(keys) => println!("initialised fresh ({}): {}", keys.len(), keys.join(", ")),
-        Event::Step { epoch, step, of, loss, epe, pairs_per_s } => {
+        Event::Step { epoch, step, of, loss, terms, epe, pairs_per_s } => {
             if step == 1 {
                 bar.reset();
                 bar.set_length(of as u64);
                 bar.set_prefix(epoch.to_string());
             }
             bar.set_position(step as u64);
-            bar.set_message(format!("loss {loss:.4}  epe {epe:.3}  {pairs_per_s:.1} pairs/s"));
+            let parts: Vec<String> = terms.iter().map(|(n, v)| format!("{n} {v:.3}")).collect();
+            bar.set_message(format!("loss {loss:.4} ({})  epe {epe:.3}  {pairs_per_s:.1} pairs/s", parts.join(" ")));
         }
         Event::Validation { epoch, mean } => say(format!("val   {}", table(epoch, mean))),
         Event::Checkpoint(p) => say(format!("saved {}", p.display())),

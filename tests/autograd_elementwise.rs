@@ -90,4 +90,21 @@ proptest! {
         let a = rand_arr(seed, &s);
         assert_grad(|_, v| v[0].mul(&v[0]).add(&v[0].exp()).mul(&v[0].sigmoid()), &[a]);
     }
+
+    /// The operators are their methods: `3 (1 - x) + 0.5` equals `x * -3 + 3.5` bit for bit
+    /// here (the same ops), and a mixed expression with scalars on both sides gradchecks.
+    #[test]
+    fn operators_read_like_the_equation(s in shape(3, 4), seed in any::<u64>()) {
+        let g = autograd::Graph::<f64>::new();
+        let x = g.param(rand_arr(seed, &s));
+        let sigma = 3.0 * (1.0 - &x) + 0.5;
+        let by_methods = x.neg().add_scalar(1.0).mul_scalar(3.0).add_scalar(0.5);
+        prop_assert_eq!(sigma.value(), by_methods.value());
+        let a = rand_arr(seed ^ 1, &s);
+        let b = rand_arr(seed ^ 2, &s);
+        assert_grad(|_, v| {
+            let (x, y) = (&v[0], &v[1]);
+            (2.0 / (x * x + 1.0) - y / 4.0 + (-x) * (y - 0.5) + (x.clone() - y.clone()) * 1.5).sum_all()
+        }, &[a, b]);
+    }
 }

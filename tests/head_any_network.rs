@@ -120,10 +120,10 @@ fn the_head_trains_on_a_network_it_does_not_know() {
         let by_hand: f64 =
             out.disp.iter().zip(WEIGHTS).map(|(p, wt)| wt * losses::smooth_l1(p, &d, &mask).item()).sum();
         assert!(
-            (parts.regression.item() - by_hand).abs() <= 1e-12 * by_hand.abs(),
+            (parts.get("regression").unwrap().item() - by_hand).abs() <= 1e-12 * by_hand.abs(),
             "regression uses the toy's weights"
         );
-        assert!(parts.ce.item() > 0.0 && parts.recon.item() > 0.0);
+        assert!(parts.get("ce").unwrap().item() > 0.0 && parts.get("recon").unwrap().item() > 0.0);
     }
 
     // two ordinary training steps
@@ -131,7 +131,8 @@ fn the_head_trains_on_a_network_it_does_not_know() {
     let mut opt = Adam::new(1e-3);
     for b in &batches {
         let stats = train_step(&model, &mut store, &mut opt, &HeadConfig::scve(maxdisp), b).expect("a finite step");
-        assert!(stats.loss.is_finite() && stats.ce > 0.0, "{stats:?}");
+        let ce = stats.terms.iter().find(|(n, _)| *n == "ce").unwrap().1;
+        assert!(stats.loss.is_finite() && ce > 0.0, "{stats:?}");
     }
     for name in ["toy.feat.weight", "toy.head0.weight", "conf.1.conf_net.2.weight", "attention.0.feat_att.1.weight"] {
         assert_ne!(before.param(name), store.param(name), "{name} did not train");

@@ -7,7 +7,7 @@ mod common;
 use autograd::ndarray::{ArrayD, Axis, IxDyn};
 use autograd::{Graph, Var};
 use common::*;
-use losses::{CeKind, HeadConfig, ReconKind};
+use losses::HeadConfig;
 use ops::StereoOutputs;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -94,7 +94,7 @@ proptest! {
         let m = mask(seed ^ 2, b, h, w, p, empty);
         let norm = if l2 { losses::FeatureNorm::L2 } else { losses::FeatureNorm::L1 };
         let inputs = [rand_arr(seed, &[b, c, h, w]), rand_arr(seed ^ 1, &[b, 9, h, w])];
-        assert_grad(|_, v| losses::recon_loss(&v[0], &v[1].softmax(1), &m, cell, weight, norm), &inputs);
+        assert_grad(|_, v| losses::recon_loss(&v[0], &v[1].softmax(1), &m, cell, weight, norm, ops::Kernels::Fused), &inputs);
     }
 
     /// The whole head (Eq. 8) under every switch: gradients to the disparities, the
@@ -110,12 +110,10 @@ proptest! {
             1 => d as f64 + 0.5,
             _ => r.random_range(0.1..(d as f64 - 0.1)),
         });
-        let cfg = HeadConfig {
-            ce: [CeKind::Sce, CeKind::Pixel, CeKind::None][ce],
-            recon: [ReconKind::Disp, ReconKind::Color, ReconKind::None][recon],
-            cell,
-            ..HeadConfig::scve(d)
-        };
+        let mut cfg = HeadConfig { cell, ..HeadConfig::scve(d) }
+            .with_switches(["sce", "pixel", "none"][ce], ["disp", "color", "none"][recon], 1.0, 0.1)
+            .unwrap();
+        cfg.set_weight("smoothness", 0.1).unwrap();
         let m = losses::valid_mask(&dgt, d);
         let dm = &dgt * &m;
         let mut inputs: Vec<ArrayD<f64>> = (0..4)

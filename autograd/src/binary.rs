@@ -1,8 +1,6 @@
 //! Elementwise binary arithmetic with NumPy broadcasting. The backward of each operand is
 //! the elementwise rule summed back over the axes broadcasting stretched.
 
-use std::ops::{Add, Div, Mul, Sub};
-
 use ndarray::{ArrayD, IxDyn, Zip};
 
 use crate::broadcast::{broadcast_shape, sum_to_shape};
@@ -65,25 +63,3 @@ impl<T: Float> Var<T> {
         })
     }
 }
-
-macro_rules! operator {
-    ($trait:ident, $method:ident) => {
-        impl<T: Float> $trait<&Var<T>> for &Var<T> {
-            type Output = Var<T>;
-            fn $method(self, rhs: &Var<T>) -> Var<T> {
-                Var::$method(self, rhs)
-            }
-        }
-        impl<T: Float> $trait<Var<T>> for Var<T> {
-            type Output = Var<T>;
-            fn $method(self, rhs: Var<T>) -> Var<T> {
-                Var::$method(&self, &rhs)
-            }
-        }
-    };
-}
-
-operator!(Add, add);
-operator!(Sub, sub);
-operator!(Mul, mul);
-operator!(Div, div);

@@ -2,6 +2,7 @@
 //!
 //! - [`Graph`] owns a tape; [`Var`] is a value on it. Ops are methods on `Var` (and the free
 //!   functions [`concat`], [`stack`]); each records its backward next to its forward.
+//! - `+ - * /` between vars and with `f64` scalars on either side ([`operators`]).
 //! - [`Var::backward`] returns the [`Gradients`] of the leaves.
 //! - [`gradcheck`] compares backprop with central differences: the proof of every op.
 //! - [`ParamStore`] holds named parameters and buffers under PyTorch's key names and reads
@@ -23,6 +24,7 @@ mod float;
 pub mod gradcheck;
 pub mod io;
 pub mod matmul;
+pub mod operators;
 pub mod parity;
 pub mod reduce;
 pub mod shape;

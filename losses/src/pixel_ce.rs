@@ -60,3 +60,9 @@ pub fn pixel_ce<T: Float>(prob: &Var<T>, gt_prob: &Var<T>, mask: &ArrayD<T>) -> 
         vec![need[0].then(|| grad(&|i| -gs[i] / (ps[i] + eps))), need[1].then(|| grad(&|i| -(ps[i] + eps).ln()))]
     })
 }
+
+/// Reference of [`pixel_ce`] from tape ops: `-sum_d P_gt ln(P + eps)`, masked mean.
+pub fn pixel_ce_reference<T: Float>(prob: &Var<T>, gt_prob: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
+    let ce = -(gt_prob * &(prob + EPS).log()).sum_axes(&[1], false);
+    crate::mask::masked_mean(&ce, mask)
+}

@@ -15,6 +15,8 @@ use autograd::ndarray::{ArrayD, Axis, IxDyn};
 use autograd::{Float, Var};
 
 use crate::mask::masked_mean;
+use crate::terms::{Term, TermInputs};
+use crate::total::ReconKind;
 
 /// Which norm measures the feature error.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -39,6 +41,7 @@ pub fn recon_loss<T: Float>(
     cell: usize,
     pos_weight: f64,
     norm: FeatureNorm,
+    kernels: ops::Kernels,
 ) -> Var<T> {
     let s = feat.shape().to_vec();
     assert!(
@@ -49,14 +52,61 @@ pub fn recon_loss<T: Float>(
     let g = feat.graph();
     let (b, h, w) = (s[0], s[2], s[3]);
     let m = g.constant(mask.clone().insert_axis(Axis(1)));
-    let rec_f = ops::spixel_upfeat(&ops::spixel_poolfeat(feat, &q.mul(&m), cell), q, cell);
+    // f' = upfeat(poolfeat(f, Q M), Q), through the fused ops or their references
+    let through = |f: &Var<T>, q_pool: &Var<T>| {
+        if kernels.is_reference() {
+            ops::superpixel::spixel_upfeat_reference(
+                &ops::superpixel::spixel_poolfeat_reference(f, q_pool, cell),
+                q,
+                cell,
+            )
+        } else {
+            ops::spixel_upfeat(&ops::spixel_poolfeat(f, q_pool, cell), q, cell)
+        }
+    };
+    let rec_f = through(feat, &q.mul(&m));
     let df = rec_f.sub(feat);
     let fe = match norm {
         FeatureNorm::L1 => df.abs().sum_axes(&[1], false),
         FeatureNorm::L2 => df.norm2_axis(1, false),
     };
     let xy = g.constant(pixel_xy(b, h, w));
-    let rec_xy = ops::spixel_upfeat(&ops::spixel_poolfeat(&xy, q, cell), q, cell);
+    let rec_xy = through(&xy, q);
     let pe = rec_xy.sub(&xy).norm2_axis(1, false).mean_all();
     masked_mean(&fe, mask).add(&pe.mul_scalar(T::from_f64(pos_weight / cell as f64)))
+}
+
+/// The `recon` term: `L_recon` (Eq. 7) on the disparity (`--recon disp`) or the colour image
+/// (`--recon color`), with the configured position weight.
+pub struct Recon;
+
+impl<T: Float> Term<T> for Recon {
+    fn name(&self) -> &'static str {
+        "recon"
+    }
+    fn help(&self) -> &'static str {
+        "L_recon, Eq. 7: mean_M |f - f'| + (w / cell) mean |xy - xy'| through the superpixels"
+    }
+    fn needs_head(&self) -> bool {
+        true
+    }
+    fn default_weight(&self, with_head: bool) -> f64 {
+        if with_head {
+            0.1
+        } else {
+            0.0
+        }
+    }
+    fn value(&self, x: &TermInputs<'_, T>) -> Var<T> {
+        let (cfg, q) = (x.cfg, x.q("recon"));
+        match cfg.recon {
+            ReconKind::Disp => {
+                recon_loss(&x.d.unsqueeze(1), q, x.mask, cfg.cell, cfg.pos_weight(), FeatureNorm::L1, cfg.kernels)
+            }
+            ReconKind::Color => {
+                let ones = ArrayD::from_elem(x.left.value().index_axis(Axis(1), 0).raw_dim(), T::one());
+                recon_loss(x.left, q, &ones, cfg.cell, cfg.pos_weight(), FeatureNorm::L2, cfg.kernels)
+            }
+        }
+    }
 }

@@ -45,9 +45,46 @@ pub fn smooth_l1<T: Float>(pred: &Var<T>, target: &Var<T>, mask: &ArrayD<T>) -> 
     })
 }
 
+/// Reference of [`smooth_l1`] from tape ops: with `a = |x|` and `m = min(a, 1)`,
+/// `SmoothL1 = m (a - m / 2)` (`a^2 / 2` below 1, `a - 1/2` above), masked mean.
+pub fn smooth_l1_reference<T: Float>(pred: &Var<T>, target: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
+    let a = (pred - target).abs();
+    let m = a.clamp(T::zero(), T::one());
+    let loss = &m * &(&a - &(&m * 0.5));
+    crate::mask::masked_mean(&loss, mask)
+}
+
 /// `L_reg = sum_i w_i smooth_l1(pred_i, d_gt M, M)` over the stages given, `weights[i]`
 /// the weight of `preds[i]`.
-pub fn regression_loss<T: Float>(preds: &[Var<T>], weights: &[f64], dgt_masked: &Var<T>, mask: &ArrayD<T>) -> Var<T> {
-    let terms = preds.iter().map(|p| smooth_l1(p, dgt_masked, mask)).collect();
+pub fn regression_loss<T: Float>(
+    preds: &[Var<T>],
+    weights: &[f64],
+    dgt_masked: &Var<T>,
+    mask: &ArrayD<T>,
+    kernels: ops::Kernels,
+) -> Var<T> {
+    let f = if kernels.is_reference() { smooth_l1_reference } else { smooth_l1 };
+    let terms = preds.iter().map(|p| f(p, dgt_masked, mask)).collect();
     crate::total::weighted_sum(terms, weights)
+}
+
+/// The `regression` term: `L_reg` over every stage the network returns, with its weights.
+pub struct Regression;
+
+impl<T: Float> crate::terms::Term<T> for Regression {
+    fn name(&self) -> &'static str {
+        "regression"
+    }
+    fn help(&self) -> &'static str {
+        "L_reg = sum_i w_i mean_M SmoothL1(d_i - d_gt)"
+    }
+    fn needs_head(&self) -> bool {
+        false
+    }
+    fn default_weight(&self, _with_head: bool) -> f64 {
+        1.0
+    }
+    fn value(&self, x: &crate::terms::TermInputs<'_, T>) -> Var<T> {
+        regression_loss(&x.out.disp, &x.out.weights, x.d, x.mask, x.cfg.kernels)
+    }
 }

@@ -140,3 +140,35 @@ pub fn superpixel_ce<T: Float>(
         vec![need[0].then(|| arr(dprob)), need[1].then(|| arr(dgt))]
     })
 }
+
+/// Reference of [`superpixel_ce`] from tape ops: the geometric-mean pooling of Eq. 2/3 as a
+/// matrix product, `ln P_s = ln(P + eps) @ w` with `w [B, HW, S]` the averaging matrix of
+/// each image's valid pixels by superpixel, then Eq. 6 over the non-empty superpixels.
+pub fn superpixel_ce_reference<T: Float>(
+    prob: &Var<T>,
+    gt_prob: &Var<T>,
+    mask: &ArrayD<T>,
+    labels: &ArrayD<i64>,
+    num_segments: usize,
+) -> Var<T> {
+    let s = prob.shape().to_vec();
+    assert!(
+        s.len() == 4 && gt_prob.shape() == s.as_slice(),
+        "superpixel_ce_reference: prob {s:?}, gt {:?}",
+        gt_prob.shape()
+    );
+    let (b, d, p) = (s[0], s[1], s[2] * s[3]);
+    let valid: Vec<bool> = mask.iter().map(|&m| m > T::from_f64(0.5)).collect();
+    let flat = labels.to_shape((b, p)).expect("labels [B, H, W]").to_owned().into_dyn();
+    let (w, count) = ops::superpixel::segment_mean_matrix::<T>(&flat, Some(&valid), num_segments);
+    let g = prob.graph();
+    let w = g.constant(w);
+    let pool = |x: &Var<T>| (x + EPS).log().reshape(&[b, d, p]).matmul(&w);
+    let (lp, lg) = (pool(prob), pool(gt_prob));
+    let present = ArrayD::from_shape_fn(IxDyn(&[b, 1, num_segments]), |i| {
+        T::from_f64(if count[i[0] * num_segments + i[2]] > 0 { 1.0 } else { 0.0 })
+    });
+    let n = count.iter().filter(|&&c| c > 0).count();
+    let inv_n = if n == 0 { 0.0 } else { 1.0 / n as f64 };
+    -((lg.exp() * lp) * g.constant(present)).sum_all() * inv_n
+}

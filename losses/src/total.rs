@@ -1,22 +1,25 @@
-//! The total training loss (Eq. 8) with the switches of the paper's ablations:
+//! The total training loss: the weighted sum of the registered terms ([`crate::terms`]).
+//! With the paper's weights it is Eq. 8,
 //!
 //! `L = L_reg + lambda * sum_i w_i (CE_i + NLL_i) + mu * L_recon`,
 //!
-//! with, per stage `i`, `conf_i = sigmoid(conf head(P_i))`, `sigma_i = 3 (1 - conf_i) + 0.5`
-//! and `P_gt,i = laplace_gt(d_gt M, sigma_i)`; `CE_i` is `L_sce` (Eq. 6, default), `L_ce`
-//! (pixel) or absent (then no NLL either); `L_recon` (Eq. 7) on the disparity (default), on
-//! the colour image, or absent. Defaults `lambda = 1`, `mu = 0.1`; the stage weights `w_i`
-//! are the network's own (`StereoOutputs::weights`), so the head serves any network.
+//! summed as `L_reg + lambda CE + lambda NLL + mu L_recon`: terms `regression` (weight 1),
+//! `ce` and `nll` (lambda = 1), `recon` (mu = 0.1), plus `smoothness` (0 unless asked for).
+//! Per stage `i`, `conf_i = sigmoid(conf head(P_i))`, `sigma_i = 3 (1 - conf_i) + 0.5` and
+//! `P_gt,i = laplace_gt(d_gt M, sigma_i)`; `CE_i` is `L_sce` (Eq. 6, default) or `L_ce`
+//! (pixel); `L_recon` (Eq. 7) is on the disparity (default) or the colour image. The stage
+//! weights `w_i` are the network's own (`StereoOutputs::weights`), so the head serves any
+//! network.
 
 use std::fmt;
 use std::str::FromStr;
 
-use autograd::ndarray::{ArrayD, Axis};
+use autograd::ndarray::ArrayD;
 use autograd::{Float, Var};
 use ops::StereoOutputs;
 
 use crate::mask::valid_mask;
-use crate::recon::FeatureNorm;
+use crate::terms::{registry, TermInputs};
 
 /// Which cross-entropy term the head uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,8 +28,6 @@ pub enum CeKind {
     Sce,
     /// `L_ce`, pixel cross-entropy.
     Pixel,
-    /// No cross-entropy and no confidence NLL.
-    None,
 }
 
 /// Which reconstruction term the head uses.
@@ -36,8 +37,6 @@ pub enum ReconKind {
     Disp,
     /// Eq. 7 on the normalised left image, L2, every pixel valid, position weight 5.
     Color,
-    /// No reconstruction term.
-    None,
 }
 
 macro_rules! names {
@@ -58,40 +57,80 @@ macro_rules! names {
         }
     };
 }
-names!(CeKind, Sce = "sce", Pixel = "pixel", None = "none");
-names!(ReconKind, Disp = "disp", Color = "color", None = "none");
+names!(CeKind, Sce = "sce", Pixel = "pixel");
+names!(ReconKind, Disp = "disp", Color = "color");
 
-/// Settings of the training head.
+/// Settings of the training head: the weight of every registered term, and the options of
+/// the terms that have them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct HeadConfig {
     pub maxdisp: usize,
     /// Superpixel cell size (16 in the paper).
     pub cell: usize,
-    pub lambda: f64,
-    pub mu: f64,
+    /// `(term, weight)` for every registered term, in registry order.
+    pub weights: Vec<(&'static str, f64)>,
+    /// The `ce` term's cross-entropy.
     pub ce: CeKind,
+    /// The `recon` term's feature.
     pub recon: ReconKind,
     /// Position weight of `L_recon`; `None`: 0.005 (disp) or 5 (colour).
     pub pos_weight: Option<f64>,
+    /// Fused kernels or their tape-op references.
+    pub kernels: ops::Kernels,
 }
 
 impl HeadConfig {
-    /// The paper's defaults: `L_sce`, disparity reconstruction, lambda 1, mu 0.1, cell 16.
-    pub fn scve(maxdisp: usize) -> Self {
+    /// Every term at its default weight: with the head, the paper's (`L_sce`, disparity
+    /// reconstruction, lambda 1, mu 0.1, cell 16); without it, the regression loss alone.
+    pub fn defaults(maxdisp: usize, with_head: bool) -> Self {
         HeadConfig {
             maxdisp,
             cell: 16,
-            lambda: 1.0,
-            mu: 0.1,
+            weights: registry::<f64>().iter().map(|t| (t.name(), t.default_weight(with_head))).collect(),
             ce: CeKind::Sce,
             recon: ReconKind::Disp,
             pos_weight: None,
+            kernels: ops::Kernels::Fused,
         }
     }
 
-    /// Regression only (GwcNet-G/GC).
+    /// The paper's head (SCVE, GwcNet-GC-TH, PSMNet-TH).
+    pub fn scve(maxdisp: usize) -> Self {
+        Self::defaults(maxdisp, true)
+    }
+
+    /// Regression only (GwcNet-G/GC, PSMNet).
     pub fn regression_only(maxdisp: usize) -> Self {
-        HeadConfig { ce: CeKind::None, recon: ReconKind::None, ..Self::scve(maxdisp) }
+        Self::defaults(maxdisp, false)
+    }
+
+    /// The paper's switches: `ce` sce | pixel | none (none: no CE and no NLL), `recon`
+    /// disp | color | none, `lambda` (CE and NLL), `mu` (recon).
+    pub fn with_switches(mut self, ce: &str, recon: &str, lambda: f64, mu: f64) -> Result<Self, String> {
+        let (ce_w, recon_w) = (if ce == "none" { 0.0 } else { lambda }, if recon == "none" { 0.0 } else { mu });
+        if ce != "none" {
+            self.ce = ce.parse().map_err(|e| format!("ce: {e} or none"))?;
+        }
+        if recon != "none" {
+            self.recon = recon.parse().map_err(|e| format!("recon: {e} or none"))?;
+        }
+        self.set_weight("ce", ce_w)?;
+        self.set_weight("nll", ce_w)?;
+        self.set_weight("recon", recon_w)?;
+        Ok(self)
+    }
+
+    /// The weight of a registered term.
+    pub fn weight(&self, term: &str) -> f64 {
+        self.weights.iter().find(|(n, _)| *n == term).unwrap_or_else(|| panic!("HeadConfig: no loss term '{term}'")).1
+    }
+
+    /// Sets a term's weight; an error names an unknown term.
+    pub fn set_weight(&mut self, term: &str, w: f64) -> Result<(), String> {
+        let known = crate::terms::find(term)?.name();
+        let slot = self.weights.iter_mut().find(|(n, _)| *n == known).expect("every registered term has a weight");
+        slot.1 = w;
+        Ok(())
     }
 
     /// The position weight in use.
@@ -100,14 +139,23 @@ impl HeadConfig {
     }
 }
 
-/// The total and its parts (`ce` and `nll` are the stage-weighted sums, `recon` is before
-/// `mu`).
+/// The total and the value of each computed term (before its weight; `ce` and `nll` are
+/// the stage-weighted sums). Terms of weight 0 are absent.
 pub struct LossParts<T: Float> {
     pub total: Var<T>,
-    pub regression: Var<T>,
-    pub ce: Var<T>,
-    pub nll: Var<T>,
-    pub recon: Var<T>,
+    pub terms: Vec<(&'static str, Var<T>)>,
+}
+
+impl<T: Float> LossParts<T> {
+    /// A term's value, `None` when it was not computed.
+    pub fn get(&self, term: &str) -> Option<&Var<T>> {
+        self.terms.iter().find(|(n, _)| *n == term).map(|(_, v)| v)
+    }
+
+    /// Every registered term's value as a number, 0 for those not computed.
+    pub fn values(&self) -> Vec<(&'static str, f64)> {
+        crate::terms::names().into_iter().map(|n| (n, self.get(n).map_or(0.0, |v| v.item().as_f64()))).collect()
+    }
 }
 
 /// `sum_i weights[i] terms[i]`, summed in stage order.
@@ -123,12 +171,11 @@ pub(crate) fn weighted_sum<T: Float>(terms: Vec<Var<T>>, weights: &[f64]) -> Var
     it.fold(first, |a, t| a.add(&t))
 }
 
-/// Eq. 8 from a network's outputs, the normalised left image `[B, 3, H, W]` and
-/// `d_gt [B, H, W]` (0 marks an invalid pixel). `labels`: superpixel labels to use instead of
-/// `spixel_labels(q)` (a whole-network gradcheck holds them fixed while it perturbs the
-/// weights). Where the outputs carry confidence logits the NLL is `softplus(-logit)`, equal
-/// to `-ln(sigmoid(logit))` but finite with a bounded gradient where the sigmoid underflows.
-/// Panics naming the missing output when a switch needs one.
+/// The total loss from a network's outputs, the normalised left image `[B, 3, H, W]` and
+/// `d_gt [B, H, W]` (0 marks an invalid pixel): `sum_t weight_t term_t` over the registered
+/// terms of nonzero weight. `labels`: superpixel labels to use instead of `spixel_labels(q)`
+/// (a whole-network gradcheck holds them fixed while it perturbs the weights). Panics naming
+/// the missing output when a term needs one.
 pub fn total_loss<T: Float>(
     cfg: &HeadConfig,
     out: &StereoOutputs<T>,
@@ -139,50 +186,23 @@ pub fn total_loss<T: Float>(
     let g = left.graph();
     let mask = valid_mask(dgt, cfg.maxdisp);
     let d = g.constant(dgt * &mask);
-    let regression = crate::smooth_l1::regression_loss(&out.disp, &out.weights, &d, &mask);
-    let zero = || g.scalar(T::zero());
-    let s = dgt.shape();
-    let q = || out.q.as_ref().unwrap_or_else(|| panic!("total_loss: ce {} / recon {} need q", cfg.ce, cfg.recon));
-    let (ce, nll) = if cfg.ce == CeKind::None {
-        (zero(), zero())
-    } else {
-        assert!(
-            out.prob.len() == out.disp.len() && out.conf.len() == out.disp.len(),
-            "total_loss: ce {} needs a probability volume and a confidence per stage",
-            cfg.ce
-        );
-        let labels = (cfg.ce == CeKind::Sce)
-            .then(|| labels.cloned().unwrap_or_else(|| ops::spixel_labels(q().value(), cfg.cell)));
-        let segments = (s[1] / cfg.cell) * (s[2] / cfg.cell);
-        let mut ces = Vec::new();
-        let mut nlls = Vec::new();
-        for (i, (p, c)) in out.prob.iter().zip(&out.conf).enumerate() {
-            // sigma = 3 (1 - conf) + 0.5
-            let sigma = c.mul_scalar(T::from_f64(-3.0)).add_scalar(T::from_f64(3.5));
-            let gt_p = ops::laplace_gt(&d, &sigma, cfg.maxdisp);
-            ces.push(match &labels {
-                Some(l) => crate::superpixel_ce::superpixel_ce(p, &gt_p, &mask, l, segments),
-                None => crate::pixel_ce::pixel_ce(p, &gt_p, &mask),
-            });
-            nlls.push(match out.conf_logit.get(i) {
-                Some(logit) => crate::conf_nll::conf_nll_logits(logit, &mask),
-                None => crate::conf_nll::conf_nll(c, &mask),
-            });
+    let inputs = TermInputs { cfg, out, labels, left, dgt, mask: &mask, d: &d };
+    let mut terms = Vec::new();
+    let mut total: Option<Var<T>> = None;
+    for term in registry::<T>() {
+        let w = cfg.weight(term.name());
+        if w == 0.0 {
+            continue;
         }
-        (weighted_sum(ces, &out.weights), weighted_sum(nlls, &out.weights))
-    };
-    let recon = match cfg.recon {
-        ReconKind::None => zero(),
-        ReconKind::Disp => {
-            let f = d.unsqueeze(1);
-            crate::recon::recon_loss(&f, q(), &mask, cfg.cell, cfg.pos_weight(), FeatureNorm::L1)
-        }
-        ReconKind::Color => {
-            let ones = ArrayD::from_elem(left.value().index_axis(Axis(1), 0).raw_dim(), T::one());
-            crate::recon::recon_loss(left, q(), &ones, cfg.cell, cfg.pos_weight(), FeatureNorm::L2)
-        }
-    };
-    let total =
-        regression.add(&ce.add(&nll).mul_scalar(T::from_f64(cfg.lambda))).add(&recon.mul_scalar(T::from_f64(cfg.mu)));
-    LossParts { total, regression, ce, nll, recon }
+        let v = term.value(&inputs);
+        // a weight of 1 adds the term itself: no multiply on the tape
+        let weighted = if w == 1.0 { v.clone() } else { v.mul_scalar(T::from_f64(w)) };
+        total = Some(match total {
+            Some(t) => t.add(&weighted),
+            None => weighted,
+        });
+        terms.push((term.name(), v));
+    }
+    let total = total.unwrap_or_else(|| g.scalar(T::zero()));
+    LossParts { total, terms }
 }

@@ -14,13 +14,20 @@ pub struct Ctx<'a, T: Float> {
     pub store: &'a mut ParamStore<T>,
     /// Train mode: batch statistics in batch norm (and running-statistics updates).
     pub train: bool,
+    /// Fused regression kernels or their tape-op references.
+    pub kernels: ops::Kernels,
 }
 
 impl<'a, T: Float> Ctx<'a, T> {
     /// Leaves for every parameter of `store` on `graph`.
     pub fn new(graph: &'a Graph<T>, store: &'a mut ParamStore<T>, train: bool) -> Self {
         let params = store.leaves(graph);
-        Ctx { graph, params, store, train }
+        Ctx { graph, params, store, train, kernels: ops::Kernels::Fused }
+    }
+
+    /// The same context running the references of the fused ops.
+    pub fn with_kernels(self, kernels: ops::Kernels) -> Self {
+        Ctx { kernels, ..self }
     }
 
     /// A parameter by its full name; panics naming it when the network did not register it.

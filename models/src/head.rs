@@ -139,7 +139,9 @@ impl TrainingHead {
             None => net.logits(c, left, right, None),
         };
         let weights = net.returned_weights(c.train);
-        let disp = logits.iter().map(|l| ops::topk_regression(l, self.top_k)).collect();
+        let topk =
+            if c.kernels.is_reference() { ops::regression::topk_regression_reference } else { ops::topk_regression };
+        let disp = logits.iter().map(|l| topk(l, self.top_k)).collect();
         let mut out = StereoOutputs { q: Some(sp.q), ..StereoOutputs::plain(disp, logits, weights) };
         if c.train {
             for (l, head) in out.logits.iter().zip(&self.conf) {

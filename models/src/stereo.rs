@@ -83,7 +83,12 @@ pub trait StereoModel {
 /// per stage.
 pub fn regress<N: CostNet, T: Float>(net: &N, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> StereoOutputs<T> {
     let logits = net.logits(c, left, right, None);
-    let disp = logits.iter().map(|l| ops::disparity_regression(&l.softmax(1))).collect();
+    let regress = if c.kernels.is_reference() {
+        ops::regression::disparity_regression_reference
+    } else {
+        ops::disparity_regression
+    };
+    let disp = logits.iter().map(|l| regress(&l.softmax(1))).collect();
     StereoOutputs::plain(disp, logits, net.returned_weights(c.train))
 }
 

@@ -101,3 +101,17 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
         vec![None, Some(ArrayD::from_shape_vec(IxDyn(&s), ds).expect("shape"))]
     })
 }
+
+/// Reference of [`laplace_gt`] from tape ops: `softmax_d(-|d - d_gt| / sigma)`, no gradient
+/// to `dgt`.
+pub fn laplace_gt_reference<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var<T> {
+    assert!(
+        dgt.ndim() == 3 && sigma.shape() == dgt.shape(),
+        "laplace_gt_reference: dgt {:?}, sigma {:?}",
+        dgt.shape(),
+        sigma.shape()
+    );
+    let ds = ArrayD::from_shape_fn(IxDyn(&[1, maxdisp, 1, 1]), |i| T::from_f64(i[1] as f64));
+    let dist = (&dgt.graph().constant(ds) - &dgt.detach().unsqueeze(1)).abs();
+    (-(dist / sigma.unsqueeze(1))).softmax(1)
+}

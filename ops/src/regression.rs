@@ -154,3 +154,30 @@ pub fn topk_selection<T: Float>(cost: &ArrayD<T>, k: usize) -> Vec<u32> {
     }
     out
 }
+
+/// `[1, D, 1, 1]` holding `0, 1, ..., D-1`.
+fn disparities<T: Float>(d: usize) -> ArrayD<T> {
+    ArrayD::from_shape_fn(IxDyn(&[1, d, 1, 1]), |i| T::from_f64(i[1] as f64))
+}
+
+/// Reference of [`disparity_regression`] from tape ops: `sum_d d p_d`.
+pub fn disparity_regression_reference<T: Float>(prob: &Var<T>) -> Var<T> {
+    let (_, d, _) = dims("disparity_regression_reference", prob);
+    (prob * &prob.graph().constant(disparities(d))).sum_axes(&[1], false)
+}
+
+/// Reference of [`topk_regression`] from tape ops: the selection of [`topk_selection`]
+/// (ties to the lower disparity) gathers the `k` logits, whose softmax weights their
+/// disparities.
+pub fn topk_regression_reference<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
+    let (b, d, p) = dims("topk_regression_reference", cost);
+    assert!(k >= 1 && k <= d, "topk_regression_reference: k = {k} for {d} disparities");
+    let s = cost.shape();
+    let sel = topk_selection(cost.value(), k);
+    // sel holds pixel-major rank lists; the index is [B, k, H, W]
+    let idx =
+        ArrayD::from_shape_fn(IxDyn(&[b, k, s[2], s[3]]), |i| sel[(i[0] * p + i[2] * s[3] + i[3]) * k + i[1]] as usize);
+    let dvals = cost.graph().constant(idx.mapv(|v| T::from_f64(v as f64)));
+    let w = cost.gather(1, &idx).softmax(1);
+    (&w * &dvals).sum_axes(&[1], false)
+}

@@ -315,3 +315,98 @@ pub fn scatter_mean<T: Float>(values: &Var<T>, labels: &ArrayD<i64>, num_segment
         vec![Some(ArrayD::from_shape_vec(IxDyn(&[b, c, n]), dv).expect("shape"))]
     })
 }
+
+/// The averaging matrix of a segmentation, for the tape-op references: `labels [B, N]` in
+/// `0..num_segments` and, optionally, which elements count (`valid [B * N]`) ->
+/// `w [B, N, S]` with `w[b, n, s] = 1 / count(b, s)` where element `n` counts and has label
+/// `s`, else 0; and the counts `[B * S]`. `x [B, C, N] @ w` is then the per-segment mean.
+pub fn segment_mean_matrix<T: Float>(
+    labels: &ArrayD<i64>,
+    valid: Option<&[bool]>,
+    num_segments: usize,
+) -> (ArrayD<T>, Vec<usize>) {
+    let s = labels.shape();
+    assert_eq!(s.len(), 2, "segment_mean_matrix: labels {s:?} must be [B, N]");
+    let (b, n, ns) = (s[0], s[1], num_segments);
+    let seg = |i: usize, l: i64| {
+        assert!(l >= 0 && (l as usize) < ns, "segment_mean_matrix: label {l} outside 0..{ns}");
+        valid.is_none_or(|v| v[i]).then_some(l as usize)
+    };
+    let segs: Vec<Option<usize>> = labels.iter().enumerate().map(|(i, &l)| seg(i, l)).collect();
+    let mut count = vec![0usize; b * ns];
+    for (i, sg) in segs.iter().enumerate() {
+        if let Some(sg) = sg {
+            count[(i / n) * ns + sg] += 1;
+        }
+    }
+    let mut w = ArrayD::zeros(IxDyn(&[b, n, ns]));
+    for (i, sg) in segs.iter().enumerate() {
+        if let Some(sg) = *sg {
+            let bi = i / n;
+            w[[bi, i % n, sg]] = T::from_f64(1.0 / count[bi * ns + sg] as f64);
+        }
+    }
+    (w, count)
+}
+
+/// Reference of [`scatter_mean`] from tape ops: `values [B, C, N] @ w [B, N, S]` with the
+/// segmentation's averaging matrix.
+pub fn scatter_mean_reference<T: Float>(values: &Var<T>, labels: &ArrayD<i64>, num_segments: usize) -> Var<T> {
+    let (w, _) = segment_mean_matrix::<T>(labels, None, num_segments);
+    values.matmul(&values.graph().constant(w))
+}
+
+/// `x [B, C, h, w]` moved by one cell `(dy, dx)`: `y[i, j] = x[i - dy, j - dx]`, 0 where that
+/// falls outside the grid (pad by one cell, then narrow).
+fn shift_cells<T: Float>(x: &Var<T>, dy: isize, dx: isize) -> Var<T> {
+    let (h, w) = (x.shape()[2], x.shape()[3]);
+    let p = x.pad(&[(0, 0), (0, 0), (1, 1), (1, 1)], T::zero());
+    p.narrow(2, (1 - dy) as usize, h).narrow(3, (1 - dx) as usize, w)
+}
+
+/// Reference of [`spixel_poolfeat`] from tape ops: for each neighbour `k`, the per-cell means
+/// of `q_k f` and of `q_k`, moved onto the neighbour cell and summed; then `A_f / (A_1 + 1e-8)`.
+pub fn spixel_poolfeat_reference<T: Float>(feat: &Var<T>, q: &Var<T>, cell: usize) -> Var<T> {
+    let s = feat.shape().to_vec();
+    assert!(
+        s.len() == 4 && q.shape() == [s[0], 9, s[2], s[3]],
+        "spixel_poolfeat_reference: feat {s:?}, q {:?}",
+        q.shape()
+    );
+    let (b, c, h, w) = (s[0], s[1], s[2] / cell, s[3] / cell);
+    assert!(h > 0 && w > 0, "spixel_poolfeat_reference: image {}x{} is smaller than one cell of {cell}", s[2], s[3]);
+    let crop = |x: &Var<T>| x.narrow(2, 0, h * cell).narrow(3, 0, w * cell);
+    let (feat, q) = (crop(feat), crop(q));
+    // mean over each cell: [B, C, h*cell, w*cell] -> [B, C, h, w]
+    let cell_mean = |x: &Var<T>, ch: usize| {
+        x.reshape(&[b, ch, h, cell, w, cell])
+            .sum_axes(&[3, 5], false)
+            .mul_scalar(T::from_f64(1.0 / (cell * cell) as f64))
+    };
+    let (mut af, mut a1): (Option<Var<T>>, Option<Var<T>>) = (None, None);
+    for (k, &(dy, dx)) in NEIGHBOURS.iter().enumerate() {
+        let qk = q.narrow(1, k, 1);
+        let f = shift_cells(&cell_mean(&(&qk * &feat), c), dy, dx);
+        let one = shift_cells(&cell_mean(&qk, 1), dy, dx);
+        af = Some(af.map_or(f.clone(), |a| a + f));
+        a1 = Some(a1.map_or(one.clone(), |a| a + one));
+    }
+    af.expect("9 neighbours") / (a1.expect("9 neighbours") + 1e-8)
+}
+
+/// Reference of [`spixel_upfeat`] from tape ops: for each neighbour `k`, the cell features
+/// moved by `-offset_k`, repeated over each cell's pixels, weighted by `q_k`, summed.
+pub fn spixel_upfeat_reference<T: Float>(cellfeat: &Var<T>, q: &Var<T>, cell: usize) -> Var<T> {
+    let s = cellfeat.shape().to_vec();
+    let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
+    assert!(q.shape() == [b, 9, h * cell, w * cell], "spixel_upfeat_reference: cellfeat {s:?}, q {:?}", q.shape());
+    let mut y: Option<Var<T>> = None;
+    for (k, &(dy, dx)) in NEIGHBOURS.iter().enumerate() {
+        // G_k[i, j] = F[i + dy, j + dx]
+        let g = shift_cells(cellfeat, -dy, -dx);
+        let up = g.reshape(&[b, c, h, 1, w, 1]).expand(&[b, c, h, cell, w, cell]).reshape(&[b, c, h * cell, w * cell]);
+        let term = &q.narrow(1, k, 1) * &up;
+        y = Some(y.map_or(term.clone(), |a| a + term));
+    }
+    y.expect("9 neighbours")
+}

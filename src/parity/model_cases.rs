@@ -6,13 +6,13 @@ use std::collections::BTreeMap;
 
 use autograd::parity::{Case, ParityFile};
 use autograd::{Float, Graph, LoadMode, TensorFile};
-use losses::{CeKind, HeadConfig, ReconKind};
+use losses::HeadConfig;
 use models::{Ctx, Kind, Network, Preset};
 
 use super::attrs::Attrs;
 use super::{as_f64, check, CaseResult, Rules};
 
-/// The head configuration a case's attributes describe.
+/// The head configuration a case's attributes describe (the paper's switches).
 fn head_config(kind: Kind, a: &Attrs<'_>, maxdisp: usize) -> Result<HeadConfig, String> {
     if !kind.has_superpixels() {
         return Ok(crate::train::step::default_head(kind, maxdisp));
@@ -24,15 +24,10 @@ fn head_config(kind: Kind, a: &Attrs<'_>, maxdisp: usize) -> Result<HeadConfig, 
             .map(str::to_string)
             .ok_or_else(|| format!("case {}: attribute '{k}' missing", a.case))
     };
-    Ok(HeadConfig {
-        maxdisp,
-        cell: a.usize("cell")?,
-        lambda: a.f64("lambda")?,
-        mu: a.f64("mu")?,
-        ce: word("ce")?.parse::<CeKind>()?,
-        recon: word("recon")?.parse::<ReconKind>()?,
-        pos_weight: Some(a.f64("pos_weight")?),
-    })
+    let mut cfg =
+        HeadConfig { cell: a.usize("cell")?, pos_weight: Some(a.f64("pos_weight")?), ..HeadConfig::scve(maxdisp) };
+    cfg = cfg.with_switches(&word("ce")?, &word("recon")?, a.f64("lambda")?, a.f64("mu")?)?;
+    Ok(cfg)
 }
 
 pub fn run<T: Float>(
@@ -89,10 +84,11 @@ pub fn run<T: Float>(
             let dgt = input("dgt")?;
             let parts = crate::train::step::network_loss(&cfg, &out, &left, &dgt, None);
             outputs.insert("loss".to_string(), parts.total.clone());
-            outputs.insert("loss_regression".to_string(), parts.regression);
-            outputs.insert("loss_ce".to_string(), parts.ce);
-            outputs.insert("loss_nll".to_string(), parts.nll);
-            outputs.insert("loss_recon".to_string(), parts.recon);
+            // every term by its name; one not computed (weight 0) is 0, as the reference has it
+            for name in losses::terms::names() {
+                let v = parts.get(name).cloned().unwrap_or_else(|| g.scalar(T::zero()));
+                outputs.insert(format!("loss_{name}"), v);
+            }
             total = Some(parts.total);
         }
     }

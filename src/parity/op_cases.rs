@@ -126,7 +126,15 @@ pub fn eval_op<T: Float>(
                 other => return Err(format!("case {}: p = {other} (1 or 2)", attrs.case)),
             };
             let (cell, w) = (attrs.usize("cell")?, attrs.f64("pos_weight")?);
-            let l = losses::recon_loss(inp.var("feat")?, inp.var("q")?, inp.var("mask")?.value(), cell, w, norm);
+            let l = losses::recon_loss(
+                inp.var("feat")?,
+                inp.var("q")?,
+                inp.var("mask")?.value(),
+                cell,
+                w,
+                norm,
+                ops::Kernels::Fused,
+            );
             one("loss", l.reshape(&[1]))
         }
         "metrics" => {

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use losses::{CeKind, HeadConfig, ReconKind};
+use losses::HeadConfig;
 use models::{Kind, Preset};
 use serde::{Deserialize, Serialize};
 
@@ -71,21 +71,43 @@ pub struct TrainOptions {
     #[arg(long)]
     #[serde(default)]
     pub allow_fresh: bool,
-    /// Cross-entropy term: sce (default for scve, gwcnet-gc-th), pixel, none.
+    /// Weight of a loss term, NAME=WEIGHT (repeatable; 0 switches it off). The terms and
+    /// their defaults are listed below.
+    #[arg(long = "term", value_name = "NAME=WEIGHT")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub term: Vec<String>,
+    /// The ce term's cross-entropy: sce (default), pixel; none switches off ce and nll.
     #[arg(long)]
     pub ce: Option<String>,
-    /// Reconstruction term: disp (default for scve, gwcnet-gc-th), color, none.
+    /// The recon term's feature: disp (default), color; none switches it off.
     #[arg(long)]
     pub recon: Option<String>,
-    /// Weight of the cross-entropy and NLL terms (default 1).
+    /// Shorthand: the weight of the ce and nll terms (default 1 with the head).
     #[arg(long)]
     pub lambda: Option<f64>,
-    /// Weight of the reconstruction term (default 0.1).
+    /// Shorthand: the weight of the recon term (default 0.1 with the head).
     #[arg(long)]
     pub mu: Option<f64>,
     /// Position weight of the reconstruction (default 0.005 disp, 5 color).
     #[arg(long)]
     pub pos_weight: Option<f64>,
+    /// Train with the tape-op references of the fused head ops (slower; the same values and
+    /// gradients to rounding): a check of a changed loss before porting it to a kernel.
+    #[arg(long)]
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub reference_ops: bool,
+}
+
+/// A `--term NAME=WEIGHT`.
+fn parse_term(t: &str) -> Result<(&'static str, f64), String> {
+    let (name, w) =
+        t.split_once('=').ok_or_else(|| format!("--term {t}: expected NAME=WEIGHT, e.g. smoothness=0.1"))?;
+    let name = losses::terms::find(name.trim()).map_err(|e| format!("--term {t}: {e}"))?.name();
+    let w: f64 = w.trim().parse().map_err(|_| format!("--term {t}: '{w}' is not a number"))?;
+    if !w.is_finite() || w < 0.0 {
+        return Err(format!("--term {t}: the weight must be a finite number >= 0"));
+    }
+    Ok((name, w))
 }
 
 impl TrainOptions {
@@ -95,10 +117,59 @@ impl TrainOptions {
         serde_json::from_str(&meta.config).unwrap_or_default()
     }
 
-    /// `self` where set, else `base`.
-    pub fn over(self, base: TrainOptions) -> TrainOptions {
-        macro_rules! pick { ($($f:ident),*) => { TrainOptions { $($f: self.$f.or(base.$f),)* allow_fresh: self.allow_fresh || base.allow_fresh } } }
-        pick!(
+    /// The term weights these options ask for, by term: the shorthands (`--ce none`,
+    /// `--lambda`, `--recon none`, `--mu`) first, then each `--term`. A `--term` that
+    /// contradicts a shorthand of the same options is an error naming both.
+    pub fn term_weights(&self) -> Result<Vec<(&'static str, f64)>, String> {
+        // (term, weight, the shorthand that implies it)
+        let mut implied: Vec<(&'static str, f64, String)> = Vec::new();
+        match (self.ce.as_deref(), self.lambda) {
+            (Some("none"), _) => implied.extend(["ce", "nll"].map(|t| (t, 0.0, "--ce none".to_string()))),
+            (_, Some(l)) => implied.extend(["ce", "nll"].map(|t| (t, l, format!("--lambda {l}")))),
+            (Some(ce), None) => implied.push(("ce", f64::NAN, format!("--ce {ce}"))),
+            (None, None) => {}
+        }
+        match (self.recon.as_deref(), self.mu) {
+            (Some("none"), _) => implied.push(("recon", 0.0, "--recon none".to_string())),
+            (_, Some(m)) => implied.push(("recon", m, format!("--mu {m}"))),
+            (Some(r), None) => implied.push(("recon", f64::NAN, format!("--recon {r}"))),
+            (None, None) => {}
+        }
+        let mut out: Vec<(&'static str, f64)> =
+            implied.iter().filter(|(_, w, _)| !w.is_nan()).map(|&(t, w, _)| (t, w)).collect();
+        for t in &self.term {
+            let (name, w) = parse_term(t)?;
+            for (it, iw, flag) in implied.iter().filter(|(it, _, _)| *it == name) {
+                // NaN: a variant (--ce sce) asks for the term at any nonzero weight
+                let agrees = if iw.is_nan() { w != 0.0 } else { *iw == w };
+                if !agrees {
+                    return Err(format!("--term {t} contradicts {flag} (which sets {it})"));
+                }
+            }
+            out.retain(|(n, _)| *n != name);
+            out.push((name, w));
+        }
+        Ok(out)
+    }
+
+    /// `self` where set, else `base`. Term weights merge term by term (with `self`'s
+    /// shorthands expanded first, so a flag's `--lambda` overrides the file's `ce` and
+    /// `nll`), and the merged options carry them all as `term` entries.
+    pub fn over(self, base: TrainOptions) -> Result<TrainOptions, String> {
+        let (mine, theirs) = (self.term_weights()?, base.term_weights()?);
+        let mut term: Vec<(&'static str, f64)> =
+            theirs.into_iter().filter(|(n, _)| !mine.iter().any(|(m, _)| m == n)).collect();
+        term.extend(mine);
+        let term = term.into_iter().map(|(n, w)| format!("{n}={w}")).collect();
+        macro_rules! pick { ($($f:ident),*) => { TrainOptions {
+            $($f: self.$f.or(base.$f),)*
+            allow_fresh: self.allow_fresh || base.allow_fresh,
+            reference_ops: self.reference_ops || base.reference_ops,
+            term,
+            lambda: None,
+            mu: None,
+        } } }
+        Ok(pick!(
             model,
             preset,
             maxdisp,
@@ -118,10 +189,8 @@ impl TrainOptions {
             loadckpt,
             ce,
             recon,
-            lambda,
-            mu,
             pos_weight
-        )
+        ))
     }
 }
 
@@ -189,23 +258,31 @@ impl TrainConfig {
             return Err(bad("lr", format!("{lr} is not a positive number")));
         }
         let schedule = LrSchedule::parse(o.lrepochs.as_deref().unwrap_or("6,7:2"))?;
-        let sp = model.has_superpixels();
-        let ce: CeKind =
-            o.ce.as_deref().unwrap_or(if sp { "sce" } else { "none" }).parse().map_err(|e| bad("ce", e))?;
-        let recon: ReconKind =
-            o.recon.as_deref().unwrap_or(if sp { "disp" } else { "none" }).parse().map_err(|e| bad("recon", e))?;
-        if !sp && (ce != CeKind::None || recon != ReconKind::None) {
-            return Err(format!("--ce {ce} / --recon {recon}: {model} has no superpixel branch, so both must be none"));
+        let with_head = model.has_superpixels();
+        let mut head = HeadConfig::defaults(maxdisp, with_head);
+        if let Some(ce) = o.ce.as_deref().filter(|v| *v != "none") {
+            head.ce = ce.parse().map_err(|e| bad("ce", format!("{e} or none")))?;
         }
-        let head = HeadConfig {
-            maxdisp,
-            cell: 16,
-            lambda: o.lambda.unwrap_or(1.0),
-            mu: o.mu.unwrap_or(0.1),
-            ce,
-            recon,
-            pos_weight: o.pos_weight,
-        };
+        if let Some(recon) = o.recon.as_deref().filter(|v| *v != "none") {
+            head.recon = recon.parse().map_err(|e| bad("recon", format!("{e} or none")))?;
+        }
+        for (name, w) in o.term_weights()? {
+            head.set_weight(name, w)?;
+        }
+        for t in losses::registry::<f32>() {
+            if t.needs_head() && head.weight(t.name()) != 0.0 && !with_head {
+                return Err(format!(
+                    "loss term {} (weight {}) needs the training head, and {model} has none: a model with the head is \
+                     scve, gwcnet-gc-th or psmnet-th",
+                    t.name(),
+                    head.weight(t.name())
+                ));
+            }
+        }
+        head.pos_weight = o.pos_weight;
+        if o.reference_ops {
+            head.kernels = ops::Kernels::Reference;
+        }
         let out = o.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{model}-{}", preset.name)));
         Ok(TrainConfig {
             model,
@@ -256,11 +333,13 @@ impl TrainConfig {
             out: Some(self.out.clone()),
             loadckpt: self.loadckpt.clone(),
             allow_fresh: self.allow_fresh,
+            term: h.weights.iter().map(|(n, w)| format!("{n}={w}")).collect(),
             ce: Some(h.ce.to_string()),
             recon: Some(h.recon.to_string()),
-            lambda: Some(h.lambda),
-            mu: Some(h.mu),
+            lambda: None,
+            mu: None,
             pos_weight: Some(h.pos_weight()),
+            reference_ops: h.kernels.is_reference(),
         }
     }
 }

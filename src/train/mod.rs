@@ -69,12 +69,31 @@ fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
 
 /// Progress events for the caller to print.
 pub enum Event<'a> {
-    Resumed { from: &'a Path, epoch: usize },
+    Resumed {
+        from: &'a Path,
+        epoch: usize,
+    },
     FreshKeys(&'a [String]),
-    Step { epoch: usize, step: usize, of: usize, loss: f64, epe: f64, pairs_per_s: f64 },
-    Validation { epoch: usize, mean: &'a Option<Metrics> },
+    /// `terms`: the value of each term in use (nonzero weight), before its weight.
+    Step {
+        epoch: usize,
+        step: usize,
+        of: usize,
+        loss: f64,
+        terms: &'a [(&'static str, f64)],
+        epe: f64,
+        pairs_per_s: f64,
+    },
+    Validation {
+        epoch: usize,
+        mean: &'a Option<Metrics>,
+    },
     Checkpoint(&'a Path),
-    EpochDone { epoch: usize, seconds: f64, data_wait: f64 },
+    EpochDone {
+        epoch: usize,
+        seconds: f64,
+        data_wait: f64,
+    },
 }
 
 /// What a run ended with.
@@ -285,18 +304,20 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             line["step"] = json!(step);
             line["split"] = json!("train");
             line["loss"] = json!(stats.loss);
-            line["loss_regression"] = json!(stats.regression);
-            line["loss_ce"] = json!(stats.ce);
-            line["loss_nll"] = json!(stats.nll);
-            line["loss_recon"] = json!(stats.recon);
+            for (name, v) in &stats.terms {
+                line[format!("loss_{name}")] = json!(v);
+            }
             line["lr"] = json!(opt.lr);
             append(&log, line)?;
             let rate = pairs as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+            let active: Vec<(&'static str, f64)> =
+                stats.terms.iter().copied().filter(|(n, _)| cfg.head.weight(n) != 0.0).collect();
             on(Event::Step {
                 epoch: epoch + 1,
                 step: i,
                 of,
                 loss: stats.loss,
+                terms: &active,
                 epe: epe_sum / epe_n.max(1) as f64,
                 pairs_per_s: rate,
             });

@@ -13,13 +13,11 @@ use crate::data::loader::{eval_batch, Batch};
 use crate::optim::Adam;
 
 /// What one step measured.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct StepStats {
     pub loss: f64,
-    pub regression: f64,
-    pub ce: f64,
-    pub nll: f64,
-    pub recon: f64,
+    /// Every registered loss term's value (before its weight), 0 where its weight is 0.
+    pub terms: Vec<(&'static str, f64)>,
     /// Metrics of the final stage on the batch's valid pixels (`None` without one).
     pub metrics: Option<Metrics>,
 }
@@ -63,24 +61,19 @@ pub fn train_step<T: Float, M: StereoModel>(
     let (left, right) = (g.constant(to_t(&batch.left)), g.constant(to_t(&batch.right)));
     let dgt: ArrayD<T> = to_t(&batch.disp);
     let (parts, leaves, last) = {
-        let mut c = Ctx::new(&g, store, true);
+        let mut c = Ctx::new(&g, store, true).with_kernels(head.kernels);
         let out = net.forward(&mut c, &left, &right);
         let last = out.last_disp().shared();
         (network_loss(head, &out, &left, &dgt, None), c.params, last)
     };
     let stats = StepStats {
         loss: parts.total.item().as_f64(),
-        regression: parts.regression.item().as_f64(),
-        ce: parts.ce.item().as_f64(),
-        nll: parts.nll.item().as_f64(),
-        recon: parts.recon.item().as_f64(),
+        terms: parts.values(),
         metrics: losses::metrics(&last, &dgt, head.maxdisp),
     };
     if !stats.loss.is_finite() {
-        return Err(format!(
-            "the loss is {} (regression {}, ce {}, nll {}, recon {})",
-            stats.loss, stats.regression, stats.ce, stats.nll, stats.recon
-        ));
+        let terms: Vec<String> = stats.terms.iter().map(|(n, v)| format!("{n} {v}")).collect();
+        return Err(format!("the loss is {} ({})", stats.loss, terms.join(", ")));
     }
     let grads = parts.total.backward();
     drop(parts);
