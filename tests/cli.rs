@@ -107,6 +107,8 @@ fn train_rejects_bad_flags_by_name() {
         (vec!["--model", "gwcnet-gc", "--ce", "sce"], "--ce"),
         (vec!["--lrepochs", "3,x:2"], "--lrepochs"),
         (vec!["--preset", "huge"], "--preset"),
+        (vec!["--term", "ce=0.5", "--lambda", "2"], "--term ce=0.5 contradicts --lambda 2"),
+        (vec!["--term", "nope=1"], "unknown loss term 'nope' (known: regression, ce, nll, recon, smoothness)"),
     ] {
         let mut a = vec!["train"];
         a.extend(args);

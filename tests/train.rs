@@ -88,3 +88,149 @@ fn a_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint() {
     );
     assert!(!d.join("checkpoint_000002.safetensors").exists());
 }
+
+/// The last validation EPE of a finished run, from its log.
+fn last_val_epe(out: &Path) -> f64 {
+    let log = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap();
+    let vals: Vec<serde_json::Value> = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|l| l["split"] == "val")
+        .collect();
+    vals.last().unwrap()["epe"].as_f64().unwrap()
+}
+
+/// The first training step's loss and parameter gradients with `kernels`, in `T`.
+fn first_step<T: autograd::Float>(
+    kernels: ops::Kernels,
+) -> (f64, std::collections::BTreeMap<String, autograd::ndarray::ArrayD<T>>) {
+    use autograd::Graph;
+    use models::{Ctx, Kind, Network, Preset};
+    let ds = scve::data::dataset::Dataset::synthetic(scve::data::synthetic::SynthConfig::new(32, 64, 16), 2, 3);
+    let batch = scve::data::loader::train_batches(ds, 2, (32, 64), 0, 0).next().unwrap().unwrap();
+    let (net, mut store) = Network::new::<T>(Kind::Scve, &Preset::TINY, 16, 4);
+    let head = losses::HeadConfig { kernels, ..losses::HeadConfig::scve(16) };
+    let g = Graph::<T>::new();
+    let t = |a: autograd::ndarray::ArrayD<f32>| a.mapv(|v| T::from_f64(v as f64));
+    let (l, r) = (g.constant(t(batch.left.into_dyn())), g.constant(t(batch.right.into_dyn())));
+    let dgt = t(batch.disp.into_dyn());
+    let mut c = Ctx::new(&g, &mut store, true).with_kernels(kernels);
+    let out = net.forward(&mut c, &l, &r);
+    let parts = scve::train::step::network_loss(&head, &out, &l, &dgt, None);
+    let grads = parts.total.backward();
+    let named = c.params.iter().map(|(k, v)| (k.clone(), grads.get_or_zeros(v))).collect();
+    (parts.total.item().as_f64(), named)
+}
+
+/// Compares two runs' first steps: the loss, and each gradient to `rtol` of its largest
+/// element, or of 1% of the largest gradient element of the whole network where that is
+/// larger (a tensor whose gradient cancels to ~0, such as a bias before a batch-norm-free
+/// sum over every pixel, keeps only the rounding noise of its summands).
+fn same_step<T: autograd::Float>(rtol: f64) {
+    let (lf, gf) = first_step::<T>(ops::Kernels::Fused);
+    let (lr, gr) = first_step::<T>(ops::Kernels::Reference);
+    assert!((lf - lr).abs() <= rtol * lf.abs(), "loss {lf} fused vs {lr} reference");
+    let global = gf.values().flat_map(|a| a.iter()).fold(0.0f64, |m, v| m.max(v.as_f64().abs()));
+    for (name, a) in &gf {
+        let b = &gr[name];
+        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.as_f64().abs())).max(1e-2 * global);
+        let worst = a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x.as_f64() - y.as_f64()).abs()));
+        assert!(worst <= rtol * scale, "{name}: max |diff| {worst:e} against max |grad| {scale:e}");
+    }
+}
+
+/// `--reference-ops`: the first step's loss and every gradient equal the fused kernels' to a
+/// relative 1e-5 in f32 (the training type; 1e-10 in f64), and a tiny run ends within 1e-3 of
+/// the fused run's validation EPE.
+#[test]
+fn reference_ops_train_like_the_fused_kernels() {
+    same_step::<f32>(1e-5);
+    same_step::<f64>(1e-10);
+    // two steps: Adam's first updates are about lr * sign(g), so a gradient that cancels to
+    // rounding noise (above) moves its parameter by +-lr either way, and runs drift apart
+    // by about 1e-3 in EPE per step after the second
+    let tiny = |out: &Path| TrainOptions { synthetic_train: Some(4), ..opts(out, 1) };
+    let (a, b) = (dir("fused"), dir("reference"));
+    run(&TrainConfig::resolve(tiny(&a)).unwrap(), false, |_| {}).unwrap();
+    let mut o = tiny(&b);
+    o.reference_ops = true;
+    let cfg = TrainConfig::resolve(o).unwrap();
+    run(&cfg, false, |_| {}).unwrap();
+    assert!(std::fs::read_to_string(b.join("config.toml")).unwrap().contains("reference_ops = true"));
+    let (ea, eb) = (last_val_epe(&a), last_val_epe(&b));
+    assert!((ea - eb).abs() <= 1e-3, "validation EPE {ea} fused vs {eb} with --reference-ops");
+}
+
+/// The worked example: `--term smoothness=0.1` trains, logs `loss_smoothness`, and is
+/// recorded in config.toml; the paper's terms keep their keys.
+#[test]
+fn a_new_term_trains_and_is_logged() {
+    let d = dir("smooth");
+    let mut o = opts(&d, 1);
+    o.term = vec!["smoothness=0.1".into()];
+    let cfg = TrainConfig::resolve(o).unwrap();
+    assert_eq!(cfg.head.weight("smoothness"), 0.1);
+    run(&cfg, false, |_| {}).unwrap();
+    let log = std::fs::read_to_string(d.join("metrics.jsonl")).unwrap();
+    let train: serde_json::Value =
+        serde_json::from_str(log.lines().find(|l| l.contains("\"train\"")).unwrap()).unwrap();
+    assert!(train["loss_smoothness"].as_f64().unwrap() > 0.0, "{train}");
+    for key in ["loss_regression", "loss_ce", "loss_nll", "loss_recon"] {
+        assert!(train[key].as_f64().unwrap() > 0.0, "{key}: {train}");
+    }
+    let toml = std::fs::read_to_string(d.join("config.toml")).unwrap();
+    assert!(toml.contains("\"smoothness=0.1\"") && toml.contains("\"ce=1\""), "{toml}");
+}
+
+/// Terms and the paper's shorthands: weights from either, a contradiction on one command
+/// line names both, flags win over a file, old configurations (lambda, mu, ce none) load.
+#[test]
+fn term_weights_and_shorthands() {
+    let weights = |o: TrainOptions| {
+        let c = TrainConfig::resolve(o).unwrap();
+        ["regression", "ce", "nll", "recon", "smoothness"].map(|t| c.head.weight(t))
+    };
+    assert_eq!(weights(TrainOptions::default()), [1.0, 1.0, 1.0, 0.1, 0.0]);
+    let old = TrainOptions { lambda: Some(2.0), mu: Some(0.5), ..TrainOptions::default() };
+    assert_eq!(weights(old), [1.0, 2.0, 2.0, 0.5, 0.0]);
+    let none = TrainOptions { ce: Some("none".into()), recon: Some("none".into()), ..TrainOptions::default() };
+    assert_eq!(weights(none), [1.0, 0.0, 0.0, 0.0, 0.0]);
+    let term = TrainOptions { term: vec!["nll=0.5".into(), "regression=2".into()], ..TrainOptions::default() };
+    assert_eq!(weights(term), [2.0, 1.0, 0.5, 0.1, 0.0]);
+    // the same command line contradicting itself
+    let bad = TrainOptions { lambda: Some(2.0), term: vec!["ce=0.5".into()], ..TrainOptions::default() };
+    let e = TrainConfig::resolve(bad).err().unwrap();
+    assert!(e.contains("--term ce=0.5") && e.contains("--lambda 2"), "{e}");
+    let bad = TrainOptions { ce: Some("none".into()), term: vec!["nll=0.5".into()], ..TrainOptions::default() };
+    assert!(TrainConfig::resolve(bad).err().unwrap().contains("--ce none"));
+    // a variant alone sets no weight: --ce pixel with ce=0.5 is pixel CE at 0.5
+    let pixel = TrainOptions { ce: Some("pixel".into()), term: vec!["ce=0.5".into()], ..TrainOptions::default() };
+    assert_eq!(weights(pixel), [1.0, 0.5, 1.0, 0.1, 0.0]);
+    // a file that switched CE off, a flag that names a variant: the flag wins
+    let file = TrainOptions { ce: Some("none".into()), ..TrainOptions::default() };
+    let flags = TrainOptions { ce: Some("pixel".into()), ..TrainOptions::default() };
+    let c = TrainConfig::resolve(flags.over(file).unwrap()).unwrap();
+    assert_eq!((c.head.weight("ce"), c.head.ce), (1.0, losses::CeKind::Pixel));
+    let file = TrainOptions { ce: Some("pixel".into()), ..TrainOptions::default() };
+    let flags = TrainOptions { ce: Some("none".into()), ..TrainOptions::default() };
+    let c = TrainConfig::resolve(flags.over(file).unwrap()).unwrap();
+    assert_eq!((c.head.weight("ce"), c.head.weight("nll")), (0.0, 0.0));
+    // flags over the file: the flag's --lambda beats the file's ce term
+    let file = TrainOptions { term: vec!["ce=0.5".into()], ..TrainOptions::default() };
+    let flags = TrainOptions { lambda: Some(3.0), ..TrainOptions::default() };
+    assert_eq!(weights(flags.over(file).unwrap()), [1.0, 3.0, 3.0, 0.1, 0.0]);
+    // errors name the term
+    for (t, want) in [("nope=1", "unknown loss term 'nope'"), ("ce", "NAME=WEIGHT"), ("ce=-1", ">= 0")] {
+        let o = TrainOptions { term: vec![t.into()], ..TrainOptions::default() };
+        let e = TrainConfig::resolve(o).err().unwrap();
+        assert!(e.contains(want), "{t}: {e}");
+    }
+    let gwc = TrainOptions { model: Some("gwcnet-gc".into()), term: vec!["ce=1".into()], ..TrainOptions::default() };
+    assert!(TrainConfig::resolve(gwc).err().unwrap().contains("needs the training head"));
+    // a resolved configuration resolves to itself (config.toml and checkpoints round-trip)
+    let c =
+        TrainConfig::resolve(TrainOptions { term: vec!["smoothness=0.2".into()], ..TrainOptions::default() }).unwrap();
+    let again = TrainConfig::resolve(c.options.clone()).unwrap();
+    assert_eq!((&c.head.weights, c.head.ce, c.head.recon), (&again.head.weights, again.head.ce, again.head.recon));
+    assert_eq!(c.head.pos_weight(), again.head.pos_weight());
+}

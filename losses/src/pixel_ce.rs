@@ -31,7 +31,7 @@ pub fn pixel_ce<T: Float>(prob: &Var<T>, gt_prob: &Var<T>, mask: &ArrayD<T>) -> 
         for k in 0..d {
             for j in 0..p {
                 if ms[bi * p + j] {
-                    let i = (bi * d + k) * p + j;
+                    let i = ops::layout::plane_start(bi, k, d, p) + j;
                     total -= gs[i] * (ps[i] + eps).ln_fast();
                 }
             }
@@ -49,7 +49,7 @@ pub fn pixel_ce<T: Float>(prob: &Var<T>, gt_prob: &Var<T>, mask: &ArrayD<T>) -> 
                 for k in 0..d {
                     for j in 0..p {
                         if ms[bi * p + j] {
-                            let i = (bi * d + k) * p + j;
+                            let i = ops::layout::plane_start(bi, k, d, p) + j;
                             out[i] = f(i) * g;
                         }
                     }

@@ -6,6 +6,7 @@ use std::rc::Rc;
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
+use crate::layout::plane_start;
 use crate::parallel::{for_groups, SharedMut};
 use autograd::shape::standard_slice;
 
@@ -38,7 +39,8 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
         for &(bi, j0, len) in &work[range] {
             let (g, sgm) = (&gt[bi * p + j0..][..len], &sg[bi * p + j0..][..len]);
             // SAFETY: blocks own disjoint pixel columns of every plane.
-            let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.get().add((bi * d + k) * p + j0), len) };
+            let plane =
+                |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.get().add(plane_start(bi, k, d, p) + j0), len) };
             // The largest logit sits at the disparity nearest d_gt; computing it there with
             // the same operations gives exactly the maximum over d (rounding is monotone),
             // so one pass suffices for the exponentials.
@@ -76,7 +78,7 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
         for_groups(work.len(), |_, range| {
             let mut dot = [T::zero(); BLOCK];
             for &(bi, j0, len) in &work[range] {
-                let at = |k: usize| (bi * d + k) * p + j0;
+                let at = |k: usize| plane_start(bi, k, d, p) + j0;
                 dot[..len].fill(T::zero());
                 for k in 0..d {
                     for ((o, &gg), &pp) in dot[..len].iter_mut().zip(&gv[at(k)..][..len]).zip(&pr[at(k)..][..len]) {

@@ -8,6 +8,7 @@ pub mod cost_volume;
 pub mod interpolate;
 pub mod kernels;
 pub mod laplace;
+pub mod layout;
 pub mod outputs;
 pub mod parallel;
 pub mod pool;

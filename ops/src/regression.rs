@@ -4,6 +4,7 @@
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
+use crate::layout::plane_start;
 use crate::parallel::{for_groups, SharedMut};
 
 fn dims<T: Float>(op: &str, x: &Var<T>) -> (usize, usize, usize) {
@@ -22,7 +23,7 @@ pub fn disparity_regression<T: Float>(prob: &Var<T>) -> Var<T> {
     for bi in 0..b {
         for k in 0..d {
             let dk = T::from_f64(k as f64);
-            let plane = &xs[(bi * d + k) * p..][..p];
+            let plane = &xs[plane_start(bi, k, d, p)..][..p];
             y[bi * p..(bi + 1) * p].iter_mut().zip(plane).for_each(|(o, &v)| *o += dk * v);
         }
     }
@@ -34,7 +35,10 @@ pub fn disparity_regression<T: Float>(prob: &Var<T>) -> Var<T> {
         for bi in 0..b {
             for k in 0..d {
                 let dk = T::from_f64(k as f64);
-                dx[(bi * d + k) * p..][..p].iter_mut().zip(&gv[bi * p..(bi + 1) * p]).for_each(|(o, &v)| *o = dk * v);
+                dx[plane_start(bi, k, d, p)..][..p]
+                    .iter_mut()
+                    .zip(&gv[bi * p..(bi + 1) * p])
+                    .for_each(|(o, &v)| *o = dk * v);
             }
         }
         vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
@@ -71,7 +75,7 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
         for &(bi, p0, len) in &blocks[range] {
             filled[..len].fill(0);
             for dd in 0..d {
-                let plane = &xs[(bi * d + dd) * p + p0..][..len];
+                let plane = &xs[plane_start(bi, dd, d, p) + p0..][..len];
                 for (j, &v) in plane.iter().enumerate() {
                     let (vs, is) = (&mut vals[j * k..(j + 1) * k], &mut idx[j * k..(j + 1) * k]);
                     let f = filled[j];
@@ -125,7 +129,7 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
             let (bi, q) = (pix / p, pix % p);
             for i in 0..k {
                 let dd = sel[pix * k + i] as usize;
-                dx[(bi * d + dd) * p + q] = gv[pix] * wts[pix * k + i] * (T::from_f64(dd as f64) - disp[pix]);
+                dx[plane_start(bi, dd, d, p) + q] = gv[pix] * wts[pix * k + i] * (T::from_f64(dd as f64) - disp[pix]);
             }
         }
         vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
@@ -146,7 +150,7 @@ pub fn topk_selection<T: Float>(cost: &ArrayD<T>, k: usize) -> Vec<u32> {
     for bi in 0..b {
         for j in 0..p {
             lane.clear();
-            lane.extend((0..d).map(|dd| (xs[(bi * d + dd) * p + j], dd as u32)));
+            lane.extend((0..d).map(|dd| (xs[plane_start(bi, dd, d, p) + j], dd as u32)));
             // descending by value, ties by lower disparity (a stable sort keeps index order)
             lane.sort_by(|a, b| b.0.partial_cmp(&a.0).unwrap_or(std::cmp::Ordering::Equal));
             out.extend(lane[..k].iter().map(|e| e.1));

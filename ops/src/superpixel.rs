@@ -5,6 +5,7 @@
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
+use crate::layout::plane_start;
 use crate::parallel::{map_indices, SharedMut};
 use autograd::shape::standard_slice;
 
@@ -291,9 +292,9 @@ pub fn scatter_mean<T: Float>(values: &Var<T>, labels: &ArrayD<i64>, num_segment
     let mut y = vec![T::zero(); b * c * num_segments];
     for bi in 0..b {
         for ch in 0..c {
-            let row = &mut y[(bi * c + ch) * num_segments..][..num_segments];
+            let row = &mut y[plane_start(bi, ch, c, num_segments)..][..num_segments];
             for (j, &l) in ls[bi * n..(bi + 1) * n].iter().enumerate() {
-                row[l] += vs[(bi * c + ch) * n + j];
+                row[l] += vs[plane_start(bi, ch, c, n) + j];
             }
             for (l, v) in row.iter_mut().enumerate() {
                 *v /= T::from_f64(count[bi * num_segments + l].max(1) as f64);
@@ -307,8 +308,8 @@ pub fn scatter_mean<T: Float>(values: &Var<T>, labels: &ArrayD<i64>, num_segment
         for bi in 0..b {
             for ch in 0..c {
                 for (j, &l) in ls[bi * n..(bi + 1) * n].iter().enumerate() {
-                    dv[(bi * c + ch) * n + j] =
-                        gs[(bi * c + ch) * num_segments + l] / T::from_f64(count[bi * num_segments + l] as f64);
+                    dv[plane_start(bi, ch, c, n) + j] =
+                        gs[plane_start(bi, ch, c, num_segments) + l] / T::from_f64(count[bi * num_segments + l] as f64);
                 }
             }
         }

@@ -121,12 +121,18 @@ impl TrainOptions {
     /// `--lambda`, `--recon none`, `--mu`) first, then each `--term`. A `--term` that
     /// contradicts a shorthand of the same options is an error naming both.
     pub fn term_weights(&self) -> Result<Vec<(&'static str, f64)>, String> {
+        self.weights_with(true)
+    }
+
+    /// [`TrainOptions::term_weights`]; `variant_defaults`: whether a variant alone
+    /// (`--ce pixel`) asks for its terms at their default weight.
+    fn weights_with(&self, variant_defaults: bool) -> Result<Vec<(&'static str, f64)>, String> {
         // (term, weight, the shorthand that implies it)
         let mut implied: Vec<(&'static str, f64, String)> = Vec::new();
         match (self.ce.as_deref(), self.lambda) {
             (Some("none"), _) => implied.extend(["ce", "nll"].map(|t| (t, 0.0, "--ce none".to_string()))),
             (_, Some(l)) => implied.extend(["ce", "nll"].map(|t| (t, l, format!("--lambda {l}")))),
-            (Some(ce), None) => implied.push(("ce", f64::NAN, format!("--ce {ce}"))),
+            (Some(ce), None) => implied.extend(["ce", "nll"].map(|t| (t, f64::NAN, format!("--ce {ce}")))),
             (None, None) => {}
         }
         match (self.recon.as_deref(), self.mu) {
@@ -135,14 +141,18 @@ impl TrainOptions {
             (Some(r), None) => implied.push(("recon", f64::NAN, format!("--recon {r}"))),
             (None, None) => {}
         }
-        let mut out: Vec<(&'static str, f64)> =
-            implied.iter().filter(|(_, w, _)| !w.is_nan()).map(|&(t, w, _)| (t, w)).collect();
+        // a variant alone (--ce pixel) asks for its terms at their default weight
+        let default = |t: &str| losses::terms::find(t).expect("a registered term").default_weight(true);
+        let mut out: Vec<(&'static str, f64)> = implied
+            .iter()
+            .filter(|(_, w, _)| variant_defaults || !w.is_nan())
+            .map(|&(t, w, _)| (t, if w.is_nan() { default(t) } else { w }))
+            .collect();
         for t in &self.term {
             let (name, w) = parse_term(t)?;
             for (it, iw, flag) in implied.iter().filter(|(it, _, _)| *it == name) {
-                // NaN: a variant (--ce sce) asks for the term at any nonzero weight
-                let agrees = if iw.is_nan() { w != 0.0 } else { *iw == w };
-                if !agrees {
+                // a variant alone (NaN) sets no weight: an explicit one overrides it
+                if !iw.is_nan() && *iw != w {
                     return Err(format!("--term {t} contradicts {flag} (which sets {it})"));
                 }
             }
@@ -156,16 +166,31 @@ impl TrainOptions {
     /// shorthands expanded first, so a flag's `--lambda` overrides the file's `ce` and
     /// `nll`), and the merged options carry them all as `term` entries.
     pub fn over(self, base: TrainOptions) -> Result<TrainOptions, String> {
-        let (mine, theirs) = (self.term_weights()?, base.term_weights()?);
+        let (mine, mut theirs) = (self.weights_with(false)?, base.weights_with(false)?);
+        // a variant given here switches back on what the other source switched off
+        let on = |v: &Option<String>| v.as_deref().is_some_and(|v| v != "none");
+        let revived: &[&str] = match (on(&self.ce), on(&self.recon)) {
+            (true, true) => &["ce", "nll", "recon"],
+            (true, false) => &["ce", "nll"],
+            (false, true) => &["recon"],
+            (false, false) => &[],
+        };
+        theirs.retain(|(n, w)| !(*w == 0.0 && revived.contains(n)));
         let mut term: Vec<(&'static str, f64)> =
             theirs.into_iter().filter(|(n, _)| !mine.iter().any(|(m, _)| m == n)).collect();
         term.extend(mine);
         let term = term.into_iter().map(|(n, w)| format!("{n}={w}")).collect();
+        // "none" is now in the term weights; the variant in force stays
+        let variant = |v: &Option<String>| v.clone().filter(|v| v != "none");
+        let ce = variant(&self.ce).or_else(|| variant(&base.ce));
+        let recon = variant(&self.recon).or_else(|| variant(&base.recon));
         macro_rules! pick { ($($f:ident),*) => { TrainOptions {
             $($f: self.$f.or(base.$f),)*
             allow_fresh: self.allow_fresh || base.allow_fresh,
             reference_ops: self.reference_ops || base.reference_ops,
             term,
+            ce,
+            recon,
             lambda: None,
             mu: None,
         } } }
@@ -187,8 +212,6 @@ impl TrainOptions {
             seed,
             out,
             loadckpt,
-            ce,
-            recon,
             pos_weight
         ))
     }
@@ -272,8 +295,8 @@ impl TrainConfig {
         for t in losses::registry::<f32>() {
             if t.needs_head() && head.weight(t.name()) != 0.0 && !with_head {
                 return Err(format!(
-                    "loss term {} (weight {}) needs the training head, and {model} has none: a model with the head is \
-                     scve, gwcnet-gc-th or psmnet-th",
+                    "loss term {} (weight {}, set by --term or the shorthands --ce/--lambda/--recon/--mu) needs the \
+                     training head, and {model} has none: the models with the head are scve, gwcnet-gc-th and psmnet-th",
                     t.name(),
                     head.weight(t.name())
                 ));
