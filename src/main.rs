@@ -237,7 +237,7 @@ fn terms_help() -> String {
          shown are for networks with the training head, the others default to regression alone):\n",
     );
     for t in losses::registry::<f32>() {
-        s += &format!("  {:<12} {:<5} {}\n", t.name(), t.default_weight(true), t.help());
+        s += &format!("  {:<12} {:<5} {}\n", t.name(), t.default_weight(), t.help());
     }
     s
 }

@@ -35,12 +35,8 @@ impl<T: Float> Term<T> for Nll {
     fn needs_head(&self) -> bool {
         true
     }
-    fn default_weight(&self, with_head: bool) -> f64 {
-        if with_head {
-            1.0
-        } else {
-            0.0
-        }
+    fn default_weight(&self) -> f64 {
+        1.0
     }
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T> {
         let out = x.out;

@@ -90,12 +90,8 @@ impl<T: Float> Term<T> for Recon {
     fn needs_head(&self) -> bool {
         true
     }
-    fn default_weight(&self, with_head: bool) -> f64 {
-        if with_head {
-            0.1
-        } else {
-            0.0
-        }
+    fn default_weight(&self) -> f64 {
+        0.1
     }
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T> {
         let (cfg, q) = (x.cfg, x.q("recon"));

@@ -81,7 +81,7 @@ impl<T: Float> crate::terms::Term<T> for Regression {
     fn needs_head(&self) -> bool {
         false
     }
-    fn default_weight(&self, _with_head: bool) -> f64 {
+    fn default_weight(&self) -> f64 {
         1.0
     }
     fn value(&self, x: &crate::terms::TermInputs<'_, T>) -> Var<T> {

@@ -56,7 +56,7 @@ impl<T: Float> Term<T> for Smoothness {
     fn needs_head(&self) -> bool {
         false
     }
-    fn default_weight(&self, _with_head: bool) -> f64 {
+    fn default_weight(&self) -> f64 {
         0.0
     }
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T> {

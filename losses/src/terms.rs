@@ -41,10 +41,11 @@ pub trait Term<T: Float>: Sync {
     fn name(&self) -> &'static str;
     /// One line for `--help`: what it is, with its equation.
     fn help(&self) -> &'static str;
-    /// Whether it needs the training head's outputs (probabilities, confidences, Q).
+    /// Whether it needs the training head's outputs (probabilities, confidences, Q); such a
+    /// term defaults to 0 for networks without the head.
     fn needs_head(&self) -> bool;
-    /// Its weight unless set: `with_head` says whether the network carries the head.
-    fn default_weight(&self, with_head: bool) -> f64;
+    /// Its weight unless set (for a network that can compute it).
+    fn default_weight(&self) -> f64;
     /// Its value (before its weight).
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T>;
 }
@@ -58,6 +59,15 @@ pub fn registry<T: Float>() -> Vec<&'static dyn Term<T>> {
         &crate::recon::Recon,
         &crate::smoothness::Smoothness,
     ]
+}
+
+/// A term's weight unless set, for a network with (`with_head`) or without the head.
+pub fn default_weight<T: Float>(t: &dyn Term<T>, with_head: bool) -> f64 {
+    if t.needs_head() && !with_head {
+        0.0
+    } else {
+        t.default_weight()
+    }
 }
 
 /// The registered terms' names, in order.

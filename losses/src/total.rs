@@ -86,7 +86,10 @@ impl HeadConfig {
         HeadConfig {
             maxdisp,
             cell: 16,
-            weights: registry::<f64>().iter().map(|t| (t.name(), t.default_weight(with_head))).collect(),
+            weights: registry::<f64>()
+                .iter()
+                .map(|&t| (t.name(), crate::terms::default_weight(t, with_head)))
+                .collect(),
             ce: CeKind::Sce,
             recon: ReconKind::Disp,
             pos_weight: None,

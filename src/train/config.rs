@@ -142,7 +142,7 @@ impl TrainOptions {
             (None, None) => {}
         }
         // a variant alone (--ce pixel) asks for its terms at their default weight
-        let default = |t: &str| losses::terms::find(t).expect("a registered term").default_weight(true);
+        let default = |t: &str| losses::terms::find(t).expect("a registered term").default_weight();
         let mut out: Vec<(&'static str, f64)> = implied
             .iter()
             .filter(|(_, w, _)| variant_defaults || !w.is_nan())
