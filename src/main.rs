@@ -68,6 +68,10 @@ struct TrainArgs {
     /// Continue from the newest checkpoint in --out (same options).
     #[arg(long)]
     resume: bool,
+    /// At the end, print per op name the time of a training step (forward, backward,
+    /// calls, share of the step) and the time outside ops.
+    #[arg(long)]
+    profile: bool,
     #[command(flatten)]
     options: scve::train::config::TrainOptions,
 }
@@ -218,6 +222,10 @@ struct BenchArgs {
     /// Only the workloads whose name contains this text.
     #[arg(long)]
     filter: Option<String>,
+    /// Also print, per workload, the time of each op name (forward, backward, calls, share
+    /// of the run) and the time outside ops (to stderr with --json).
+    #[arg(long)]
+    profile: bool,
 }
 
 #[derive(Args)]
@@ -300,13 +308,14 @@ fn run_parity(a: ParityArgs) -> ExitCode {
 }
 
 fn run_bench(a: BenchArgs) -> ExitCode {
-    match scve::bench::run_suite(&a.suite, a.filter.as_deref()) {
+    match scve::bench::run_suite(&a.suite, a.filter.as_deref(), a.profile) {
         Ok(ms) if a.json => {
             println!("{}", serde_json::to_string_pretty(&ms).expect("serialisable"));
+            eprint!("{}", scve::bench::profiles(&ms));
             ExitCode::SUCCESS
         }
         Ok(ms) => {
-            print!("{}", scve::bench::table(&ms));
+            print!("{}{}", scve::bench::table(&ms), scve::bench::profiles(&ms));
             ExitCode::SUCCESS
         }
         Err(e) => {
@@ -506,6 +515,10 @@ fn run_train(a: TrainArgs) -> ExitCode {
     // a hidden bar (no terminal) drops its println, so print directly then
     let say = |msg: String| if bar.is_hidden() { println!("{msg}") } else { bar.println(msg) };
     let table = |epoch: usize, m: &Option<losses::Metrics>| metrics_row(&format!("{epoch:>5}"), 5, m);
+    if a.profile {
+        autograd::profile::start();
+        autograd::profile::set_running(false);
+    }
     let result = scve::train::run(&cfg, a.resume, |e| match e {
         Event::Resumed { from, epoch } => println!("resumed from {} (after epoch {epoch})", from.display()),
         Event::FreshKeys(keys) => println!("initialised fresh ({}): {}", keys.len(), keys.join(", ")),
@@ -534,6 +547,10 @@ fn run_train(a: TrainArgs) -> ExitCode {
             }
             if let Some(p) = out.last_checkpoint {
                 println!("last checkpoint: {}", p.display());
+            }
+            if let Some(p) = autograd::profile::stop().filter(|_| a.profile) {
+                println!("\nprofile of the training step (mean of {} steps)", out.steps);
+                print!("{}", p.table(std::time::Duration::from_secs_f64(out.step_seconds), out.steps, "step"));
             }
             ExitCode::SUCCESS
         }

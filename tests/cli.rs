@@ -241,3 +241,36 @@ fn psmnet_input_limits_are_clear_errors() {
         assert!(!out.status.success() && err.contains(crop) && err.contains(want), "{crop}: {err}");
     }
 }
+
+/// `scve train --profile` ends with the per-op table of a training step.
+#[test]
+fn train_profile_prints_the_ops_of_a_step() {
+    let dir = std::env::temp_dir().join(format!("scve-cli-profile-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = scve(&[
+        "train",
+        "--preset",
+        "tiny",
+        "--maxdisp",
+        "16",
+        "--crop",
+        "32x64",
+        "--synthetic-train",
+        "4",
+        "--synthetic-test",
+        "1",
+        "--batch-size",
+        "2",
+        "--epochs",
+        "1",
+        "--profile",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("profile of the training step (mean of 2 steps)"), "{text}");
+    for op in ["conv3d", "conv2d", "batch_norm", "superpixel_ce", "topk_regression", "outside ops"] {
+        assert!(text.contains(op), "{op} missing:\n{text}");
+    }
+}

@@ -26,6 +26,7 @@ pub mod io;
 pub mod matmul;
 pub mod operators;
 pub mod parity;
+pub mod profile;
 pub mod reduce;
 pub mod shape;
 pub mod softmax;

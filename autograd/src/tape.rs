@@ -195,6 +195,8 @@ impl<T: Float> Graph<T> {
                 v.id
             );
         }
+        // the value exists, so the op's kernel has run: its forward ends here
+        crate::profile::forward_done(name);
         if self.needs_grad(inputs) {
             let ids = inputs.iter().map(|v| v.id).collect();
             self.push(name, value, ids, Some(Box::new(backward)), true)
@@ -225,6 +227,7 @@ impl<T: Float> Graph<T> {
             };
             let inputs = std::mem::take(&mut node.inputs);
             let op = node.op;
+            let started = crate::profile::active().then(std::time::Instant::now);
             // An input needs a gradient when it is a leaf parameter or an op that recorded.
             let needs: Vec<bool> =
                 inputs.iter().map(|&j| tape.nodes[j].backward.is_some() || tape.nodes[j].op == "leaf").collect();
@@ -246,6 +249,9 @@ impl<T: Float> Graph<T> {
                     Some(acc) => *acc += &r,
                     slot @ None => *slot = Some(r),
                 }
+            }
+            if let Some(t) = started {
+                crate::profile::backward_done(op, t.elapsed());
             }
         }
         Gradients { grads: out }

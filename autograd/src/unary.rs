@@ -25,6 +25,8 @@ fn unary<T: Float>(
     let y = std::rc::Rc::new(x.value().mapv(f));
     let g = x.graph();
     if !g.needs_grad(&[x]) {
+        // computed all the same: the profiler charges it here
+        crate::profile::forward_done(name);
         return g.constant_shared(y);
     }
     let saved = match from {

@@ -238,7 +238,10 @@ impl GwcNet {
         maxdisp: usize,
         concat: bool,
     ) -> Self {
-        assert!(maxdisp % 16 == 0 && maxdisp > 0, "GwcNet: maxdisp {maxdisp} must be a positive multiple of 16");
+        assert!(
+            maxdisp.is_multiple_of(16) && maxdisp > 0,
+            "GwcNet: maxdisp {maxdisp} must be a positive multiple of 16"
+        );
         let cc = if concat { p.concat } else { 0 };
         let feature_extraction = FeatureExtraction::new(store, rng, "feature_extraction", p, cc);
         let c = p.c3d;

@@ -192,7 +192,7 @@ pub struct Network(Inner);
 
 enum Inner {
     Spixel(SpixelNet),
-    Stereo { kind: Kind, body: Body, head: Option<TrainingHead> },
+    Stereo { kind: Kind, body: Box<Body>, head: Option<TrainingHead> },
 }
 
 impl Network {
@@ -210,7 +210,7 @@ impl Network {
             let sgce = head_kind == HeadKind::HeadSgce;
             body.visit(BuildHead { store: &mut store, rng: &mut rng, preset, sgce })
         });
-        (Network(Inner::Stereo { kind, body, head }), store)
+        (Network(Inner::Stereo { kind, body: Box::new(body), head }), store)
     }
 
     pub fn kind(&self) -> Kind {

@@ -90,7 +90,10 @@ pub struct PsmNet {
 
 impl PsmNet {
     pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, p: &Preset, maxdisp: usize) -> Self {
-        assert!(maxdisp % 16 == 0 && maxdisp > 0, "PSMNet: maxdisp {maxdisp} must be a positive multiple of 16");
+        assert!(
+            maxdisp.is_multiple_of(16) && maxdisp > 0,
+            "PSMNet: maxdisp {maxdisp} must be a positive multiple of 16"
+        );
         let fe = |s: &str| join("feature_extraction", s);
         let trunk = FeatureExtraction::new(store, rng, "feature_extraction", p, 0);
         let branches = p

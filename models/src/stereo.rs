@@ -16,7 +16,7 @@ pub const STAGE_WEIGHTS: [f64; 4] = [0.5, 0.5, 0.7, 1.0];
 
 /// The rule every network here shares: height and width positive multiples of 16.
 pub fn check_multiple_of_16(h: usize, w: usize) -> Result<(), String> {
-    if h == 0 || w == 0 || h % 16 != 0 || w % 16 != 0 {
+    if h == 0 || w == 0 || !h.is_multiple_of(16) || !w.is_multiple_of(16) {
         return Err(format!("input {h}x{w}: height and width must be positive multiples of 16"));
     }
     Ok(())

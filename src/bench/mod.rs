@@ -25,6 +25,9 @@ pub struct Measurement {
     pub peak_rss_mb: Option<f64>,
     /// Timed repetitions.
     pub runs: usize,
+    /// With `--profile`: the per-op profile of the timed runs and their total wall time.
+    #[serde(skip)]
+    pub profile: Option<(autograd::profile::Profile, std::time::Duration)>,
 }
 
 /// Resets the kernel's peak-RSS mark so that the next reading covers one workload.
@@ -42,6 +45,7 @@ pub fn peak_rss_mb() -> Option<f64> {
 
 thread_local! {
     static FILTER: std::cell::RefCell<Option<String>> = const { std::cell::RefCell::new(None) };
+    static PROFILE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
 /// Whether a workload passes the `--filter` of this run.
@@ -62,13 +66,21 @@ pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Option<M
     while warm.elapsed().as_secs_f64() < 0.2 {
         run();
     }
+    let profiling = PROFILE.with(|p| p.get());
+    if profiling {
+        autograd::profile::start();
+    }
     let mut times = Vec::new();
     let start = Instant::now();
     while times.len() < 5 || (start.elapsed().as_secs_f64() < 1.0 && times.len() < 50) {
         let t = Instant::now();
+        autograd::profile::mark();
         run();
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
+    let profile = autograd::profile::stop()
+        .filter(|_| profiling)
+        .map(|p| (p, std::time::Duration::from_secs_f64(times.iter().sum::<f64>() / 1e3)));
     times.sort_by(f64::total_cmp);
     let ms = times[times.len() / 2];
     Some(Measurement {
@@ -77,15 +89,18 @@ pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Option<M
         gflops: flop.map(|f| f / (ms * 1e-3) / 1e9),
         peak_rss_mb: peak_rss_mb(),
         runs: times.len(),
+        profile,
     })
 }
 
 /// The suites `scve bench` knows.
 pub const SUITES: &[&str] = &["matmul", "conv", "stereo", "data", "train", "psmnet"];
 
-/// Runs a suite by name, only the workloads whose name contains `filter` if given.
-pub fn run_suite(suite: &str, filter: Option<&str>) -> Result<Vec<Measurement>, String> {
+/// Runs a suite by name, only the workloads whose name contains `filter` if given; with
+/// `profile`, each measurement carries the per-op profile of its timed runs.
+pub fn run_suite(suite: &str, filter: Option<&str>, profile: bool) -> Result<Vec<Measurement>, String> {
     FILTER.with(|f| *f.borrow_mut() = filter.map(str::to_string));
+    PROFILE.with(|p| p.set(profile));
     match suite {
         "matmul" => Ok(matmul::suite()),
         "conv" => Ok(conv::suite()),
@@ -110,6 +125,18 @@ pub fn table(ms: &[Measurement]) -> String {
             opt(m.peak_rss_mb, 1),
             m.runs
         );
+    }
+    s
+}
+
+/// The per-op profiles of measurements that have one, each under its workload's name.
+pub fn profiles(ms: &[Measurement]) -> String {
+    let mut s = String::new();
+    for m in ms {
+        if let Some((p, total)) = &m.profile {
+            s += &format!("\nprofile of {} (per run, mean of {} runs)\n", m.name, m.runs);
+            s += &p.table(*total, m.runs, "run");
+        }
     }
     s
 }

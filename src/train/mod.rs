@@ -101,6 +101,9 @@ pub struct Outcome {
     /// Validation means by epoch (0 = before training).
     pub validation: Vec<(usize, Option<Metrics>)>,
     pub last_checkpoint: Option<PathBuf>,
+    /// Training steps this run took, and their wall time (data waits excluded).
+    pub steps: usize,
+    pub step_seconds: f64,
 }
 
 fn append(path: &Path, line: serde_json::Value) -> Result<(), String> {
@@ -263,6 +266,7 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             }
         }
     }
+    let (mut steps_run, mut step_seconds) = (0usize, 0.0f64);
     let mut validation = Vec::new();
     let mut curves = if resume { Curves::from_log(&log) } else { Curves::default() };
     if !resume {
@@ -283,7 +287,14 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         let mut i = 0;
         while let Some(b) = batches.next() {
             let b = b.map_err(|e| e.to_string())?;
-            let stats = step::train_step(&net, &mut store, &mut opt, &cfg.head, &b).map_err(|e| {
+            // a started profiler (scve train --profile) collects the training steps only
+            let t_step = Instant::now();
+            autograd::profile::set_running(true);
+            let stats = step::train_step(&net, &mut store, &mut opt, &cfg.head, &b);
+            autograd::profile::set_running(false);
+            step_seconds += t_step.elapsed().as_secs_f64();
+            steps_run += 1;
+            let stats = stats.map_err(|e| {
                 let kept = last_checkpoint.as_ref().map_or("none yet".to_string(), |p| p.display().to_string());
                 format!(
                     "step {} (epoch {}): {e}; training stopped, the last good checkpoint is {kept}",
@@ -346,5 +357,5 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         validation.push((epoch + 1, mean));
         write_plots(cfg, &net, &mut store, &val_ds, &curves)?;
     }
-    Ok(Outcome { validation, last_checkpoint })
+    Ok(Outcome { validation, last_checkpoint, steps: steps_run, step_seconds })
 }

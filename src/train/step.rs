@@ -62,6 +62,8 @@ pub fn train_step<T: Float, M: StereoModel>(
     let dgt: ArrayD<T> = to_t(&batch.disp);
     let (parts, leaves, last) = {
         let mut c = Ctx::new(&g, store, true).with_kernels(head.kernels);
+        // the batch conversion and the parameter leaves are not the first op's time
+        autograd::profile::mark();
         let out = net.forward(&mut c, &left, &right);
         let last = out.last_disp().shared();
         (network_loss(head, &out, &left, &dgt, None), c.params, last)
@@ -111,6 +113,7 @@ pub fn predict_with_labels<T: Float>(
     let g = Graph::<T>::inference();
     let (left, right) = (g.constant(to_t(&batch.left)), g.constant(to_t(&batch.right)));
     let mut c = Ctx::new(&g, store, false);
+    autograd::profile::mark();
     let out = net.forward(&mut c, &left, &right);
     let d = out.disp[0].value().index_axis(Axis(0), 0).mapv(|v| v.as_f64() as f32);
     let d = d.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
