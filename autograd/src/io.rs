@@ -193,6 +193,15 @@ impl TensorFile {
     }
 }
 
+/// Test-only: sleeps the milliseconds the environment variable `var` names, if any, so that
+/// a test can kill a process at that point (inside an atomic write, between a checkpoint and
+/// its validation). Unset, it costs one environment read.
+pub fn test_hold(var: &str) {
+    if let Some(ms) = std::env::var(var).ok().and_then(|v| v.parse::<u64>().ok()) {
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+    }
+}
+
 /// Writes `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let io = |source| IoError::Io { path: path.into(), source };
@@ -202,6 +211,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
         let mut f = fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
+        test_hold("SCVE_TEST_HOLD_WRITE_MS");
         fs::rename(&tmp, path)
     })();
     if result.is_err() {

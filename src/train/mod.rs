@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod plots;
+pub mod record;
 pub mod schedule;
 pub mod step;
 
@@ -20,7 +21,7 @@ use crate::data::dataset::Dataset;
 use crate::data::loader::{train_batches, Prefetch};
 use crate::data::synthetic::SynthConfig;
 use crate::optim::Adam;
-use config::TrainConfig;
+use config::{TrainConfig, TrainOptions};
 
 /// Seeds of the synthetic splits: fixed, so that validation is the same in every run.
 pub const SYNTH_TRAIN_SEED: u64 = 11;
@@ -214,6 +215,8 @@ fn write_plots(
 /// Runs training; `resume` continues from the newest checkpoint in the output folder.
 pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Result<Outcome, String> {
     std::fs::create_dir_all(&cfg.out).map_err(|e| format!("{}: {e}", cfg.out.display()))?;
+    // one run at a time in a folder; released when this run ends, however it ends
+    let _lock = record::RunLock::take(&cfg.out)?;
     let toml_text = toml::to_string(&cfg.options).map_err(|e| e.to_string())?;
     autograd::io::write_atomic(&cfg.out.join("config.toml"), toml_text.as_bytes()).map_err(|e| e.to_string())?;
     let config_json = serde_json::to_string(&cfg.options).map_err(|e| e.to_string())?;
@@ -232,6 +235,7 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
     let mut step = 0usize;
     let log = cfg.out.join("metrics.jsonl");
     let mut last_checkpoint = None;
+    let mut resumed_without_val = false;
     if resume {
         let path = newest_checkpoint(&cfg.out)
             .ok_or_else(|| format!("--resume: no checkpoint_*.safetensors in {}", cfg.out.display()))?;
@@ -249,10 +253,26 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
                 cfg.head.maxdisp
             ));
         }
+        // the options the checkpoint's run resolved to, normalised as this run's are
+        let then = TrainOptions::from_meta(&meta);
+        if let Ok(then) = TrainConfig::resolve(then) {
+            let then = serde_json::to_string(&then.options).map_err(|e| e.to_string())?;
+            let diff = record::differing_options(&then, &config_json);
+            if !diff.is_empty() {
+                return Err(format!(
+                    "--resume: {} was trained with other options ({}); resume with the same options, or train \
+                     into a new --out",
+                    path.display(),
+                    diff.join(", ")
+                ));
+            }
+        }
         checkpoint::load_weights(&mut store, &path, false)?;
         opt.load_tensors(&file.tensors).map_err(|e| format!("{}: {e}", path.display()))?;
         start_epoch = meta.epoch;
         step = meta.step;
+        // each row once, nothing after the checkpoint (a killed run logged past it)
+        resumed_without_val = !record::repair_log(&log, start_epoch, step)?;
         on(Event::Resumed { from: &path, epoch: start_epoch });
         last_checkpoint = Some(path);
     } else {
@@ -269,11 +289,12 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
     let (mut steps_run, mut step_seconds) = (0usize, 0.0f64);
     let mut validation = Vec::new();
     let mut curves = if resume { Curves::from_log(&log) } else { Curves::default() };
-    if !resume {
-        let mean = validate(&net, &mut store, &val_ds, cfg.head.maxdisp, &log, 0, step)?;
-        on(Event::Validation { epoch: 0, mean: &mean });
-        curves.val_epe.extend(mean.map(|m| (0.0, m.epe)));
-        validation.push((0, mean));
+    // before training, or where a killed run lost the validation of its last checkpoint
+    if !resume || resumed_without_val {
+        let mean = validate(&net, &mut store, &val_ds, cfg.head.maxdisp, &log, start_epoch, step)?;
+        on(Event::Validation { epoch: start_epoch, mean: &mean });
+        curves.val_epe.extend(mean.map(|m| (start_epoch as f64, m.epe)));
+        validation.push((start_epoch, mean));
         write_plots(cfg, &net, &mut store, &val_ds, &curves)?;
     }
     for epoch in start_epoch..cfg.epochs {
@@ -345,6 +366,7 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         };
         let path = cfg.out.join(format!("checkpoint_{:06}.safetensors", epoch + 1));
         checkpoint::save(&path, &store, Some(&opt), &meta)?;
+        autograd::io::test_hold("SCVE_TEST_HOLD_AFTER_CHECKPOINT_MS");
         on(Event::Checkpoint(&path));
         last_checkpoint = Some(path);
         on(Event::EpochDone { epoch: epoch + 1, seconds: t0.elapsed().as_secs_f64(), data_wait });

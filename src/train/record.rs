@@ -1,0 +1,136 @@
+//! What keeps a run folder's record clean across kills and resumes: a lock that lets one
+//! run at a time write there, the repair of `metrics.jsonl` on resume (each (split, epoch,
+//! step) row once, rows after the checkpoint dropped, a torn last line removed), and the
+//! check that a resume asks for the options its checkpoint was trained with.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+/// The lock of a run folder: `.lock` holding the owner's process id, removed when dropped.
+/// A lock whose process no longer runs (a killed run) is stale and taken over.
+pub struct RunLock {
+    path: PathBuf,
+}
+
+impl RunLock {
+    /// Takes the lock of `dir`, or fails naming the folder and the process that holds it.
+    pub fn take(dir: &Path) -> Result<RunLock, String> {
+        let path = dir.join(".lock");
+        let me = std::process::id();
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    use std::io::Write;
+                    writeln!(f, "{me}").map_err(|e| format!("{}: {e}", path.display()))?;
+                    remove_stale_temporaries(dir);
+                    return Ok(RunLock { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let owner = std::fs::read_to_string(&path).unwrap_or_default().trim().parse::<u32>().ok();
+                    if let Some(pid) = owner.filter(|&p| p != me && process_alive(p)) {
+                        return Err(format!(
+                            "{}: another run (process {pid}) is training in this folder (lock {}); wait for it \
+                             or choose another --out",
+                            dir.display(),
+                            path.display()
+                        ));
+                    }
+                    // stale (its process is gone) or unreadable: take it over
+                    std::fs::remove_file(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                }
+                Err(e) => return Err(format!("{}: {e}", path.display())),
+            }
+        }
+        Err(format!("{}: could not take the lock", path.display()))
+    }
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Removes the temporary files of atomic writes a killed run left (`.NAME.PID.tmp`): with
+/// the lock held, no other process writes here.
+fn remove_stale_temporaries(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        if name.starts_with('.') && name.ends_with(".tmp") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// Whether process `pid` runs (Linux: `/proc/PID`; elsewhere every owner counts as alive).
+fn process_alive(pid: u32) -> bool {
+    if cfg!(target_os = "linux") {
+        Path::new(&format!("/proc/{pid}")).exists()
+    } else {
+        true
+    }
+}
+
+/// Rewrites `log` for a resume from the checkpoint of `epoch` (after global step `step`):
+/// keeps each `(split, epoch, step)` row once (the first), drops train rows after `step`,
+/// validation rows after `epoch` and a torn or unreadable line. Returns whether the
+/// validation row of `epoch` is there (a kill between a checkpoint and its validation
+/// loses it).
+pub fn repair_log(log: &Path, epoch: usize, step: usize) -> Result<bool, String> {
+    let text = match std::fs::read_to_string(log) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(e) => return Err(format!("{}: {e}", log.display())),
+    };
+    let mut seen = std::collections::HashSet::new();
+    let mut kept = Vec::new();
+    let mut has_val = false;
+    // a last line without its newline was being written when the run died
+    let complete = if text.ends_with('\n') { &text[..] } else { &text[..text.rfind('\n').map_or(0, |i| i + 1)] };
+    for line in complete.lines() {
+        let Ok(v) = serde_json::from_str::<Value>(line) else { continue };
+        let (split, e, s) = (v["split"].as_str().unwrap_or(""), v["epoch"].as_u64(), v["step"].as_u64());
+        let (Some(e), Some(s)) = (e, s) else { continue };
+        let keep = match split {
+            "train" => s as usize <= step,
+            "val" => e as usize <= epoch,
+            _ => false,
+        };
+        if keep && seen.insert((split.to_string(), e, s)) {
+            has_val |= split == "val" && e as usize == epoch;
+            kept.push(line);
+        }
+    }
+    let mut out = kept.join("\n");
+    if !out.is_empty() {
+        out.push('\n');
+    }
+    if out != text {
+        autograd::io::write_atomic(log, out.as_bytes()).map_err(|e| e.to_string())?;
+    }
+    Ok(has_val)
+}
+
+/// The options of the checkpoint's run (its resolved configuration, as JSON) against this
+/// run's: the keys that differ, as "key: checkpoint -> now". The epoch count (a resume may
+/// extend a run) and the output folder are not compared.
+pub fn differing_options(checkpoint: &str, now: &str) -> Vec<String> {
+    let (Ok(Value::Object(a)), Ok(Value::Object(b))) =
+        (serde_json::from_str::<Value>(checkpoint), serde_json::from_str::<Value>(now))
+    else {
+        return Vec::new();
+    };
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| !matches!(k.as_str(), "epochs" | "out" | "loadckpt" | "allow_fresh"))
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| {
+            let show = |v: Option<&Value>| v.map_or("(unset)".to_string(), |v| v.to_string());
+            format!("{k}: {} -> {}", show(a.get(k)), show(b.get(k)))
+        })
+        .collect()
+}
