@@ -158,3 +158,59 @@ fn a_resume_with_other_options_names_the_keys() {
     assert!(err.contains("lr: 0.001 -> 0.002") && err.contains("term:"), "{err}");
     assert!(!err.contains("epochs"), "more epochs is what a resume is for: {err}");
 }
+
+/// Write failures end with an error naming the path and leave the previous checkpoint
+/// intact: a file where the output folder should be, a folder that vanishes, a full disk.
+#[test]
+fn write_failures_name_the_path_and_keep_the_last_checkpoint() {
+    let run = |out: &Path, epochs: &str, resume: bool, env: &[(&str, &str)]| {
+        let mut args = ARGS.to_vec();
+        args[14] = epochs;
+        let mut c = Command::new(env!("CARGO_BIN_EXE_scve"));
+        c.args(&args).arg("--out").arg(out).envs(env.iter().copied());
+        if resume {
+            c.arg("--resume");
+        }
+        c.output().unwrap()
+    };
+    // a file stands where the folder should be
+    let f = dir("file");
+    std::fs::write(&f, b"not a folder").unwrap();
+    let out = run(&f, "1", false, &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains(&f.display().to_string()), "{err}");
+    // a full disk while writing checkpoint 2
+    let d = dir("full");
+    assert!(run(&d, "1", false, &[]).status.success());
+    let good = std::fs::read(d.join("checkpoint_000001.safetensors")).unwrap();
+    let out = run(&d, "2", true, &[("SCVE_TEST_FAIL_WRITES", "checkpoint_000002")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("checkpoint_000002.safetensors") && err.contains("no space left"), "{err}");
+    assert_eq!(std::fs::read(d.join("checkpoint_000001.safetensors")).unwrap(), good, "the last checkpoint is intact");
+    assert!(!d.join("checkpoint_000002.safetensors").exists());
+    let stray = std::fs::read_dir(&d).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().ends_with(".tmp"));
+    assert!(!stray, "no temporary file left");
+    // and the run goes on from there once the disk has room
+    assert!(run(&d, "2", true, &[]).status.success());
+    // the folder vanishes under a run (held in its first checkpoint write)
+    let v = dir("vanish");
+    let child = Command::new(env!("CARGO_BIN_EXE_scve"))
+        .args(ARGS)
+        .arg("--out")
+        .arg(&v)
+        .env("SCVE_TEST_HOLD_WRITE_MS", "1500")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while !v.join("metrics.jsonl").exists() {
+        assert!(t.elapsed() < Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::fs::remove_dir_all(&v).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains(&v.display().to_string()), "{err}");
+}

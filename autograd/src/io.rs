@@ -202,6 +202,17 @@ pub fn test_hold(var: &str) {
     }
 }
 
+/// Test-only: a write to a path that contains the text of `SCVE_TEST_FAIL_WRITES` fails as
+/// on a full disk, so that tests can check what a failed write leaves behind.
+fn test_fail_write(path: &Path) -> std::io::Result<()> {
+    match std::env::var("SCVE_TEST_FAIL_WRITES") {
+        Ok(pat) if !pat.is_empty() && path.to_string_lossy().contains(&pat) => {
+            Err(std::io::Error::new(std::io::ErrorKind::StorageFull, "no space left on device (injected)"))
+        }
+        _ => Ok(()),
+    }
+}
+
 /// Writes `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let io = |source| IoError::Io { path: path.into(), source };
@@ -209,6 +220,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let tmp = path.with_file_name(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
     let result = (|| {
         let mut f = fs::File::create(&tmp)?;
+        test_fail_write(path)?;
         f.write_all(bytes)?;
         f.sync_all()?;
         test_hold("SCVE_TEST_HOLD_WRITE_MS");
