@@ -68,12 +68,29 @@ pub fn model_tensors(file: &TensorFile) -> BTreeMap<String, TensorData> {
     file.tensors.iter().filter(|(k, _)| !k.starts_with("optimizer.")).map(|(k, v)| (k.clone(), v.clone())).collect()
 }
 
+/// An error naming the first tensor (by key order) holding a NaN or an infinity: weights
+/// like that would only show up later as a non-finite loss.
+pub fn check_finite(tensors: &BTreeMap<String, TensorData>, path: &Path) -> Result<(), String> {
+    for (k, t) in tensors {
+        let bad = match t {
+            TensorData::F32(a) => a.iter().position(|v| !v.is_finite()),
+            TensorData::F64(a) => a.iter().position(|v| !v.is_finite()),
+            TensorData::I64(_) => None,
+        };
+        if let Some(i) = bad {
+            return Err(format!("{}: tensor '{k}' holds a non-finite value (element {i})", path.display()));
+        }
+    }
+    Ok(())
+}
+
 /// Loads weights into `store`: strictly, or with `allow_fresh` (fine-tuning one network
 /// from another, e.g. SCVE from GwcNet-GC) letting keys the file lacks keep their fresh
 /// initialisation; the report lists them. Unexpected or mis-shaped keys are always errors.
 pub fn load_weights<T: Float>(store: &mut ParamStore<T>, path: &Path, allow_fresh: bool) -> Result<LoadReport, String> {
     let file = TensorFile::read(path).map_err(|e| e.to_string())?;
     let tensors = model_tensors(&file);
+    check_finite(&file.tensors, path)?;
     if !allow_fresh {
         return store.load_tensors(&tensors, LoadMode::Strict, path).map_err(|e| e.to_string());
     }
@@ -165,6 +182,7 @@ pub fn load_network(
         .or(meta.as_ref().map(|m| m.maxdisp))
         .ok_or_else(|| format!("{}: no maxdisp in the metadata; pass --maxdisp", path.display()))?;
     let tensors = model_tensors(&file);
+    check_finite(&tensors, path)?;
     let preset = match meta.as_ref().map(|m| m.preset.parse::<Preset>()) {
         Some(Ok(p)) if model.is_none() => p,
         _ => detect_preset(kind, maxdisp, &tensors, path)?,

@@ -300,7 +300,8 @@ fn run_parity(a: ParityArgs) -> ExitCode {
     };
     let s = Summary::of(&results);
     println!("{s}");
-    if s.failed > 0 {
+    // a skipped case proves nothing: it fails the run as a failed one does
+    if s.failed > 0 || s.skipped > 0 {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS

@@ -133,3 +133,20 @@ fn published_psmnet_checkpoints_convert_with_zero_batch_counts() {
     let (net, _, meta) = scve::checkpoint::load_network(&out, None, None).unwrap();
     assert_eq!((net.kind(), meta.maxdisp, meta.preset.as_str()), (Kind::PsmNet, 16, "tiny"));
 }
+
+/// A checkpoint holding a NaN or an infinity does not load; the error names the tensor.
+#[test]
+fn non_finite_weights_fail_naming_the_tensor() {
+    let (_, store) = Network::new::<f32>(Kind::GwcNetGc, &Preset::TINY, 16, 0);
+    let meta =
+        Meta { model: Kind::GwcNetGc, preset: "tiny".into(), maxdisp: 16, epoch: 1, step: 1, config: String::new() };
+    let path = tmp("nan.safetensors");
+    let mut store = store;
+    store.param_mut("classif3.2.weight").as_slice_mut().unwrap()[2] = f32::INFINITY;
+    save(&path, &store, None, &meta).unwrap();
+    let e = scve::checkpoint::load_network(&path, None, None).err().expect("must fail");
+    assert!(e.contains("nan.safetensors") && e.contains("classif3.2.weight") && e.contains("non-finite"), "{e}");
+    let (_, mut fresh) = Network::new::<f32>(Kind::GwcNetGc, &Preset::TINY, 16, 0);
+    let e = load_weights(&mut fresh, &path, false).err().expect("must fail");
+    assert!(e.contains("classif3.2.weight"), "{e}");
+}

@@ -274,3 +274,43 @@ fn train_profile_prints_the_ops_of_a_step() {
         assert!(text.contains(op), "{op} missing:\n{text}");
     }
 }
+
+/// The parity runner cannot be fooled: a case with nothing to compare fails, an attribute
+/// the runner does not read fails naming it, and a skipped case (an unknown op) makes
+/// `scve parity` exit non-zero.
+#[test]
+fn parity_cases_that_prove_nothing_fail() {
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/parity");
+    let dir = std::env::temp_dir().join(format!("scve-cli-parity-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(fixtures.join("ops.safetensors"), dir.join("ops.safetensors")).unwrap();
+    let ops: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixtures.join("ops.json")).unwrap()).unwrap();
+    let softmax = ops["cases"].as_array().unwrap().iter().find(|c| c["name"] == "softmax/dim1").unwrap().clone();
+    let case = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut c = softmax.clone();
+        c["name"] = name.into();
+        edit(&mut c);
+        c
+    };
+    let run = |cases: Vec<serde_json::Value>| {
+        let file = dir.join("cases.json");
+        let doc = serde_json::json!({"format": "parity/1", "tensors": "ops.safetensors", "cases": cases});
+        std::fs::write(&file, doc.to_string()).unwrap();
+        scve(&["parity", file.to_str().unwrap()])
+    };
+    let out = run(vec![case("good", &|_| {})]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+    let empty = case("empty", &|c| {
+        c["outputs"] = serde_json::json!({});
+        c["grads"] = serde_json::json!({});
+    });
+    let extra = case("extra", &|c| c["attrs"]["temperature"] = 2.into());
+    let unknown = case("unknown", &|c| c["op"] = "no_such_op".into());
+    for (c, want) in [(empty, "FAIL"), (extra, "unknown attribute(s) temperature"), (unknown, "SKIP")] {
+        let out = run(vec![c]);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(out.status.code(), Some(1), "{text}");
+        assert!(text.contains(want), "{want}: {text}");
+    }
+}

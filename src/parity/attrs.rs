@@ -1,16 +1,42 @@
 //! Typed access to a parity case's `attrs`, with errors naming the case and attribute.
 
+use std::cell::RefCell;
+use std::collections::BTreeSet;
+
 use serde_json::{Map, Value};
 
-/// A case's attributes.
+/// A case's attributes; it remembers which were read, so that an attribute the runner does
+/// not know is an error instead of being ignored.
 pub struct Attrs<'a> {
     pub case: &'a str,
     pub map: &'a Map<String, Value>,
+    used: RefCell<BTreeSet<String>>,
 }
 
-impl Attrs<'_> {
+impl<'a> Attrs<'a> {
+    pub fn new(case: &'a str, map: &'a Map<String, Value>) -> Self {
+        Attrs { case, map, used: RefCell::new(BTreeSet::new()) }
+    }
+
     fn get(&self, key: &str) -> Result<&Value, String> {
+        self.used.borrow_mut().insert(key.to_string());
         self.map.get(key).ok_or_else(|| format!("case {}: attribute '{key}' missing", self.case))
+    }
+
+    /// An error naming the attributes no part of the case read.
+    pub fn check_all_used(&self) -> Result<(), String> {
+        let used = self.used.borrow();
+        let unknown: Vec<&str> = self.map.keys().map(String::as_str).filter(|k| !used.contains(*k)).collect();
+        if unknown.is_empty() {
+            Ok(())
+        } else {
+            Err(format!("case {}: unknown attribute(s) {}", self.case, unknown.join(", ")))
+        }
+    }
+
+    /// A string attribute.
+    pub fn word(&self, key: &str) -> Result<&str, String> {
+        self.get(key)?.as_str().ok_or_else(|| self.bad(key, "a string"))
     }
 
     fn bad(&self, key: &str, want: &str) -> String {

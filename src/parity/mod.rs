@@ -150,7 +150,10 @@ pub fn run_file(path: &Path, precision: Precision, filter: Option<&str>) -> Resu
 
 fn run_case<T: Float>(file: &ParityFile, case: &Case, rules: Rules) -> CaseResult {
     let mut result = CaseResult { name: case.name.clone(), status: Status::Pass, max_abs: 0.0, max_rel: 0.0 };
-    let outcome = if case.op == "model" {
+    let outcome = if case.outputs.is_empty() && case.grads.is_empty() {
+        // nothing to compare: a case that cannot fail is a failed case
+        Err(format!("case {}: no outputs and no gradients to compare", case.name))
+    } else if case.op == "model" {
         model_cases::run::<T>(file, case, rules, &mut result)
     } else {
         run_op_case::<T>(file, case, rules, &mut result)
@@ -235,8 +238,9 @@ fn run_op_case<T: Float>(
             }
         }
     }
-    let attrs = Attrs { case: &case.name, map: &case.attrs };
+    let attrs = Attrs::new(&case.name, &case.attrs);
     let Some(outputs) = eval_op(&case.op, &attrs, &inputs)? else { return Ok(None) };
+    attrs.check_all_used()?;
     for (name, key) in &case.outputs {
         let want = file.tensor(case, key)?;
         match outputs.get(name) {

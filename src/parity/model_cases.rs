@@ -17,13 +17,7 @@ fn head_config(kind: Kind, a: &Attrs<'_>, maxdisp: usize) -> Result<HeadConfig, 
     if !kind.has_superpixels() {
         return Ok(crate::train::step::default_head(kind, maxdisp));
     }
-    let word = |k: &str| -> Result<String, String> {
-        a.map
-            .get(k)
-            .and_then(|v| v.as_str())
-            .map(str::to_string)
-            .ok_or_else(|| format!("case {}: attribute '{k}' missing", a.case))
-    };
+    let word = |k: &str| a.word(k).map(str::to_string);
     let mut cfg =
         HeadConfig { cell: a.usize("cell")?, pos_weight: Some(a.f64("pos_weight")?), ..HeadConfig::scve(maxdisp) };
     cfg = cfg.with_switches(&word("ce")?, &word("recon")?, a.f64("lambda")?, a.f64("mu")?)?;
@@ -37,11 +31,11 @@ pub fn run<T: Float>(
     result: &mut CaseResult,
 ) -> Result<Option<()>, String> {
     let kind: Kind = case.model.as_deref().ok_or("model case without 'model'")?.parse()?;
-    let attrs = Attrs { case: &case.name, map: &case.attrs };
-    let train = match case.attrs.get("mode").and_then(|v| v.as_str()) {
-        Some("train") => true,
-        Some("eval") => false,
-        other => return Err(format!("case {}: mode {other:?} (train or eval)", case.name)),
+    let attrs = Attrs::new(&case.name, &case.attrs);
+    let train = match attrs.word("mode")? {
+        "train" => true,
+        "eval" => false,
+        other => return Err(format!("case {}: mode '{other}' (train or eval)", case.name)),
     };
     let maxdisp = if kind.is_stereo() { attrs.usize("maxdisp")? } else { 16 };
     let weights = file.dir().join(case.weights.as_deref().ok_or("model case without 'weights'")?);
@@ -110,5 +104,6 @@ pub fn run<T: Float>(
             check(result, &format!("grad {name}"), gv.shape(), &as_f64(&gv), file.tensor(case, key)?, rules.grads)?;
         }
     }
+    attrs.check_all_used()?;
     Ok(Some(()))
 }
