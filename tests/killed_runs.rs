@@ -150,13 +150,16 @@ fn a_resume_with_other_options_names_the_keys() {
     args[14] = "2";
     let out = Command::new(env!("CARGO_BIN_EXE_scve"))
         .args(&args)
-        .args(["--out", d.to_str().unwrap(), "--resume", "--lr", "0.002", "--term", "smoothness=0.1"])
+        .args(["--out", d.to_str().unwrap(), "--resume", "--seed", "5", "--lr", "0.002", "--term", "smoothness=0.1"])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
-    assert!(err.contains("lr: 0.001 -> 0.002") && err.contains("term:"), "{err}");
-    assert!(!err.contains("epochs"), "more epochs is what a resume is for: {err}");
+    assert!(err.contains("seed: 1 -> 5") && err.contains("term:"), "{err}");
+    assert!(
+        !err.contains("epochs") && !err.contains("lr:"),
+        "a longer or rescheduled run is what a resume is for: {err}"
+    );
 }
 
 /// Write failures end with an error naming the path and leave the previous checkpoint

@@ -114,8 +114,10 @@ pub fn repair_log(log: &Path, epoch: usize, step: usize) -> Result<bool, String>
 }
 
 /// The options of the checkpoint's run (its resolved configuration, as JSON) against this
-/// run's: the keys that differ, as "key: checkpoint -> now". The epoch count (a resume may
-/// extend a run) and the output folder are not compared.
+/// run's: the keys that differ, as "key: checkpoint -> now". Not compared: the epoch count
+/// and the learning-rate schedule (a resume may extend a run or change its schedule), the
+/// output folder, and the initial weights (`loadckpt`, `allow_fresh`: a resume starts from
+/// the checkpoint).
 pub fn differing_options(checkpoint: &str, now: &str) -> Vec<String> {
     let (Ok(Value::Object(a)), Ok(Value::Object(b))) =
         (serde_json::from_str::<Value>(checkpoint), serde_json::from_str::<Value>(now))
@@ -126,7 +128,7 @@ pub fn differing_options(checkpoint: &str, now: &str) -> Vec<String> {
     keys.sort();
     keys.dedup();
     keys.into_iter()
-        .filter(|k| !matches!(k.as_str(), "epochs" | "out" | "loadckpt" | "allow_fresh"))
+        .filter(|k| !matches!(k.as_str(), "epochs" | "lr" | "lrepochs" | "out" | "loadckpt" | "allow_fresh"))
         .filter(|k| a.get(*k) != b.get(*k))
         .map(|k| {
             let show = |v: Option<&Value>| v.map_or("(unset)".to_string(), |v| v.to_string());
