@@ -40,8 +40,13 @@ fn parse_pfm(b: &[u8]) -> Result<Array3<f32>, String> {
     let h: usize = token()?.parse().map_err(|_| "bad PFM height")?;
     let scale: f32 = token()?.parse().map_err(|_| "bad PFM scale")?;
     pos += 1; // the single whitespace byte after the scale
+    if w == 0 || h == 0 {
+        return Err(format!("PFM size {w}x{h} is empty"));
+    }
+    // sizes are checked against the bytes present before anything is allocated
     let n = w.checked_mul(h).and_then(|v| v.checked_mul(channels)).ok_or("PFM size overflows")?;
-    let data = b.get(pos..pos + 4 * n).ok_or_else(|| {
+    let end = n.checked_mul(4).and_then(|v| v.checked_add(pos)).ok_or("PFM size overflows")?;
+    let data = b.get(pos..end).ok_or_else(|| {
         format!("truncated PFM data: {w}x{h}x{channels} needs {} bytes, {} present", 4 * n, b.len().saturating_sub(pos))
     })?;
     let little = scale < 0.0;

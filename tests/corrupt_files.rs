@@ -1,0 +1,76 @@
+//! Corrupted files never crash a reader: truncation anywhere, bit flips, inserted bytes and
+//! header numbers made huge, zero or negative end in an error naming the file, or in a good
+//! read where only pixel data changed. (PFM here; the other readers are still to come.)
+
+use std::path::PathBuf;
+
+use autograd::ndarray::ArrayD;
+use proptest::prelude::*;
+use scve::data::pfm;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("scve-corrupt-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+/// A valid PFM's bytes (`c` channels of `h x w`).
+fn pfm_bytes(c: usize, h: usize, w: usize) -> Vec<u8> {
+    let p = tmp(&format!("src-{c}-{h}-{w}.pfm"));
+    let img = ArrayD::from_shape_fn(autograd::ndarray::IxDyn(&[c, h, w]), |i| (i[0] * 100 + i[1] * 10 + i[2]) as f32);
+    pfm::write_pfm(&p, &img).unwrap();
+    std::fs::read(&p).unwrap()
+}
+
+/// Header number replacements: huge, zero, negative, not a number.
+const NUMBERS: [&str; 7] =
+    ["18446744073709551615", "4611686018427387904", "1152921504606846976", "0", "-3", "1e999", "x"];
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn pfm_corruption_is_an_error_or_a_good_read(c in prop::sample::select(vec![1usize, 3]), h in 1usize..6, w in 1usize..6,
+                                                 kind in 0u8..4, at in any::<prop::sample::Index>(), byte in any::<u8>(),
+                                                 field in 0usize..3, number in 0usize..NUMBERS.len()) {
+        let good = pfm_bytes(c, h, w);
+        let header_len = good.len() - 4 * c * h * w;
+        let bytes = match kind {
+            0 => good[..at.index(good.len())].to_vec(),
+            1 => { let mut b = good.clone(); let i = at.index(b.len()); b[i] ^= 1 << (byte % 8); b }
+            2 => { let mut b = good.clone(); b.insert(at.index(b.len() + 1), byte); b }
+            _ => {
+                // replace the width, height or scale by another number
+                let text = String::from_utf8_lossy(&good[..header_len]).to_string();
+                let mut toks: Vec<String> = text.split_whitespace().map(str::to_string).collect();
+                toks[1 + field] = NUMBERS[number].to_string();
+                let mut b = format!("{}\n{} {}\n{}\n", toks[0], toks[1], toks[2], toks[3]).into_bytes();
+                b.extend_from_slice(&good[header_len..]);
+                b
+            }
+        };
+        let p = tmp("case.pfm");
+        std::fs::write(&p, &bytes).unwrap();
+        match pfm::read_pfm(&p) {
+            Ok(img) => {
+                // a good read holds no more values than the file has bytes for
+                prop_assert!(img.len() * 4 <= bytes.len(), "{:?} from {} bytes", img.dim(), bytes.len());
+            }
+            Err(e) => prop_assert!(e.to_string().contains("case.pfm"), "{}", e),
+        }
+    }
+}
+
+/// A header whose byte count wraps around (2^60 x 4 floats = 2^64 bytes) must not pass the
+/// length check and then allocate the wrapped size's image.
+#[test]
+fn pfm_sizes_that_wrap_are_errors() {
+    for header in ["Pf\n1152921504606846976 4\n-1\n", "PF\n4 384307168202282326\n-1\n", "Pf\n0 4\n-1\n"] {
+        let p = tmp("wrap.pfm");
+        let mut b = header.as_bytes().to_vec();
+        b.extend_from_slice(&[0u8; 64]);
+        std::fs::write(&p, &b).unwrap();
+        let e = pfm::read_pfm(&p).err().unwrap_or_else(|| panic!("{header:?} read"));
+        assert!(e.to_string().contains("wrap.pfm"), "{e}");
+    }
+}
