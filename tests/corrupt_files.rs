@@ -1,6 +1,7 @@
 //! Corrupted files never crash a reader: truncation anywhere, bit flips, inserted bytes and
 //! header numbers made huge, zero or negative end in an error naming the file, or in a good
-//! read where only pixel data changed. (PFM here; the other readers are still to come.)
+//! read where only pixel data changed: PFM, PNG views and KITTI disparities, our
+//! safetensors checkpoints, PyTorch legacy checkpoints through `scve convert`, parity JSON.
 
 use std::path::PathBuf;
 
@@ -72,5 +73,79 @@ fn pfm_sizes_that_wrap_are_errors() {
         std::fs::write(&p, &b).unwrap();
         let e = pfm::read_pfm(&p).err().unwrap_or_else(|| panic!("{header:?} read"));
         assert!(e.to_string().contains("wrap.pfm"), "{e}");
+    }
+}
+
+/// `good` corrupted by `kind`: truncated at `at`, one bit flipped, or a byte inserted.
+fn corrupt(good: &[u8], kind: u8, at: usize, byte: u8) -> Vec<u8> {
+    let mut b = good.to_vec();
+    match kind % 3 {
+        0 => b.truncate(at % good.len()),
+        1 => {
+            let i = at % b.len();
+            b[i] ^= 1 << (byte % 8);
+        }
+        _ => b.insert(at % (b.len() + 1), byte),
+    }
+    b
+}
+
+/// Writes `bytes` as `name` and runs `read` on it: an error must name the file; a panic
+/// fails the test.
+fn check_reader<T, E: std::fmt::Display>(
+    name: &str,
+    bytes: &[u8],
+    read: impl Fn(&std::path::Path) -> Result<T, E>,
+) -> Result<(), TestCaseError> {
+    let p = tmp(name);
+    std::fs::write(&p, bytes).unwrap();
+    if let Err(e) = read(&p) {
+        prop_assert!(e.to_string().contains(name), "{} does not name {}", e, name);
+    }
+    Ok(())
+}
+
+fn fixture(rel: &str) -> Vec<u8> {
+    std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(rel)).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(40))]
+
+    /// Our checkpoints (safetensors): header length, JSON header and data.
+    #[test]
+    fn safetensors_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
+        let good = fixture("psmnet_tiny.safetensors");
+        // most flips land in the tensor data (a good read); aim half of them at the header
+        let at = if byte % 2 == 0 { at % 2048 } else { at };
+        check_reader("c.safetensors", &corrupt(&good, kind, at, byte), |p| autograd::TensorFile::read(p))?;
+    }
+
+    /// PyTorch's legacy checkpoint format (pickles and raw storages), through `scve convert`.
+    #[test]
+    fn torch_legacy_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
+        let good = fixture("psmnet_tiny_legacy.tar");
+        let b = corrupt(&good, kind, at, byte);
+        let out = tmp("c.safetensors.out");
+        check_reader("c.tar", &b, |p| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None))?;
+    }
+
+    /// Images and KITTI 16-bit disparities.
+    #[test]
+    fn png_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
+        let p = tmp("src.png");
+        let img = autograd::ndarray::Array3::from_shape_fn((3, 9, 13), |(c, y, x)| ((c * 40 + y * 7 + x) % 255) as f32 / 255.0);
+        scve::data::png_io::write_rgb(&p, &img).unwrap();
+        let b = corrupt(&std::fs::read(&p).unwrap(), kind, at, byte);
+        check_reader("c.png", &b, scve::data::png_io::read_rgb)?;
+        check_reader("d.png", &b, scve::data::png_io::read_disparity_u16)?;
+    }
+
+    /// Parity case files (JSON).
+    #[test]
+    fn parity_json_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
+        let good = fixture("parity/ops.json");
+        let b = corrupt(&good[..good.len().min(4000)], kind, at, byte);
+        check_reader("c.json", &b, |p| autograd::parity::ParityFile::read(p))?;
     }
 }
