@@ -158,7 +158,7 @@ pub fn run(cfg: &NetCheckConfig, mut progress: impl FnMut(&TensorCheck)) -> NetC
         _ => rng.random_range(0.5..d - 0.5),
     });
     let head = crate::train::step::default_head(cfg.kind, cfg.maxdisp);
-    let mut pb = Problem { left, right, dgt, head, labels: None, top_k: 6 };
+    let mut pb = Problem { left, right, dgt, head, labels: None, top_k: models::head::TOP_K };
     // the base point: backprop gradients, labels and selections
     let g = Graph::new();
     let (loss, base_sel, q, leaves) = evaluate(&net, &mut store, &pb, &g);

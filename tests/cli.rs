@@ -119,31 +119,21 @@ fn train_rejects_bad_flags_by_name() {
     }
 }
 
+/// `scve train` for one tiny epoch (tiny preset, maxdisp 16, 32x64 crops, 4 synthetic
+/// pairs) into `out`, with `extra` flags.
+fn tiny_train(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic-train", "4"];
+    args.extend(["--epochs", "1", "--out", out.to_str().unwrap()]);
+    args.extend(extra);
+    scve(&args)
+}
+
 /// `model` (a network with the training head) trains a tiny epoch, then eval and infer run
 /// from its checkpoint.
 fn train_then_eval_and_infer(model: &str) {
     let dir = std::env::temp_dir().join(format!("scve-cli-train-{model}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let d = dir.to_str().unwrap();
-    let out = scve(&[
-        "train",
-        "--model",
-        model,
-        "--preset",
-        "tiny",
-        "--maxdisp",
-        "16",
-        "--crop",
-        "32x64",
-        "--synthetic-train",
-        "4",
-        "--synthetic-test",
-        "2",
-        "--epochs",
-        "1",
-        "--out",
-        d,
-    ]);
+    let out = tiny_train(&dir, &["--model", model, "--synthetic-test", "2"]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("validation (mean over images)"), "{text}");
@@ -247,26 +237,7 @@ fn psmnet_input_limits_are_clear_errors() {
 fn train_profile_prints_the_ops_of_a_step() {
     let dir = std::env::temp_dir().join(format!("scve-cli-profile-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let out = scve(&[
-        "train",
-        "--preset",
-        "tiny",
-        "--maxdisp",
-        "16",
-        "--crop",
-        "32x64",
-        "--synthetic-train",
-        "4",
-        "--synthetic-test",
-        "1",
-        "--batch-size",
-        "2",
-        "--epochs",
-        "1",
-        "--profile",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let out = tiny_train(&dir, &["--synthetic-test", "1", "--batch-size", "2", "--profile"]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("profile of the training step (mean of 2 steps)"), "{text}");

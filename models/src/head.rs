@@ -43,15 +43,13 @@ struct Confidence {
     out: Conv,
 }
 
-/// The head's settings, as the published SCVE code fixes them.
+/// Disparities the top-k regression keeps (Eq. 4), as the published SCVE code fixes it.
 pub const TOP_K: usize = 6;
-pub const CELL: usize = 16;
 
 /// The training head; build it right after its network (the parameter order is part of the
 /// seeded initialisation).
 pub struct TrainingHead {
     pub top_k: usize,
-    pub cell: usize,
     spixel: SpixelNet,
     sgce: Option<(Guide, Vec<FeatureAtt>)>,
     conf: Vec<Confidence>,
@@ -108,7 +106,7 @@ impl TrainingHead {
             };
             (g, atts)
         });
-        TrainingHead { top_k: TOP_K, cell: CELL, spixel, sgce, conf }
+        TrainingHead { top_k: TOP_K, spixel, sgce, conf }
     }
 
     /// `net` with the head on `left, right [B, 3, H, W]` (normalised): top-k disparities,

@@ -45,7 +45,8 @@ pub fn run<T: Float>(
     let mut net = net;
     if let Some(head) = net.head_mut() {
         head.top_k = attrs.usize("top_k")?;
-        head.cell = attrs.usize("cell")?;
+        // the cell is the loss's (head_config); eval cases carry it too, so it is read here
+        attrs.usize("cell")?;
     }
     let input = |name: &str| -> Result<_, String> {
         let key = case.inputs.get(name).ok_or_else(|| format!("case {}: input '{name}' missing", case.name))?;

@@ -294,11 +294,13 @@ impl TrainConfig {
         }
         for t in losses::registry::<f32>() {
             if t.needs_head() && head.weight(t.name()) != 0.0 && !with_head {
+                let with: Vec<&str> = Kind::ALL.iter().filter(|k| k.has_superpixels()).map(|k| k.name()).collect();
                 return Err(format!(
                     "loss term {} (weight {}, set by --term or the shorthands --ce/--lambda/--recon/--mu) needs the \
-                     training head, and {model} has none: the models with the head are scve, gwcnet-gc-th and psmnet-th",
+                     training head, and {model} has none: the models with the head are {}",
                     t.name(),
-                    head.weight(t.name())
+                    head.weight(t.name()),
+                    with.join(", ")
                 ));
             }
         }
