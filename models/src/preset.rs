@@ -1,7 +1,9 @@
 //! Network sizes. `official` is the published network; `small` and `tiny` keep every
 //! layer and name but fewer channels and blocks, for training on a CPU. PSMNet's pyramid
-//! pools shrink with them (official 64/32/16/8, small 16/8/4/2, tiny 8/4/2/1 on the 1/4
-//! map), so that its smallest input shrinks too: 256x256 official, 64x64 small, 32x32 tiny.
+//! pools shrink with them (official 64/32/16/8, small and tiny 8/4/2/1 on the 1/4 map), so
+//! that every pool yields at least 2x2 values where the presets are used (small at its
+//! default 64x128 crops: 2x4; tiny at the gradcheck's 64x64: 2x2); the smallest input is
+//! 256x256 official, 32x32 small and tiny.
 
 use std::fmt;
 use std::str::FromStr;
@@ -62,7 +64,7 @@ impl Preset {
         lastconv: 48,
         c3d: 16,
         spixel: [8, 16, 32, 48, 64],
-        pools: [16, 8, 4, 2],
+        pools: [8, 4, 2, 1],
         spp: 8,
         psm_features: 16,
     };
