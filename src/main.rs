@@ -207,7 +207,7 @@ struct GradcheckArgs {
     /// Seed of the weights, inputs and sampled elements.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Elements sampled per parameter tensor (at least 3).
+    /// Decided checks wanted per parameter tensor (at least 3, or the tensor's size).
     #[arg(long, default_value_t = 3)]
     per_tensor: usize,
 }
@@ -349,25 +349,59 @@ fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
     let mut cfg = NetCheckConfig::new(a.model, a.preset, a.seed);
     cfg.per_tensor = a.per_tensor.max(3);
     println!(
-        "gradcheck {} ({} preset), {}x{}, maxdisp {}, {} elements per tensor, eps {:e}",
-        cfg.kind, cfg.preset, cfg.height, cfg.width, cfg.maxdisp, cfg.per_tensor, cfg.eps
+        "gradcheck {} ({} preset), {}x{}, maxdisp {}, {} decided checks per tensor, Richardson steps {:e} and {:e}",
+        cfg.kind,
+        cfg.preset,
+        cfg.height,
+        cfg.width,
+        cfg.maxdisp,
+        cfg.per_tensor,
+        cfg.step,
+        cfg.step / 2.0
     );
     let report = run(&cfg, |t| {
-        let flag = if t.worst > 1e-5 { "  <- kink?" } else { "" };
-        println!("{:<60} {:>2} checked  worst rel {:>9.2e}{flag}", t.name, t.checked, t.worst);
+        let flag = match () {
+            _ if t.misses > 0 => "  <- MISS",
+            _ if t.zero_by_construction => "  (zero by construction)",
+            _ if !t.covered() => "  <- too few decided checks",
+            _ if !t.kink_misses.is_empty() => "  (miss at a kink)",
+            _ => "",
+        };
+        println!(
+            "{:<56} {} rel + {} floor of {}, {} undecided, max |grad| {:8.1e}, worst rel {:8.1e}{flag}",
+            t.name, t.relative, t.floor, t.wanted, t.undecided, t.max_abs, t.worst
+        );
     });
+    for k in report.kink_misses() {
+        println!(
+            "kink miss: {}[{}] backprop {:.6e}, estimate {:.6e}; both sides of the step crossed kinks, first of {} (piecewise op #{})",
+            k.tensor, k.index, k.analytic, k.numeric, k.op, k.position
+        );
+    }
+    let zero: Vec<&str> = report.zero_by_construction().iter().map(|t| t.name.as_str()).collect();
+    if !zero.is_empty() {
+        println!("zero by construction ({}): {}", zero.len(), zero.join(", "));
+    }
+    for t in report.uncovered() {
+        println!("too few decided checks: {} ({} of {} wanted)", t.name, t.decided(), t.wanted);
+    }
     let verdict = if report.passed() { "PASS" } else { "FAIL" };
     println!(
-        "{verdict}: loss {:.6}, {} elements of {} tensors, {} outside 1e-5 (allowed {}), worst rel {:.2e} (limit 1e-2), {} redrawn for a top-k change, {} within the noise floor {:.1e}",
+        "{verdict}: loss {:.6}, {} tensors, {} decided checks ({} by the relative rule 1e-5, {} by the noise floor {:.1e}), {} undecided (both gradients below the floor), {} misses away from kinks (allowed 0), {} at kinks (allowed {}; {} estimates one-sided beside a kink, {} retries with a smaller step), {} tensors short of decided checks, worst rel {:.2e}",
         report.loss,
-        report.checked(),
         report.tensors.len(),
+        report.decided(),
+        report.relative(),
+        report.floor(),
+        report.noise_floor,
+        report.undecided(),
         report.misses(),
-        report.checked() / 100,
-        report.worst(),
-        report.redrawn(),
-        report.below_floor(),
-        report.noise_floor
+        report.kink_misses().len(),
+        report.allowed_kink_misses(),
+        report.one_sided(),
+        report.retried(),
+        report.uncovered().len(),
+        report.worst()
     );
     if report.passed() {
         ExitCode::SUCCESS
@@ -480,13 +514,10 @@ fn run_synth(a: SynthArgs) -> ExitCode {
 fn run_train(a: TrainArgs) -> ExitCode {
     use scve::train::{config::TrainConfig, config::TrainOptions, Event};
     let from_file = match &a.config {
-        Some(p) => match std::fs::read_to_string(p)
-            .map_err(|e| e.to_string())
-            .and_then(|t| toml::from_str::<TrainOptions>(&t).map_err(|e| e.to_string()))
-        {
+        Some(p) => match TrainOptions::read_toml(p) {
             Ok(o) => o,
             Err(e) => {
-                eprintln!("scve train: --config {}: {e}", p.display());
+                eprintln!("scve train: --config {e}");
                 return ExitCode::from(2);
             }
         },
@@ -495,7 +526,10 @@ fn run_train(a: TrainArgs) -> ExitCode {
     let cfg = match a.options.over(from_file).and_then(TrainConfig::resolve) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("scve train: {e}");
+            match &a.config {
+                Some(p) => eprintln!("scve train: {e} (options from the flags and --config {})", p.display()),
+                None => eprintln!("scve train: {e}"),
+            }
             return ExitCode::from(2);
         }
     };
@@ -618,10 +652,10 @@ fn run_eval(a: EvalArgs) -> Result<(), String> {
 
 fn run_infer(a: InferArgs) -> Result<(), String> {
     use scve::data::dataset::{normalise, pad16};
-    use scve::data::{colormap, pfm, png_io};
+    use scve::data::{colormap, pfm, image_io};
     let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
     let (l, r) =
-        (png_io::read_rgb(&a.left).map_err(|e| e.to_string())?, png_io::read_rgb(&a.right).map_err(|e| e.to_string())?);
+        (image_io::read_rgb(&a.left).map_err(|e| e.to_string())?, image_io::read_rgb(&a.right).map_err(|e| e.to_string())?);
     if l.dim() != r.dim() {
         return Err(format!("{} is {:?} but {} is {:?}", a.left.display(), l.dim(), a.right.display(), r.dim()));
     }
@@ -638,7 +672,7 @@ fn run_infer(a: InferArgs) -> Result<(), String> {
     net.check_input(1, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", a.left.display()))?;
     let d = scve::train::step::predict(&net, &mut store, &batch);
     let d2 = d.clone().into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
-    png_io::write_rgb(&a.out, &colormap::disparity_colours(&d2, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
+    image_io::write_rgb(&a.out, &colormap::disparity_colours(&d2, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
     if let Some(p) = &a.pfm {
         pfm::write_pfm(p, &d).map_err(|e| e.to_string())?;
     }

@@ -1,7 +1,8 @@
 //! Corrupted files never crash a reader: truncation anywhere, bit flips, inserted bytes and
 //! header numbers made huge, zero or negative end in an error naming the file, or in a good
-//! read where only pixel data changed: PFM, PNG views and KITTI disparities, our
-//! safetensors checkpoints, PyTorch legacy checkpoints through `scve convert`, parity JSON.
+//! read where only pixel data changed: PFM, images and KITTI disparities, our safetensors
+//! checkpoints, PyTorch zip and legacy checkpoints through `scve convert`, list files, TOML
+//! configs, parity JSON. (`corrupt_alloc.rs` bounds the memory such reads take.)
 
 use std::path::PathBuf;
 
@@ -130,15 +131,54 @@ proptest! {
         check_reader("c.tar", &b, |p| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None))?;
     }
 
+    /// PyTorch's zip checkpoint format (`torch.save` since 1.6), through `scve convert`.
+    #[test]
+    fn torch_zip_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
+        let good = fixture("psmnet_tiny_zip.ckpt");
+        let b = corrupt(&good, kind, at, byte);
+        let out = tmp("z.safetensors.out");
+        check_reader("z.ckpt", &b, |p| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None))?;
+    }
+
+    /// List files: a good read names only pairs of three columns, else an error naming
+    /// the list.
+    #[test]
+    fn list_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
+        let good = b"frames/0001_l.png frames/0001_r.png disp/0001.pfm\nframes/0002_l.png frames/0002_r.png disp/0002.pfm\n";
+        let b = corrupt(good, kind, at, byte);
+        check_reader("c.txt", &b, |p| scve::data::dataset::read_list(p, std::path::Path::new("/data")))?;
+    }
+
+    /// Training configs (TOML): unknown keys, wrong types, broken syntax are errors naming
+    /// the file.
+    #[test]
+    fn toml_config_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>(),
+                              field in 0usize..3, number in 0usize..NUMBERS.len()) {
+        let mut good = "model = \"scve\"\npreset = \"tiny\"\nmaxdisp = 16\nepochs = 2\nlr = 0.001\ncrop = \"32x64\"\n".to_string();
+        if kind % 4 == 3 {
+            // a number made huge, zero, negative or not a number
+            let key = ["maxdisp", "epochs", "lr"][field];
+            good = good.replace(&format!("{key} = "), &format!("{key} = {} #", NUMBERS[number]));
+        }
+        let b = corrupt(good.as_bytes(), kind, at, byte);
+        check_reader("c.toml", &b, scve::train::config::TrainOptions::read_toml)?;
+        // what parses is checked value by value: an error naming the option, never a panic
+        if let Ok(o) = scve::train::config::TrainOptions::read_toml(&tmp("c.toml")) {
+            if let Err(e) = o.over(Default::default()).and_then(scve::train::config::TrainConfig::resolve) {
+                prop_assert!(e.contains("--") || e.contains("term"), "{}", e);
+            }
+        }
+    }
+
     /// Images and KITTI 16-bit disparities.
     #[test]
     fn png_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
         let p = tmp("src.png");
         let img = autograd::ndarray::Array3::from_shape_fn((3, 9, 13), |(c, y, x)| ((c * 40 + y * 7 + x) % 255) as f32 / 255.0);
-        scve::data::png_io::write_rgb(&p, &img).unwrap();
+        scve::data::image_io::write_rgb(&p, &img).unwrap();
         let b = corrupt(&std::fs::read(&p).unwrap(), kind, at, byte);
-        check_reader("c.png", &b, scve::data::png_io::read_rgb)?;
-        check_reader("d.png", &b, scve::data::png_io::read_disparity_u16)?;
+        check_reader("c.png", &b, scve::data::image_io::read_rgb)?;
+        check_reader("d.png", &b, scve::data::image_io::read_disparity_u16)?;
     }
 
     /// Parity case files (JSON).
@@ -147,5 +187,80 @@ proptest! {
         let good = fixture("parity/ops.json");
         let b = corrupt(&good[..good.len().min(4000)], kind, at, byte);
         check_reader("c.json", &b, |p| autograd::parity::ParityFile::read(p))?;
+    }
+}
+
+/// The bytes of a small PNG with its IHDR width and height replaced (CRC recomputed).
+pub fn png_with_size(w: u32, h: u32) -> Vec<u8> {
+    let p = tmp("ihdr-src.png");
+    let img = autograd::ndarray::Array3::from_shape_fn((3, 4, 5), |(c, y, x)| (c + y + x) as f32 / 12.0);
+    scve::data::image_io::write_rgb(&p, &img).unwrap();
+    let mut b = std::fs::read(&p).unwrap();
+    // signature (8), length (4), "IHDR" (4), width, height, ...; the CRC covers type + data
+    b[16..20].copy_from_slice(&w.to_be_bytes());
+    b[20..24].copy_from_slice(&h.to_be_bytes());
+    let crc = crc32(&b[12..29]);
+    b[29..33].copy_from_slice(&crc.to_be_bytes());
+    b
+}
+
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &byte in data {
+        c ^= u32::from(byte);
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// PNG header sizes made huge, zero or past the pixel limit: errors naming the file.
+#[test]
+fn png_header_sizes_are_checked() {
+    for (w, h) in [(u32::MAX, u32::MAX), (0x7fff_ffff, 1), (1 << 20, 1 << 20), (0, 4), (4, 0), (8193, 8193)] {
+        let p = tmp("ihdr.png");
+        std::fs::write(&p, png_with_size(w, h)).unwrap();
+        for e in [scve::data::image_io::read_rgb(&p).err(), scve::data::image_io::read_disparity_u16(&p).err()] {
+            let e = e.unwrap_or_else(|| panic!("{w}x{h} read"));
+            assert!(e.to_string().contains("ihdr.png"), "{e}");
+        }
+    }
+}
+
+/// A safetensors file whose header length or tensor shapes and offsets are made huge, zero
+/// or negative.
+#[test]
+fn safetensors_header_numbers_are_checked() {
+    let good = fixture("psmnet_tiny.safetensors");
+    let n = u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
+    let header = String::from_utf8(good[8..8 + n].to_vec()).unwrap();
+    let mut cases: Vec<Vec<u8>> = [u64::MAX, 1 << 62, 0, (good.len() as u64) + 1]
+        .iter()
+        .map(|len| {
+            let mut b = good.clone();
+            b[..8].copy_from_slice(&len.to_le_bytes());
+            b
+        })
+        .collect();
+    // the first shape's and offsets' numbers replaced
+    let shape_at = header.find("\"shape\":[").unwrap() + 9;
+    let offs_at = header.find("\"data_offsets\":[").unwrap() + 16;
+    for at in [shape_at, offs_at] {
+        let end = at + header[at..].find([',', ']']).unwrap();
+        for number in NUMBERS {
+            let h = format!("{}{number}{}", &header[..at], &header[end..]);
+            let mut b = (h.len() as u64).to_le_bytes().to_vec();
+            b.extend_from_slice(h.as_bytes());
+            b.extend_from_slice(&good[8 + n..]);
+            cases.push(b);
+        }
+    }
+    for b in cases {
+        let p = tmp("hdr.safetensors");
+        std::fs::write(&p, &b).unwrap();
+        if let Err(e) = autograd::TensorFile::read(&p) {
+            assert!(e.to_string().contains("hdr.safetensors"), "{e}");
+        }
     }
 }

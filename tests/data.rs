@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use autograd::ndarray::{Array2, Array3};
 use scve::data::synthetic::{generate, SynthConfig};
-use scve::data::{pfm, png_io};
+use scve::data::{pfm, image_io};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("scve-data-{}", std::process::id()));
@@ -108,13 +108,13 @@ fn pfm_round_trips_and_stores_rows_bottom_to_top() {
 fn png_round_trips_rgb_and_kitti_disparity() {
     let img = Array3::from_shape_fn((3, 4, 5), |(c, y, x)| ((c * 60 + y * 20 + x * 3) as f32) / 255.0);
     let p = tmp("v.png");
-    png_io::write_rgb(&p, &img).unwrap();
-    let back = png_io::read_rgb(&p).unwrap();
+    image_io::write_rgb(&p, &img).unwrap();
+    let back = image_io::read_rgb(&p).unwrap();
     assert!(back.iter().zip(img.iter()).all(|(a, b)| (a - b).abs() < 1e-6));
     let d = Array2::from_shape_fn((3, 4), |(y, x)| if x == 0 { 0.0 } else { y as f32 * 7.5 + x as f32 / 256.0 });
     let p = tmp("d.png");
-    png_io::write_disparity_u16(&p, &d).unwrap();
-    let back = png_io::read_disparity_u16(&p).unwrap();
+    image_io::write_disparity_u16(&p, &d).unwrap();
+    let back = image_io::read_disparity_u16(&p).unwrap();
     assert_eq!(back, d, "values on the 1/256 grid survive exactly, 0 stays invalid");
 }
 
@@ -129,14 +129,14 @@ fn bad_files_name_the_file() {
     assert!(e.contains("short.pfm") && e.contains("truncated"), "{e}");
     let text = tmp("text.png");
     std::fs::write(&text, b"hello").unwrap();
-    let e = png_io::read_rgb(&text).unwrap_err().to_string();
+    let e = image_io::read_rgb(&text).unwrap_err().to_string();
     assert!(e.contains("text.png") && e.contains("PNG"), "{e}");
     let e = pfm::read_pfm(&text).unwrap_err().to_string();
     assert!(e.contains("not a PFM"), "{e}");
     // an 8-bit image is not a KITTI disparity
     let img = Array3::from_elem((3, 2, 2), 0.5f32);
     let p = tmp("rgb.png");
-    png_io::write_rgb(&p, &img).unwrap();
-    let e = png_io::read_disparity_u16(&p).unwrap_err().to_string();
+    image_io::write_rgb(&p, &img).unwrap();
+    let e = image_io::read_disparity_u16(&p).unwrap_err().to_string();
     assert!(e.contains("16-bit"), "{e}");
 }

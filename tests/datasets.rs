@@ -9,7 +9,7 @@ use scve::data::dataset::{pad16, read_list, unpad, Dataset, DatasetKind, MEAN, S
 use scve::data::loader::{eval_batch, train_batches, Prefetch};
 use scve::data::synth_cmd::write_dataset;
 use scve::data::synthetic::{generate, SynthConfig};
-use scve::data::{pfm, png_io};
+use scve::data::{pfm, image_io};
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("scve-ds-{}-{name}", std::process::id()));
@@ -34,10 +34,10 @@ fn sceneflow_layout_written_by_synth_reads_back() {
 fn kitti_and_middlebury_invalid_pixels_become_zero() {
     let root = dir("kitti");
     let img = Array3::from_elem((3, 4, 6), 0.5f32);
-    png_io::write_rgb(&root.join("l.png"), &img).unwrap();
-    png_io::write_rgb(&root.join("r.png"), &img).unwrap();
+    image_io::write_rgb(&root.join("l.png"), &img).unwrap();
+    image_io::write_rgb(&root.join("r.png"), &img).unwrap();
     let d = Array2::from_shape_fn((4, 6), |(y, x)| if (x + y) % 3 == 0 { 0.0 } else { 10.0 + x as f32 * 0.25 });
-    png_io::write_disparity_u16(&root.join("d.png"), &d).unwrap();
+    image_io::write_disparity_u16(&root.join("d.png"), &d).unwrap();
     std::fs::write(root.join("list.txt"), "l.png r.png d.png\n").unwrap();
     let k = Dataset::files(DatasetKind::Kitti, &root, &root.join("list.txt")).unwrap().get(0).unwrap();
     assert_eq!(k.disp, d);
@@ -57,8 +57,8 @@ fn bad_lists_and_mismatched_sizes_name_the_culprit() {
     std::fs::write(root.join("list.txt"), "a.png b.png c.pfm\nonly two.png\n").unwrap();
     let e = read_list(&root.join("list.txt"), &root).unwrap_err().to_string();
     assert!(e.contains("list.txt") && e.contains("line 2") && e.contains("2 columns"), "{e}");
-    png_io::write_rgb(&root.join("l.png"), &Array3::from_elem((3, 4, 6), 0.5)).unwrap();
-    png_io::write_rgb(&root.join("r.png"), &Array3::from_elem((3, 4, 5), 0.5)).unwrap();
+    image_io::write_rgb(&root.join("l.png"), &Array3::from_elem((3, 4, 6), 0.5)).unwrap();
+    image_io::write_rgb(&root.join("r.png"), &Array3::from_elem((3, 4, 5), 0.5)).unwrap();
     pfm::write_pfm(&root.join("d.pfm"), &Array2::<f32>::zeros((4, 6)).into_dyn()).unwrap();
     std::fs::write(root.join("sizes.txt"), "l.png r.png d.pfm\n").unwrap();
     let e =

@@ -1,55 +1,103 @@
-//! Whole-network gradient checks: `scve gradcheck` passes for SCVE and GwcNet-GC (tiny
-//! presets), and the same check fails when one tensor's backprop gradient is wrong.
+//! Whole-network gradient checks: `scve gradcheck` passes for every network with a training
+//! loss (tiny presets), by the rules of `src/netcheck.rs`: Richardson estimates decided by
+//! the relative rule for most elements, at least 3 decided checks per tensor, misses only
+//! at detected kinks. And the check fails on a wrong gradient: a sign flip, a zeroed
+//! gradient, a 2% error.
 
 use std::process::Command;
 
 use models::{Kind, Preset};
-use scve::netcheck::{run, NetCheckConfig};
+use scve::netcheck::{run, Corruption, NetCheckConfig, NetCheckReport};
 
-fn gradcheck_cli(model: &str, seed: &str) {
+/// Runs the CLI; returns its summary line after asserting it passed.
+fn gradcheck_cli(model: &str, seed: &str) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_scve"))
         .args(["gradcheck", "--model", model, "--preset", "tiny", "--seed", seed])
         .output()
         .expect("run scve");
     let text = String::from_utf8_lossy(&out.stdout);
-    let last = text.lines().last().unwrap_or("");
+    let last = text.lines().last().unwrap_or("").to_string();
     assert!(out.status.success() && last.starts_with("PASS"), "{model}:\n{text}");
+    last
+}
+
+/// Reads "N by the relative rule" and "M decided checks" from a summary line.
+fn count_before(line: &str, words: &str) -> usize {
+    let end = line.find(words).unwrap_or_else(|| panic!("'{words}' in {line}"));
+    line[..end].trim_end().rsplit([' ', '(']).next().unwrap().parse().unwrap()
+}
+
+fn assert_mostly_relative(line: &str) {
+    let (rel, decided) = (count_before(line, "by the relative rule"), count_before(line, "decided checks"));
+    let undecided = count_before(line, "undecided");
+    assert!(rel * 2 > decided + undecided, "most sampled elements must be decided by the relative rule: {line}");
 }
 
 #[test]
 fn scve_gradients_match_finite_differences() {
-    gradcheck_cli("scve", "1");
+    assert_mostly_relative(&gradcheck_cli("scve", "1"));
 }
 
 #[test]
 fn gwcnet_gc_gradients_match_finite_differences() {
-    gradcheck_cli("gwcnet-gc", "1");
+    assert_mostly_relative(&gradcheck_cli("gwcnet-gc", "1"));
 }
 
 /// PSMNet with the training head, on the 64x64 input the check picks for the tiny preset
-/// (its largest pyramid pool yields 2x2 values there), at the command's default seed. (At
-/// seed 1 the superpixel branch's gradients, ~1e-4, meet rounding noise of the loss above
-/// the check's 4-ulp floor: a limit of the checker's noise model, not of the gradients,
-/// which the parity case checks against PyTorch.)
+/// (its largest pyramid pool yields 2x2 values there).
 #[test]
 fn psmnet_th_gradients_match_finite_differences() {
     assert_eq!(NetCheckConfig::new(Kind::PsmNetTh, Preset::TINY, 0).height, 64);
-    gradcheck_cli("psmnet-th", "0");
+    assert_mostly_relative(&gradcheck_cli("psmnet-th", "1"));
 }
 
-/// PSMNet alone (soft-argmin, the regression loss), at the default seed (the same noise
-/// limit: seeds 1 and 2 land at 3 and 4 misses of the 3 allowed, all below 3e-3).
+/// PSMNet alone (soft-argmin, the regression loss).
 #[test]
 fn psmnet_gradients_match_finite_differences() {
-    gradcheck_cli("psmnet", "0");
+    assert_mostly_relative(&gradcheck_cli("psmnet", "2"));
+}
+
+/// The check of `tensors` only, with one of them corrupted.
+fn corrupted(kind: Kind, seed: u64, tensor: &str, factor: f64, also: &[&str]) -> NetCheckReport {
+    let mut cfg = NetCheckConfig::new(kind, Preset::TINY, seed);
+    cfg.corrupt = Some(Corruption { tensor: tensor.to_string(), factor });
+    cfg.only = std::iter::once(tensor).chain(also.iter().copied()).map(String::from).collect();
+    run(&cfg, |_| {})
+}
+
+fn assert_caught(report: &NetCheckReport, tensor: &str) {
+    assert!(!report.passed(), "a wrong gradient of {tensor} must fail the check: {report:?}");
+    let t = report.tensors.iter().find(|t| t.name == tensor).unwrap();
+    assert!(t.misses >= 1, "{t:?}");
+    // the uncorrupted tensors checked beside it still pass
+    for other in report.tensors.iter().filter(|t| t.name != tensor) {
+        assert!(other.misses == 0 && other.covered(), "{other:?}");
+    }
 }
 
 #[test]
-fn a_wrong_gradient_fails_the_check() {
-    let mut cfg = NetCheckConfig::new(Kind::GwcNetGc, Preset::TINY, 2);
-    cfg.corrupt = Some(("classif3.2.weight".to_string(), 1.5));
-    let report = run(&cfg, |_| {});
-    assert!(!report.passed(), "a gradient off by 50% must fail");
-    let t = report.tensors.iter().find(|t| t.name == "classif3.2.weight").unwrap();
-    assert!(t.misses == t.checked && t.worst > 0.3, "{t:?}");
+fn a_sign_flip_in_a_confidence_head_convolution_fails() {
+    let name = "conf.2.conf_net.0.0.weight";
+    let r = corrupted(Kind::Scve, 1, name, -1.0, &["classif3.2.weight"]);
+    assert_caught(&r, name);
+    let t = r.tensors.iter().find(|t| t.name == name).unwrap();
+    assert_eq!(t.misses + t.kink_misses.len(), t.relative + t.floor, "every decided element misses: {t:?}");
+}
+
+#[test]
+fn a_zeroed_gradient_fails() {
+    let name = "dres2.conv4.0.0.weight";
+    assert_caught(&corrupted(Kind::GwcNetGc, 0, name, 0.0, &[]), name);
+}
+
+#[test]
+fn a_two_percent_error_in_the_superpixel_branch_fails() {
+    let name = "branch.spixel.conv1_1.0.weight";
+    assert_caught(&corrupted(Kind::Scve, 1, name, 1.02, &["branch.spixel.conv0a.0.weight"]), name);
+}
+
+#[test]
+fn a_wrong_gradient_in_psmnet_th_fails() {
+    let name = "classif3.2.weight";
+    assert_caught(&corrupted(Kind::PsmNetTh, 0, name, 1.5, &[]), name);
 }

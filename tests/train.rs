@@ -68,7 +68,7 @@ fn resume_is_bit_identical() {
         ["loss.png", "epe.png", "val_left.png", "val_pred.png", "val_gt.png", "val_error.png", "val_superpixels.png"]
     {
         let p = a.join("plots").join(plot);
-        assert!(scve::data::png_io::read_rgb(&p).is_ok(), "{} missing or unreadable", p.display());
+        assert!(scve::data::image_io::read_rgb(&p).is_ok(), "{} missing or unreadable", p.display());
     }
 }
 

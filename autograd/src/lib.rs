@@ -23,6 +23,7 @@ pub mod fastmath;
 mod float;
 pub mod gradcheck;
 pub mod io;
+pub mod kinks;
 pub mod matmul;
 pub mod operators;
 pub mod parity;

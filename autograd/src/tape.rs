@@ -35,11 +35,13 @@ struct Tape<T> {
 /// Owner of one tape. Cheap to clone (shared handle); build a new one per training step.
 pub struct Graph<T: Float> {
     tape: Rc<RefCell<Tape<T>>>,
+    /// Piecewise ops' region records, when asked for ([`crate::kinks`]).
+    kinks: Rc<RefCell<Option<Vec<crate::kinks::KinkEntry>>>>,
 }
 
 impl<T: Float> Clone for Graph<T> {
     fn clone(&self) -> Self {
-        Graph { tape: Rc::clone(&self.tape) }
+        Graph { tape: Rc::clone(&self.tape), kinks: Rc::clone(&self.kinks) }
     }
 }
 
@@ -91,7 +93,10 @@ impl<T: Float> Drop for RecordingGuard<'_, T> {
 impl<T: Float> Graph<T> {
     /// A new, empty, recording tape.
     pub fn new() -> Self {
-        Graph { tape: Rc::new(RefCell::new(Tape { nodes: Vec::new(), recording: true })) }
+        Graph {
+            tape: Rc::new(RefCell::new(Tape { nodes: Vec::new(), recording: true })),
+            kinks: Rc::new(RefCell::new(None)),
+        }
     }
 
     /// A tape that never records: every op runs forward only (evaluation).
@@ -99,6 +104,10 @@ impl<T: Float> Graph<T> {
         let g = Self::new();
         g.tape.borrow_mut().recording = false;
         g
+    }
+
+    pub(crate) fn kink_log(&self) -> &RefCell<Option<Vec<crate::kinks::KinkEntry>>> {
+        &self.kinks
     }
 
     /// Whether ops on this graph currently record backward closures.

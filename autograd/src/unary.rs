@@ -39,6 +39,11 @@ fn unary<T: Float>(
     })
 }
 
+/// Notes `x`'s regions for the kink record ([`crate::kinks`]) of a piecewise op.
+fn note_regions<T: Float>(x: &Var<T>, name: &'static str, region: impl Fn(T) -> u32) {
+    x.graph().note_kink(name, || x.value().iter().map(|&v| region(v)).collect::<Vec<_>>());
+}
+
 impl<T: Float> Var<T> {
     /// `-x`, any shape.
     pub fn neg(&self) -> Var<T> {
@@ -75,6 +80,7 @@ impl<T: Float> Var<T> {
 
     /// `|x|`; the subgradient at 0 is 0.
     pub fn abs(&self) -> Var<T> {
+        note_regions(self, "abs", |v| (sign(v) + T::one()).as_f64() as u32);
         unary(self, "abs", From::Input, |v| v.abs(), sign)
     }
 
@@ -85,6 +91,7 @@ impl<T: Float> Var<T> {
 
     /// `max(x, 0)`; gradient 0 at 0 (as PyTorch).
     pub fn relu(&self) -> Var<T> {
+        note_regions(self, "relu", |v| u32::from(v > T::zero()));
         unary(
             self,
             "relu",
@@ -102,6 +109,7 @@ impl<T: Float> Var<T> {
 
     /// `x` for x > 0, `slope * x` otherwise (the gradient at 0 is `slope`, as PyTorch).
     pub fn leaky_relu(&self, slope: T) -> Var<T> {
+        note_regions(self, "leaky_relu", |v| u32::from(v > T::zero()));
         unary(
             self,
             "leaky_relu",
@@ -129,6 +137,7 @@ impl<T: Float> Var<T> {
     /// Clamps into `[lo, hi]`; the gradient passes where `lo <= x <= hi` (as PyTorch).
     pub fn clamp(&self, lo: T, hi: T) -> Var<T> {
         assert!(lo <= hi, "clamp: lo {lo} > hi {hi}");
+        note_regions(self, "clamp", |v| u32::from(v >= lo) + u32::from(v > hi));
         unary(
             self,
             "clamp",

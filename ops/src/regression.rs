@@ -121,6 +121,7 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
     });
     let y = ArrayD::from_shape_vec(IxDyn(&[s[0], s[2], s[3]]), y).expect("shape");
     let disp: Vec<T> = y.iter().copied().collect();
+    note_topk_sets(cost, "topk_regression", &sel, k);
     cost.graph().op("topk_regression", y, &[cost], move |g, _| {
         let gs = g.as_standard_layout();
         let gv = gs.as_slice().expect("standard layout");
@@ -159,6 +160,19 @@ pub fn topk_selection<T: Float>(cost: &ArrayD<T>, k: usize) -> Vec<u32> {
     out
 }
 
+/// Notes the kink of top-k regression ([`autograd::kinks`]): each pixel's selected set.
+/// Only the set matters; an order change within it moves the value by rounding alone.
+fn note_topk_sets<T: Float>(cost: &Var<T>, op: &'static str, sel: &[u32], k: usize) {
+    cost.graph().note_kink(op, || {
+        sel.chunks(k).flat_map(|c| {
+            let mut set = c.to_vec();
+            set.sort_unstable();
+            set
+        })
+        .collect::<Vec<_>>()
+    });
+}
+
 /// `[1, D, 1, 1]` holding `0, 1, ..., D-1`.
 fn disparities<T: Float>(d: usize) -> ArrayD<T> {
     ArrayD::from_shape_fn(IxDyn(&[1, d, 1, 1]), |i| T::from_f64(i[1] as f64))
@@ -178,6 +192,7 @@ pub fn topk_regression_reference<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
     assert!(k >= 1 && k <= d, "topk_regression_reference: k = {k} for {d} disparities");
     let s = cost.shape();
     let sel = topk_selection(cost.value(), k);
+    note_topk_sets(cost, "topk_regression_reference", &sel, k);
     // sel holds pixel-major rank lists; the index is [B, k, H, W]
     let idx =
         ArrayD::from_shape_fn(IxDyn(&[b, k, s[2], s[3]]), |i| sel[(i[0] * p + i[2] * s[3] + i[3]) * k + i[1]] as usize);

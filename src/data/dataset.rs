@@ -11,7 +11,7 @@ use std::str::FromStr;
 use autograd::ndarray::{s, Array2, Array3, Axis};
 
 use super::synthetic::{generate, SynthConfig};
-use super::{pfm, png_io, DataError};
+use super::{pfm, image_io, DataError};
 
 /// The dataset layouts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -131,10 +131,10 @@ impl Dataset {
             }
             Dataset::Files { kind, entries } => {
                 let e = &entries[i];
-                let left = png_io::read_rgb(&e.left)?;
-                let right = png_io::read_rgb(&e.right)?;
+                let left = image_io::read_rgb(&e.left)?;
+                let right = image_io::read_rgb(&e.right)?;
                 let disp = match kind {
-                    DatasetKind::Kitti => png_io::read_disparity_u16(&e.disp)?,
+                    DatasetKind::Kitti => image_io::read_disparity_u16(&e.disp)?,
                     _ => {
                         let d = pfm::read_pfm(&e.disp)?;
                         if d.dim().0 != 1 {

@@ -5,7 +5,7 @@ pub mod colormap;
 pub mod dataset;
 pub mod loader;
 pub mod pfm;
-pub mod png_io;
+pub mod image_io;
 pub mod synth_cmd;
 pub mod synthetic;
 

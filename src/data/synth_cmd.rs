@@ -7,7 +7,7 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use super::synthetic::{generate, SynthConfig};
-use super::{pfm, png_io, DataError};
+use super::{pfm, image_io, DataError};
 
 /// The seed of pair `i` of a dataset seeded with `seed`.
 pub fn pair_seed(seed: u64, i: usize) -> u64 {
@@ -25,8 +25,8 @@ pub fn write_dataset(out: &Path, count: usize, cfg: &SynthConfig, seed: u64) -> 
             let pair = generate(cfg, pair_seed(seed, i));
             let name = format!("{i:06}");
             let (l, r, d) = (format!("left/{name}.png"), format!("right/{name}.png"), format!("disp/{name}.pfm"));
-            png_io::write_rgb(&out.join(&l), &pair.left)?;
-            png_io::write_rgb(&out.join(&r), &pair.right)?;
+            image_io::write_rgb(&out.join(&l), &pair.left)?;
+            image_io::write_rgb(&out.join(&r), &pair.right)?;
             pfm::write_pfm(&out.join(&d), &pair.disp.into_dyn())?;
             Ok(format!("{l} {r} {d}"))
         })

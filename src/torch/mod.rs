@@ -135,17 +135,30 @@ impl TorchCheckpoint {
             self.storages.get(&t.storage.key).ok_or_else(|| format!("{name}: storage {} missing", t.storage.key))?;
         let size = element_size(&t.storage.kind)
             .ok_or_else(|| format!("{name}: storage type {} is not supported", t.storage.kind))?;
-        let n: usize = t.shape.iter().product();
+        // a checkpoint's tensors are views no larger than their storages: checked before
+        // allocating, so a corrupted shape cannot ask for more memory than the file holds
+        let n = t.shape.iter().try_fold(1usize, |acc, &s| acc.checked_mul(s));
+        let stored = raw.len() / size;
+        let n = match n {
+            Some(n) if n <= stored.max(1) && t.stride.len() == t.shape.len() => n,
+            _ => {
+                return Err(format!(
+                    "{name}: shape {:?} (strides {:?}) does not fit its storage of {stored} elements",
+                    t.shape, t.stride
+                ))
+            }
+        };
+        let past = || format!("{name}: view reaches past its storage");
         let mut idx = Vec::with_capacity(n);
         for flat in 0..n {
             let mut rem = flat;
             let mut at = t.offset;
             for (&s, &st) in t.shape.iter().zip(&t.stride).rev() {
-                at += (rem % s) * st;
+                at = (rem % s).checked_mul(st).and_then(|v| v.checked_add(at)).ok_or_else(past)?;
                 rem /= s;
             }
-            if (at + 1) * size > raw.len() {
-                return Err(format!("{name}: view reaches past its storage"));
+            if at >= stored {
+                return Err(past());
             }
             idx.push(at);
         }

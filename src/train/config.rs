@@ -111,6 +111,13 @@ fn parse_term(t: &str) -> Result<(&'static str, f64), String> {
 }
 
 impl TrainOptions {
+    /// Reads a TOML config (`--config`, or a run's `config.toml`); errors name the file.
+    pub fn read_toml(path: &std::path::Path) -> Result<TrainOptions, String> {
+        let text = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let text = String::from_utf8(text).map_err(|e| format!("{}: not UTF-8 text: {e}", path.display()))?;
+        toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
     /// The options of the run that wrote a checkpoint (empty for converted files, or when
     /// the stored configuration does not parse).
     pub fn from_meta(meta: &crate::checkpoint::Meta) -> TrainOptions {

@@ -9,7 +9,7 @@ use autograd::ndarray::{Array2, Array3};
 
 use crate::data::colormap::disparity_colours;
 use crate::data::dataset::{MEAN, STD};
-use crate::data::png_io::write_rgb;
+use crate::data::image_io::write_rgb;
 
 /// 3x5 glyphs of `0-9 . - e`, one row of three bits per line.
 fn glyph(c: char) -> Option<[u8; 5]> {

@@ -1,0 +1,126 @@
+//! Corrupted headers cannot make a reader allocate what they claim: with a counting
+//! allocator, reading files whose headers claim terabytes stays below a fixed bound.
+//! (One test in this binary: the allocator's peak is process-wide.)
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            let now = LIVE.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
+            PEAK.fetch_max(now, Ordering::Relaxed);
+        }
+        p
+    }
+    unsafe fn dealloc(&self, p: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(p, layout) };
+        LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+/// No reader may hold more than this while rejecting a header (the files are under 1 MB).
+const BOUND: usize = 32 << 20;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("scve-alloc-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+/// Runs `read` on `bytes` written as `name`; returns the peak allocated above the baseline.
+fn peak_of(name: &str, bytes: &[u8], read: impl Fn(&std::path::Path) -> bool) -> usize {
+    let p = tmp(name);
+    std::fs::write(&p, bytes).unwrap();
+    let base = LIVE.load(Ordering::Relaxed);
+    PEAK.store(base, Ordering::Relaxed);
+    let failed = read(&p);
+    assert!(failed, "{name}: a header claiming more than the file holds must be an error");
+    PEAK.load(Ordering::Relaxed) - base
+}
+
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &byte in data {
+        c ^= u32::from(byte);
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+#[test]
+fn huge_headers_allocate_little() {
+    let mut peaks = Vec::new();
+    // PFM claiming 2^20 x 2^20 floats
+    let mut pfm = b"Pf\n1048576 1048576\n-1\n".to_vec();
+    pfm.extend_from_slice(&[0u8; 256]);
+    peaks.push(("pfm", peak_of("huge.pfm", &pfm, |p| scve::data::pfm::read_pfm(p).is_err())));
+
+    // PNG whose IHDR claims 2^20 x 2^20 and 8193 x 8193 (past the pixel limit)
+    let src = tmp("src.png");
+    let img = autograd::ndarray::Array3::from_shape_fn((3, 4, 5), |(c, y, x)| (c + y + x) as f32 / 12.0);
+    scve::data::image_io::write_rgb(&src, &img).unwrap();
+    for (w, h) in [(1u32 << 20, 1u32 << 20), (8193, 8193), (60000, 60000)] {
+        let mut b = std::fs::read(&src).unwrap();
+        b[16..20].copy_from_slice(&w.to_be_bytes());
+        b[20..24].copy_from_slice(&h.to_be_bytes());
+        let crc = crc32(&b[12..29]);
+        b[29..33].copy_from_slice(&crc.to_be_bytes());
+        peaks.push(("png view", peak_of("huge.png", &b, |p| scve::data::image_io::read_rgb(p).is_err())));
+        peaks.push(("png disparity", peak_of("huge.png", &b, |p| scve::data::image_io::read_disparity_u16(p).is_err())));
+    }
+
+    // safetensors whose header length, or one tensor's shape, claims terabytes
+    let st = std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/psmnet_tiny.safetensors"))
+        .unwrap();
+    let mut b = st.clone();
+    b[..8].copy_from_slice(&(1u64 << 40).to_le_bytes());
+    peaks.push(("safetensors length", peak_of("huge.safetensors", &b, |p| autograd::TensorFile::read(p).is_err())));
+    let n = u64::from_le_bytes(st[..8].try_into().unwrap()) as usize;
+    let header = String::from_utf8(st[8..8 + n].to_vec()).unwrap();
+    let at = header.find("\"shape\":[").unwrap() + 9;
+    let end = at + header[at..].find([',', ']']).unwrap();
+    let h = format!("{}1099511627776{}", &header[..at], &header[end..]);
+    let mut b = (h.len() as u64).to_le_bytes().to_vec();
+    b.extend_from_slice(h.as_bytes());
+    b.extend_from_slice(&st[8 + n..]);
+    peaks.push(("safetensors shape", peak_of("huge2.safetensors", &b, |p| autograd::TensorFile::read(p).is_err())));
+
+    // a legacy PyTorch checkpoint whose first storage claims 2^40 elements
+    let legacy =
+        std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/psmnet_tiny_legacy.tar"))
+            .unwrap();
+    let out = tmp("out.safetensors");
+    let mut found = false;
+    for at in (0..legacy.len() - 8).rev() {
+        // the storages follow the key list; the first one's element count precedes its data
+        let v = u64::from_le_bytes(legacy[at..at + 8].try_into().unwrap());
+        if v > 0 && v < 1 << 20 && (at + 8 + 4 * v as usize) == legacy.len() {
+            let mut b = legacy.clone();
+            b[at..at + 8].copy_from_slice(&(1u64 << 40).to_le_bytes());
+            peaks.push((
+                "torch legacy storage",
+                peak_of("huge.tar", &b, |p| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None).is_err()),
+            ));
+            found = true;
+            break;
+        }
+    }
+    assert!(found, "the legacy fixture's last storage header");
+    for (what, peak) in &peaks {
+        assert!(*peak < BOUND, "{what}: {peak} bytes allocated for a corrupted header (bound {BOUND})");
+    }
+    eprintln!("peak allocations: {peaks:?}");
+}
