@@ -84,13 +84,49 @@ pub fn check_finite(tensors: &BTreeMap<String, TensorData>, path: &Path) -> Resu
     Ok(())
 }
 
-/// Loads weights into `store`: strictly, or with `allow_fresh` (fine-tuning one network
-/// from another, e.g. SCVE from GwcNet-GC) letting keys the file lacks keep their fresh
-/// initialisation; the report lists them. Unexpected or mis-shaped keys are always errors.
-pub fn load_weights<T: Float>(store: &mut ParamStore<T>, path: &Path, allow_fresh: bool) -> Result<LoadReport, String> {
+/// The model tensors of any checkpoint file and what it says about itself: ours
+/// (safetensors, with metadata), or a published PyTorch one (`torch.save` zip or legacy;
+/// `{'model': ..}`, `{'state_dict': ..}` or a bare state dict, `module.` stripped),
+/// converted in memory, which says nothing (`None`). Non-finite values are an error naming
+/// the tensor.
+pub fn read_any(path: &Path) -> Result<(BTreeMap<String, TensorData>, Option<Meta>), String> {
+    let mut head = [0u8; 4];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read(&mut f, &mut head))
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    // a zip archive ("PK\x03\x04") or a pickle (protocol opcode 0x80) is PyTorch's
+    if n >= 2 && (&head[..2] == b"PK" || head[0] == 0x80) {
+        let (tensors, _) = torch_state_dict(path, None)?;
+        check_finite(&tensors, path)?;
+        return Ok((tensors, None));
+    }
     let file = TensorFile::read(path).map_err(|e| e.to_string())?;
+    let meta = Meta::from_map(&file.metadata).map_err(|e| format!("{}: {e}", path.display()))?;
     let tensors = model_tensors(&file);
     check_finite(&file.tensors, path)?;
+    Ok((tensors, meta))
+}
+
+/// A PyTorch checkpoint's state dict, ready for our stores: `module.` stripped and missing
+/// `num_batches_tracked` filled; and what was done (format, stripped, filled).
+fn torch_state_dict(
+    path: &Path,
+    key: Option<&str>,
+) -> Result<(BTreeMap<String, TensorData>, (&'static str, bool, usize)), String> {
+    let ckpt = TorchCheckpoint::read(path)?;
+    let raw = ckpt.state_dict(key).map_err(|e| format!("{}: {e}", path.display()))?;
+    let stripped = raw.keys().all(|k| k.starts_with("module."));
+    let mut tensors = if stripped { strip_prefix(raw, "module.") } else { raw };
+    let filled = fill_batch_counts(&mut tensors);
+    Ok((tensors, (ckpt.format, stripped, filled)))
+}
+
+/// Loads weights into `store` from any checkpoint ([`read_any`]): strictly, or with
+/// `allow_fresh` (fine-tuning one network from another, e.g. SCVE from GwcNet-GC) letting
+/// keys the file lacks keep their fresh initialisation; the report lists them. Unexpected
+/// or mis-shaped keys are always errors.
+pub fn load_weights<T: Float>(store: &mut ParamStore<T>, path: &Path, allow_fresh: bool) -> Result<LoadReport, String> {
+    let (tensors, _) = read_any(path)?;
     if !allow_fresh {
         return store.load_tensors(&tensors, LoadMode::Strict, path).map_err(|e| e.to_string());
     }
@@ -138,16 +174,12 @@ pub struct Converted {
 /// bare state dict, with or without `module.`), checks it against `kind`, and writes our
 /// safetensors with the metadata.
 pub fn convert(src: &Path, out: &Path, kind: Kind, maxdisp: usize, key: Option<&str>) -> Result<Converted, String> {
-    let ckpt = TorchCheckpoint::read(src)?;
-    let raw = ckpt.state_dict(key).map_err(|e| format!("{}: {e}", src.display()))?;
-    let stripped_prefix = raw.keys().all(|k| k.starts_with("module."));
-    let mut tensors = if stripped_prefix { strip_prefix(raw, "module.") } else { raw };
-    let filled_batch_counts = fill_batch_counts(&mut tensors);
+    let (tensors, (format, stripped_prefix, filled_batch_counts)) = torch_state_dict(src, key)?;
     let preset = detect_preset(kind, maxdisp, &tensors, src)?;
     let meta = Meta { model: kind, preset: preset.name.to_string(), maxdisp, epoch: 0, step: 0, config: String::new() };
     let n = tensors.len();
     TensorFile { tensors, metadata: meta.to_map() }.write(out).map_err(|e| e.to_string())?;
-    Ok(Converted { format: ckpt.format, tensors: n, preset, stripped_prefix, filled_batch_counts })
+    Ok(Converted { format, tensors: n, preset, stripped_prefix, filled_batch_counts })
 }
 
 /// Adds `num_batches_tracked = 0` beside every batch norm that lacks it (checkpoints written
@@ -166,23 +198,31 @@ fn fill_batch_counts(tensors: &mut BTreeMap<String, TensorData>) -> usize {
     missing.len()
 }
 
-/// A network built from a checkpoint: model, preset and maxdisp from its metadata (the
-/// overrides for files without them), weights loaded strictly.
+/// A network built from a checkpoint ([`read_any`]): model, preset and maxdisp from its
+/// metadata; `model` and `maxdisp` override them, and are required for a file that does not
+/// say (a PyTorch checkpoint, a bare state dict). Weights loaded strictly.
 pub fn load_network(
     path: &Path,
     model: Option<Kind>,
     maxdisp: Option<usize>,
 ) -> Result<(Network, ParamStore<f32>, Meta), String> {
-    let file = TensorFile::read(path).map_err(|e| e.to_string())?;
-    let meta = Meta::from_map(&file.metadata)?;
-    let kind = model
-        .or(meta.as_ref().map(|m| m.model))
-        .ok_or_else(|| format!("{}: no model in the metadata; pass --model", path.display()))?;
-    let maxdisp = maxdisp
-        .or(meta.as_ref().map(|m| m.maxdisp))
-        .ok_or_else(|| format!("{}: no maxdisp in the metadata; pass --maxdisp", path.display()))?;
-    let tensors = model_tensors(&file);
-    check_finite(&tensors, path)?;
+    let (tensors, meta) = read_any(path)?;
+    let missing: Vec<&str> = [(model.is_none(), "--model"), (maxdisp.is_none(), "--maxdisp")]
+        .into_iter()
+        .filter(|&(absent, _)| absent && meta.is_none())
+        .map(|(_, flag)| flag)
+        .collect();
+    if !missing.is_empty() {
+        return Err(format!(
+            "{}: the file does not say which network it holds or its maximum disparity (a PyTorch checkpoint or \
+             a bare state dict); pass {} (networks: {})",
+            path.display(),
+            missing.join(" and "),
+            Kind::names()
+        ));
+    }
+    let kind = model.or(meta.as_ref().map(|m| m.model)).expect("checked");
+    let maxdisp = maxdisp.or(meta.as_ref().map(|m| m.maxdisp)).expect("checked");
     let preset = match meta.as_ref().map(|m| m.preset.parse::<Preset>()) {
         Some(Ok(p)) if model.is_none() => p,
         _ => detect_preset(kind, maxdisp, &tensors, path)?,

@@ -9,6 +9,8 @@ pub mod info;
 pub mod netcheck;
 pub mod optim;
 pub mod parity;
+pub mod predict;
+pub mod progress;
 pub mod threads;
 pub mod torch;
 pub mod train;

@@ -15,10 +15,13 @@ static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 #[command(name = "scve", version, about = "Superpixel Cost Volume Excitation for stereo matching: networks, \
 training head and tape autodiff in Rust", long_about = None)]
 struct Cli {
-    /// Worker threads for rayon and GEMM (0: one per core). Same count and seed give
-    /// bit-identical results.
-    #[arg(long, global = true, default_value_t = 0)]
-    threads: usize,
+    /// Worker threads for rayon and GEMM (0: one per core; default: RAYON_NUM_THREADS,
+    /// else 0). Same count and seed give bit-identical results.
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    /// No progress bars.
+    #[arg(short, long, global = true)]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -29,8 +32,12 @@ enum Command {
     Train(TrainArgs),
     /// Evaluate a checkpoint on a dataset: metrics per image and their mean.
     Eval(EvalArgs),
-    /// Predict the disparity of one stereo pair (PNG views of any size).
+    /// Predict the disparity of one stereo pair (views of any size: PNG, JPEG, WebP, BMP).
     Infer(InferArgs),
+    /// Predict every pair of a test list (or one pair): KITTI submission PNGs, PFM, colour.
+    Predict(PredictArgs),
+    /// Write GwcNet's train/test list files from a dataset folder laid out as downloaded.
+    Lists(ListsArgs),
     /// Convert a published PyTorch checkpoint (torch.save, zip or legacy) to safetensors.
     Convert(ConvertArgs),
     /// Parameter count and the FLOPs of a training step of a network.
@@ -78,8 +85,8 @@ struct TrainArgs {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// The checkpoint (ours, or converted with scve convert).
-    #[arg(long)]
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp).
+    #[arg(long, visible_alias = "loadckpt")]
     weights: PathBuf,
     /// Dataset: synthetic (the fixed validation split), sceneflow, kitti, middlebury.
     #[arg(long, default_value = "synthetic")]
@@ -104,6 +111,9 @@ struct EvalArgs {
     /// Override the checkpoint's maxdisp.
     #[arg(long)]
     maxdisp: Option<usize>,
+    /// Images per forward pass (consecutive images of one size).
+    #[arg(long, alias = "test_batch_size", default_value_t = 1)]
+    test_batch_size: usize,
     /// Print one JSON object (means and per-image metrics).
     #[arg(long)]
     json: bool,
@@ -111,12 +121,12 @@ struct EvalArgs {
 
 #[derive(Args)]
 struct InferArgs {
-    /// The checkpoint.
-    #[arg(long)]
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp).
+    #[arg(long, visible_alias = "loadckpt")]
     weights: PathBuf,
-    /// Left view (PNG).
+    /// Left view (PNG, JPEG, WebP or BMP).
     left: PathBuf,
-    /// Right view (PNG).
+    /// Right view.
     right: PathBuf,
     /// Colour-mapped disparity (PNG).
     #[arg(short, long)]
@@ -130,6 +140,53 @@ struct InferArgs {
     /// Override the checkpoint's maxdisp.
     #[arg(long)]
     maxdisp: Option<usize>,
+}
+
+#[derive(Args)]
+struct PredictArgs {
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp).
+    #[arg(long, visible_alias = "loadckpt")]
+    weights: PathBuf,
+    /// Dataset of the list: sceneflow, kitti, middlebury (only names the layout).
+    #[arg(long)]
+    dataset: Option<String>,
+    /// Folder the list's paths are relative to.
+    #[arg(long)]
+    datapath: Option<PathBuf>,
+    /// List file: `left right` or `left right disp` per line.
+    #[arg(long)]
+    testlist: Option<PathBuf>,
+    /// One pair instead of a list: LEFT RIGHT.
+    #[arg(num_args = 2, value_names = ["LEFT", "RIGHT"], conflicts_with = "testlist")]
+    pair: Vec<PathBuf>,
+    /// Output folder: disp_0/ (kitti), pfm/, color/.
+    #[arg(long)]
+    out: PathBuf,
+    /// Formats to write, comma-separated: kitti, pfm, color.
+    #[arg(long, value_delimiter = ',', default_value = "kitti,pfm,color")]
+    format: Vec<scve::predict::Format>,
+    /// Override the checkpoint's model (required for a PyTorch checkpoint).
+    #[arg(long)]
+    model: Option<models::Kind>,
+    /// Override the checkpoint's maxdisp (required for a PyTorch checkpoint).
+    #[arg(long)]
+    maxdisp: Option<usize>,
+}
+
+#[derive(Args)]
+struct ListsArgs {
+    /// The dataset's layout: sceneflow, kitti2012, kitti2015.
+    #[arg(long)]
+    layout: scve::data::lists::Layout,
+    /// The dataset folder (the lists' paths are relative to it).
+    #[arg(long)]
+    datapath: PathBuf,
+    /// Scene Flow's render pass: finalpass or cleanpass.
+    #[arg(long, default_value = "finalpass")]
+    pass: String,
+    /// Where to write the list files.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -275,15 +332,31 @@ fn main() -> ExitCode {
     // `scve train --help` lists the loss terms from the registry
     let cmd = <Cli as clap::CommandFactory>::command().mut_subcommand("train", |c| c.after_help(terms_help()));
     let cli = <Cli as clap::FromArgMatches>::from_arg_matches(&cmd.get_matches()).unwrap_or_else(|e| e.exit());
-    scve::threads::set_threads(cli.threads);
+    let threads = match cli.threads {
+        Some(n) => n,
+        None => match std::env::var("RAYON_NUM_THREADS") {
+            Ok(v) => match v.trim().parse::<usize>() {
+                Ok(n) => n,
+                Err(_) => {
+                    eprintln!("scve: RAYON_NUM_THREADS='{v}' is not a thread count");
+                    return ExitCode::from(2);
+                }
+            },
+            Err(_) => 0,
+        },
+    };
+    scve::threads::set_threads(threads);
+    let quiet = cli.quiet;
     match cli.command {
-        Command::Train(a) => run_train(a),
-        Command::Eval(a) => report(run_eval(a)),
+        Command::Train(a) => run_train(a, quiet),
+        Command::Eval(a) => report(run_eval(a, quiet)),
         Command::Infer(a) => report(run_infer(a)),
-        Command::Convert(a) => run_convert(a),
+        Command::Predict(a) => report(run_predict(a, quiet)),
+        Command::Lists(a) => report(run_lists(a)),
+        Command::Convert(a) => run_convert(a, quiet),
         Command::Info(a) => run_info(a),
         Command::Gradcheck(a) => run_gradcheck(a),
-        Command::Synth(a) => run_synth(a),
+        Command::Synth(a) => run_synth(a, quiet),
         Command::Parity(a) => run_parity(a),
         Command::Bench(a) => run_bench(a),
         Command::Demo(a) => run_demo(a),
@@ -410,7 +483,7 @@ fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
     }
 }
 
-fn run_convert(a: ConvertArgs) -> ExitCode {
+fn run_convert(a: ConvertArgs, quiet: bool) -> ExitCode {
     let maxdisp = match (a.model.is_stereo(), a.maxdisp) {
         (true, None) => {
             eprintln!("scve convert: --maxdisp is required for {}", a.model);
@@ -418,7 +491,12 @@ fn run_convert(a: ConvertArgs) -> ExitCode {
         }
         (_, m) => m.unwrap_or(0),
     };
-    match scve::checkpoint::convert(&a.ckpt, &a.out, a.model, maxdisp, a.key.as_deref()) {
+    let spinner = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new_spinner() };
+    spinner.set_message(format!("converting {}", a.ckpt.display()));
+    spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+    let converted = scve::checkpoint::convert(&a.ckpt, &a.out, a.model, maxdisp, a.key.as_deref());
+    spinner.finish_and_clear();
+    match converted {
         Ok(c) => {
             if c.filled_batch_counts > 0 {
                 println!(
@@ -482,7 +560,7 @@ fn group_digits(n: usize) -> String {
     out
 }
 
-fn run_synth(a: SynthArgs) -> ExitCode {
+fn run_synth(a: SynthArgs, quiet: bool) -> ExitCode {
     let (h, w) = a.size;
     if h == 0 || w == 0 || a.maxdisp < 4 {
         eprintln!("scve synth: --size must be positive and --maxdisp at least 4");
@@ -493,7 +571,10 @@ fn run_synth(a: SynthArgs) -> ExitCode {
         cfg = cfg.clean();
     }
     let t = std::time::Instant::now();
-    match scve::data::synth_cmd::write_dataset(&a.out, a.count, &cfg, a.seed) {
+    let bar = scve::progress::bar(a.count, "synth", quiet);
+    let written = scve::data::synth_cmd::write_dataset(&a.out, a.count, &cfg, a.seed, || bar.inc(1));
+    bar.finish_and_clear();
+    match written {
         Ok(list) => {
             println!(
                 "wrote {} pairs of {h}x{w} (maxdisp {}) in {:.1} s; list: {}",
@@ -511,7 +592,7 @@ fn run_synth(a: SynthArgs) -> ExitCode {
     }
 }
 
-fn run_train(a: TrainArgs) -> ExitCode {
+fn run_train(a: TrainArgs, quiet: bool) -> ExitCode {
     use scve::train::{config::TrainConfig, config::TrainOptions, Event};
     let from_file = match &a.config {
         Some(p) => match TrainOptions::read_toml(p) {
@@ -541,14 +622,9 @@ fn run_train(a: TrainArgs) -> ExitCode {
         cfg.schedule.milestones, terms.join(" + "), cfg.head.ce, cfg.head.recon,
         if cfg.head.kernels.is_reference() { ", reference ops" } else { "" }, cfg.out.display()
     );
-    let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} {msg}")
-            .expect("template")
-            .progress_chars("=> "),
-    );
-    // a hidden bar (no terminal) drops its println, so print directly then
-    let say = |msg: String| if bar.is_hidden() { println!("{msg}") } else { bar.println(msg) };
+    let bar = scve::progress::bar(0, "epoch", quiet);
+    let estimated = std::cell::Cell::new(false);
+    let say = |msg: String| scve::progress::say(&bar, msg);
     let table = |epoch: usize, m: &Option<losses::Metrics>| metrics_row(&format!("{epoch:>5}"), 5, m);
     if a.profile {
         autograd::profile::start();
@@ -561,11 +637,27 @@ fn run_train(a: TrainArgs) -> ExitCode {
             if step == 1 {
                 bar.reset();
                 bar.set_length(of as u64);
-                bar.set_prefix(epoch.to_string());
+                bar.set_prefix(format!("epoch {epoch}"));
             }
             bar.set_position(step as u64);
+            if step == 3.min(of) && !estimated.replace(true) {
+                say(format!(
+                    "estimated {:.0} s of training per epoch ({of} steps of {} pairs at {pairs_per_s:.2} pairs/s), plus validation",
+                    of as f64 * cfg.batch_size as f64 / pairs_per_s.max(1e-9),
+                    cfg.batch_size
+                ));
+            }
             let parts: Vec<String> = terms.iter().map(|(n, v)| format!("{n} {v:.3}")).collect();
             bar.set_message(format!("loss {loss:.4} ({})  epe {epe:.3}  {pairs_per_s:.1} pairs/s", parts.join(" ")));
+        }
+        Event::Validating { epoch, done, of } => {
+            if done == 1 {
+                bar.reset();
+                bar.set_length(of as u64);
+                bar.set_prefix(format!("val {epoch}"));
+                bar.set_message("");
+            }
+            bar.set_position(done as u64);
         }
         Event::Validation { epoch, mean } => say(format!("val   {}", table(epoch, mean))),
         Event::Checkpoint(p) => say(format!("saved {}", p.display())),
@@ -596,7 +688,7 @@ fn run_train(a: TrainArgs) -> ExitCode {
     }
 }
 
-fn run_eval(a: EvalArgs) -> Result<(), String> {
+fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
     use scve::data::dataset::{Dataset, DatasetKind};
     let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
     let kind: DatasetKind = a.dataset.parse().map_err(|e| format!("--dataset: {e}"))?;
@@ -618,7 +710,22 @@ fn run_eval(a: EvalArgs) -> Result<(), String> {
         };
         Dataset::files(kind, root, list).map_err(|e| e.to_string())?
     };
-    let per = scve::train::step::evaluate(&net, &mut store, &ds, meta.maxdisp)?;
+    // rows are printed as each image finishes (the table) or collected (--json)
+    let bar = scve::progress::bar(ds.len(), "eval", quiet);
+    let row = |name: &str, m: &Option<losses::Metrics>| metrics_row(name, 40, m);
+    if !a.json {
+        scve::progress::say(
+            &bar,
+            format!("{:<40} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7}", "image", "epe", "bad1", "bad2", "bad3", "d1", "see"),
+        );
+    }
+    let per = scve::train::step::evaluate(&net, &mut store, &ds, meta.maxdisp, a.test_batch_size, |_, name, m| {
+        if !a.json {
+            scve::progress::say(&bar, row(name, m));
+        }
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
     let ms: Vec<_> = per.iter().map(|(_, m)| *m).collect();
     let mean = losses::mean_over_images(&ms);
     let fields = |m: &Option<losses::Metrics>| match m {
@@ -641,48 +748,77 @@ fn run_eval(a: EvalArgs) -> Result<(), String> {
         println!("{}", serde_json::to_string_pretty(&out).expect("serialisable"));
         return Ok(());
     }
-    println!("{:<40} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7}", "image", "epe", "bad1", "bad2", "bad3", "d1", "see");
-    let row = |name: &str, m: &Option<losses::Metrics>| metrics_row(name, 40, m);
-    for (name, m) in &per {
-        println!("{}", row(name, m));
-    }
     println!("{}", row("mean", &mean));
     Ok(())
 }
 
 fn run_infer(a: InferArgs) -> Result<(), String> {
-    use scve::data::dataset::{normalise, pad16};
-    use scve::data::{colormap, pfm, image_io};
+    use scve::data::{colormap, image_io, pfm};
     let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
-    let (l, r) =
-        (image_io::read_rgb(&a.left).map_err(|e| e.to_string())?, image_io::read_rgb(&a.right).map_err(|e| e.to_string())?);
-    if l.dim() != r.dim() {
-        return Err(format!("{} is {:?} but {} is {:?}", a.left.display(), l.dim(), a.right.display(), r.dim()));
-    }
-    let (lp, top, right) = pad16(&normalise(&l));
-    let (rp, _, _) = pad16(&normalise(&r));
-    let batch = scve::data::loader::Batch {
-        left: lp.insert_axis(autograd::ndarray::Axis(0)),
-        right: rp.insert_axis(autograd::ndarray::Axis(0)),
-        disp: autograd::ndarray::Array3::zeros((1, l.dim().1, l.dim().2)),
-        names: vec![a.left.display().to_string()],
-        pad: (top, right),
-    };
-    let (h, w) = (batch.left.dim().2, batch.left.dim().3);
-    net.check_input(1, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", a.left.display()))?;
-    let d = scve::train::step::predict(&net, &mut store, &batch);
-    let d2 = d.clone().into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
-    image_io::write_rgb(&a.out, &colormap::disparity_colours(&d2, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
+    let d = scve::predict::disparity(&net, &mut store, &a.left, &a.right)?;
+    image_io::write_rgb(&a.out, &colormap::disparity_colours(&d, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
     if let Some(p) = &a.pfm {
-        pfm::write_pfm(p, &d).map_err(|e| e.to_string())?;
+        pfm::write_pfm(p, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
     }
     println!(
         "{} ({}x{}, {} maxdisp {}) -> {}",
         a.left.display(),
-        l.dim().1,
-        l.dim().2,
+        d.dim().0,
+        d.dim().1,
         meta.model,
         meta.maxdisp,
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn run_lists(a: ListsArgs) -> Result<(), String> {
+    let lists = scve::data::lists::make_lists(a.layout, &a.datapath, &a.pass)?;
+    for (path, n) in scve::data::lists::write_lists(&lists, &a.out)? {
+        println!("{}: {n} pairs", path.display());
+    }
+    for l in lists.iter().filter(|l| l.lines.is_empty()) {
+        println!("{}: no pairs found, not written", l.name);
+    }
+    Ok(())
+}
+
+fn run_predict(a: PredictArgs, quiet: bool) -> Result<(), String> {
+    use scve::data::dataset::{read_list, DatasetKind, Entry};
+    if let Some(d) = &a.dataset {
+        let kind: DatasetKind = d.parse().map_err(|e| format!("--dataset: {e}"))?;
+        if kind == DatasetKind::Synthetic {
+            return Err("--dataset synthetic has no files to predict; write some with scve synth".into());
+        }
+    }
+    let (entries, root) = match (&a.testlist, a.pair.as_slice()) {
+        (Some(list), []) => {
+            let root = a.datapath.clone().unwrap_or_default();
+            (read_list(list, &root).map_err(|e| e.to_string())?, root)
+        }
+        (None, [l, r]) => (vec![Entry { left: l.clone(), right: r.clone(), disp: None }], PathBuf::new()),
+        _ => return Err("give --testlist (with --datapath) or the two views LEFT RIGHT".into()),
+    };
+    if a.format.is_empty() {
+        return Err("--format names no output (kitti, pfm, color)".into());
+    }
+    let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
+    let names = scve::predict::output_names(&entries, &root);
+    let bar = scve::progress::bar(entries.len(), "predict", quiet);
+    let t = std::time::Instant::now();
+    let all = scve::predict::run(&net, &mut store, meta.maxdisp, &entries, &names, &a.out, &a.format, |_, p| {
+        scve::progress::say(&bar, format!("{:<40} {}x{}  {:>8.1} ms", p.name, p.size.0, p.size.1, p.seconds * 1e3));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let mean = all.iter().map(|p| p.seconds).sum::<f64>() / all.len().max(1) as f64;
+    println!(
+        "{} pairs ({} maxdisp {}) in {:.1} s, {:.1} ms per pair -> {}",
+        all.len(),
+        meta.model,
+        meta.maxdisp,
+        t.elapsed().as_secs_f64(),
+        mean * 1e3,
         a.out.display()
     );
     Ok(())

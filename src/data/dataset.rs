@@ -56,30 +56,42 @@ pub struct RawSample {
     pub name: String,
 }
 
-/// One line of a list file.
+/// One line of a list file: the views and, in a three-column list, the disparity.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Entry {
     pub left: PathBuf,
     pub right: PathBuf,
-    pub disp: PathBuf,
+    pub disp: Option<PathBuf>,
 }
 
-/// Parses a GwcNet list file: three paths per non-empty line, relative to `root`.
+/// Parses a GwcNet list file: `left right disp` (or, for a test list without ground truth,
+/// `left right`) per non-empty line, relative to `root`. Every line has the same columns.
 pub fn read_list(list: &Path, root: &Path) -> Result<Vec<Entry>, DataError> {
-    let text = std::fs::read_to_string(list).map_err(|e| DataError::io(list, e))?;
+    let bytes = std::fs::read(list).map_err(|e| DataError::io(list, e))?;
+    let text = String::from_utf8(bytes).map_err(|e| DataError::format(list, format!("not UTF-8 text: {e}")))?;
     let mut out = Vec::new();
+    let mut columns = None;
     for (n, line) in text.lines().enumerate() {
         let cols: Vec<&str> = line.split_whitespace().collect();
-        match cols.as_slice() {
-            [] => continue,
-            [l, r, d] => out.push(Entry { left: root.join(l), right: root.join(r), disp: root.join(d) }),
-            other => {
+        if cols.is_empty() {
+            continue;
+        }
+        if !matches!(cols.len(), 2 | 3) {
+            return Err(DataError::format(
+                list,
+                format!("line {}: {} columns, expected 3 (left right disp) or 2 (left right): '{line}'", n + 1, cols.len()),
+            ));
+        }
+        match columns {
+            Some(c) if c != cols.len() => {
                 return Err(DataError::format(
                     list,
-                    format!("line {}: {} columns, expected 3 (left right disp): '{line}'", n + 1, other.len()),
+                    format!("line {}: {} columns after lines of {c}; every line needs the same columns", n + 1, cols.len()),
                 ))
             }
+            _ => columns = Some(cols.len()),
         }
+        out.push(Entry { left: root.join(cols[0]), right: root.join(cols[1]), disp: cols.get(2).map(|d| root.join(d)) });
     }
     if out.is_empty() {
         return Err(DataError::format(list, "the list file names no pairs"));
@@ -101,9 +113,19 @@ pub enum Dataset {
 
 impl Dataset {
     /// A file dataset from a folder and a list file.
+    /// Every line needs its disparity: a two-column list has no ground truth to train or
+    /// evaluate against (`scve predict` takes those).
     pub fn files(kind: DatasetKind, root: &Path, list: &Path) -> Result<Dataset, DataError> {
         assert!(kind != DatasetKind::Synthetic, "use Dataset::synthetic");
-        Ok(Dataset::Files { kind, entries: read_list(list, root)? })
+        let entries = read_list(list, root)?;
+        if entries.iter().any(|e| e.disp.is_none()) {
+            return Err(DataError::format(
+                list,
+                "ground truth is missing: the list has two columns (left right), training and evaluation need a third \
+                 (the disparity); `scve predict` runs a model over a two-column list",
+            ));
+        }
+        Ok(Dataset::Files { kind, entries })
     }
 
     /// `count` synthetic pairs; the split's `seed` fixes them.
@@ -131,14 +153,15 @@ impl Dataset {
             }
             Dataset::Files { kind, entries } => {
                 let e = &entries[i];
+                let disp_path = e.disp.as_ref().expect("Dataset::files keeps three-column lists only");
                 let left = image_io::read_rgb(&e.left)?;
                 let right = image_io::read_rgb(&e.right)?;
                 let disp = match kind {
-                    DatasetKind::Kitti => image_io::read_disparity_u16(&e.disp)?,
+                    DatasetKind::Kitti => image_io::read_disparity_u16(disp_path)?,
                     _ => {
-                        let d = pfm::read_pfm(&e.disp)?;
+                        let d = pfm::read_pfm(disp_path)?;
                         if d.dim().0 != 1 {
-                            return Err(DataError::format(&e.disp, "a disparity PFM has one channel (Pf)"));
+                            return Err(DataError::format(disp_path, "a disparity PFM has one channel (Pf)"));
                         }
                         d.index_axis(Axis(0), 0).to_owned()
                     }
@@ -155,7 +178,7 @@ impl Dataset {
                             e.right.display(),
                             disp.dim().0,
                             disp.dim().1,
-                            e.disp.display()
+                            disp_path.display()
                         ),
                     ));
                 }

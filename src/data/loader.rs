@@ -100,6 +100,33 @@ pub fn eval_batch(ds: &Dataset, i: usize) -> Result<Batch, DataError> {
     Ok(assemble(vec![(l, r, s.disp, s.name)], (top, right)))
 }
 
+/// The evaluation batch that starts at sample `i`: up to `n` consecutive samples of one
+/// size (a sample of another size starts the next batch).
+pub fn eval_batch_of(ds: &Dataset, i: usize, n: usize) -> Result<Batch, DataError> {
+    let first = eval_batch(ds, i)?;
+    if n <= 1 {
+        return Ok(first);
+    }
+    let mut items = vec![unbatch(first)];
+    for j in i + 1..(i + n).min(ds.len()) {
+        let b = eval_batch(ds, j)?;
+        if b.left.dim() != (1, items[0].0.dim().0, items[0].0.dim().1, items[0].0.dim().2) || b.pad != items[0].4 {
+            break;
+        }
+        items.push(unbatch(b));
+    }
+    let pad = items[0].4;
+    Ok(assemble(items.into_iter().map(|(l, r, d, name, _)| (l, r, d, name)).collect(), pad))
+}
+
+/// A batch of one as its parts.
+fn unbatch(b: Batch) -> (Array3<f32>, Array3<f32>, Array2<f32>, String, (usize, usize)) {
+    let take3 = |a: autograd::ndarray::Array4<f32>| a.index_axis_move(Axis(0), 0);
+    let disp = b.disp.index_axis_move(Axis(0), 0);
+    let name = b.names.into_iter().next().expect("one sample");
+    (take3(b.left), take3(b.right), disp, name, b.pad)
+}
+
 /// Runs an iterator of batches on a background thread, `prefetch` batches ahead, and
 /// keeps count of how long the consumer waited.
 pub struct Prefetch {

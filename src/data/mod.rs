@@ -6,6 +6,7 @@ pub mod dataset;
 pub mod loader;
 pub mod pfm;
 pub mod image_io;
+pub mod lists;
 pub mod synth_cmd;
 pub mod synthetic;
 

@@ -15,7 +15,14 @@ pub fn pair_seed(seed: u64, i: usize) -> u64 {
 }
 
 /// Writes `count` pairs under `out`; returns the list file's path.
-pub fn write_dataset(out: &Path, count: usize, cfg: &SynthConfig, seed: u64) -> Result<std::path::PathBuf, DataError> {
+/// `done` is called (from the worker threads) as each pair is written.
+pub fn write_dataset(
+    out: &Path,
+    count: usize,
+    cfg: &SynthConfig,
+    seed: u64,
+    done: impl Fn() + Sync,
+) -> Result<std::path::PathBuf, DataError> {
     for sub in ["left", "right", "disp"] {
         std::fs::create_dir_all(out.join(sub)).map_err(|e| DataError::io(&out.join(sub), e))?;
     }
@@ -28,6 +35,7 @@ pub fn write_dataset(out: &Path, count: usize, cfg: &SynthConfig, seed: u64) -> 
             image_io::write_rgb(&out.join(&l), &pair.left)?;
             image_io::write_rgb(&out.join(&r), &pair.right)?;
             pfm::write_pfm(&out.join(&d), &pair.disp.into_dyn())?;
+            done();
             Ok(format!("{l} {r} {d}"))
         })
         .collect::<Result<_, DataError>>()?;

@@ -17,10 +17,11 @@ pub struct TrainOptions {
     /// Network: scve (default), gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet, psmnet-th.
     #[arg(long)]
     pub model: Option<String>,
-    /// Preset: small (default), tiny, official.
+    /// Preset: small (default; official with --dataset sceneflow/kitti/middlebury), tiny,
+    /// official.
     #[arg(long)]
     pub preset: Option<String>,
-    /// Maximum disparity, a multiple of 16 (default 64).
+    /// Maximum disparity, a multiple of 16 (default 64; 192 with a real --dataset).
     #[arg(long)]
     pub maxdisp: Option<usize>,
     /// Dataset: synthetic (default), sceneflow, kitti, middlebury.
@@ -36,18 +37,28 @@ pub struct TrainOptions {
     #[arg(long)]
     pub testlist: Option<PathBuf>,
     /// Synthetic training pairs (default 256).
-    #[arg(long)]
+    #[arg(long, alias = "synthetic_train")]
     pub synthetic_train: Option<usize>,
     /// Synthetic validation pairs (default 32).
-    #[arg(long)]
+    #[arg(long, alias = "synthetic_test")]
     pub synthetic_test: Option<usize>,
     /// Training crop HxW, multiples of 16 (default 64x128; synthetic training pairs are
     /// generated at this size plus a margin, validation pairs at this size).
     #[arg(long)]
     pub crop: Option<String>,
     /// Batch size (default 4).
-    #[arg(long)]
+    #[arg(long, alias = "batch_size")]
     pub batch_size: Option<usize>,
+    /// Validation batch size (default 1; consecutive images of one size share a pass).
+    #[arg(long, alias = "test_batch_size")]
+    pub test_batch_size: Option<usize>,
+    /// Log a training row to metrics.jsonl every N steps (default 1; the last step of
+    /// each epoch is always logged).
+    #[arg(long, alias = "summary_freq")]
+    pub summary_freq: Option<usize>,
+    /// Write a checkpoint every N epochs (default 1; the last epoch always gets one).
+    #[arg(long, alias = "save_freq")]
+    pub save_freq: Option<usize>,
     /// Epochs (default 8).
     #[arg(long)]
     pub epochs: Option<usize>,
@@ -61,14 +72,14 @@ pub struct TrainOptions {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Output folder (default runs/<model>-<preset>).
-    #[arg(long)]
+    #[arg(long, alias = "logdir")]
     pub out: Option<PathBuf>,
     /// Initial weights (a checkpoint of ours or converted).
     #[arg(long)]
     pub loadckpt: Option<PathBuf>,
     /// With --loadckpt: keys the file lacks keep their fresh initialisation (fine-tuning
     /// SCVE from GwcNet-GC); they are listed.
-    #[arg(long)]
+    #[arg(long, alias = "allow_fresh")]
     #[serde(default)]
     pub allow_fresh: bool,
     /// Weight of a loss term, NAME=WEIGHT (repeatable; 0 switches it off). The terms and
@@ -89,11 +100,11 @@ pub struct TrainOptions {
     #[arg(long)]
     pub mu: Option<f64>,
     /// Position weight of the reconstruction (default 0.005 disp, 5 color).
-    #[arg(long)]
+    #[arg(long, alias = "pos_weight")]
     pub pos_weight: Option<f64>,
     /// Train with the tape-op references of the fused head ops (slower; the same values and
     /// gradients to rounding): a check of a changed loss before porting it to a kernel.
-    #[arg(long)]
+    #[arg(long, alias = "reference_ops")]
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub reference_ops: bool,
 }
@@ -213,6 +224,9 @@ impl TrainOptions {
             synthetic_test,
             crop,
             batch_size,
+            test_batch_size,
+            summary_freq,
+            save_freq,
             epochs,
             lr,
             lrepochs,
@@ -237,6 +251,9 @@ pub struct TrainConfig {
     pub synthetic_test: usize,
     pub crop: (usize, usize),
     pub batch_size: usize,
+    pub test_batch_size: usize,
+    pub summary_freq: usize,
+    pub save_freq: usize,
     pub epochs: usize,
     pub lr: f64,
     pub schedule: LrSchedule,
@@ -260,8 +277,12 @@ impl TrainConfig {
         if !model.is_stereo() {
             return Err(bad("model", "spixelnet is not a stereo network"));
         }
-        let preset: Preset = o.preset.as_deref().unwrap_or("small").parse().map_err(|e| bad("preset", e))?;
-        let maxdisp = o.maxdisp.unwrap_or(64);
+        // a real dataset defaults to the published configuration, synthetic data to a CPU one
+        let dataset_name = o.dataset.as_deref().unwrap_or("synthetic");
+        let real = dataset_name != "synthetic";
+        let preset: Preset =
+            o.preset.as_deref().unwrap_or(if real { "official" } else { "small" }).parse().map_err(|e| bad("preset", e))?;
+        let maxdisp = o.maxdisp.unwrap_or(if real { 192 } else { 64 });
         if maxdisp == 0 || maxdisp % 16 != 0 {
             return Err(bad("maxdisp", format!("{maxdisp} is not a positive multiple of 16")));
         }
@@ -283,6 +304,13 @@ impl TrainConfig {
         if batch_size == 0 {
             return Err(bad("batch-size", "must be at least 1"));
         }
+        let positive = |v: Option<usize>, flag: &str| match v.unwrap_or(1) {
+            0 => Err(bad(flag, "must be at least 1")),
+            n => Ok(n),
+        };
+        let test_batch_size = positive(o.test_batch_size, "test-batch-size")?;
+        let summary_freq = positive(o.summary_freq, "summary-freq")?;
+        let save_freq = positive(o.save_freq, "save-freq")?;
         let lr = o.lr.unwrap_or(1e-3);
         if !(lr > 0.0 && lr.is_finite()) {
             return Err(bad("lr", format!("{lr} is not a positive number")));
@@ -327,6 +355,9 @@ impl TrainConfig {
             synthetic_test: o.synthetic_test.unwrap_or(32),
             crop,
             batch_size,
+            test_batch_size,
+            summary_freq,
+            save_freq,
             epochs: o.epochs.unwrap_or(8),
             lr,
             schedule,
@@ -358,6 +389,9 @@ impl TrainConfig {
             synthetic_test: Some(self.synthetic_test),
             crop: Some(format!("{}x{}", self.crop.0, self.crop.1)),
             batch_size: Some(self.batch_size),
+            test_batch_size: Some(self.test_batch_size),
+            summary_freq: Some(self.summary_freq),
+            save_freq: Some(self.save_freq),
             epochs: Some(self.epochs),
             lr: Some(self.lr),
             lrepochs: self.options.lrepochs.clone().or_else(|| Some("6,7:2".into())),

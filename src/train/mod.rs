@@ -85,6 +85,12 @@ pub enum Event<'a> {
         epe: f64,
         pairs_per_s: f64,
     },
+    /// Validation of `epoch` has evaluated `done` of its `of` images.
+    Validating {
+        epoch: usize,
+        done: usize,
+        of: usize,
+    },
     Validation {
         epoch: usize,
         mean: &'a Option<Metrics>,
@@ -121,12 +127,14 @@ fn validate(
     net: &Network,
     store: &mut autograd::ParamStore<f32>,
     ds: &Dataset,
-    maxdisp: usize,
+    (maxdisp, batch): (usize, usize),
     log: &Path,
     epoch: usize,
     step: usize,
+    on: &mut impl FnMut(Event<'_>),
 ) -> Result<Option<Metrics>, String> {
-    let per = step::evaluate(net, store, ds, maxdisp)?;
+    let of = ds.len();
+    let per = step::evaluate(net, store, ds, maxdisp, batch, |i, _, _| on(Event::Validating { epoch, done: i + 1, of }))?;
     let ms: Vec<Option<Metrics>> = per.iter().map(|(_, m)| *m).collect();
     let mean = losses::mean_over_images(&ms);
     let mut line = metrics_json(&mean);
@@ -291,7 +299,7 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
     let mut curves = if resume { Curves::from_log(&log) } else { Curves::default() };
     // before training, or where a killed run lost the validation of its last checkpoint
     if !resume || resumed_without_val {
-        let mean = validate(&net, &mut store, &val_ds, cfg.head.maxdisp, &log, start_epoch, step)?;
+        let mean = validate(&net, &mut store, &val_ds, (cfg.head.maxdisp, cfg.test_batch_size), &log, start_epoch, step, &mut on)?;
         on(Event::Validation { epoch: start_epoch, mean: &mean });
         curves.val_epe.extend(mean.map(|m| (start_epoch as f64, m.epe)));
         validation.push((start_epoch, mean));
@@ -325,11 +333,15 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             })?;
             step += 1;
             i += 1;
-            curves.loss.push((step as f64, stats.loss));
             pairs += b.names.len();
             if let Some(m) = &stats.metrics {
                 epe_sum += m.epe;
                 epe_n += 1;
+            }
+            // --summary-freq: every N-th step and the epoch's last are logged (and plotted)
+            let logged = step % cfg.summary_freq == 0 || i == of;
+            if logged {
+                curves.loss.push((step as f64, stats.loss));
             }
             let mut line = metrics_json(&stats.metrics);
             line["epoch"] = json!(epoch + 1);
@@ -340,7 +352,9 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
                 line[format!("loss_{name}")] = json!(v);
             }
             line["lr"] = json!(opt.lr);
-            append(&log, line)?;
+            if logged {
+                append(&log, line)?;
+            }
             let rate = pairs as f64 / t0.elapsed().as_secs_f64().max(1e-9);
             let active: Vec<(&'static str, f64)> =
                 stats.terms.iter().copied().filter(|(n, _)| cfg.head.weight(n) != 0.0).collect();
@@ -364,13 +378,16 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             step,
             config: config_json.clone(),
         };
-        let path = cfg.out.join(format!("checkpoint_{:06}.safetensors", epoch + 1));
-        checkpoint::save(&path, &store, Some(&opt), &meta)?;
-        autograd::io::test_hold("SCVE_TEST_HOLD_AFTER_CHECKPOINT_MS");
-        on(Event::Checkpoint(&path));
-        last_checkpoint = Some(path);
+        // --save-freq: every N-th epoch and the last get a checkpoint
+        if (epoch + 1) % cfg.save_freq == 0 || epoch + 1 == cfg.epochs {
+            let path = cfg.out.join(format!("checkpoint_{:06}.safetensors", epoch + 1));
+            checkpoint::save(&path, &store, Some(&opt), &meta)?;
+            autograd::io::test_hold("SCVE_TEST_HOLD_AFTER_CHECKPOINT_MS");
+            on(Event::Checkpoint(&path));
+            last_checkpoint = Some(path);
+        }
         on(Event::EpochDone { epoch: epoch + 1, seconds: t0.elapsed().as_secs_f64(), data_wait });
-        let mean = validate(&net, &mut store, &val_ds, cfg.head.maxdisp, &log, epoch + 1, step)?;
+        let mean = validate(&net, &mut store, &val_ds, (cfg.head.maxdisp, cfg.test_batch_size), &log, epoch + 1, step, &mut on)?;
         on(Event::Validation { epoch: epoch + 1, mean: &mean });
         curves.val_epe.extend(mean.map(|m| ((epoch + 1) as f64, m.epe)));
         if epe_n > 0 {

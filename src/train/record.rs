@@ -128,7 +128,22 @@ pub fn differing_options(checkpoint: &str, now: &str) -> Vec<String> {
     keys.sort();
     keys.dedup();
     keys.into_iter()
-        .filter(|k| !matches!(k.as_str(), "epochs" | "lr" | "lrepochs" | "out" | "loadckpt" | "allow_fresh"))
+        // what a resume may change: the budget, paths, and what is logged, saved or batched
+        // for validation (none of which changes the training trajectory)
+        .filter(|k| {
+            !matches!(
+                k.as_str(),
+                "epochs"
+                    | "lr"
+                    | "lrepochs"
+                    | "out"
+                    | "loadckpt"
+                    | "allow_fresh"
+                    | "test_batch_size"
+                    | "summary_freq"
+                    | "save_freq"
+            )
+        })
         .filter(|k| a.get(*k) != b.get(*k))
         .map(|k| {
             let show = |v: Option<&Value>| v.map_or("(unset)".to_string(), |v| v.to_string());

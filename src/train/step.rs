@@ -9,7 +9,7 @@ use losses::{HeadConfig, Metrics};
 use models::{Ctx, Kind, Network, StereoModel, StereoOutputs};
 
 use crate::data::dataset::{unpad, Dataset};
-use crate::data::loader::{eval_batch, Batch};
+use crate::data::loader::Batch;
 use crate::optim::Adam;
 
 /// What one step measured.
@@ -127,21 +127,47 @@ pub fn predict_with_labels<T: Float>(
     (unpad(&d, top, right_pad).into_dyn(), labels)
 }
 
-/// Per-image metrics over a dataset (image name, metrics or `None` without valid pixels).
+/// Per-image metrics over a dataset (image name, metrics or `None` without valid pixels),
+/// `batch` images a forward pass (consecutive images of one size; 1 is GwcNet's default);
+/// `each` sees every image's result as it is made (index, name, metrics).
 pub fn evaluate<T: Float>(
     net: &Network,
     store: &mut ParamStore<T>,
     ds: &Dataset,
     maxdisp: usize,
+    batch: usize,
+    mut each: impl FnMut(usize, &str, &Option<Metrics>),
 ) -> Result<Vec<(String, Option<Metrics>)>, String> {
-    (0..ds.len())
-        .map(|i| {
-            let b = eval_batch(ds, i).map_err(|e| e.to_string())?;
-            let (h, w) = (b.left.dim().2, b.left.dim().3);
-            net.check_input(1, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", b.names[0]))?;
-            let pred = predict(net, store, &b);
-            let gt = b.disp.index_axis(Axis(0), 0).to_owned().into_dyn();
-            Ok((b.names[0].clone(), losses::metrics(&pred, &gt, maxdisp)))
+    let mut out = Vec::with_capacity(ds.len());
+    let mut i = 0;
+    while i < ds.len() {
+        let b = crate::data::loader::eval_batch_of(ds, i, batch.max(1)).map_err(|e| e.to_string())?;
+        let (n, h, w) = (b.names.len(), b.left.dim().2, b.left.dim().3);
+        net.check_input(n, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", b.names[0]))?;
+        for (k, pred) in predict_all(net, store, &b).into_iter().enumerate() {
+            let gt = b.disp.index_axis(Axis(0), k).to_owned().into_dyn();
+            let m = losses::metrics(&pred, &gt, maxdisp);
+            each(i + k, &b.names[k], &m);
+            out.push((b.names[k].clone(), m));
+        }
+        i += n;
+    }
+    Ok(out)
+}
+
+/// The disparity of every image of an evaluation batch, padding removed (`[H, W]` each).
+pub fn predict_all<T: Float>(net: &Network, store: &mut ParamStore<T>, batch: &Batch) -> Vec<ArrayD<f32>> {
+    let g = Graph::<T>::inference();
+    let (left, right) = (g.constant(to_t(&batch.left)), g.constant(to_t(&batch.right)));
+    let mut c = Ctx::new(&g, store, false);
+    autograd::profile::mark();
+    let out = net.forward(&mut c, &left, &right);
+    let (top, right_pad) = batch.pad;
+    (0..batch.names.len())
+        .map(|k| {
+            let d = out.disp[0].value().index_axis(Axis(0), k).mapv(|v| v.as_f64() as f32);
+            let d = d.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
+            unpad(&d, top, right_pad).into_dyn()
         })
         .collect()
 }

@@ -1,0 +1,230 @@
+//! The tools a stereo researcher expects: views in every common image format, `scve
+//! predict` over two-column lists, PyTorch checkpoints read directly, GwcNet's flag
+//! spellings, `--save-freq`/`--summary-freq`, and `scve lists` on a folder tree.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use approx::assert_abs_diff_eq;
+use scve::data::image_io::read_rgb;
+
+fn scve(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_scve")).args(args).output().expect("run scve")
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("scve-tools-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ok(out: &Output) -> String {
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    text
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+/// Grey is replicated, alpha dropped, 8-bit divided by 255 and 16-bit by 65535; JPEG,
+/// WebP and BMP read too.
+#[test]
+fn views_in_every_format_become_rgb_in_0_1() {
+    let d = dir("formats");
+    let (w, h) = (6u32, 4u32);
+    let rgb8 = image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 40) as u8, (y * 60) as u8, 200]));
+    let want = |x: usize, y: usize| [x as f32 * 40.0 / 255.0, y as f32 * 60.0 / 255.0, 200.0 / 255.0];
+    let check = |p: &Path, exact: bool| {
+        let img = read_rgb(p).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(img.dim(), (3, h as usize, w as usize), "{}", p.display());
+        let eps = if exact { 1e-6 } else { 0.08 };
+        for y in 0..h as usize {
+            for x in 0..w as usize {
+                for c in 0..3 {
+                    assert_abs_diff_eq!(img[[c, y, x]], want(x, y)[c], epsilon = eps);
+                }
+            }
+        }
+    };
+    for (name, exact) in [("v.png", true), ("v.bmp", true), ("v.webp", true), ("v.jpg", false)] {
+        let p = d.join(name);
+        rgb8.save(&p).unwrap();
+        check(&p, exact);
+    }
+    // RGBA: alpha dropped
+    let p = d.join("rgba.png");
+    image::DynamicImage::ImageRgb8(rgb8.clone()).to_rgba8().save(&p).unwrap();
+    check(&p, true);
+    // 16-bit RGB: divided by 65535
+    let p = d.join("rgb16.png");
+    image::DynamicImage::ImageRgb8(rgb8.clone()).to_rgb16().save(&p).unwrap();
+    check(&p, true);
+    // grey (8 and 16 bit): replicated over the channels
+    let grey = image::GrayImage::from_fn(w, h, |x, _| image::Luma([(x * 50) as u8]));
+    let p = d.join("grey.png");
+    grey.save(&p).unwrap();
+    let g16 = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(w, h, |x, _| image::Luma([(x * 13107) as u16]));
+    let p16 = d.join("grey16.png");
+    g16.save(&p16).unwrap();
+    let (a, b) = (read_rgb(&p).unwrap(), read_rgb(&p16).unwrap());
+    for x in 0..w as usize {
+        for c in 0..3 {
+            assert_abs_diff_eq!(a[[c, 0, x]], x as f32 * 50.0 / 255.0, epsilon = 1e-6);
+            assert_abs_diff_eq!(b[[c, 0, x]], x as f32 * 13107.0 / 65535.0, epsilon = 1e-6);
+        }
+    }
+    // not an image: an error naming the file
+    let p = d.join("not.png");
+    std::fs::write(&p, b"hello").unwrap();
+    assert!(read_rgb(&p).unwrap_err().to_string().contains("not.png"));
+}
+
+/// A tiny SCVE checkpoint and a synthetic folder with a three- and a two-column list.
+fn fixture() -> (PathBuf, PathBuf) {
+    let d = dir("predict");
+    ok(&scve(&[
+        "train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic_train", "4",
+        "--synthetic_test", "2", "--epochs", "1", "--batch_size", "2", "--logdir", d.join("run").to_str().unwrap(), "-q",
+    ]));
+    ok(&scve(&["synth", "--out", d.join("data").to_str().unwrap(), "--count", "3", "--size", "48x80", "--maxdisp", "16"]));
+    let list = std::fs::read_to_string(d.join("data/list.txt")).unwrap();
+    let two: Vec<String> = list.lines().map(|l| l.split_whitespace().take(2).collect::<Vec<_>>().join(" ")).collect();
+    std::fs::write(d.join("data/two.txt"), two.join("\n") + "\n").unwrap();
+    (d.join("run/checkpoint_000001.safetensors"), d)
+}
+
+#[test]
+fn predict_writes_kitti_pfm_and_colour_for_a_two_column_list() {
+    let (ckpt, d) = fixture();
+    let (data, out) = (d.join("data"), d.join("pred"));
+    let text = ok(&scve(&[
+        "predict", "--loadckpt", ckpt.to_str().unwrap(), "--datapath", data.to_str().unwrap(), "--testlist",
+        data.join("two.txt").to_str().unwrap(), "--out", out.to_str().unwrap(), "-q",
+    ]));
+    assert!(text.contains("3 pairs") && text.contains("ms per pair"), "{text}");
+    for name in ["000000", "000001", "000002"] {
+        let kitti = scve::data::image_io::read_disparity_u16(&out.join(format!("disp_0/{name}.png"))).unwrap();
+        let pfm = scve::data::pfm::read_pfm(&out.join(format!("pfm/{name}.pfm"))).unwrap();
+        assert_eq!(kitti.dim(), (48, 80));
+        // uint16 of disparity x 256: within half a step of the PFM's float
+        for ((y, x), &k) in kitti.indexed_iter() {
+            assert_abs_diff_eq!(k, pfm[[0, y, x]].max(0.0), epsilon = 0.5 / 256.0 + 1e-6);
+        }
+        assert_eq!(read_rgb(&out.join(format!("color/{name}.png"))).unwrap().dim(), (3, 48, 80));
+    }
+    // eval on the same two-column list says the ground truth is missing, naming the list
+    let e = scve(&[
+        "eval", "--weights", ckpt.to_str().unwrap(), "--dataset", "sceneflow", "--datapath", data.to_str().unwrap(),
+        "--testlist", data.join("two.txt").to_str().unwrap(),
+    ]);
+    assert!(!e.status.success() && stderr(&e).contains("two.txt") && stderr(&e).contains("ground truth is missing"));
+    // training lists still need three columns
+    let t = scve(&[
+        "train", "--dataset", "sceneflow", "--preset", "tiny", "--maxdisp", "16", "--datapath", data.to_str().unwrap(),
+        "--trainlist", data.join("two.txt").to_str().unwrap(), "--testlist", data.join("list.txt").to_str().unwrap(),
+        "--out", d.join("bad").to_str().unwrap(),
+    ]);
+    assert!(!t.status.success() && stderr(&t).contains("two.txt"), "{}", stderr(&t));
+    // and eval streams one row per image, then the mean (batched validation agrees)
+    let rows = |batch: &str| {
+        let text = ok(&scve(&[
+            "eval", "--weights", ckpt.to_str().unwrap(), "--dataset", "sceneflow", "--datapath", data.to_str().unwrap(),
+            "--testlist", data.join("list.txt").to_str().unwrap(), "--test_batch_size", batch, "-q",
+        ]));
+        text.lines().filter(|l| l.contains("left/") || l.starts_with("mean")).map(str::to_string).collect::<Vec<_>>()
+    };
+    let (one, three) = (rows("1"), rows("3"));
+    assert_eq!(one.len(), 4, "{one:?}");
+    let mean = |r: &[String]| r[3].split_whitespace().nth(1).unwrap().parse::<f64>().unwrap();
+    assert_abs_diff_eq!(mean(&one), mean(&three), epsilon = 1e-3);
+}
+
+/// A PyTorch checkpoint works in eval directly; without --model/--maxdisp the error names
+/// both; the result equals that of its `scve convert` output.
+#[test]
+fn pytorch_checkpoints_load_directly() {
+    let d = dir("torch");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/psmnet_tiny_zip.ckpt");
+    ok(&scve(&["synth", "--out", d.join("data").to_str().unwrap(), "--count", "2", "--size", "64x64", "--maxdisp", "16"]));
+    let data = d.join("data");
+    let list = data.join("list.txt");
+    let eval = |w: &Path, extra: &[&str]| {
+        let mut args = vec!["eval", "--weights", w.to_str().unwrap(), "--dataset", "sceneflow", "--json"];
+        args.extend(["--datapath", data.to_str().unwrap(), "--testlist", list.to_str().unwrap()]);
+        args.extend(extra);
+        scve(&args)
+    };
+    let e = eval(&fixture, &[]);
+    assert!(!e.status.success() && stderr(&e).contains("--model and --maxdisp"), "{}", stderr(&e));
+    let direct: serde_json::Value = serde_json::from_str(&ok(&eval(&fixture, &["--model", "psmnet", "--maxdisp", "16"]))).unwrap();
+    let conv = d.join("conv.safetensors");
+    ok(&scve(&["convert", fixture.to_str().unwrap(), conv.to_str().unwrap(), "--model", "psmnet", "--maxdisp", "16", "-q"]));
+    let converted: serde_json::Value = serde_json::from_str(&ok(&eval(&conv, &[]))).unwrap();
+    assert_eq!(direct["epe"], converted["epe"]);
+}
+
+#[test]
+fn save_and_summary_frequencies() {
+    let d = dir("freq");
+    ok(&scve(&[
+        "train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic_train", "6", "--synthetic_test",
+        "1", "--epochs", "3", "--batch_size", "2", "--save_freq", "2", "--summary_freq", "2", "--logdir",
+        d.to_str().unwrap(), "-q",
+    ]));
+    let ckpts: Vec<bool> = (1..=3).map(|e| d.join(format!("checkpoint_{e:06}.safetensors")).exists()).collect();
+    assert_eq!(ckpts, [false, true, true], "every 2nd epoch and the last");
+    let log = std::fs::read_to_string(d.join("metrics.jsonl")).unwrap();
+    let steps: Vec<u64> = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["split"] == "train")
+        .map(|v| v["step"].as_u64().unwrap())
+        .collect();
+    // 3 steps an epoch: every 2nd step and each epoch's last
+    assert_eq!(steps, [2, 3, 4, 6, 8, 9]);
+}
+
+#[test]
+fn lists_from_a_downloaded_layout() {
+    let d = dir("lists");
+    let touch = |rel: &str| {
+        let p = d.join(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, b"x").unwrap();
+    };
+    for split in ["TRAIN/A/0000", "TEST/A/0001", "35mm_focallength/scene_forwards/fast"] {
+        for side in ["left", "right"] {
+            touch(&format!("frames_finalpass/{split}/{side}/0006.png"));
+        }
+        touch(&format!("disparity/{split}/left/0006.pfm"));
+    }
+    touch("frames_finalpass/TRAIN/A/0000/left/0007.png"); // no right view: skipped
+    for i in 0..6 {
+        for sub in ["image_2", "image_3", "disp_occ_0"] {
+            touch(&format!("training/{sub}/{i:06}_10.png"));
+        }
+        touch(&format!("training/image_2/{i:06}_11.png"));
+    }
+    for sub in ["image_2", "image_3"] {
+        touch(&format!("testing/{sub}/000000_10.png"));
+    }
+    let out = d.join("lists");
+    for layout in ["sceneflow", "kitti2015"] {
+        ok(&scve(&["lists", "--layout", layout, "--datapath", d.to_str().unwrap(), "--out", out.to_str().unwrap()]));
+    }
+    let read = |n: &str| std::fs::read_to_string(out.join(n)).unwrap();
+    assert_eq!(
+        read("sceneflow_finalpass_test.txt"),
+        "frames_finalpass/TEST/A/0001/left/0006.png frames_finalpass/TEST/A/0001/right/0006.png disparity/TEST/A/0001/left/0006.pfm\n"
+    );
+    assert_eq!(read("sceneflow_finalpass_train.txt").lines().count(), 2);
+    assert_eq!(read("kitti15_train.txt").lines().count(), 4);
+    assert_eq!(read("kitti15_val.txt").lines().count(), 2);
+    assert_eq!(read("kitti15_test.txt"), "testing/image_2/000000_10.png testing/image_3/000000_10.png\n");
+    // the lists read back as datasets
+    let entries = scve::data::dataset::read_list(&out.join("kitti15_val.txt"), &d).unwrap();
+    assert_eq!(entries[0].disp.as_deref(), Some(d.join("training/disp_occ_0/000000_10.png").as_path()));
+}
