@@ -6,6 +6,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+mod common;
+
 struct Counting;
 
 static LIVE: AtomicUsize = AtomicUsize::new(0);
@@ -49,17 +51,6 @@ fn peak_of(name: &str, bytes: &[u8], read: impl Fn(&std::path::Path) -> bool) ->
     PEAK.load(Ordering::Relaxed) - base
 }
 
-fn crc32(data: &[u8]) -> u32 {
-    let mut c = 0xffff_ffffu32;
-    for &byte in data {
-        c ^= u32::from(byte);
-        for _ in 0..8 {
-            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
-        }
-    }
-    !c
-}
-
 #[test]
 fn huge_headers_allocate_little() {
     let mut peaks = Vec::new();
@@ -73,11 +64,7 @@ fn huge_headers_allocate_little() {
     let img = autograd::ndarray::Array3::from_shape_fn((3, 4, 5), |(c, y, x)| (c + y + x) as f32 / 12.0);
     scve::data::image_io::write_rgb(&src, &img).unwrap();
     for (w, h) in [(1u32 << 20, 1u32 << 20), (8193, 8193), (60000, 60000)] {
-        let mut b = std::fs::read(&src).unwrap();
-        b[16..20].copy_from_slice(&w.to_be_bytes());
-        b[20..24].copy_from_slice(&h.to_be_bytes());
-        let crc = crc32(&b[12..29]);
-        b[29..33].copy_from_slice(&crc.to_be_bytes());
+        let b = common::with_png_size(std::fs::read(&src).unwrap(), w, h);
         peaks.push(("png view", peak_of("huge.png", &b, |p| scve::data::image_io::read_rgb(p).is_err())));
         peaks.push(("png disparity", peak_of("huge.png", &b, |p| scve::data::image_io::read_disparity_u16(p).is_err())));
     }

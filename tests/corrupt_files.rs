@@ -6,6 +6,8 @@
 
 use std::path::PathBuf;
 
+mod common;
+
 use autograd::ndarray::ArrayD;
 use proptest::prelude::*;
 use scve::data::pfm;
@@ -191,28 +193,11 @@ proptest! {
 }
 
 /// The bytes of a small PNG with its IHDR width and height replaced (CRC recomputed).
-pub fn png_with_size(w: u32, h: u32) -> Vec<u8> {
+fn png_with_size(w: u32, h: u32) -> Vec<u8> {
     let p = tmp("ihdr-src.png");
     let img = autograd::ndarray::Array3::from_shape_fn((3, 4, 5), |(c, y, x)| (c + y + x) as f32 / 12.0);
     scve::data::image_io::write_rgb(&p, &img).unwrap();
-    let mut b = std::fs::read(&p).unwrap();
-    // signature (8), length (4), "IHDR" (4), width, height, ...; the CRC covers type + data
-    b[16..20].copy_from_slice(&w.to_be_bytes());
-    b[20..24].copy_from_slice(&h.to_be_bytes());
-    let crc = crc32(&b[12..29]);
-    b[29..33].copy_from_slice(&crc.to_be_bytes());
-    b
-}
-
-fn crc32(data: &[u8]) -> u32 {
-    let mut c = 0xffff_ffffu32;
-    for &byte in data {
-        c ^= u32::from(byte);
-        for _ in 0..8 {
-            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
-        }
-    }
-    !c
+    common::with_png_size(std::fs::read(&p).unwrap(), w, h)
 }
 
 /// PNG header sizes made huge, zero or past the pixel limit: errors naming the file.

@@ -21,7 +21,7 @@ fn dir(name: &str) -> PathBuf {
 fn sceneflow_layout_written_by_synth_reads_back() {
     let root = dir("sf");
     let cfg = SynthConfig::new(48, 64, 32);
-    let list = write_dataset(&root, 3, &cfg, 5).unwrap();
+    let list = write_dataset(&root, 3, &cfg, 5, || {}).unwrap();
     let ds = Dataset::files(DatasetKind::SceneFlow, &root, &list).unwrap();
     assert_eq!(ds.len(), 3);
     let s = ds.get(1).unwrap();

@@ -7,7 +7,6 @@ use std::path::Path;
 
 use autograd::ndarray::{Array2, Array3};
 
-use crate::data::colormap::disparity_colours;
 use crate::data::dataset::{MEAN, STD};
 use crate::data::image_io::write_rgb;
 
@@ -129,16 +128,12 @@ pub fn denormalise(img: &Array3<f32>) -> Array3<f32> {
     out
 }
 
-/// `|pred - gt|` on valid pixels through the disparity colours (0 to 4 px), invalid black.
+/// The error map in the KITTI devkit's error colours (blue below 1/16 of the outlier
+/// threshold, the larger of 3 px and 5%; red from 16 times it); pixels without ground
+/// truth (or beyond `maxdisp`) black.
 pub fn error_map(pred: &Array2<f32>, gt: &Array2<f32>, maxdisp: usize) -> Array3<f32> {
-    let e = autograd::ndarray::Zip::from(pred).and(gt).map_collect(|&p, &g| {
-        if g > 0.0 && g < maxdisp as f32 {
-            (p - g).abs().max(1e-3)
-        } else {
-            0.0
-        }
-    });
-    disparity_colours(&e, 4.0)
+    let gt = gt.mapv(|g| if g < maxdisp as f32 { g } else { 0.0 });
+    crate::data::colormap::error_colours(pred, &gt)
 }
 
 /// The left view with superpixel boundaries (label changes to the right or below) in red.

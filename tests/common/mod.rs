@@ -81,3 +81,25 @@ pub fn shared_file(rel: &str) -> Option<std::path::PathBuf> {
     eprintln!("notice: skipped, {} not found (it is only required in CI)", path.display());
     None
 }
+
+/// CRC-32 (PNG's chunk checksum).
+pub fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &byte in data {
+        c ^= u32::from(byte);
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// `png` (a valid PNG's bytes) with its IHDR width and height replaced, CRC recomputed.
+pub fn with_png_size(mut png: Vec<u8>, w: u32, h: u32) -> Vec<u8> {
+    // signature (8), length (4), "IHDR" (4), width, height, ...; the CRC covers type + data
+    png[16..20].copy_from_slice(&w.to_be_bytes());
+    png[20..24].copy_from_slice(&h.to_be_bytes());
+    let crc = crc32(&png[12..29]);
+    png[29..33].copy_from_slice(&crc.to_be_bytes());
+    png
+}
