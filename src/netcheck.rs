@@ -344,9 +344,8 @@ pub fn run(cfg: &NetCheckConfig, mut progress: impl FnMut(&TensorCheck)) -> NetC
     let mut analytic: HashMap<String, ArrayD<f64>> =
         leaves.iter().map(|(k, v)| (k.clone(), grads.get_or_zeros(v))).collect();
     if let Some(c) = &cfg.corrupt {
-        let g = analytic
-            .get_mut(&c.tensor)
-            .unwrap_or_else(|| panic!("gradcheck: no parameter '{}' to corrupt", c.tensor));
+        let g =
+            analytic.get_mut(&c.tensor).unwrap_or_else(|| panic!("gradcheck: no parameter '{}' to corrupt", c.tensor));
         g.mapv_inplace(|v| v * c.factor);
     }
     drop((grads, leaves, g));
@@ -421,9 +420,14 @@ pub fn run(cfg: &NetCheckConfig, mut progress: impl FnMut(&TensorCheck)) -> NetC
                         t.worst = t.worst.max(rel);
                     }
                 }
-                (_, false, Some((position, op))) => {
-                    t.kink_misses.push(KinkMiss { tensor: name.clone(), index: i, op, position, analytic: a, numeric: num })
-                }
+                (_, false, Some((position, op))) => t.kink_misses.push(KinkMiss {
+                    tensor: name.clone(),
+                    index: i,
+                    op,
+                    position,
+                    analytic: a,
+                    numeric: num,
+                }),
                 (_, false, None) => {
                     t.misses += 1;
                     t.worst = t.worst.max(rel);

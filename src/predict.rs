@@ -49,7 +49,8 @@ impl Format {
 /// The disparity `[H, W]` of one pair of views read from files (any size: padded to
 /// multiples of 16 and cropped back).
 pub fn disparity(net: &Network, store: &mut ParamStore<f32>, left: &Path, right: &Path) -> Result<Array2<f32>, String> {
-    let (l, r) = (image_io::read_rgb(left).map_err(|e| e.to_string())?, image_io::read_rgb(right).map_err(|e| e.to_string())?);
+    let (l, r) =
+        (image_io::read_rgb(left).map_err(|e| e.to_string())?, image_io::read_rgb(right).map_err(|e| e.to_string())?);
     disparity_of(net, store, &l, &r, left, right)
 }
 
@@ -110,7 +111,13 @@ pub struct Predicted {
 }
 
 /// Writes `d` under `out` in each format, named `name`.
-pub fn write_outputs(d: &Array2<f32>, out: &Path, name: &str, formats: &[Format], maxdisp: usize) -> Result<Vec<PathBuf>, String> {
+pub fn write_outputs(
+    d: &Array2<f32>,
+    out: &Path,
+    name: &str,
+    formats: &[Format],
+    maxdisp: usize,
+) -> Result<Vec<PathBuf>, String> {
     let mut written = Vec::new();
     for &f in formats {
         let (dir, ext) = f.place();
@@ -119,10 +126,11 @@ pub fn write_outputs(d: &Array2<f32>, out: &Path, name: &str, formats: &[Format]
         let path = dir.join(format!("{name}.{ext}"));
         match f {
             Format::Kitti => image_io::write_disparity_u16(&path, d).map_err(|e| e.to_string())?,
-            Format::Pfm => pfm::write_pfm(&path, &d.clone().insert_axis(Axis(0)).into_dyn()).map_err(|e| e.to_string())?,
-            Format::Color => {
-                image_io::write_rgb(&path, &colormap::disparity_colours(d, maxdisp as f32)).map_err(|e| e.to_string())?
+            Format::Pfm => {
+                pfm::write_pfm(&path, &d.clone().insert_axis(Axis(0)).into_dyn()).map_err(|e| e.to_string())?
             }
+            Format::Color => image_io::write_rgb(&path, &colormap::disparity_colours(d, maxdisp as f32))
+                .map_err(|e| e.to_string())?,
         }
         written.push(path);
     }

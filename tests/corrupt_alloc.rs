@@ -66,12 +66,14 @@ fn huge_headers_allocate_little() {
     for (w, h) in [(1u32 << 20, 1u32 << 20), (8193, 8193), (60000, 60000)] {
         let b = common::with_png_size(std::fs::read(&src).unwrap(), w, h);
         peaks.push(("png view", peak_of("huge.png", &b, |p| scve::data::image_io::read_rgb(p).is_err())));
-        peaks.push(("png disparity", peak_of("huge.png", &b, |p| scve::data::image_io::read_disparity_u16(p).is_err())));
+        peaks
+            .push(("png disparity", peak_of("huge.png", &b, |p| scve::data::image_io::read_disparity_u16(p).is_err())));
     }
 
     // safetensors whose header length, or one tensor's shape, claims terabytes
-    let st = std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/psmnet_tiny.safetensors"))
-        .unwrap();
+    let st =
+        std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/psmnet_tiny.safetensors"))
+            .unwrap();
     let mut b = st.clone();
     b[..8].copy_from_slice(&(1u64 << 40).to_le_bytes());
     peaks.push(("safetensors length", peak_of("huge.safetensors", &b, |p| autograd::TensorFile::read(p).is_err())));
@@ -99,7 +101,9 @@ fn huge_headers_allocate_little() {
             b[at..at + 8].copy_from_slice(&(1u64 << 40).to_le_bytes());
             peaks.push((
                 "torch legacy storage",
-                peak_of("huge.tar", &b, |p| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None).is_err()),
+                peak_of("huge.tar", &b, |p| {
+                    scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None).is_err()
+                }),
             ));
             found = true;
             break;

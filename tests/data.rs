@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use autograd::ndarray::{Array2, Array3};
 use scve::data::synthetic::{generate, SynthConfig};
-use scve::data::{pfm, image_io};
+use scve::data::{image_io, pfm};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("scve-data-{}", std::process::id()));

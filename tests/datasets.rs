@@ -9,7 +9,7 @@ use scve::data::dataset::{pad16, read_list, unpad, Dataset, DatasetKind, MEAN, S
 use scve::data::loader::{eval_batch, train_batches, Prefetch};
 use scve::data::synth_cmd::write_dataset;
 use scve::data::synthetic::{generate, SynthConfig};
-use scve::data::{pfm, image_io};
+use scve::data::{image_io, pfm};
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("scve-ds-{}-{name}", std::process::id()));

@@ -86,10 +86,36 @@ fn views_in_every_format_become_rgb_in_0_1() {
 fn fixture() -> (PathBuf, PathBuf) {
     let d = dir("predict");
     ok(&scve(&[
-        "train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic_train", "4",
-        "--synthetic_test", "2", "--epochs", "1", "--batch_size", "2", "--logdir", d.join("run").to_str().unwrap(), "-q",
+        "train",
+        "--preset",
+        "tiny",
+        "--maxdisp",
+        "16",
+        "--crop",
+        "32x64",
+        "--synthetic_train",
+        "4",
+        "--synthetic_test",
+        "2",
+        "--epochs",
+        "1",
+        "--batch_size",
+        "2",
+        "--logdir",
+        d.join("run").to_str().unwrap(),
+        "-q",
     ]));
-    ok(&scve(&["synth", "--out", d.join("data").to_str().unwrap(), "--count", "3", "--size", "48x80", "--maxdisp", "16"]));
+    ok(&scve(&[
+        "synth",
+        "--out",
+        d.join("data").to_str().unwrap(),
+        "--count",
+        "3",
+        "--size",
+        "48x80",
+        "--maxdisp",
+        "16",
+    ]));
     let list = std::fs::read_to_string(d.join("data/list.txt")).unwrap();
     let two: Vec<String> = list.lines().map(|l| l.split_whitespace().take(2).collect::<Vec<_>>().join(" ")).collect();
     std::fs::write(d.join("data/two.txt"), two.join("\n") + "\n").unwrap();
@@ -101,8 +127,16 @@ fn predict_writes_kitti_pfm_and_colour_for_a_two_column_list() {
     let (ckpt, d) = fixture();
     let (data, out) = (d.join("data"), d.join("pred"));
     let text = ok(&scve(&[
-        "predict", "--loadckpt", ckpt.to_str().unwrap(), "--datapath", data.to_str().unwrap(), "--testlist",
-        data.join("two.txt").to_str().unwrap(), "--out", out.to_str().unwrap(), "-q",
+        "predict",
+        "--loadckpt",
+        ckpt.to_str().unwrap(),
+        "--datapath",
+        data.to_str().unwrap(),
+        "--testlist",
+        data.join("two.txt").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
     ]));
     assert!(text.contains("3 pairs") && text.contains("ms per pair"), "{text}");
     for name in ["000000", "000001", "000002"] {
@@ -117,22 +151,51 @@ fn predict_writes_kitti_pfm_and_colour_for_a_two_column_list() {
     }
     // eval on the same two-column list says the ground truth is missing, naming the list
     let e = scve(&[
-        "eval", "--weights", ckpt.to_str().unwrap(), "--dataset", "sceneflow", "--datapath", data.to_str().unwrap(),
-        "--testlist", data.join("two.txt").to_str().unwrap(),
+        "eval",
+        "--weights",
+        ckpt.to_str().unwrap(),
+        "--dataset",
+        "sceneflow",
+        "--datapath",
+        data.to_str().unwrap(),
+        "--testlist",
+        data.join("two.txt").to_str().unwrap(),
     ]);
     assert!(!e.status.success() && stderr(&e).contains("two.txt") && stderr(&e).contains("ground truth is missing"));
     // training lists still need three columns
     let t = scve(&[
-        "train", "--dataset", "sceneflow", "--preset", "tiny", "--maxdisp", "16", "--datapath", data.to_str().unwrap(),
-        "--trainlist", data.join("two.txt").to_str().unwrap(), "--testlist", data.join("list.txt").to_str().unwrap(),
-        "--out", d.join("bad").to_str().unwrap(),
+        "train",
+        "--dataset",
+        "sceneflow",
+        "--preset",
+        "tiny",
+        "--maxdisp",
+        "16",
+        "--datapath",
+        data.to_str().unwrap(),
+        "--trainlist",
+        data.join("two.txt").to_str().unwrap(),
+        "--testlist",
+        data.join("list.txt").to_str().unwrap(),
+        "--out",
+        d.join("bad").to_str().unwrap(),
     ]);
     assert!(!t.status.success() && stderr(&t).contains("two.txt"), "{}", stderr(&t));
     // and eval streams one row per image, then the mean (batched validation agrees)
     let rows = |batch: &str| {
         let text = ok(&scve(&[
-            "eval", "--weights", ckpt.to_str().unwrap(), "--dataset", "sceneflow", "--datapath", data.to_str().unwrap(),
-            "--testlist", data.join("list.txt").to_str().unwrap(), "--test_batch_size", batch, "-q",
+            "eval",
+            "--weights",
+            ckpt.to_str().unwrap(),
+            "--dataset",
+            "sceneflow",
+            "--datapath",
+            data.to_str().unwrap(),
+            "--testlist",
+            data.join("list.txt").to_str().unwrap(),
+            "--test_batch_size",
+            batch,
+            "-q",
         ]));
         text.lines().filter(|l| l.contains("left/") || l.starts_with("mean")).map(str::to_string).collect::<Vec<_>>()
     };
@@ -148,7 +211,17 @@ fn predict_writes_kitti_pfm_and_colour_for_a_two_column_list() {
 fn pytorch_checkpoints_load_directly() {
     let d = dir("torch");
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/psmnet_tiny_zip.ckpt");
-    ok(&scve(&["synth", "--out", d.join("data").to_str().unwrap(), "--count", "2", "--size", "64x64", "--maxdisp", "16"]));
+    ok(&scve(&[
+        "synth",
+        "--out",
+        d.join("data").to_str().unwrap(),
+        "--count",
+        "2",
+        "--size",
+        "64x64",
+        "--maxdisp",
+        "16",
+    ]));
     let data = d.join("data");
     let list = data.join("list.txt");
     let eval = |w: &Path, extra: &[&str]| {
@@ -159,9 +232,19 @@ fn pytorch_checkpoints_load_directly() {
     };
     let e = eval(&fixture, &[]);
     assert!(!e.status.success() && stderr(&e).contains("--model and --maxdisp"), "{}", stderr(&e));
-    let direct: serde_json::Value = serde_json::from_str(&ok(&eval(&fixture, &["--model", "psmnet", "--maxdisp", "16"]))).unwrap();
+    let direct: serde_json::Value =
+        serde_json::from_str(&ok(&eval(&fixture, &["--model", "psmnet", "--maxdisp", "16"]))).unwrap();
     let conv = d.join("conv.safetensors");
-    ok(&scve(&["convert", fixture.to_str().unwrap(), conv.to_str().unwrap(), "--model", "psmnet", "--maxdisp", "16", "-q"]));
+    ok(&scve(&[
+        "convert",
+        fixture.to_str().unwrap(),
+        conv.to_str().unwrap(),
+        "--model",
+        "psmnet",
+        "--maxdisp",
+        "16",
+        "-q",
+    ]));
     let converted: serde_json::Value = serde_json::from_str(&ok(&eval(&conv, &[]))).unwrap();
     assert_eq!(direct["epe"], converted["epe"]);
 }
@@ -170,9 +253,28 @@ fn pytorch_checkpoints_load_directly() {
 fn save_and_summary_frequencies() {
     let d = dir("freq");
     ok(&scve(&[
-        "train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic_train", "6", "--synthetic_test",
-        "1", "--epochs", "3", "--batch_size", "2", "--save_freq", "2", "--summary_freq", "2", "--logdir",
-        d.to_str().unwrap(), "-q",
+        "train",
+        "--preset",
+        "tiny",
+        "--maxdisp",
+        "16",
+        "--crop",
+        "32x64",
+        "--synthetic_train",
+        "6",
+        "--synthetic_test",
+        "1",
+        "--epochs",
+        "3",
+        "--batch_size",
+        "2",
+        "--save_freq",
+        "2",
+        "--summary_freq",
+        "2",
+        "--logdir",
+        d.to_str().unwrap(),
+        "-q",
     ]));
     let ckpts: Vec<bool> = (1..=3).map(|e| d.join(format!("checkpoint_{e:06}.safetensors")).exists()).collect();
     assert_eq!(ckpts, [false, true, true], "every 2nd epoch and the last");

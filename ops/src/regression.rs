@@ -164,12 +164,13 @@ pub fn topk_selection<T: Float>(cost: &ArrayD<T>, k: usize) -> Vec<u32> {
 /// Only the set matters; an order change within it moves the value by rounding alone.
 fn note_topk_sets<T: Float>(cost: &Var<T>, op: &'static str, sel: &[u32], k: usize) {
     cost.graph().note_kink(op, || {
-        sel.chunks(k).flat_map(|c| {
-            let mut set = c.to_vec();
-            set.sort_unstable();
-            set
-        })
-        .collect::<Vec<_>>()
+        sel.chunks(k)
+            .flat_map(|c| {
+                let mut set = c.to_vec();
+                set.sort_unstable();
+                set
+            })
+            .collect::<Vec<_>>()
     });
 }
 

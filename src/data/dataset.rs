@@ -11,7 +11,7 @@ use std::str::FromStr;
 use autograd::ndarray::{s, Array2, Array3, Axis};
 
 use super::synthetic::{generate, SynthConfig};
-use super::{pfm, image_io, DataError};
+use super::{image_io, pfm, DataError};
 
 /// The dataset layouts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,19 +79,31 @@ pub fn read_list(list: &Path, root: &Path) -> Result<Vec<Entry>, DataError> {
         if !matches!(cols.len(), 2 | 3) {
             return Err(DataError::format(
                 list,
-                format!("line {}: {} columns, expected 3 (left right disp) or 2 (left right): '{line}'", n + 1, cols.len()),
+                format!(
+                    "line {}: {} columns, expected 3 (left right disp) or 2 (left right): '{line}'",
+                    n + 1,
+                    cols.len()
+                ),
             ));
         }
         match columns {
             Some(c) if c != cols.len() => {
                 return Err(DataError::format(
                     list,
-                    format!("line {}: {} columns after lines of {c}; every line needs the same columns", n + 1, cols.len()),
+                    format!(
+                        "line {}: {} columns after lines of {c}; every line needs the same columns",
+                        n + 1,
+                        cols.len()
+                    ),
                 ))
             }
             _ => columns = Some(cols.len()),
         }
-        out.push(Entry { left: root.join(cols[0]), right: root.join(cols[1]), disp: cols.get(2).map(|d| root.join(d)) });
+        out.push(Entry {
+            left: root.join(cols[0]),
+            right: root.join(cols[1]),
+            disp: cols.get(2).map(|d| root.join(d)),
+        });
     }
     if out.is_empty() {
         return Err(DataError::format(list, "the list file names no pairs"));

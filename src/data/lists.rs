@@ -74,7 +74,8 @@ pub fn make_lists(layout: Layout, root: &Path, pass: &str) -> Result<Vec<ListFil
             walk(&frames, &mut files).map_err(|e| io(&frames, e))?;
             let (mut train, mut test) = (Vec::new(), Vec::new());
             for left in files.iter().filter(|p| {
-                p.extension().is_some_and(|e| e == "png") && p.parent().and_then(Path::file_name).is_some_and(|d| d == "left")
+                p.extension().is_some_and(|e| e == "png")
+                    && p.parent().and_then(Path::file_name).is_some_and(|d| d == "left")
             }) {
                 let name = left.file_name().expect("a file");
                 let right = left.parent().and_then(Path::parent).expect("under left/").join("right").join(name);
@@ -131,7 +132,11 @@ pub fn make_lists(layout: Layout, root: &Path, pass: &str) -> Result<Vec<ListFil
             }
             let (mut train, mut val) = (Vec::new(), Vec::new());
             for (i, line) in training.into_iter().enumerate() {
-                if i % 5 == 0 { val.push(line) } else { train.push(line) }
+                if i % 5 == 0 {
+                    val.push(line)
+                } else {
+                    train.push(line)
+                }
             }
             Ok(vec![
                 ListFile { name: format!("{tag}_train.txt"), lines: train },

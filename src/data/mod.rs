@@ -3,10 +3,10 @@
 
 pub mod colormap;
 pub mod dataset;
-pub mod loader;
-pub mod pfm;
 pub mod image_io;
 pub mod lists;
+pub mod loader;
+pub mod pfm;
 pub mod synth_cmd;
 pub mod synthetic;
 

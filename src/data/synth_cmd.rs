@@ -7,7 +7,7 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use super::synthetic::{generate, SynthConfig};
-use super::{pfm, image_io, DataError};
+use super::{image_io, pfm, DataError};
 
 /// The seed of pair `i` of a dataset seeded with `seed`.
 pub fn pair_seed(seed: u64, i: usize) -> u64 {

@@ -280,8 +280,12 @@ impl TrainConfig {
         // a real dataset defaults to the published configuration, synthetic data to a CPU one
         let dataset_name = o.dataset.as_deref().unwrap_or("synthetic");
         let real = dataset_name != "synthetic";
-        let preset: Preset =
-            o.preset.as_deref().unwrap_or(if real { "official" } else { "small" }).parse().map_err(|e| bad("preset", e))?;
+        let preset: Preset = o
+            .preset
+            .as_deref()
+            .unwrap_or(if real { "official" } else { "small" })
+            .parse()
+            .map_err(|e| bad("preset", e))?;
         let maxdisp = o.maxdisp.unwrap_or(if real { 192 } else { 64 });
         if maxdisp == 0 || maxdisp % 16 != 0 {
             return Err(bad("maxdisp", format!("{maxdisp} is not a positive multiple of 16")));

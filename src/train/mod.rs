@@ -134,7 +134,8 @@ fn validate(
     on: &mut impl FnMut(Event<'_>),
 ) -> Result<Option<Metrics>, String> {
     let of = ds.len();
-    let per = step::evaluate(net, store, ds, maxdisp, batch, |i, _, _| on(Event::Validating { epoch, done: i + 1, of }))?;
+    let per =
+        step::evaluate(net, store, ds, maxdisp, batch, |i, _, _| on(Event::Validating { epoch, done: i + 1, of }))?;
     let ms: Vec<Option<Metrics>> = per.iter().map(|(_, m)| *m).collect();
     let mean = losses::mean_over_images(&ms);
     let mut line = metrics_json(&mean);
@@ -299,7 +300,16 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
     let mut curves = if resume { Curves::from_log(&log) } else { Curves::default() };
     // before training, or where a killed run lost the validation of its last checkpoint
     if !resume || resumed_without_val {
-        let mean = validate(&net, &mut store, &val_ds, (cfg.head.maxdisp, cfg.test_batch_size), &log, start_epoch, step, &mut on)?;
+        let mean = validate(
+            &net,
+            &mut store,
+            &val_ds,
+            (cfg.head.maxdisp, cfg.test_batch_size),
+            &log,
+            start_epoch,
+            step,
+            &mut on,
+        )?;
         on(Event::Validation { epoch: start_epoch, mean: &mean });
         curves.val_epe.extend(mean.map(|m| (start_epoch as f64, m.epe)));
         validation.push((start_epoch, mean));
@@ -387,7 +397,16 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             last_checkpoint = Some(path);
         }
         on(Event::EpochDone { epoch: epoch + 1, seconds: t0.elapsed().as_secs_f64(), data_wait });
-        let mean = validate(&net, &mut store, &val_ds, (cfg.head.maxdisp, cfg.test_batch_size), &log, epoch + 1, step, &mut on)?;
+        let mean = validate(
+            &net,
+            &mut store,
+            &val_ds,
+            (cfg.head.maxdisp, cfg.test_batch_size),
+            &log,
+            epoch + 1,
+            step,
+            &mut on,
+        )?;
         on(Event::Validation { epoch: epoch + 1, mean: &mean });
         curves.val_epe.extend(mean.map(|m| ((epoch + 1) as f64, m.epe)));
         if epe_n > 0 {
