@@ -9,6 +9,7 @@ pub mod info;
 pub mod netcheck;
 pub mod optim;
 pub mod parity;
+pub mod plot;
 pub mod predict;
 pub mod progress;
 pub mod threads;

@@ -38,6 +38,8 @@ enum Command {
     Predict(PredictArgs),
     /// Write GwcNet's train/test list files from a dataset folder laid out as downloaded.
     Lists(ListsArgs),
+    /// Overlay the training curves of run folders (loss on a log scale, EPE) in one PNG.
+    Plot(PlotArgs),
     /// Convert a published PyTorch checkpoint (torch.save, zip or legacy) to safetensors.
     Convert(ConvertArgs),
     /// Parameter count and the FLOPs of a training step of a network.
@@ -171,6 +173,16 @@ struct PredictArgs {
     /// Override the checkpoint's maxdisp (required for a PyTorch checkpoint).
     #[arg(long)]
     maxdisp: Option<usize>,
+}
+
+#[derive(Args)]
+struct PlotArgs {
+    /// Run folders (each with its metrics.jsonl); the legend names them.
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// The PNG to write.
+    #[arg(short, long)]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -353,6 +365,7 @@ fn main() -> ExitCode {
         Command::Infer(a) => report(run_infer(a)),
         Command::Predict(a) => report(run_predict(a, quiet)),
         Command::Lists(a) => report(run_lists(a)),
+        Command::Plot(a) => report(scve::plot::plot_runs(&a.runs, &a.out).map(|()| println!("wrote {}", a.out.display()))),
         Command::Convert(a) => run_convert(a, quiet),
         Command::Info(a) => run_info(a),
         Command::Gradcheck(a) => run_gradcheck(a),

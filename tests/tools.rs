@@ -330,3 +330,41 @@ fn lists_from_a_downloaded_layout() {
     let entries = scve::data::dataset::read_list(&out.join("kitti15_val.txt"), &d).unwrap();
     assert_eq!(entries[0].disp.as_deref(), Some(d.join("training/disp_occ_0/000000_10.png").as_path()));
 }
+
+/// Curves come from the log (one loss point per logged training row, one EPE point per
+/// validation); `scve plot` overlays runs; the colour bar sits beside an untouched image.
+#[test]
+fn plots_follow_the_log_and_overlay_runs() {
+    let d = dir("plots");
+    let run = |name: &str, seed: &str| {
+        let out = d.join(name);
+        ok(&scve(&[
+            "train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic_train", "6",
+            "--synthetic_test", "1", "--epochs", "2", "--batch_size", "2", "--summary_freq", "2", "--seed", seed,
+            "--logdir", out.to_str().unwrap(), "-q",
+        ]));
+        out
+    };
+    let (a, b) = (run("a", "1"), run("b", "2"));
+    let log = std::fs::read_to_string(a.join("metrics.jsonl")).unwrap();
+    let rows = |split: &str| log.lines().filter(|l| l.contains(&format!("\"split\":\"{split}\""))).count();
+    let c = scve::plot::RunCurves::from_log(&a.join("metrics.jsonl"), "a").unwrap();
+    assert_eq!((c.loss.len(), c.val_epe.len(), c.train_epe.len()), (rows("train"), rows("val"), 2));
+    // 3 steps an epoch, x in epochs: steps 2, 3, 4, 6
+    let xs: Vec<f64> = c.loss.iter().map(|p| p.0).collect();
+    assert_eq!(xs, [2.0 / 3.0, 1.0, 4.0 / 3.0, 2.0]);
+    assert!(a.join("plots/curves.png").is_file() && a.join("plots/val_error.png").is_file());
+
+    let png = d.join("both.png");
+    ok(&scve(&["plot", a.to_str().unwrap(), b.to_str().unwrap(), "-o", png.to_str().unwrap()]));
+    let img = read_rgb(&png).unwrap();
+    assert_eq!(img.dim(), (3, 420, 1100));
+    assert!(img.iter().any(|&v| v < 0.5), "something is drawn");
+    let e = scve(&["plot", d.to_str().unwrap(), "-o", png.to_str().unwrap()]);
+    assert!(!e.status.success() && stderr(&e).contains("no metrics.jsonl"), "{}", stderr(&e));
+
+    let small = autograd::ndarray::Array3::from_shape_fn((3, 20, 30), |(c, y, x)| ((c + y + x) % 7) as f32 / 7.0);
+    let barred = scve::plot::with_colour_bar(&small, scve::plot::Bar::Disparity { max: 48.0 }).unwrap();
+    assert_eq!(barred.dim(), (3, 200, 160));
+    assert_eq!(barred.slice(autograd::ndarray::s![.., ..20, ..30]), small);
+}

@@ -146,41 +146,6 @@ fn validate(
     Ok(mean)
 }
 
-/// Curves of a run, for its plots.
-#[derive(Default)]
-struct Curves {
-    loss: Vec<(f64, f64)>,
-    val_epe: Vec<(f64, f64)>,
-    train_epe: Vec<(f64, f64)>,
-}
-
-impl Curves {
-    /// The curves so far of a run being resumed, from its `metrics.jsonl`.
-    fn from_log(log: &Path) -> Curves {
-        let mut c = Curves::default();
-        let mut by_epoch: std::collections::BTreeMap<u64, (f64, usize)> = Default::default();
-        for line in std::fs::read_to_string(log).unwrap_or_default().lines() {
-            let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
-            let (epoch, step) = (v["epoch"].as_u64().unwrap_or(0), v["step"].as_f64().unwrap_or(0.0));
-            match v["split"].as_str() {
-                Some("train") => {
-                    if let Some(l) = v["loss"].as_f64() {
-                        c.loss.push((step, l));
-                    }
-                    if let Some(e) = v["epe"].as_f64() {
-                        let slot = by_epoch.entry(epoch).or_default();
-                        *slot = (slot.0 + e, slot.1 + 1);
-                    }
-                }
-                Some("val") => c.val_epe.extend(v["epe"].as_f64().map(|e| (epoch as f64, e))),
-                _ => {}
-            }
-        }
-        c.train_epe = by_epoch.into_iter().map(|(e, (s, n))| (e as f64, s / n as f64)).collect();
-        c
-    }
-}
-
 /// Rewrites `plots/`: the curves, and the first validation image with its prediction, ground
 /// truth, error and superpixels.
 fn write_plots(
@@ -188,16 +153,14 @@ fn write_plots(
     net: &Network,
     store: &mut autograd::ParamStore<f32>,
     val: &Dataset,
-    c: &Curves,
+    log: &Path,
 ) -> Result<(), String> {
     let dir = cfg.out.join("plots");
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    plots::save(&dir, "loss.png", &plots::line_plot(&[(c.loss.clone(), [0.1, 0.3, 0.8])]))?;
-    plots::save(
-        &dir,
-        "epe.png",
-        &plots::line_plot(&[(c.val_epe.clone(), [0.8, 0.2, 0.1]), (c.train_epe.clone(), [0.1, 0.3, 0.8])]),
-    )?;
+    // the curves come from the log itself, so the plots always match it
+    let name = cfg.out.file_name().map_or_else(|| "run".to_string(), |n| n.to_string_lossy().to_string());
+    let curves = crate::plot::RunCurves::from_log(log, &name)?;
+    plots::save(&dir, "curves.png", &crate::plot::curves_chart(&[curves])?)?;
     if val.is_empty() {
         return Ok(());
     }
@@ -212,9 +175,12 @@ fn write_plots(
     let left = plots::denormalise(&left.slice(autograd::ndarray::s![.., top..top + h, 0..w]).to_owned());
     let md = cfg.head.maxdisp as f32;
     plots::save(&dir, "val_left.png", &left)?;
-    plots::save(&dir, "val_pred.png", &crate::data::colormap::disparity_colours(&pred, md))?;
-    plots::save(&dir, "val_gt.png", &crate::data::colormap::disparity_colours(&gt, md))?;
-    plots::save(&dir, "val_error.png", &plots::error_map(&pred, &gt, cfg.head.maxdisp))?;
+    let bar = crate::plot::Bar::Disparity { max: md };
+    let disp = |d| crate::plot::with_colour_bar(&crate::data::colormap::disparity_colours(d, md), bar);
+    plots::save(&dir, "val_pred.png", &disp(&pred)?)?;
+    plots::save(&dir, "val_gt.png", &disp(&gt)?)?;
+    let error = plots::error_map(&pred, &gt, cfg.head.maxdisp);
+    plots::save(&dir, "val_error.png", &crate::plot::with_colour_bar(&error, crate::plot::Bar::Error)?)?;
     if let Some(l) = labels {
         plots::save(&dir, "val_superpixels.png", &plots::boundaries(&left, &l))?;
     }
@@ -297,7 +263,6 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
     }
     let (mut steps_run, mut step_seconds) = (0usize, 0.0f64);
     let mut validation = Vec::new();
-    let mut curves = if resume { Curves::from_log(&log) } else { Curves::default() };
     // before training, or where a killed run lost the validation of its last checkpoint
     if !resume || resumed_without_val {
         let mean = validate(
@@ -311,9 +276,8 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             &mut on,
         )?;
         on(Event::Validation { epoch: start_epoch, mean: &mean });
-        curves.val_epe.extend(mean.map(|m| (start_epoch as f64, m.epe)));
         validation.push((start_epoch, mean));
-        write_plots(cfg, &net, &mut store, &val_ds, &curves)?;
+        write_plots(cfg, &net, &mut store, &val_ds, &log)?;
     }
     for epoch in start_epoch..cfg.epochs {
         opt.lr = cfg.schedule.lr(cfg.lr, epoch);
@@ -350,9 +314,6 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             }
             // --summary-freq: every N-th step and the epoch's last are logged (and plotted)
             let logged = step % cfg.summary_freq == 0 || i == of;
-            if logged {
-                curves.loss.push((step as f64, stats.loss));
-            }
             let mut line = metrics_json(&stats.metrics);
             line["epoch"] = json!(epoch + 1);
             line["step"] = json!(step);
@@ -408,12 +369,8 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             &mut on,
         )?;
         on(Event::Validation { epoch: epoch + 1, mean: &mean });
-        curves.val_epe.extend(mean.map(|m| ((epoch + 1) as f64, m.epe)));
-        if epe_n > 0 {
-            curves.train_epe.push(((epoch + 1) as f64, epe_sum / epe_n as f64));
-        }
         validation.push((epoch + 1, mean));
-        write_plots(cfg, &net, &mut store, &val_ds, &curves)?;
+        write_plots(cfg, &net, &mut store, &val_ds, &log)?;
     }
     Ok(Outcome { validation, last_checkpoint, steps: steps_run, step_seconds })
 }

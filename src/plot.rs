@@ -1,0 +1,284 @@
+//! Charts with `plotters` and the DejaVu Sans font shipped in `assets/fonts` (Bitstream
+//! Vera licence, beside it): the training curves of one run or several (`scve plot`), and
+//! disparity and error images with their colour bars.
+//!
+//! Curves are read from `metrics.jsonl` itself, so a plot always matches the log, also
+//! after kills and resumes. The loss is drawn on a log scale against epochs (a step at
+//! `step / steps per epoch`), the EPE in px against epochs (validation solid with markers,
+//! training mean per epoch dashed), every series named in the legend.
+
+use std::path::Path;
+use std::sync::Once;
+
+use autograd::ndarray::Array3;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::data::colormap::{disparity_colour, ERROR_BINS};
+
+const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+const FAMILY: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // the font is a constant of this crate; a failure here is a broken build
+        if plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_err() {
+            panic!("assets/fonts/DejaVuSans.ttf is not a readable font");
+        }
+    });
+}
+
+/// One run's curves, in epochs.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunCurves {
+    /// The legend name.
+    pub name: String,
+    /// (epoch, training loss) per logged step.
+    pub loss: Vec<(f64, f64)>,
+    /// (epoch, validation EPE).
+    pub val_epe: Vec<(f64, f64)>,
+    /// (epoch, mean training EPE over the epoch's logged steps).
+    pub train_epe: Vec<(f64, f64)>,
+}
+
+impl RunCurves {
+    /// The curves of a run folder's `metrics.jsonl` (a missing or partly torn log gives
+    /// what it holds); an error names a file that cannot be read.
+    pub fn from_log(log: &Path, name: &str) -> Result<RunCurves, String> {
+        let text = match std::fs::read(log) {
+            Ok(b) => String::from_utf8_lossy(&b).to_string(),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(format!("{}: {e}", log.display())),
+        };
+        let rows: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+        let train: Vec<&serde_json::Value> = rows.iter().filter(|v| v["split"] == "train").collect();
+        // steps per epoch: the last step logged in epoch 1 (each epoch's last step is logged)
+        let per_epoch = train
+            .iter()
+            .filter(|v| v["epoch"].as_u64() == Some(1))
+            .filter_map(|v| v["step"].as_f64())
+            .fold(0.0, f64::max)
+            .max(1.0);
+        let mut c = RunCurves { name: name.to_string(), ..Default::default() };
+        let mut by_epoch: std::collections::BTreeMap<u64, (f64, usize)> = Default::default();
+        for v in &train {
+            let (epoch, step) = (v["epoch"].as_u64().unwrap_or(0), v["step"].as_f64().unwrap_or(0.0));
+            if let Some(l) = v["loss"].as_f64() {
+                c.loss.push((step / per_epoch, l));
+            }
+            if let Some(e) = v["epe"].as_f64() {
+                let slot = by_epoch.entry(epoch).or_default();
+                *slot = (slot.0 + e, slot.1 + 1);
+            }
+        }
+        c.train_epe = by_epoch.into_iter().map(|(e, (s, n))| (e as f64, s / n as f64)).collect();
+        c.val_epe = rows
+            .iter()
+            .filter(|v| v["split"] == "val")
+            .filter_map(|v| Some((v["epoch"].as_f64()?, v["epe"].as_f64()?)))
+            .collect();
+        Ok(c)
+    }
+}
+
+/// Renders `draw` on a white `w x h` canvas; returns `[3, H, W]` in [0, 1].
+fn render(
+    w: usize,
+    h: usize,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), String>,
+) -> Result<Array3<f32>, String> {
+    register_font();
+    let mut buf = vec![255u8; w * h * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w as u32, h as u32)).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(|e| format!("plot: {e}"))?;
+    }
+    Ok(Array3::from_shape_fn((3, h, w), |(c, y, x)| buf[(y * w + x) * 3 + c] as f32 / 255.0))
+}
+
+fn err(e: impl std::fmt::Display) -> String {
+    format!("plot: {e}")
+}
+
+/// Range of `vals` padded by 5% (and never empty).
+fn span(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = vals.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = 0.05 * (hi - lo).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+/// The curves of `runs` side by side: training loss (log scale) and EPE, against epochs.
+pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
+    render(1100, 420, |root| {
+        root.fill(&WHITE).map_err(err)?;
+        let (left, right) = root.split_horizontally(550);
+        let (x0, x1) = span(runs.iter().flat_map(|r| r.loss.iter().chain(&r.val_epe).map(|p| p.0)));
+        let x0 = x0.max(0.0);
+        // loss, log scale: positive values only
+        let (lo, hi) = runs
+            .iter()
+            .flat_map(|r| r.loss.iter().map(|p| p.1))
+            .filter(|v| *v > 0.0 && v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
+        // the axis holds log10(loss), labelled with the loss itself: ticks even when the
+        // curve spans less than a decade (plotters' log axis labels decades only)
+        let (lo, hi) = if lo.is_finite() { (lo.log10() - 0.05, hi.log10() + 0.05) } else { (-1.0, 1.0) };
+        let mut chart = ChartBuilder::on(&left)
+            .caption("training loss", (FAMILY, 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("epoch")
+            .y_desc("loss (log scale)")
+            .y_label_formatter(&|v| {
+                let l = 10f64.powf(*v);
+                if l >= 100.0 { format!("{l:.0}") } else if l >= 1.0 { format!("{l:.2}") } else { format!("{l:.3}") }
+            })
+            .label_style((FAMILY, 13))
+            .axis_desc_style((FAMILY, 15))
+            .draw()
+            .map_err(err)?;
+        for (i, r) in runs.iter().enumerate() {
+            let col = Palette99::pick(i).to_rgba();
+            let pts: Vec<(f64, f64)> =
+                r.loss.iter().filter(|p| p.1 > 0.0 && p.1.is_finite()).map(|p| (p.0, p.1.log10())).collect();
+            chart
+                .draw_series(LineSeries::new(pts, col.stroke_width(1)))
+                .map_err(err)?
+                .label(r.name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FAMILY, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+
+        let (e0, e1) = span(runs.iter().flat_map(|r| r.val_epe.iter().chain(&r.train_epe).map(|p| p.1)));
+        let mut chart = ChartBuilder::on(&right)
+            .caption("end-point error", (FAMILY, 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, e0.max(0.0)..e1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("epoch")
+            .y_desc("EPE (px)")
+            .label_style((FAMILY, 13))
+            .axis_desc_style((FAMILY, 15))
+            .draw()
+            .map_err(err)?;
+        for (i, r) in runs.iter().enumerate() {
+            let col = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(r.val_epe.iter().copied(), col.stroke_width(2)))
+                .map_err(err)?
+                .label(format!("{} validation", r.name))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            chart.draw_series(r.val_epe.iter().map(|&p| Circle::new(p, 3, col.filled()))).map_err(err)?;
+            let light = col.mix(0.55);
+            chart
+                .draw_series(DashedLineSeries::new(r.train_epe.iter().copied(), 6, 4, light.stroke_width(2)))
+                .map_err(err)?
+                .label(format!("{} training", r.name))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], light.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FAMILY, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)
+    })
+}
+
+/// What a colour bar explains.
+#[derive(Clone, Copy, Debug)]
+pub enum Bar {
+    /// The disparity map from 0 to `max` px.
+    Disparity { max: f32 },
+    /// The KITTI error bins (in px where the 3 px rule applies, d >= 60 px).
+    Error,
+}
+
+/// `img` (`[3, H, W]` in [0, 1]) with a titled colour bar on its right.
+pub fn with_colour_bar(img: &Array3<f32>, bar: Bar) -> Result<Array3<f32>, String> {
+    let (_, h, w) = img.dim();
+    let (bar_w, min_h) = (130usize, 200usize);
+    let (cw, ch) = (w + bar_w, h.max(min_h));
+    let mut out = render(cw, ch, |root| {
+        root.fill(&WHITE).map_err(err)?;
+        let area = root.clone().shrink((w as u32 + 10, 10), (bar_w as u32 - 10, ch as u32 - 20));
+        let (bx0, bx1, by0, by1) = (0i32, 16i32, 14i32, ch as i32 - 36);
+        let title = match bar {
+            Bar::Disparity { .. } => "disparity (px)",
+            Bar::Error => "error (px)",
+        };
+        area.draw(&Text::new(title, (0, 0), (FAMILY, 12).into_font())).map_err(err)?;
+        let rows = (by1 - by0).max(1);
+        let label = |y: i32, s: String| Text::new(s, (bx1 + 6, y - 6), (FAMILY, 11).into_font());
+        match bar {
+            Bar::Disparity { max } => {
+                // top: max (near), bottom: 0 (far)
+                for r in 0..rows {
+                    let t = 1.0 - r as f32 / (rows - 1).max(1) as f32;
+                    let c = disparity_colour(t).map(|v| (v * 255.0).round() as u8);
+                    area.draw(&Rectangle::new([(bx0, by0 + r), (bx1, by0 + r + 1)], RGBColor(c[0], c[1], c[2]).filled()))
+                        .map_err(err)?;
+                }
+                for k in 0..=4 {
+                    let y = by0 + (rows - 1) * (4 - k) / 4;
+                    area.draw(&label(y, format!("{:.0}", max * k as f32 / 4.0))).map_err(err)?;
+                }
+            }
+            Bar::Error => {
+                // one band per bin, small errors at the bottom; labels at the bands' bounds
+                let n = ERROR_BINS.len() as i32;
+                for (i, (_, c)) in ERROR_BINS.iter().enumerate() {
+                    let top = by0 + (rows * (n - 1 - i as i32)) / n;
+                    let bottom = by0 + (rows * (n - i as i32)) / n;
+                    area.draw(&Rectangle::new([(bx0, top), (bx1, bottom)], RGBColor(c[0], c[1], c[2]).filled()))
+                        .map_err(err)?;
+                    if i + 1 < ERROR_BINS.len() {
+                        area.draw(&label(top, format!("{}", ERROR_BINS[i].0 * 3.0))).map_err(err)?;
+                    }
+                }
+                area.draw(&Text::new("(x 5% of d below 60)", (0, by1 + 6), (FAMILY, 10).into_font())).map_err(err)?;
+            }
+        }
+        Ok(())
+    })?;
+    out.slice_mut(autograd::ndarray::s![.., ..h, ..w]).assign(img);
+    Ok(out)
+}
+
+/// The curves of each run folder (named after the folder) in one chart, written to `out`.
+pub fn plot_runs(runs: &[std::path::PathBuf], out: &Path) -> Result<(), String> {
+    let mut curves = Vec::new();
+    for dir in runs {
+        let log = dir.join("metrics.jsonl");
+        if !log.is_file() {
+            return Err(format!("{}: no metrics.jsonl (not a run folder)", dir.display()));
+        }
+        let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().to_string());
+        curves.push(RunCurves::from_log(&log, &name)?);
+    }
+    let img = curves_chart(&curves)?;
+    crate::data::image_io::write_rgb(out, &img).map_err(|e| e.to_string())
+}
