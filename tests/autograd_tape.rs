@@ -98,7 +98,7 @@ fn gradcheck_catches_a_wrong_backward() {
     let report = gradcheck(wrong, &[rand_arr(4, &[3, 3])], &GradcheckConfig::default());
     assert!(!report.passed());
     let w = report.worst.expect("worst element");
-    assert!((w.analytic * 2.0 - w.numeric).abs() < 1e-6, "{w:?}");
+    approx::assert_abs_diff_eq!(w.analytic * 2.0, w.numeric, epsilon = 1e-6);
     // and accepts the right one
     let right = |_: &Graph<f64>, v: &[autograd::Var<f64>]| v[0].mul(&v[0]);
     assert!(gradcheck(right, &[rand_arr(4, &[3, 3])], &GradcheckConfig::default()).passed());

@@ -110,7 +110,9 @@ fn png_round_trips_rgb_and_kitti_disparity() {
     let p = tmp("v.png");
     image_io::write_rgb(&p, &img).unwrap();
     let back = image_io::read_rgb(&p).unwrap();
-    assert!(back.iter().zip(img.iter()).all(|(a, b)| (a - b).abs() < 1e-6));
+    for (a, b) in back.iter().zip(img.iter()) {
+        approx::assert_abs_diff_eq!(a, b, epsilon = 1e-6);
+    }
     let d = Array2::from_shape_fn((3, 4), |(y, x)| if x == 0 { 0.0 } else { y as f32 * 7.5 + x as f32 / 256.0 });
     let p = tmp("d.png");
     image_io::write_disparity_u16(&p, &d).unwrap();

@@ -27,7 +27,10 @@ fn sceneflow_layout_written_by_synth_reads_back() {
     let s = ds.get(1).unwrap();
     let want = generate(&cfg, scve::data::synth_cmd::pair_seed(5, 1));
     assert_eq!(s.disp, want.disp, "PFM disparities are exact");
-    assert!(s.left.iter().zip(want.left.iter()).all(|(a, b)| (a - b).abs() <= 0.5 / 255.0 + 1e-6), "8-bit views");
+    // 8-bit views: within half a step
+    for (a, b) in s.left.iter().zip(want.left.iter()) {
+        approx::assert_abs_diff_eq!(a, b, epsilon = 0.5 / 255.0 + 1e-6);
+    }
 }
 
 #[test]

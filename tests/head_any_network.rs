@@ -119,10 +119,8 @@ fn the_head_trains_on_a_network_it_does_not_know() {
         let d = g.constant(&dgt * &mask);
         let by_hand: f64 =
             out.disp.iter().zip(WEIGHTS).map(|(p, wt)| wt * losses::smooth_l1(p, &d, &mask).item()).sum();
-        assert!(
-            (parts.get("regression").unwrap().item() - by_hand).abs() <= 1e-12 * by_hand.abs(),
-            "regression uses the toy's weights"
-        );
+        // regression uses the toy's weights
+        approx::assert_relative_eq!(parts.get("regression").unwrap().item(), by_hand, max_relative = 1e-12);
         assert!(parts.get("ce").unwrap().item() > 0.0 && parts.get("recon").unwrap().item() > 0.0);
     }
 

@@ -84,7 +84,7 @@ proptest! {
         let g = Graph::<f64>::inference();
         let xv = g.constant(x);
         let (a, c) = (losses::conf_nll_logits(&xv, &m).item(), losses::conf_nll(&xv.sigmoid(), &m).item());
-        prop_assert!((a - c).abs() <= 1e-12 * a.abs().max(1.0));
+        prop_assert!(approx::relative_eq!(a, c, epsilon = 1e-12, max_relative = 1e-12), "{} vs {}", a, c);
     }
 
     #[test]
@@ -181,7 +181,7 @@ fn superpixel_ce_pools_each_image_separately() {
         &labels2,
         4,
     );
-    assert!((single.item() - double.item()).abs() < 1e-12);
+    approx::assert_abs_diff_eq!(single.item(), double.item(), epsilon = 1e-12);
 }
 
 #[test]
@@ -190,12 +190,14 @@ fn metrics_pool_valid_pixels_and_average_images() {
     let pred = ArrayD::from_shape_vec(IxDyn(&[2, 1, 3]), vec![14.0, 3.0, 101.0, 5.5, 5.0, 4.0]).unwrap();
     let m = losses::metrics(&pred, &gt, 192).unwrap();
     // valid: 10 (err 4), 100 (err 1), 5 (0.5), 5 (0), 5 (1)
-    assert!((m.epe - 6.5 / 5.0).abs() < 1e-12);
-    assert!((m.bad1 - 20.0).abs() < 1e-12 && (m.bad3 - 20.0).abs() < 1e-12);
-    assert!((m.d1 - 20.0).abs() < 1e-12, "error 4 on gt 10 is > 3 px and > 5%");
+    approx::assert_abs_diff_eq!(m.epe, 6.5 / 5.0, epsilon = 1e-12);
+    approx::assert_abs_diff_eq!(m.bad1, 20.0, epsilon = 1e-12);
+    approx::assert_abs_diff_eq!(m.bad3, 20.0, epsilon = 1e-12);
+    // error 4 on gt 10 is > 3 px and > 5%
+    approx::assert_abs_diff_eq!(m.d1, 20.0, epsilon = 1e-12);
     let per = losses::per_image(&pred, &gt, 192);
     let mean = losses::mean_over_images(&per).unwrap();
-    assert!((mean.epe - ((5.0 / 2.0) + (1.5 / 3.0)) / 2.0).abs() < 1e-12);
+    approx::assert_abs_diff_eq!(mean.epe, ((5.0 / 2.0) + (1.5 / 3.0)) / 2.0, epsilon = 1e-12);
 }
 
 #[test]

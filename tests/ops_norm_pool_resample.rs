@@ -66,10 +66,10 @@ fn batch_norm_running_statistics_follow_pytorch() {
     let mut rm = ArrayD::from_elem(IxDyn(&[1]), 0.0);
     let mut rv = ArrayD::from_elem(IxDyn(&[1]), 1.0);
     let y = ops::batch_norm(&x, None, None, &mut rm, &mut rv, true, 0.1, 0.0);
-    assert!((rm[[0]] - 0.25).abs() < 1e-15);
-    assert!((rv[[0]] - (0.9 + 0.1 * 5.0 / 3.0)).abs() < 1e-15);
+    approx::assert_abs_diff_eq!(rm[[0]], 0.25, epsilon = 1e-15);
+    approx::assert_abs_diff_eq!(rv[[0]], 0.9 + 0.1 * 5.0 / 3.0, epsilon = 1e-15);
     let want = (1.0 - 2.5) / 1.25f64.sqrt();
-    assert!((y.value()[[0, 0, 0]] - want).abs() < 1e-12);
+    approx::assert_abs_diff_eq!(y.value()[[0, 0, 0]], want, epsilon = 1e-12);
 }
 
 #[test]

@@ -193,5 +193,5 @@ fn smoothness_matches_its_definition() {
         }
     }
     let want = sx / (b * h * (w - 1)) as f64 + sy / (b * (h - 1) * w) as f64;
-    assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
+    approx::assert_relative_eq!(got, want, max_relative = 1e-12);
 }

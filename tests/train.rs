@@ -129,7 +129,7 @@ fn first_step<T: autograd::Float>(
 fn same_step<T: autograd::Float>(rtol: f64) {
     let (lf, gf) = first_step::<T>(ops::Kernels::Fused);
     let (lr, gr) = first_step::<T>(ops::Kernels::Reference);
-    assert!((lf - lr).abs() <= rtol * lf.abs(), "loss {lf} fused vs {lr} reference");
+    approx::assert_relative_eq!(lf, lr, max_relative = rtol);
     let global = gf.values().flat_map(|a| a.iter()).fold(0.0f64, |m, v| m.max(v.as_f64().abs()));
     for (name, a) in &gf {
         let b = &gr[name];
@@ -158,7 +158,8 @@ fn reference_ops_train_like_the_fused_kernels() {
     run(&cfg, false, |_| {}).unwrap();
     assert!(std::fs::read_to_string(b.join("config.toml")).unwrap().contains("reference_ops = true"));
     let (ea, eb) = (last_val_epe(&a), last_val_epe(&b));
-    assert!((ea - eb).abs() <= 1e-3, "validation EPE {ea} fused vs {eb} with --reference-ops");
+    // validation EPE, fused against --reference-ops
+    approx::assert_abs_diff_eq!(ea, eb, epsilon = 1e-3);
 }
 
 /// The worked example: `--term smoothness=0.1` trains, logs `loss_smoothness`, and is
