@@ -365,7 +365,9 @@ fn main() -> ExitCode {
         Command::Infer(a) => report(run_infer(a)),
         Command::Predict(a) => report(run_predict(a, quiet)),
         Command::Lists(a) => report(run_lists(a)),
-        Command::Plot(a) => report(scve::plot::plot_runs(&a.runs, &a.out).map(|()| println!("wrote {}", a.out.display()))),
+        Command::Plot(a) => {
+            report(scve::plot::plot_runs(&a.runs, &a.out).map(|()| println!("wrote {}", a.out.display())))
+        }
         Command::Convert(a) => run_convert(a, quiet),
         Command::Info(a) => run_info(a),
         Command::Gradcheck(a) => run_gradcheck(a),

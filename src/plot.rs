@@ -104,7 +104,8 @@ fn err(e: impl std::fmt::Display) -> String {
 
 /// Range of `vals` padded by 5% (and never empty).
 fn span(vals: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = vals.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
+    let (lo, hi) =
+        vals.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
@@ -141,7 +142,13 @@ pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
             .y_desc("loss (log scale)")
             .y_label_formatter(&|v| {
                 let l = 10f64.powf(*v);
-                if l >= 100.0 { format!("{l:.0}") } else if l >= 1.0 { format!("{l:.2}") } else { format!("{l:.3}") }
+                if l >= 100.0 {
+                    format!("{l:.0}")
+                } else if l >= 1.0 {
+                    format!("{l:.2}")
+                } else {
+                    format!("{l:.3}")
+                }
             })
             .label_style((FAMILY, 13))
             .axis_desc_style((FAMILY, 15))
@@ -239,8 +246,11 @@ pub fn with_colour_bar(img: &Array3<f32>, bar: Bar) -> Result<Array3<f32>, Strin
                 for r in 0..rows {
                     let t = 1.0 - r as f32 / (rows - 1).max(1) as f32;
                     let c = disparity_colour(t).map(|v| (v * 255.0).round() as u8);
-                    area.draw(&Rectangle::new([(bx0, by0 + r), (bx1, by0 + r + 1)], RGBColor(c[0], c[1], c[2]).filled()))
-                        .map_err(err)?;
+                    area.draw(&Rectangle::new(
+                        [(bx0, by0 + r), (bx1, by0 + r + 1)],
+                        RGBColor(c[0], c[1], c[2]).filled(),
+                    ))
+                    .map_err(err)?;
                 }
                 for k in 0..=4 {
                     let y = by0 + (rows - 1) * (4 - k) / 4;

@@ -111,8 +111,10 @@ fn killed_and_resumed_runs_match_an_uninterrupted_one() {
         .filter(|n| n.ends_with(".tmp"))
         .collect();
     assert!(stray.is_empty(), "temporary files of the killed writes are gone: {stray:?}");
-    // the plots were rewritten from the repaired log
-    assert!(b.join("plots/epe.png").exists());
+    // the plots were rewritten from the repaired log: its curves hold each row once
+    assert!(b.join("plots/curves.png").exists());
+    let c = scve::plot::RunCurves::from_log(&b.join("metrics.jsonl"), "b").unwrap();
+    assert_eq!((c.loss.len(), c.val_epe.len()), (9, 4));
 }
 
 #[test]

@@ -184,7 +184,14 @@ fn f32_matches_f64(c: &Case) -> Result<(), TestCaseError> {
             prop_assert_eq!(a.shape(), b.shape());
             for (x, y) in a.iter().zip(b.iter()) {
                 // each value sums at most ck products of values below 1 in magnitude
-                prop_assert!(approx::abs_diff_eq!(*x as f64, *y, epsilon = 1e-6 * (ck + 1.0)), "kernel {}: {} {} vs {}", kernel, what, x, y);
+                prop_assert!(
+                    approx::abs_diff_eq!(*x as f64, *y, epsilon = 1e-6 * (ck + 1.0)),
+                    "kernel {}: {} {} vs {}",
+                    kernel,
+                    what,
+                    x,
+                    y
+                );
             }
         }
     }

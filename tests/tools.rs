@@ -339,9 +339,28 @@ fn plots_follow_the_log_and_overlay_runs() {
     let run = |name: &str, seed: &str| {
         let out = d.join(name);
         ok(&scve(&[
-            "train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic_train", "6",
-            "--synthetic_test", "1", "--epochs", "2", "--batch_size", "2", "--summary_freq", "2", "--seed", seed,
-            "--logdir", out.to_str().unwrap(), "-q",
+            "train",
+            "--preset",
+            "tiny",
+            "--maxdisp",
+            "16",
+            "--crop",
+            "32x64",
+            "--synthetic_train",
+            "6",
+            "--synthetic_test",
+            "1",
+            "--epochs",
+            "2",
+            "--batch_size",
+            "2",
+            "--summary_freq",
+            "2",
+            "--seed",
+            seed,
+            "--logdir",
+            out.to_str().unwrap(),
+            "-q",
         ]));
         out
     };
@@ -367,4 +386,20 @@ fn plots_follow_the_log_and_overlay_runs() {
     let barred = scve::plot::with_colour_bar(&small, scve::plot::Bar::Disparity { max: 48.0 }).unwrap();
     assert_eq!(barred.dim(), (3, 200, 160));
     assert_eq!(barred.slice(autograd::ndarray::s![.., ..20, ..30]), small);
+}
+
+/// `RAYON_NUM_THREADS` is read when `--threads` is absent (a bad value is an error naming
+/// it; `--threads` overrides it).
+#[test]
+fn rayon_num_threads_is_honoured() {
+    let run = |env: &str, args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_scve")).env("RAYON_NUM_THREADS", env).args(args).output().unwrap()
+    };
+    let info = ["info", "--model", "gwcnet-gc", "--preset", "tiny", "--maxdisp", "16", "--size", "32x64"];
+    let bad = run("many", &info);
+    assert!(!bad.status.success() && stderr(&bad).contains("RAYON_NUM_THREADS"), "{}", stderr(&bad));
+    ok(&run("1", &info));
+    let mut with_flag = vec!["--threads", "2"];
+    with_flag.extend(info);
+    ok(&run("many", &with_flag));
 }

@@ -64,9 +64,7 @@ fn resume_is_bit_identical() {
         assert!(train.get(key).is_some(), "train line lacks {key}: {train}");
     }
     assert!(a.join("config.toml").exists());
-    for plot in
-        ["loss.png", "epe.png", "val_left.png", "val_pred.png", "val_gt.png", "val_error.png", "val_superpixels.png"]
-    {
+    for plot in ["curves.png", "val_left.png", "val_pred.png", "val_gt.png", "val_error.png", "val_superpixels.png"] {
         let p = a.join("plots").join(plot);
         assert!(scve::data::image_io::read_rgb(&p).is_ok(), "{} missing or unreadable", p.display());
     }
