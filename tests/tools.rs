@@ -25,6 +25,14 @@ fn ok(out: &Output) -> String {
     text
 }
 
+/// A quiet tiny-preset training run (maxdisp 16, 32x64 crops) into `out`.
+fn tiny_train(out: &Path, extra: &[&str]) {
+    let mut args = vec!["train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "-q", "--logdir"];
+    args.push(out.to_str().unwrap());
+    args.extend(extra);
+    ok(&scve(&args));
+}
+
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).to_string()
 }
@@ -85,26 +93,10 @@ fn views_in_every_format_become_rgb_in_0_1() {
 /// A tiny SCVE checkpoint and a synthetic folder with a three- and a two-column list.
 fn fixture() -> (PathBuf, PathBuf) {
     let d = dir("predict");
-    ok(&scve(&[
-        "train",
-        "--preset",
-        "tiny",
-        "--maxdisp",
-        "16",
-        "--crop",
-        "32x64",
-        "--synthetic_train",
-        "4",
-        "--synthetic_test",
-        "2",
-        "--epochs",
-        "1",
-        "--batch_size",
-        "2",
-        "--logdir",
-        d.join("run").to_str().unwrap(),
-        "-q",
-    ]));
+    tiny_train(
+        &d.join("run"),
+        &["--synthetic_train", "4", "--synthetic_test", "2", "--epochs", "1", "--batch_size", "2"],
+    );
     ok(&scve(&[
         "synth",
         "--out",
@@ -252,30 +244,23 @@ fn pytorch_checkpoints_load_directly() {
 #[test]
 fn save_and_summary_frequencies() {
     let d = dir("freq");
-    ok(&scve(&[
-        "train",
-        "--preset",
-        "tiny",
-        "--maxdisp",
-        "16",
-        "--crop",
-        "32x64",
-        "--synthetic_train",
-        "6",
-        "--synthetic_test",
-        "1",
-        "--epochs",
-        "3",
-        "--batch_size",
-        "2",
-        "--save_freq",
-        "2",
-        "--summary_freq",
-        "2",
-        "--logdir",
-        d.to_str().unwrap(),
-        "-q",
-    ]));
+    tiny_train(
+        &d,
+        &[
+            "--synthetic_train",
+            "6",
+            "--synthetic_test",
+            "1",
+            "--epochs",
+            "3",
+            "--batch_size",
+            "2",
+            "--save_freq",
+            "2",
+            "--summary_freq",
+            "2",
+        ],
+    );
     let ckpts: Vec<bool> = (1..=3).map(|e| d.join(format!("checkpoint_{e:06}.safetensors")).exists()).collect();
     assert_eq!(ckpts, [false, true, true], "every 2nd epoch and the last");
     let log = std::fs::read_to_string(d.join("metrics.jsonl")).unwrap();
@@ -338,30 +323,23 @@ fn plots_follow_the_log_and_overlay_runs() {
     let d = dir("plots");
     let run = |name: &str, seed: &str| {
         let out = d.join(name);
-        ok(&scve(&[
-            "train",
-            "--preset",
-            "tiny",
-            "--maxdisp",
-            "16",
-            "--crop",
-            "32x64",
-            "--synthetic_train",
-            "6",
-            "--synthetic_test",
-            "1",
-            "--epochs",
-            "2",
-            "--batch_size",
-            "2",
-            "--summary_freq",
-            "2",
-            "--seed",
-            seed,
-            "--logdir",
-            out.to_str().unwrap(),
-            "-q",
-        ]));
+        tiny_train(
+            &out,
+            &[
+                "--synthetic_train",
+                "6",
+                "--synthetic_test",
+                "1",
+                "--epochs",
+                "2",
+                "--batch_size",
+                "2",
+                "--summary_freq",
+                "2",
+                "--seed",
+                seed,
+            ],
+        );
         out
     };
     let (a, b) = (run("a", "1"), run("b", "2"));
