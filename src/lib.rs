@@ -1,6 +1,7 @@
 //! The `scve` library: the parity runner, benchmarks, the optimiser and (as they land)
 //! data, training and evaluation. The binary `scve` is a thin command line over it.
 
+pub mod ablate;
 pub mod bench;
 pub mod checkpoint;
 pub mod data;

@@ -40,6 +40,9 @@ enum Command {
     Lists(ListsArgs),
     /// Overlay the training curves of run folders (loss on a log scale, EPE) in one PNG.
     Plot(PlotArgs),
+    /// The paper's ablation on the synthetic data: every row x seed a training run, then
+    /// results.json, table.md and ablation.png in --out.
+    Ablate(AblateArgs),
     /// Convert a published PyTorch checkpoint (torch.save, zip or legacy) to safetensors.
     Convert(ConvertArgs),
     /// Parameter count and the FLOPs of a training step of a network.
@@ -173,6 +176,21 @@ struct PredictArgs {
     /// Override the checkpoint's maxdisp (required for a PyTorch checkpoint).
     #[arg(long)]
     maxdisp: Option<usize>,
+}
+
+#[derive(Args)]
+struct AblateArgs {
+    /// Rows, comma-separated (default: the paper's six): gwcnet, gwcnet+sce+recond,
+    /// sgce+reconc, sgce+recond, sgce+ce+recond, sgce+sce+recond, psmnet, psmnet-th.
+    #[arg(long)]
+    rows: Option<String>,
+    /// Seeds per row (1, 2, ...; 3 by default).
+    #[arg(long, default_value_t = 3)]
+    seeds: usize,
+    /// The shared budget (--out is the ablation's folder; --model, --ce, --recon, --term,
+    /// --lambda, --mu and --seed belong to the rows and are errors here).
+    #[command(flatten)]
+    options: scve::train::config::TrainOptions,
 }
 
 #[derive(Args)]
@@ -365,6 +383,7 @@ fn main() -> ExitCode {
         Command::Infer(a) => report(run_infer(a)),
         Command::Predict(a) => report(run_predict(a, quiet)),
         Command::Lists(a) => report(run_lists(a)),
+        Command::Ablate(a) => report(run_ablate(a, quiet)),
         Command::Plot(a) => {
             report(scve::plot::plot_runs(&a.runs, &a.out).map(|()| println!("wrote {}", a.out.display())))
         }
@@ -784,6 +803,32 @@ fn run_infer(a: InferArgs) -> Result<(), String> {
         meta.maxdisp,
         a.out.display()
     );
+    Ok(())
+}
+
+fn run_ablate(a: AblateArgs, quiet: bool) -> Result<(), String> {
+    use scve::train::Event;
+    let rows = scve::ablate::pick_rows(a.rows.as_deref())?;
+    let (base, out) = scve::ablate::budget(a.options)?;
+    let bar = scve::progress::bar(rows.len() * a.seeds, "ablate", quiet);
+    let t = std::time::Instant::now();
+    let results = scve::ablate::run(&base, &rows, a.seeds, &out, &mut |i, _, row, seed, e| {
+        bar.set_position(i as u64);
+        match e {
+            Event::Step { epoch, step, of, loss, .. } => bar.set_message(format!(
+                "{}: epoch {epoch} step {step}/{of} loss {loss:.3}",
+                scve::ablate::label(row, seed)
+            )),
+            Event::Validation { epoch, mean: Some(m) } => scve::progress::say(
+                &bar,
+                format!("{}: epoch {epoch} validation EPE {:.3}", scve::ablate::label(row, seed), m.epe),
+            ),
+            _ => {}
+        }
+    })?;
+    bar.finish_and_clear();
+    print!("{}", scve::ablate::table_md(&rows, &results));
+    println!("{} runs in {:.0} s -> {}", rows.len() * a.seeds, t.elapsed().as_secs_f64(), out.display());
     Ok(())
 }
 

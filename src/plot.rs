@@ -17,7 +17,8 @@ use plotters::prelude::*;
 use crate::data::colormap::{disparity_colour, ERROR_BINS};
 
 const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
-const FAMILY: &str = "sans-serif";
+/// The font family the charts use (DejaVu Sans, registered on first use).
+pub const FAMILY: &str = "sans-serif";
 
 fn register_font() {
     static ONCE: Once = Once::new();
@@ -83,7 +84,7 @@ impl RunCurves {
 }
 
 /// Renders `draw` on a white `w x h` canvas; returns `[3, H, W]` in [0, 1].
-fn render(
+pub fn render(
     w: usize,
     h: usize,
     draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), String>,
