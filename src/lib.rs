@@ -7,6 +7,7 @@ pub mod checkpoint;
 pub mod data;
 pub mod demo;
 pub mod info;
+pub mod inspect;
 pub mod netcheck;
 pub mod optim;
 pub mod parity;

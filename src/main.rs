@@ -40,6 +40,8 @@ enum Command {
     Lists(ListsArgs),
     /// Overlay the training curves of run folders (loss on a log scale, EPE) in one PNG.
     Plot(PlotArgs),
+    /// The disparity distributions at one pixel and over its superpixel (Figure 1 (c), (d)).
+    Inspect(InspectArgs),
     /// The paper's ablation on the synthetic data: every row x seed a training run, then
     /// results.json, table.md and ablation.png in --out.
     Ablate(AblateArgs),
@@ -170,6 +172,42 @@ struct PredictArgs {
     /// Formats to write, comma-separated: kitti, pfm, color.
     #[arg(long, value_delimiter = ',', default_value = "kitti,pfm,color")]
     format: Vec<scve::predict::Format>,
+    /// Override the checkpoint's model (required for a PyTorch checkpoint).
+    #[arg(long)]
+    model: Option<models::Kind>,
+    /// Override the checkpoint's maxdisp (required for a PyTorch checkpoint).
+    #[arg(long)]
+    maxdisp: Option<usize>,
+}
+
+#[derive(Args)]
+struct InspectArgs {
+    /// The checkpoint (ours, or PyTorch's with --model and --maxdisp).
+    #[arg(long, visible_alias = "loadckpt")]
+    weights: PathBuf,
+    /// A second checkpoint whose curves are overlaid (e.g. GwcNet against SCVE).
+    #[arg(long)]
+    compare: Option<PathBuf>,
+    /// Left view.
+    left: PathBuf,
+    /// Right view.
+    right: PathBuf,
+    /// Ground-truth disparity (PFM): the true value, the Laplace target, valid pixels.
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// The pixel X,Y (default, with --gt: the first model's worst pixel on a ground-truth
+    /// discontinuity).
+    #[arg(long)]
+    pixel: Option<String>,
+    /// Square cells of this size when no model has a superpixel branch.
+    #[arg(long, default_value_t = 16)]
+    cell: usize,
+    /// The PNG to write.
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Also the numbers as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
     /// Override the checkpoint's model (required for a PyTorch checkpoint).
     #[arg(long)]
     model: Option<models::Kind>,
@@ -384,6 +422,7 @@ fn main() -> ExitCode {
         Command::Predict(a) => report(run_predict(a, quiet)),
         Command::Lists(a) => report(run_lists(a)),
         Command::Ablate(a) => report(run_ablate(a, quiet)),
+        Command::Inspect(a) => report(run_inspect(a)),
         Command::Plot(a) => {
             report(scve::plot::plot_runs(&a.runs, &a.out).map(|()| println!("wrote {}", a.out.display())))
         }
@@ -803,6 +842,98 @@ fn run_infer(a: InferArgs) -> Result<(), String> {
         meta.maxdisp,
         a.out.display()
     );
+    Ok(())
+}
+
+fn run_inspect(a: InspectArgs) -> Result<(), String> {
+    use scve::data::image_io::read_rgb;
+    use scve::inspect;
+    let (l, r) = (read_rgb(&a.left).map_err(|e| e.to_string())?, read_rgb(&a.right).map_err(|e| e.to_string())?);
+    if l.dim() != r.dim() {
+        return Err(format!("{} is {:?} but {} is {:?}", a.left.display(), l.dim(), a.right.display(), r.dim()));
+    }
+    let (h, w) = (l.dim().1, l.dim().2);
+    let mut views = Vec::new();
+    for (i, path) in std::iter::once(&a.weights).chain(a.compare.as_ref()).enumerate() {
+        // the overrides describe the first checkpoint only
+        let (model, maxdisp) = if i == 0 { (a.model, a.maxdisp) } else { (None, None) };
+        let (net, mut store, meta) = scve::checkpoint::load_network(path, model, maxdisp)?;
+        let cell = scve::train::step::default_head(meta.model, meta.maxdisp).cell;
+        views.push(inspect::view(&net, &mut store, path, meta.maxdisp, &l, &r, cell)?);
+    }
+    let gt = match &a.gt {
+        Some(p) => {
+            let d = scve::data::pfm::read_pfm(p).map_err(|e| e.to_string())?;
+            if d.dim() != (1, h, w) {
+                return Err(format!("{}: {:?}, but the views are {h}x{w}", p.display(), d.dim()));
+            }
+            Some(d.index_axis(autograd::ndarray::Axis(0), 0).mapv(|v| if v.is_finite() && v > 0.0 { v } else { 0.0 }))
+        }
+        None => None,
+    };
+    let pixel = match (&a.pixel, &gt) {
+        (Some(p), _) => {
+            let bad = || format!("--pixel {p}: expected X,Y inside {w}x{h}");
+            let (x, y) = p.split_once(',').ok_or_else(bad)?;
+            let (x, y) = (x.trim().parse::<usize>().map_err(|_| bad())?, y.trim().parse::<usize>().map_err(|_| bad())?);
+            if x >= w || y >= h {
+                return Err(bad());
+            }
+            (x, y)
+        }
+        (None, Some(g)) => {
+            let p = inspect::worst_edge_pixel(&views[0].disp, g, views[0].maxdisp)
+                .ok_or("no valid ground-truth pixel lies on a discontinuity; pass --pixel X,Y")?;
+            println!(
+                "picked pixel {},{}: the largest error of the first model on a ground-truth discontinuity",
+                p.0, p.1
+            );
+            p
+        }
+        (None, None) => return Err("give --pixel X,Y, or --gt to pick the worst pixel on a discontinuity".into()),
+    };
+    let (labels, from) = match views.iter().find_map(|v| v.labels.clone().map(|l| (l, v.weights.display().to_string())))
+    {
+        Some((l, from)) => (l, format!("superpixels of {from}")),
+        None => (inspect::square_labels(h, w, a.cell), format!("square cells of {} px", a.cell)),
+    };
+    let label = labels[[pixel.1, pixel.0]];
+    let valid = gt.as_ref().map(|g| g.mapv(|v| v > 0.0));
+    let true_d = gt.as_ref().map(|g| f64::from(g[[pixel.1, pixel.0]])).filter(|v| *v > 0.0);
+    let mut curves = Vec::new();
+    let mut targets = Vec::new();
+    let mut models_json = Vec::new();
+    for v in &views {
+        let name = v.weights.file_stem().map_or_else(String::new, |s| s.to_string_lossy().to_string());
+        let prob: Vec<f64> = (0..v.prob.dim().0).map(|d| v.prob[[d, pixel.1, pixel.0]]).collect();
+        let sp = inspect::superpixel_prob(&v.prob, &labels, label, valid.as_ref());
+        let target = match (true_d, &v.conf) {
+            (Some(d), Some(c)) => Some(inspect::laplace_target(d, c[[pixel.1, pixel.0]], v.maxdisp)),
+            _ => None,
+        };
+        models_json.push(serde_json::json!({
+            "weights": v.weights.display().to_string(),
+            "disp": v.disp[[pixel.1, pixel.0]],
+            "prob": prob,
+            "superpixel_prob": sp,
+            "laplace_target": target,
+        }));
+        if let Some(t) = target {
+            targets.push((name.clone(), t));
+        }
+        curves.push((name, prob, sp));
+    }
+    println!("labels from {from}; pixel {},{} in superpixel {label}", pixel.0, pixel.1);
+    let img = inspect::chart(&l, &labels, pixel, &curves, true_d, &targets)?;
+    scve::data::image_io::write_rgb(&a.out, &img).map_err(|e| e.to_string())?;
+    println!("wrote {}", a.out.display());
+    if let Some(p) = &a.json {
+        let v = serde_json::json!({"pixel": [pixel.0, pixel.1], "superpixel": label, "gt": true_d, "labels_from": from,
+            "models": models_json});
+        autograd::io::write_atomic(p, serde_json::to_string_pretty(&v).expect("serialisable").as_bytes())
+            .map_err(|e| e.to_string())?;
+        println!("wrote {}", p.display());
+    }
     Ok(())
 }
 

@@ -27,7 +27,7 @@ pub mod total;
 
 pub use conf_nll::{conf_nll, conf_nll_logits};
 pub use mask::{masked_mean, valid_mask};
-pub use metrics::{mean_over_images, metrics, per_image, Metrics};
+pub use metrics::{mean_over_images, metrics, on_discontinuity, per_image, Metrics};
 pub use ops;
 pub use pixel_ce::{pixel_ce, pixel_ce_reference};
 pub use recon::{recon_loss, FeatureNorm};

@@ -64,11 +64,7 @@ pub fn metrics<T: Float>(pred: &ArrayD<T>, gt: &ArrayD<T>, maxdisp: usize) -> Op
                 b3 += usize::from(e > 3.0);
                 d1 += usize::from(e > 3.0 && e / gv.abs() > 0.05);
                 let (yi, xi) = (y as isize, x as isize);
-                let edge = [(-1, 0), (1, 0), (0, -1), (0, 1)].iter().any(|&(dy, dx)| {
-                    let (ny, nx) = (yi + dy, xi + dx);
-                    ny >= 0 && nx >= 0 && ny < h as isize && nx < w as isize && (gv - at(ny, nx)).abs() > 1.0
-                });
-                if edge {
+                if on_discontinuity(gi, h, w, y, x) {
                     let mut best = f64::INFINITY;
                     for dy in -1..=1 {
                         for dx in -1..=1 {
@@ -92,6 +88,17 @@ pub fn metrics<T: Float>(pred: &ArrayD<T>, gt: &ArrayD<T>, maxdisp: usize) -> Op
         bad3: pct(b3),
         d1: pct(d1),
         see: (see_n > 0).then(|| see_sum / see_n as f64),
+    })
+}
+
+/// Whether pixel `(y, x)` of a ground truth `gt` (`h x w`, row-major) lies on a
+/// discontinuity as SEE counts them: a 4-neighbour inside the image differs by more than
+/// 1 px (an invalid neighbour counts as 0).
+pub fn on_discontinuity(gt: &[f64], h: usize, w: usize, y: usize, x: usize) -> bool {
+    let (yi, xi, gv) = (y as isize, x as isize, gt[y * w + x]);
+    [(-1, 0), (1, 0), (0, -1), (0, 1)].iter().any(|&(dy, dx)| {
+        let (ny, nx) = (yi + dy, xi + dx);
+        ny >= 0 && nx >= 0 && ny < h as isize && nx < w as isize && (gv - gt[ny as usize * w + nx as usize]).abs() > 1.0
     })
 }
 

@@ -142,16 +142,29 @@ impl TrainingHead {
         let disp = logits.iter().map(|l| topk(l, self.top_k)).collect();
         let mut out = StereoOutputs { q: Some(sp.q), ..StereoOutputs::plain(disp, logits, weights) };
         if c.train {
-            for (l, head) in out.logits.iter().zip(&self.conf) {
-                let prob = l.softmax(1);
-                let h = head.conv.forward(c, &prob).relu();
-                let logit = head.out.forward(c, &h).squeeze(1);
+            for (i, l) in out.logits.iter().enumerate() {
+                let (prob, logit) = self.confidence_logit(c, i, l);
                 out.prob.push(prob);
                 out.conf.push(logit.sigmoid());
                 out.conf_logit.push(logit);
             }
         }
         out
+    }
+
+    /// Stage `stage`'s confidence head on its logits `[B, D, H, W]`: the softmax volume and
+    /// the confidence logit `[B, H, W]` (the confidence is its sigmoid). Train mode computes
+    /// it for every stage; evaluation asks for it (`scve inspect`).
+    pub fn confidence_logit<T: Float>(&self, c: &mut Ctx<'_, T>, stage: usize, logits: &Var<T>) -> (Var<T>, Var<T>) {
+        let head = &self.conf[stage];
+        let prob = logits.softmax(1);
+        let h = head.conv.forward(c, &prob).relu();
+        (prob.clone(), head.out.forward(c, &h).squeeze(1))
+    }
+
+    /// The number of confidence heads (one per stage).
+    pub fn stages(&self) -> usize {
+        self.conf.len()
     }
 }
 

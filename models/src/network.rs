@@ -221,6 +221,14 @@ impl Network {
     }
 
     /// The training head, for networks that carry one.
+    /// The training head, for the networks that have one.
+    pub fn head(&self) -> Option<&TrainingHead> {
+        match &self.0 {
+            Inner::Stereo { head, .. } => head.as_ref(),
+            Inner::Spixel(_) => None,
+        }
+    }
+
     pub fn head_mut(&mut self) -> Option<&mut TrainingHead> {
         match &mut self.0 {
             Inner::Stereo { head, .. } => head.as_mut(),
