@@ -49,24 +49,23 @@ pub fn view(
     let crop2 = |a: autograd::ndarray::ArrayView2<'_, f32>| a.slice(s![top..top + oh, ..ow]).to_owned();
     let disp = crop2(out.disp[0].value().index_axis(Axis(0), 0).into_dimensionality().expect("[H, W]"));
     let logits = out.logits.last().expect("a stage");
-    let prob_var = logits.softmax(1);
-    let prob = prob_var
-        .value()
-        .index_axis(Axis(0), 0)
-        .to_owned()
-        .into_dimensionality::<autograd::ndarray::Ix3>()
-        .expect("[D, H, W]");
-    let prob = prob.slice(s![.., top..top + oh, ..ow]).mapv(f64::from);
+    // the head's confidence takes the softmax volume too: computed once
+    let (prob_var, conf_logit) = match net.head() {
+        Some(head) => {
+            let (p, logit) = head.confidence_logit(&mut c, head.stages() - 1, logits);
+            (p, Some(logit))
+        }
+        None => (logits.softmax(1), None),
+    };
+    let prob = prob_var.value().index_axis(Axis(0), 0);
+    let prob: Array3<f64> =
+        prob.slice(s![.., top..top + oh, ..ow]).mapv(f64::from).into_dimensionality().expect("[D, H, W]");
     let labels = out.q.as_ref().map(|q| {
         let l = ops::spixel_labels(q.value(), cell).index_axis(Axis(0), 0).to_owned();
         l.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]").slice(s![top..top + oh, ..ow]).to_owned()
     });
-    let conf = net.head().map(|head| {
-        let stage = head.stages() - 1;
-        let (_, logit) = head.confidence_logit(&mut c, stage, logits);
-        let conf = logit.sigmoid();
-        conf.value().index_axis(Axis(0), 0).slice(s![top..top + oh, ..ow]).mapv(f64::from)
-    });
+    let conf = conf_logit
+        .map(|logit| logit.sigmoid().value().index_axis(Axis(0), 0).slice(s![top..top + oh, ..ow]).mapv(f64::from));
     Ok(ModelView { weights: weights.to_path_buf(), disp, prob, labels, conf, maxdisp })
 }
 
@@ -206,14 +205,7 @@ pub fn chart(
                 .label(format!("ground truth {g:.2}"))
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((crate::plot::FAMILY, 12))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)
+        crate::plot::legend(&mut chart, 12)
     })?;
     // the crop, scaled up, with the superpixel's boundary in white and the pixel in red
     for y in cy0..cy1 {

@@ -103,6 +103,21 @@ fn err(e: impl std::fmt::Display) -> String {
     format!("plot: {e}")
 }
 
+/// The series legend of `chart`, top right, at font size `size`.
+pub fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    size: u32,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font((FAMILY, size))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)
+}
+
 /// Range of `vals` padded by 5% (and never empty).
 fn span(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) =
@@ -165,14 +180,7 @@ pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
                 .label(r.name.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((FAMILY, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        legend(&mut chart, 13)?;
 
         let (e0, e1) = span(runs.iter().flat_map(|r| r.val_epe.iter().chain(&r.train_epe).map(|p| p.1)));
         let mut chart = ChartBuilder::on(&right)
@@ -205,14 +213,7 @@ pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
                 .label(format!("{} training", r.name))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], light.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((FAMILY, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)
+        legend(&mut chart, 13)
     })
 }
 

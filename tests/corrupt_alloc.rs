@@ -110,6 +110,28 @@ fn huge_headers_allocate_little() {
         }
     }
     assert!(found, "the legacy fixture's last storage header");
+
+    // a PyTorch zip checkpoint whose central directory claims 4 GB, and whose first entry
+    // claims 4 GB of data
+    let zip =
+        std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/psmnet_tiny_zip.ckpt"))
+            .unwrap();
+    let eocd = zip.windows(4).rposition(|w| w == b"PK\x05\x06").unwrap();
+    let local = zip.windows(4).position(|w| w == b"PK\x03\x04").unwrap();
+    for at in [eocd + 12, local + 18, local + 22] {
+        let mut b = zip.clone();
+        b[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        let read = |p: &std::path::Path| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None).is_err();
+        let p = tmp("huge.ckpt");
+        std::fs::write(&p, &b).unwrap();
+        let base = LIVE.load(Ordering::Relaxed);
+        PEAK.store(base, Ordering::Relaxed);
+        // a good read is allowed here (zip keeps sizes in two places; the reader trusts the
+        // data actually present): it then builds the candidate networks (the official
+        // PSMNet's parameters, 21 MB), still within the bound
+        let _ = read(&p);
+        peaks.push(("torch zip sizes", PEAK.load(Ordering::Relaxed) - base));
+    }
     for (what, peak) in &peaks {
         assert!(*peak < BOUND, "{what}: {peak} bytes allocated for a corrupted header (bound {BOUND})");
     }

@@ -249,3 +249,26 @@ fn safetensors_header_numbers_are_checked() {
         }
     }
 }
+
+/// A PyTorch zip checkpoint whose archive numbers (the central directory's size, offset
+/// and entry count; the first entry's sizes) are made huge or zero: an error naming the
+/// file, or a good read.
+#[test]
+fn torch_zip_header_numbers_are_checked() {
+    let good = fixture("psmnet_tiny_zip.ckpt");
+    let eocd = good.windows(4).rposition(|w| w == b"PK\x05\x06").expect("end of central directory");
+    let local = good.windows(4).position(|w| w == b"PK\x03\x04").expect("a local header");
+    let out = tmp("zh.safetensors.out");
+    // (position, width in bytes)
+    for (at, width) in [(eocd + 10, 2), (eocd + 12, 4), (eocd + 16, 4), (local + 18, 4), (local + 22, 4)] {
+        for value in [u32::MAX, 0x7fff_ffff, 0] {
+            let mut b = good.clone();
+            b[at..at + width].copy_from_slice(&value.to_le_bytes()[..width]);
+            let p = tmp("zh.ckpt");
+            std::fs::write(&p, &b).unwrap();
+            if let Err(e) = scve::checkpoint::convert(&p, &out, models::Kind::PsmNet, 16, None) {
+                assert!(e.contains("zh.ckpt"), "{e}");
+            }
+        }
+    }
+}

@@ -89,7 +89,7 @@ impl<T: Float> Var<T> {
         // the kink: which elements attain the maximum
         self.graph().note_kink("max", || {
             let mb = m.broadcast(IxDyn(&shape)).expect("broadcast");
-            Zip::from(&*x).and(&mb).map_collect(|&v, &mx| u32::from(v == mx)).into_iter().collect::<Vec<_>>()
+            Zip::from(&*x).and(&mb).map_collect(|&v, &mx| u32::from(v == mx))
         });
         self.graph().op("max", y, &[self], move |g, _| {
             let mb = m.broadcast(IxDyn(&shape)).expect("broadcast");
@@ -114,7 +114,7 @@ impl<T: Float> Var<T> {
         let out_shape = if keepdim { keep.clone() } else { drop_shape(&shape, &axes) };
         let y = reshaped("norm2", n, &out_shape);
         let x = self.shared();
-        self.graph().note_kink("norm2", || nk.iter().map(|&n| u32::from(n > T::zero())).collect::<Vec<_>>());
+        self.graph().note_kink("norm2", || nk.iter().map(|&n| u32::from(n > T::zero())));
         self.graph().op("norm2", y, &[self], move |g, _| {
             // d|x|/dx = x / |x|, and 0 where |x| = 0
             let gk = reshaped("norm2", g, &keep);

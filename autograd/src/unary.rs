@@ -41,7 +41,7 @@ fn unary<T: Float>(
 
 /// Notes `x`'s regions for the kink record ([`crate::kinks`]) of a piecewise op.
 fn note_regions<T: Float>(x: &Var<T>, name: &'static str, region: impl Fn(T) -> u32) {
-    x.graph().note_kink(name, || x.value().iter().map(|&v| region(v)).collect::<Vec<_>>());
+    x.graph().note_kink(name, || x.value().iter().map(move |&v| region(v)));
 }
 
 impl<T: Float> Var<T> {

@@ -32,9 +32,8 @@ pub fn smooth_l1<T: Float>(pred: &Var<T>, target: &Var<T>, mask: &ArrayD<T>) -> 
     let y = ArrayD::from_elem(autograd::ndarray::IxDyn(&[]), total * inv);
     let (pv, tv, mv) = (pred.shared(), target.shared(), mask.clone());
     // the kinks: |x| = 1 between the two pieces (0 is smooth)
-    pred.graph().note_kink("smooth_l1", || {
-        pv.iter().zip(tv.iter()).map(|(&p, &t)| u32::from((p - t).abs() < T::one())).collect::<Vec<_>>()
-    });
+    pred.graph()
+        .note_kink("smooth_l1", || pv.iter().zip(tv.iter()).map(|(&p, &t)| u32::from((p - t).abs() < T::one())));
     pred.graph().op("smooth_l1", y, &[pred, target], move |g, need| {
         let g = *g.iter().next().expect("scalar") * inv;
         let d = autograd::ndarray::Zip::from(&*pv).and(&*tv).and(&mv).map_collect(|&p, &t, &m| {

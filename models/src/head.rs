@@ -159,7 +159,8 @@ impl TrainingHead {
         let head = &self.conf[stage];
         let prob = logits.softmax(1);
         let h = head.conv.forward(c, &prob).relu();
-        (prob.clone(), head.out.forward(c, &h).squeeze(1))
+        let logit = head.out.forward(c, &h).squeeze(1);
+        (prob, logit)
     }
 
     /// The number of confidence heads (one per stage).

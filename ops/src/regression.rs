@@ -138,8 +138,7 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
 }
 
 /// The disparities top-k regression selects per pixel of `cost [B, D, H, W]`, in rank
-/// order (`[B * H * W * k]`); no gradient. Used to detect a perturbation that changes the
-/// selection.
+/// order (`[B * H * W * k]`); no gradient. The reference top-k regression gathers by it.
 pub fn topk_selection<T: Float>(cost: &ArrayD<T>, k: usize) -> Vec<u32> {
     let s = cost.shape();
     assert!(s.len() == 4 && k >= 1 && k <= s[1], "topk_selection: cost {s:?} with k = {k}");
