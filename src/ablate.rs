@@ -2,7 +2,8 @@
 //!
 //! Each (row, seed) is an ordinary training run in `DIR/ROW/seed-S/` with the shared budget
 //! (preset, maxdisp, crop, pairs, epochs, lr from the flags) and the row's network and loss
-//! switches. Finished runs (a `done.json` beside their log) are skipped, interrupted ones
+//! switches. The seed moves initialisation and data order only: every run has crop seed
+//! `--crop-seed` (1 by default), so all see the same crops. Finished runs (a `done.json` beside their log) are skipped, interrupted ones
 //! resumed. Then `results.json` (per run, mean, std, and the difference to the first row
 //! paired by seed), `table.md` and `ablation.png`.
 
@@ -85,6 +86,8 @@ pub fn options(row: &Row, base: &TrainOptions, seed: u64, dir: &Path) -> TrainOp
         ce: Some(row.ce.to_string()),
         recon: Some(row.recon.to_string()),
         seed: Some(seed),
+        // the seed changes initialisation and data order only: every run sees the same crops
+        crop_seed: Some(base.crop_seed.unwrap_or(1)),
         out: Some(dir.to_path_buf()),
         ..base.clone()
     }

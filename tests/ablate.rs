@@ -65,6 +65,11 @@ fn two_rows_two_seeds_end_to_end() {
     let last: serde_json::Value =
         serde_json::from_str(log.lines().filter(|l| l.contains("\"val\"")).last().unwrap()).unwrap();
     assert_eq!(last["epe"], rows[0]["runs"][1]["epe"]);
+    // the seed moves initialisation and order, never the crops
+    for s in [1, 2] {
+        let cfg = std::fs::read_to_string(d.join(format!("gwcnet/seed-{s}/config.toml"))).unwrap();
+        assert!(cfg.contains(&format!("seed = {s}")) && cfg.contains("crop_seed = 1"), "{cfg}");
+    }
     let table = std::fs::read_to_string(d.join("table.md")).unwrap();
     assert!(table.contains("| sgce+sce+recond | - | yes | - | yes |") && table.contains("fewer than 3"), "{table}");
 

@@ -81,19 +81,41 @@ fn bad_lists_and_mismatched_sizes_name_the_culprit() {
 #[test]
 fn training_batches_are_normalised_crops_fixed_by_seed_and_epoch() {
     let ds = Dataset::synthetic(SynthConfig::new(64, 96, 32), 5, 7);
-    let a: Vec<_> = train_batches(ds.clone(), 2, (32, 48), 1, 0).map(|b| b.unwrap()).collect();
+    let a: Vec<_> = train_batches(ds.clone(), 2, (32, 48), (1, 1), 0).map(|b| b.unwrap()).collect();
     assert_eq!(a.len(), 3);
     assert_eq!(a[0].left.shape(), [2, 3, 32, 48]);
     assert_eq!(a[2].disp.shape(), [1, 32, 48]);
-    let b: Vec<_> = train_batches(ds.clone(), 2, (32, 48), 1, 0).map(|b| b.unwrap()).collect();
+    let b: Vec<_> = train_batches(ds.clone(), 2, (32, 48), (1, 1), 0).map(|b| b.unwrap()).collect();
     assert!(a.iter().zip(&b).all(|(x, y)| x.left == y.left && x.disp == y.disp && x.names == y.names));
-    let c: Vec<_> = train_batches(ds.clone(), 2, (32, 48), 1, 1).map(|b| b.unwrap()).collect();
+    let c: Vec<_> = train_batches(ds.clone(), 2, (32, 48), (1, 1), 1).map(|b| b.unwrap()).collect();
     assert!(a.iter().zip(&c).any(|(x, y)| x.names != y.names || x.left != y.left), "another epoch reshuffles");
     // normalised: a raw value v in [0, 1] maps into [(0 - mean)/std, (1 - mean)/std]
     let lo = (0..3).map(|c| -MEAN[c] / STD[c]).fold(f32::INFINITY, f32::min);
     assert!(a[0].left.iter().all(|&v| v >= lo - 1e-5));
-    let e = train_batches(ds.clone(), 2, (128, 48), 1, 0).next().unwrap().err().unwrap().to_string();
+    let e = train_batches(ds.clone(), 2, (128, 48), (1, 1), 0).next().unwrap().err().unwrap().to_string();
     assert!(e.contains("smaller than the crop"), "{e}");
+}
+
+/// The crop seed alone fixes each sample's crop: another order seed reorders the same
+/// crops, another crop seed moves them.
+#[test]
+fn the_crop_seed_fixes_crops_whatever_the_order_seed() {
+    let ds = Dataset::synthetic(SynthConfig::new(64, 96, 32), 6, 7);
+    let crops = |seeds| {
+        let mut v: Vec<(String, Vec<f32>)> = train_batches(ds.clone(), 1, (32, 48), seeds, 0)
+            .map(|b| b.unwrap())
+            .map(|b| (b.names[0].clone(), b.left.iter().copied().collect()))
+            .collect();
+        let order: Vec<String> = v.iter().map(|c| c.0.clone()).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        (order, v)
+    };
+    let (order_a, a) = crops((1, 9));
+    let (order_b, b) = crops((2, 9));
+    assert_ne!(order_a, order_b, "another order seed reorders");
+    assert_eq!(a, b, "the same crop seed gives every sample the same crop");
+    let (_, c) = crops((1, 10));
+    assert_ne!(a, c, "another crop seed moves the crops");
 }
 
 #[test]
@@ -114,9 +136,9 @@ fn test_time_padding_is_top_and_right_and_undone_exactly() {
 #[test]
 fn prefetching_yields_the_same_batches_and_measures_waiting() {
     let ds = Dataset::synthetic(SynthConfig::new(32, 48, 16), 6, 2);
-    let direct: Vec<_> = train_batches(ds.clone(), 2, (32, 32), 4, 0).map(|b| b.unwrap().left).collect();
+    let direct: Vec<_> = train_batches(ds.clone(), 2, (32, 32), (4, 4), 0).map(|b| b.unwrap().left).collect();
     let d2 = ds.clone();
-    let mut pf = Prefetch::new(2, move || Box::new(train_batches(d2, 2, (32, 32), 4, 0)));
+    let mut pf = Prefetch::new(2, move || Box::new(train_batches(d2, 2, (32, 32), (4, 4), 0)));
     let fetched: Vec<_> = pf.by_ref().map(|b| b.unwrap().left).collect();
     assert_eq!(direct, fetched);
     assert!(pf.waited().as_secs_f64() >= 0.0);

@@ -99,7 +99,7 @@ fn the_head_trains_on_a_network_it_does_not_know() {
 
     // the outputs carry the toy's stages and weights, and the loss uses them
     let ds = Dataset::synthetic(SynthConfig::new(h, w, maxdisp), 4, 11);
-    let batches: Vec<_> = train_batches(ds, 2, (h, w), 0, 0).map(|b| b.unwrap()).collect();
+    let batches: Vec<_> = train_batches(ds, 2, (h, w), (0, 0), 0).map(|b| b.unwrap()).collect();
     // the same network in f64 (the model holds no tensors: a second store of the same seed)
     let g = Graph::<f64>::new();
     let mut store64 = ParamStore::<f64>::new();

@@ -105,7 +105,7 @@ fn first_step<T: autograd::Float>(
     use autograd::Graph;
     use models::{Ctx, Kind, Network, Preset};
     let ds = scve::data::dataset::Dataset::synthetic(scve::data::synthetic::SynthConfig::new(32, 64, 16), 2, 3);
-    let batch = scve::data::loader::train_batches(ds, 2, (32, 64), 0, 0).next().unwrap().unwrap();
+    let batch = scve::data::loader::train_batches(ds, 2, (32, 64), (0, 0), 0).next().unwrap().unwrap();
     let (net, mut store) = Network::new::<T>(Kind::Scve, &Preset::TINY, 16, 4);
     let head = losses::HeadConfig { kernels, ..losses::HeadConfig::scve(16) };
     let g = Graph::<T>::new();

@@ -32,7 +32,7 @@ fn step_workload(
     let (net, mut store) = Network::new::<f32>(kind, preset, maxdisp, 0);
     let mut opt = Adam::new(1e-3);
     let ds = Dataset::synthetic(SynthConfig::new(h, w, maxdisp), batch, 5);
-    let batch = train_batches(ds, batch, (h, w), 0, 0).next().expect("one batch").expect("synthetic data");
+    let batch = train_batches(ds, batch, (h, w), (0, 0), 0).next().expect("one batch").expect("synthetic data");
     let head = crate::train::step::default_head(kind, maxdisp);
     measure(name, None, || {
         train_step(&net, &mut store, &mut opt, &head, &batch).expect("finite step");

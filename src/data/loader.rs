@@ -1,8 +1,8 @@
 //! Batches for training and evaluation, prepared on a background thread so that the
 //! data never stalls the network.
 //!
-//! Training batches: per epoch a shuffled order and per sample a random crop, all from
-//! `(seed, epoch)`, so the batches of an epoch are the same whatever the timing (exact
+//! Training batches: per epoch a shuffled order from `(seed, epoch)` and per sample a
+//! random crop from `(crop seed, epoch, sample)`, so the batches of an epoch are the same whatever the timing (exact
 //! resume depends on it); views ImageNet-normalised. Evaluation batches: one full image,
 //! normalised and zero-padded on top and right to a multiple of 16.
 
@@ -75,19 +75,23 @@ fn assemble(items: Vec<(Array3<f32>, Array3<f32>, Array2<f32>, String)>, pad: (u
 }
 
 /// The training batches of one epoch, in order (the last one may be smaller). The
-/// iterator owns the dataset, so it can run on the loader thread.
+/// iterator owns the dataset, so it can run on the loader thread. `seeds` is
+/// `(order seed, crop seed)`: the crops of sample `i` in `epoch` depend on the second alone.
 pub fn train_batches(
     ds: Dataset,
     batch: usize,
     crop: (usize, usize),
-    seed: u64,
+    seeds: (u64, u64),
     epoch: usize,
 ) -> impl Iterator<Item = Result<Batch, DataError>> + Send + 'static {
+    let (seed, crop_seed) = seeds;
     let order = epoch_order(ds.len(), seed, epoch);
     let chunks: Vec<Vec<usize>> = order.chunks(batch.max(1)).map(|c| c.to_vec()).collect();
     chunks.into_iter().map(move |idx| {
-        let items =
-            idx.iter().map(|&i| train_sample(&ds, i, crop.0, crop.1, seed, epoch)).collect::<Result<Vec<_>, _>>()?;
+        let items = idx
+            .iter()
+            .map(|&i| train_sample(&ds, i, crop.0, crop.1, crop_seed, epoch))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(assemble(items, (0, 0)))
     })
 }

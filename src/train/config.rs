@@ -71,6 +71,10 @@ pub struct TrainOptions {
     /// Seed of weights, data order and crops (default 1).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Seed of the random crops alone (default: --seed). Fixing it while --seed varies
+    /// keeps every run on the same crops, as `scve ablate` does.
+    #[arg(long, alias = "crop_seed")]
+    pub crop_seed: Option<u64>,
     /// Output folder (default runs/<model>-<preset>).
     #[arg(long, alias = "logdir")]
     pub out: Option<PathBuf>,
@@ -231,6 +235,7 @@ impl TrainOptions {
             lr,
             lrepochs,
             seed,
+            crop_seed,
             out,
             loadckpt,
             pos_weight
@@ -258,6 +263,8 @@ pub struct TrainConfig {
     pub lr: f64,
     pub schedule: LrSchedule,
     pub seed: u64,
+    /// Seed of the random crops (`seed` unless set).
+    pub crop_seed: u64,
     pub out: PathBuf,
     pub loadckpt: Option<PathBuf>,
     pub allow_fresh: bool,
@@ -366,6 +373,7 @@ impl TrainConfig {
             lr,
             schedule,
             seed: o.seed.unwrap_or(1),
+            crop_seed: o.crop_seed.or(o.seed).unwrap_or(1),
             out,
             loadckpt: o.loadckpt.clone(),
             allow_fresh: o.allow_fresh,
@@ -400,6 +408,7 @@ impl TrainConfig {
             lr: Some(self.lr),
             lrepochs: self.options.lrepochs.clone().or_else(|| Some("6,7:2".into())),
             seed: Some(self.seed),
+            crop_seed: Some(self.crop_seed),
             out: Some(self.out.clone()),
             loadckpt: self.loadckpt.clone(),
             allow_fresh: self.allow_fresh,

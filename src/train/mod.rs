@@ -283,8 +283,8 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         opt.lr = cfg.schedule.lr(cfg.lr, epoch);
         let t0 = Instant::now();
         let ds = train_ds.clone();
-        let (batch, crop, seed) = (cfg.batch_size, cfg.crop, cfg.seed);
-        let mut batches = Prefetch::new(2, move || Box::new(train_batches(ds, batch, crop, seed, epoch)));
+        let (batch, crop, seeds) = (cfg.batch_size, cfg.crop, (cfg.seed, cfg.crop_seed));
+        let mut batches = Prefetch::new(2, move || Box::new(train_batches(ds, batch, crop, seeds, epoch)));
         let of = train_ds.len().div_ceil(cfg.batch_size);
         let (mut pairs, mut epe_sum, mut epe_n) = (0usize, 0.0, 0usize);
         let mut i = 0;
