@@ -276,3 +276,99 @@ proptest! {
         f32_matches_f64(&c)?;
     }
 }
+
+/// Cases for Winograd: 3x3(x3) kernels at stride 1 and dilation 1, padding 0-2, outputs
+/// odd and even (partial tiles), lines up to 140 wide (one to several tile rows per
+/// chunk, and chunks of one row), up to 29 output channels (partial register blocks).
+fn winograd_case(n: usize) -> impl Strategy<Value = Case> {
+    (wide_case(n), prop::collection::vec(0usize..=2, n), 1usize..=140).prop_map(move |(mut c, pad, last)| {
+        c.k = vec![3; n];
+        c.stride = vec![1; n];
+        c.dil = vec![1; n];
+        c.pad = pad;
+        for a in 0..n {
+            // at least one output: size + 2 pad >= 3
+            c.size[a] = c.size[a].clamp(1, 7).max(3usize.saturating_sub(2 * c.pad[a]));
+        }
+        c.size[n - 1] = last.max(3usize.saturating_sub(2 * c.pad[n - 1]));
+        c
+    })
+}
+
+/// Winograd (on and off) against the direct f64 convolution: forward, input gradient
+/// (a stride-1 convolution of `dy`, so Winograd too) and transposed forward. The bound is
+/// the direct f32 check's, twice over: the transforms add a few roundings per value.
+fn winograd_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
+    use autograd::Graph;
+    let inputs = conv_inputs(c, false);
+    let want = {
+        let g = Graph::<f64>::new();
+        let v: Vec<_> = inputs.iter().map(|a| g.param(a.clone())).collect();
+        run_n(&g, &v, c)
+    };
+    let ck = (c.cin.max(c.cout) * c.k.iter().product::<usize>()) as f64;
+    for on in [true, false] {
+        ops::conv::winograd::set_enabled(on);
+        ops::conv::winograd::set_broken(broken);
+        let g = Graph::<f32>::new();
+        let v: Vec<_> = inputs.iter().map(|a| g.param(a.mapv(|x| x as f32))).collect();
+        let got = run_n(&g, &v, c);
+        ops::conv::winograd::set_enabled(true);
+        ops::conv::winograd::set_broken(false);
+        for (what, (a, b)) in ["forward", "input gradient", "transposed forward"].iter().zip(got.iter().zip(&want)) {
+            prop_assert_eq!(a.shape(), b.shape());
+            for (x, y) in a.iter().zip(b.iter()) {
+                prop_assert!(
+                    approx::abs_diff_eq!(*x as f64, *y, epsilon = 2e-6 * (ck + 1.0)),
+                    "winograd {}: {} {} vs {}",
+                    on,
+                    what,
+                    x,
+                    y
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn conv2d_winograd_matches_f64(c in winograd_case(2)) {
+        winograd_matches_f64(&c, false)?;
+    }
+
+    #[test]
+    fn conv3d_winograd_matches_f64(c in winograd_case(3)) {
+        winograd_matches_f64(&c, false)?;
+    }
+}
+
+/// The comparison above catches a Winograd kernel with one sign wrong in its output
+/// transform (where the CPU runs Winograd at all).
+#[test]
+fn a_broken_winograd_fails_the_comparison() {
+    if !ops::conv::kernel::available() {
+        eprintln!("no AVX-512: Winograd does not run on this CPU, nothing to break");
+        return;
+    }
+    for n in [2, 3] {
+        let c = Case {
+            batch: 1,
+            cin: 3,
+            cout: 5,
+            size: vec![6; n],
+            k: vec![3; n],
+            stride: vec![1; n],
+            pad: vec![1; n],
+            dil: vec![1; n],
+            out_pad: vec![0; n],
+            bias: true,
+            seed: 3,
+        };
+        assert!(winograd_matches_f64(&c, false).is_ok(), "{n}-D: the sound kernel passes");
+        assert!(winograd_matches_f64(&c, true).is_err(), "{n}-D: the broken kernel must fail");
+    }
+}

@@ -1,6 +1,7 @@
 //! The `conv` suite: forward plus input and weight gradients of the convolutions that
 //! dominate training, in f32 (sizes as in GwcNet's 3-D aggregation and 2-D features); and
-//! the 3-D forward alone, with the f32 tile kernel and with the general GEMM.
+//! the 3-D forward alone, by Winograd (the default), by the direct tile kernel, and by the
+//! general GEMM (rates count the direct convolution's multiply-adds throughout).
 
 use std::rc::Rc;
 
@@ -43,8 +44,8 @@ fn fwd_bwd(
 }
 
 /// Times the forward `conv3d` of the official aggregation (`[1, 32, 48, 32, 64]`, 32
-/// channels, 3x3x3), with the f32 tile kernel on or off.
-fn fwd3d(name: &str, kernel: bool) -> Option<Measurement> {
+/// channels, 3x3x3), with Winograd and the f32 tile kernel each on or off.
+fn fwd3d(name: &str, winograd: bool, kernel: bool) -> Option<Measurement> {
     if !super::wanted(name) {
         return None;
     }
@@ -52,19 +53,22 @@ fn fwd3d(name: &str, kernel: bool) -> Option<Measurement> {
     let (x, w) = (random(&xs, 1), random(&ws, 2));
     let macs = xs.iter().product::<usize>() * ws[1..].iter().product::<usize>();
     ops::conv::kernel::set_enabled(kernel);
+    ops::conv::winograd::set_enabled(winograd);
     let m = measure(name, Some(2.0 * macs as f64), || {
         let g = Graph::<f32>::inference();
         let y = ops::conv3d(&g.constant_shared(x.clone()), &g.constant_shared(w.clone()), None, [1; 3], [1; 3], [1; 3]);
         std::hint::black_box(y.len());
     });
     ops::conv::kernel::set_enabled(true);
+    ops::conv::winograd::set_enabled(true);
     m
 }
 
 pub fn suite() -> Vec<Measurement> {
     [
-        fwd3d("conv3d_fwd", true),
-        fwd3d("conv3d_fwd_gemm", false),
+        fwd3d("conv3d_fwd", true, true),
+        fwd3d("conv3d_fwd_direct", false, true),
+        fwd3d("conv3d_fwd_gemm", false, false),
         fwd_bwd("conv3d_fwd_bwd", &[1, 32, 16, 32, 64], &[32, 32, 3, 3, 3], |x, w| {
             ops::conv3d(x, w, None, [1; 3], [1; 3], [1; 3])
         }),

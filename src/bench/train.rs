@@ -1,5 +1,5 @@
 //! The `train` suite: one Adam step of the official networks (batch 1, 128x256, maxdisp
-//! 192, the full training loss) and one evaluation forward, in f32; and one step of the
+//! 192, the full training loss) and their evaluation forwards to the disparity map, in f32; and one step of the
 //! main job (`scve train` with its defaults: SCVE small, batch 4, 64x128, maxdisp 64).
 //! The `psmnet` suite: the same for official PSMNet-TH at 256x512 (its pyramid pooling
 //! needs a 1/4 map of at least 64x64, and batch norm two values behind the 64x64 pool).
@@ -57,8 +57,7 @@ pub fn suite() -> Vec<Measurement> {
     [
         official("train_step_gwcnet_gc", Kind::GwcNetGc),
         official("train_step_scve", Kind::Scve),
-        infer_workload("infer_gwcnet_gc", Kind::GwcNetGc, (H, W), MAXDISP),
-        step_workload("train_step_main_job", Kind::Scve, &Preset::SMALL, 4, (64, 128), 64),
+, Kind::Scve, &Preset::SMALL, 4, (64, 128), 64),
     ]
     .into_iter()
     .flatten()

@@ -43,7 +43,7 @@ fn tiles(g: &Geom, batch: usize, tile: usize) -> Vec<(usize, usize, usize)> {
 /// `y [B, cout, out] = conv(x [B, cin, inp], w [cout, cin, k]) + bias`.
 pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
     #[cfg(target_arch = "x86_64")]
-    if let Some(y) = forward_direct(g, batch, x, w, bias) {
+    if let Some(y) = forward_fast(g, batch, x, w, bias) {
         return y;
     }
     let (ck, pout, pin) = (g.ck(), g.pout(), g.pin());
@@ -91,6 +91,19 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
         }
     });
     y
+}
+
+/// The forward without im2col where one applies: Winograd (`winograd.rs`) for f32 3x3(x3)
+/// stride-1 kernels, else the direct line kernel ([`forward_direct`]).
+#[cfg(target_arch = "x86_64")]
+fn forward_fast<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Option<Vec<T>> {
+    if let (Some(x32), Some(w32)) = (as_f32(x), as_f32(w)) {
+        if super::winograd::applies(g) {
+            let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
+            return Some(into_t(super::winograd::forward(g, batch, x32, w32, bias32)));
+        }
+    }
+    forward_direct(g, batch, x, w, bias)
 }
 
 /// The forward of a stride-1 f32 convolution on the tile kernel without im2col. Each
@@ -147,10 +160,16 @@ fn forward_direct<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Opti
     });
     // SAFETY: the lines (b, od, oh) times the channels and columns cover [B, cout, pout]
     unsafe { y.set_len(n) };
-    // T is f32 (checked by as_f32 above): hand the buffer over as Vec<T>
+    Some(into_t(y))
+}
+
+/// An f32 buffer handed over as `Vec<T>`; only called where `T` is f32 (checked by
+/// [`as_f32`] on the inputs).
+fn into_t<T: Float>(y: Vec<f32>) -> Vec<T> {
+    assert_eq!(std::any::TypeId::of::<T>(), std::any::TypeId::of::<f32>(), "T is f32");
     let mut y = std::mem::ManuallyDrop::new(y);
-    // SAFETY: same type, so the same layout and allocation
-    Some(unsafe { Vec::from_raw_parts(y.as_mut_ptr() as *mut T, y.len(), y.capacity()) })
+    // SAFETY: T is f32, so the same layout and allocation
+    unsafe { Vec::from_raw_parts(y.as_mut_ptr() as *mut T, y.len(), y.capacity()) }
 }
 
 /// `x [B, cin, D, H, W]` zero-padded by the convolution's padding on every side (borrowed
@@ -255,10 +274,10 @@ pub fn backward<T: Float>(
 }
 
 /// The input gradient of a stride-1 convolution as a stride-1 convolution itself, run by
-/// [`forward_direct`] (so without `dcol` and col2im): `dx[ci, i] = sum_{co, t} w[co, ci, t]
+/// [`forward_fast`] (so without `dcol` and col2im): `dx[ci, i] = sum_{co, t} w[co, ci, t]
 /// dy[co, i + pad - t dil]`, that is `dy` convolved with the kernel flipped on every axis
 /// and its channel axes swapped, under padding `dil (k - 1) - pad`. `None` when that
-/// padding would be negative or [`forward_direct`] declines.
+/// padding would be negative or [`forward_fast`] declines.
 #[cfg(target_arch = "x86_64")]
 fn input_grad_direct<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Option<Vec<T>> {
     if g.stride != [1, 1, 1] {
@@ -277,7 +296,7 @@ fn input_grad_direct<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Opt
             w[(co * g.cin + ci) * kvol + kvol - 1 - t]
         })
         .collect();
-    forward_direct(&gt, batch, dy, &wf, None)
+    forward_fast(&gt, batch, dy, &wf, None)
 }
 
 /// Per-channel sum of `dy [B, c, p]`: the bias gradient.

@@ -11,6 +11,7 @@ mod engine;
 pub mod geometry;
 mod im2col;
 pub mod kernel;
+pub mod winograd;
 
 use std::cell::Cell;
 
