@@ -57,7 +57,9 @@ pub fn suite() -> Vec<Measurement> {
     [
         official("train_step_gwcnet_gc", Kind::GwcNetGc),
         official("train_step_scve", Kind::Scve),
-, Kind::Scve, &Preset::SMALL, 4, (64, 128), 64),
+        infer_workload("infer_gwcnet_gc", Kind::GwcNetGc, (H, W), MAXDISP),
+        infer_workload("infer_scve", Kind::Scve, (H, W), MAXDISP),
+        step_workload("train_step_main_job", Kind::Scve, &Preset::SMALL, 4, (64, 128), 64),
     ]
     .into_iter()
     .flatten()
