@@ -196,41 +196,71 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
 }
 
 /// `U[p, ci, co]`: `w[co, ci]` (3x3x3, or 1x3x3 when `AD` is 1) transformed by `G` on
-/// each axis of kernel 3, one axis at a time.
+/// each axis of kernel 3, one axis at a time. In parallel over input channels; each
+/// first gathers its taps as `[tap][co]`, so that every stage runs over contiguous output
+/// channels and the last writes `U`'s rows directly.
 #[cfg(target_arch = "x86_64")]
 fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
-    const G: [[f32; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
-    let g3 = |v: [f32; 3]| G.map(|r| r[0] * v[0] + r[1] * v[1] + r[2] * v[2]);
     let kd_n = if AD == 4 { 3 } else { 1 };
+    let kvol = kd_n * 9;
     let mut u = vec![0f32; AD * 16 * cin * cout];
-    for co in 0..cout {
-        for ci in 0..cin {
-            let k = &w[(co * cin + ci) * kd_n * 9..][..kd_n * 9];
-            // columns, then rows: a[kd][r][q]
-            let mut a = [[[0f32; 4]; 4]; 3];
-            for kd in 0..kd_n {
-                let cols: [[f32; 4]; 3] =
-                    std::array::from_fn(|kh| g3([k[kd * 9 + kh * 3], k[kd * 9 + kh * 3 + 1], k[kd * 9 + kh * 3 + 2]]));
-                for q in 0..4 {
-                    let r = g3([cols[0][q], cols[1][q], cols[2][q]]);
-                    for (rr, v) in r.into_iter().enumerate() {
-                        a[kd][rr][q] = v;
-                    }
+    let up = SharedMut(u.as_mut_ptr());
+    for_groups(cin, |_, cis| {
+        let mut taps = vec![0f32; kvol * cout];
+        let mut cols = vec![0f32; kd_n * 12 * cout];
+        let mut rows = vec![0f32; kd_n * 16 * cout];
+        for ci in cis {
+            for co in 0..cout {
+                for t in 0..kvol {
+                    taps[t * cout + co] = w[(co * cin + ci) * kvol + t];
                 }
             }
-            // then depth
-            for r in 0..4 {
+            // columns: (kd, kh, kw) -> (kd, kh, q); rows: (kd, kh, q) -> (kd, r, q)
+            for kdh in 0..kd_n * 3 {
+                g_rows(&taps[kdh * 3 * cout..][..3 * cout], 1, &mut cols[kdh * 4 * cout..][..4 * cout], 1, cout);
+            }
+            for kd in 0..kd_n {
                 for q in 0..4 {
-                    let s: [f32; 4] =
-                        if AD == 4 { g3([a[0][r][q], a[1][r][q], a[2][r][q]]) } else { [a[0][r][q], 0.0, 0.0, 0.0] };
-                    for (si, v) in s.into_iter().enumerate().take(AD) {
-                        u[(((si * 4 + r) * 4 + q) * cin + ci) * cout + co] = v;
+                    g_rows(&cols[(kd * 12 + q) * cout..], 4, &mut rows[(kd * 16 + q) * cout..], 4, cout);
+                }
+            }
+            for rq in 0..16 {
+                for s in 0..AD {
+                    // SAFETY: row (p, ci) of U, inside it; input channel ci is this group's
+                    let dst = unsafe {
+                        std::slice::from_raw_parts_mut(up.get().add(((s * 16 + rq) * cin + ci) * cout), cout)
+                    };
+                    if AD == 1 {
+                        dst.copy_from_slice(&rows[rq * cout..][..cout]);
+                    } else {
+                        let l = |kd: usize| &rows[(kd * 16 + rq) * cout..][..cout];
+                        let g = G[s];
+                        for (o, ((a, b), c)) in dst.iter_mut().zip(l(0).iter().zip(l(1)).zip(l(2))) {
+                            *o = g[0] * a + g[1] * b + g[2] * c;
+                        }
                     }
                 }
             }
         }
-    }
+    });
     u
+}
+
+/// `G` of F(2, 3): four points from three taps.
+const G: [[f32; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
+
+/// `G` along one axis over lines of `n` output channels: input lines `k step` (k < 3) of
+/// `src` to output lines `r step` (r < 4) of `dst`.
+#[cfg(target_arch = "x86_64")]
+fn g_rows(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
+    let l = |k: usize| &src[k * step * n..][..n];
+    let (a, b, c) = (l(0), l(1), l(2));
+    for (r, g) in G.iter().enumerate() {
+        let o = &mut dst[r * dstep * n..][..n];
+        for i in 0..n {
+            o[i] = g[0] * a[i] + g[1] * b[i] + g[2] * c[i];
+        }
+    }
 }
 
 /// `B^T` of four vectors: `(d0 - d2, d1 + d2, d2 - d1, d1 - d3)`.
