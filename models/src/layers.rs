@@ -81,6 +81,11 @@ impl Conv {
     pub fn forward<T: Float>(&self, c: &Ctx<'_, T>, x: &Var<T>) -> Var<T> {
         let w = c.param(&join(&self.name, "weight"));
         let b = self.bias.then(|| c.param(&join(&self.name, "bias")));
+        self.apply(x, w, b)
+    }
+
+    /// The convolution of `x` with weight `w` and bias `b` in this layer's geometry.
+    pub fn apply<T: Float>(&self, x: &Var<T>, w: &Var<T>, b: Option<&Var<T>>) -> Var<T> {
         let (s, p, d) = (self.stride, self.pad, self.dil);
         match (self.dims, self.transpose) {
             (2, None) => ops::conv2d(x, w, b, [s; 2], [p; 2], [d; 2]),
@@ -150,9 +155,37 @@ impl ConvBn {
         ConvBn { conv: Conv::new(store, rng, conv, s), bn: BatchNorm::new(store, bn, s.cout) }
     }
 
+    /// Conv then batch norm. In inference (eval mode on a graph that records nothing) the
+    /// batch norm is folded into the convolution: `conv(x, w s) + (beta - mean s + bias s)`
+    /// with `s = gamma / sqrt(var + eps)` per output channel is the same function with one
+    /// pass over the output fewer. A recording graph keeps the two ops, so gradients in
+    /// eval mode are those of the unfolded network.
     pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        let y = self.conv.forward(c, x);
-        self.bn.forward(c, &y)
+        if c.train || x.graph().is_recording() {
+            let y = self.conv.forward(c, x);
+            return self.bn.forward(c, &y);
+        }
+        let (bn, conv) = (&self.bn.name, &self.conv.name);
+        let f64s = |a: &ArrayD<T>| a.iter().map(|v| v.as_f64()).collect::<Vec<f64>>();
+        let (gamma, beta) = (f64s(c.store.param(&join(bn, "weight"))), f64s(c.store.param(&join(bn, "bias"))));
+        let (mean, var) =
+            (f64s(c.store.buffer(&join(bn, "running_mean"))), f64s(c.store.buffer(&join(bn, "running_var"))));
+        let scale: Vec<f64> = gamma.iter().zip(&var).map(|(g, v)| g / (v + BN_EPS).sqrt()).collect();
+        let conv_bias = if self.conv.bias { f64s(c.store.param(&join(conv, "bias"))) } else { vec![0.0; scale.len()] };
+        let shift: Vec<T> =
+            (0..scale.len()).map(|o| T::from_f64(beta[o] + (conv_bias[o] - mean[o]) * scale[o])).collect();
+        let w = c.store.param(&join(conv, "weight")).as_standard_layout().into_owned();
+        // the output-channel axis: 0 of a convolution's weight, 1 of a transposed one's
+        let axis = usize::from(self.conv.transpose.is_some());
+        let (n, inner) = (w.shape()[axis], w.shape()[axis + 1..].iter().product::<usize>());
+        let mut w = w;
+        for (i, v) in w.as_slice_mut().expect("standard layout").chunks_mut(inner).enumerate() {
+            let sc = T::from_f64(scale[i % n]);
+            v.iter_mut().for_each(|v| *v = *v * sc);
+        }
+        let g = x.graph();
+        let shift = g.constant(ArrayD::from_shape_vec(IxDyn(&[n]), shift).expect("[cout]"));
+        self.conv.apply(x, &g.constant(w), Some(&shift))
     }
 }
 

@@ -52,7 +52,9 @@ pub fn run<T: Float>(
         let key = case.inputs.get(name).ok_or_else(|| format!("case {}: input '{name}' missing", case.name))?;
         file.tensor(case, key)?.to_float::<T>().ok_or_else(|| format!("input '{name}' is not float"))
     };
-    let g = Graph::<T>::new();
+    // eval cases ask no gradients: they run as inference does, on a graph that records
+    // nothing (so with batch norm folded into the convolutions)
+    let g = if train { Graph::<T>::new() } else { Graph::<T>::inference() };
     let mut outputs = BTreeMap::new();
     let mut ctx = Ctx::new(&g, &mut store, train);
     let leaves = ctx.params.clone();

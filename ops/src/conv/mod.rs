@@ -175,8 +175,9 @@ fn conv_transpose_nd<T: Float>(
     };
     if let Some(b) = b {
         let bias = standard_slice(b.value());
-        for (i, v) in y.iter_mut().enumerate() {
-            *v += bias[(i / g.pin()) % g.cin];
+        for (i, block) in y.chunks_mut(g.pin()).enumerate() {
+            let b = bias[i % g.cin];
+            block.iter_mut().for_each(|v| *v += b);
         }
     }
     let (xv, wv) = (x.shared(), w.shared());
