@@ -180,20 +180,7 @@ fn f32_matches_f64(c: &Case) -> Result<(), TestCaseError> {
         let v: Vec<_> = inputs.iter().map(|a| g.param(a.mapv(|x| x as f32))).collect();
         let got = run_n(&g, &v, c);
         ops::conv::kernel::set_enabled(true);
-        for (what, (a, b)) in ["forward", "input gradient", "transposed forward"].iter().zip(got.iter().zip(&want)) {
-            prop_assert_eq!(a.shape(), b.shape());
-            for (x, y) in a.iter().zip(b.iter()) {
-                // each value sums at most ck products of values below 1 in magnitude
-                prop_assert!(
-                    approx::abs_diff_eq!(*x as f64, *y, epsilon = 1e-6 * (ck + 1.0)),
-                    "kernel {}: {} {} vs {}",
-                    kernel,
-                    what,
-                    x,
-                    y
-                );
-            }
-        }
+        outputs_close(&got, &want, ck, 1.0, &format!("kernel {kernel}"))?;
     }
     Ok(())
 }
@@ -210,7 +197,9 @@ fn run_n<T: autograd::Float>(
     } else {
         ops::conv3d(&v[0], &v[1], v.get(2), a3(&c.stride), a3(&c.pad), a3(&c.dil))
     };
-    let dx = y.backward_with(y.value().clone()).get(&v[0]).expect("x gradient").clone();
+    let grads = y.backward_with(y.value().clone());
+    let dx = grads.get(&v[0]).expect("x gradient").clone();
+    let dw = grads.get(&v[1]).expect("w gradient").clone();
     // [cout, cin, k..] is a transposed convolution's [in, out, k..] from cout to cin channels
     let yc = g.constant(y.value().clone());
     let one = vec![1; c.size.len()];
@@ -220,7 +209,32 @@ fn run_n<T: autograd::Float>(
     } else {
         ops::conv_transpose3d(&yc, &v[1], None, a3(&one), a3(&zero), a3(&zero), a3(&c.dil))
     };
-    vec![y.value().clone(), dx, t.value().clone()]
+    vec![y.value().clone(), dx, t.value().clone(), dw]
+}
+
+/// The outputs of [`run_n`] in f32 against f64. A forward or input-gradient value sums at
+/// most `ck` products of values below 1 in magnitude, hence the bound; a weight-gradient
+/// value sums over every position, so its bound is relative to the largest.
+fn outputs_close(
+    got: &[autograd::ndarray::ArrayD<f32>],
+    want: &[autograd::ndarray::ArrayD<f64>],
+    ck: f64,
+    factor: f64,
+    label: &str,
+) -> Result<(), TestCaseError> {
+    let names = ["forward", "input gradient", "transposed forward", "weight gradient"];
+    for (what, (a, b)) in names.iter().zip(got.iter().zip(want)) {
+        prop_assert_eq!(a.shape(), b.shape());
+        let eps = if *what == "weight gradient" {
+            factor * 1e-6 * (1.0 + b.iter().fold(0.0f64, |m, v| m.max(v.abs())))
+        } else {
+            factor * 1e-6 * (ck + 1.0)
+        };
+        for (x, y) in a.iter().zip(b.iter()) {
+            prop_assert!(approx::abs_diff_eq!(*x as f64, *y, epsilon = eps), "{}: {} {} vs {}", label, what, x, y);
+        }
+    }
+    Ok(())
 }
 
 /// Wider cases than the gradchecks: up to 29 output channels and 70 positions a row.
@@ -296,8 +310,9 @@ fn winograd_case(n: usize) -> impl Strategy<Value = Case> {
 }
 
 /// Winograd (on and off) against the direct f64 convolution: forward, input gradient
-/// (a stride-1 convolution of `dy`, so Winograd too) and transposed forward. The bound is
-/// the direct f32 check's, twice over: the transforms add a few roundings per value.
+/// (a stride-1 convolution of `dy`, so Winograd too), transposed forward and weight
+/// gradient. The bounds are the direct f32 check's, twice over: the transforms add a few
+/// roundings per value.
 fn winograd_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
     use autograd::Graph;
     let inputs = conv_inputs(c, false);
@@ -315,19 +330,7 @@ fn winograd_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
         let got = run_n(&g, &v, c);
         ops::conv::winograd::set_enabled(true);
         ops::conv::winograd::set_broken(false);
-        for (what, (a, b)) in ["forward", "input gradient", "transposed forward"].iter().zip(got.iter().zip(&want)) {
-            prop_assert_eq!(a.shape(), b.shape());
-            for (x, y) in a.iter().zip(b.iter()) {
-                prop_assert!(
-                    approx::abs_diff_eq!(*x as f64, *y, epsilon = 2e-6 * (ck + 1.0)),
-                    "winograd {}: {} {} vs {}",
-                    on,
-                    what,
-                    x,
-                    y
-                );
-            }
-        }
+        outputs_close(&got, &want, ck, 2.0, &format!("winograd {on}"))?;
     }
     Ok(())
 }

@@ -218,8 +218,17 @@ pub fn backward<T: Float>(
     let direct_dx = if need_dx { input_grad_direct(g, batch, w, dy) } else { None };
     #[cfg(not(target_arch = "x86_64"))]
     let direct_dx: Option<Vec<T>> = None;
-    // the tiles compute the input gradient only when the direct way does not apply
+    // the tiles compute the input gradient only when the direct way does not apply, and
+    // the weight gradient only when Winograd does not
     let need_dx = need_dx && direct_dx.is_none();
+    #[cfg(target_arch = "x86_64")]
+    let fast_dw = if need_dw { weight_grad_fast(g, batch, x.expect("checked"), dy) } else { None };
+    #[cfg(not(target_arch = "x86_64"))]
+    let fast_dw: Option<Vec<T>> = None;
+    let need_dw = need_dw && fast_dw.is_none();
+    if !need_dx && !need_dw {
+        return (direct_dx, fast_dw);
+    }
     let tile = tile_len(ck);
     let items = tiles(g, batch, tile);
     let wm = ArrayView2::from_shape((g.cout, ck), w).expect("w view");
@@ -270,7 +279,14 @@ pub fn backward<T: Float>(
         dx.iter_mut().zip(&px).for_each(|(a, &b)| *a += b);
         dw.iter_mut().zip(&pw).for_each(|(a, &b)| *a += b);
     }
-    (direct_dx.or(need_dx.then_some(dx)), need_dw.then_some(dw))
+    (direct_dx.or(need_dx.then_some(dx)), fast_dw.or(need_dw.then_some(dw)))
+}
+
+/// The weight gradient by Winograd (`winograd.rs`) where it applies: f32, 3x3(x3), stride 1.
+#[cfg(target_arch = "x86_64")]
+fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Option<Vec<T>> {
+    let (x32, dy32) = (as_f32(x)?, as_f32(dy)?);
+    super::winograd::applies(g).then(|| into_t(super::winograd::weight_grad(g, batch, x32, dy32)))
 }
 
 /// The input gradient of a stride-1 convolution as a stride-1 convolution itself, run by

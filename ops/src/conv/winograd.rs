@@ -69,13 +69,42 @@ pub fn applies(g: &Geom) -> bool {
         && (g.k == [3, 3, 3] || g.k == [1, 3, 3])
 }
 
-/// Tiles along an axis of output size `out` and kernel `k`, and outputs per tile.
+/// The tiles of a geometry: rows (image, tile depth, tile row) of `tw` tiles, grouped in
+/// chunks of `rows_per_chunk` rows.
 #[cfg(target_arch = "x86_64")]
-fn axis(out: usize, k: usize) -> (usize, usize) {
-    if k == 3 {
-        (out.div_ceil(2), 2)
-    } else {
-        (out, 1)
+struct Tiling {
+    /// Tile depths and rows per image, tiles per row.
+    td: usize,
+    th: usize,
+    tw: usize,
+    /// Output depths per tile (2, or 1 for a kernel of depth 1).
+    md: usize,
+    rows: usize,
+    rows_per_chunk: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Tiling {
+    fn new(g: &Geom, batch: usize) -> Tiling {
+        let [od, oh, ow] = g.out;
+        let (td, md) = if g.k[0] == 3 { (od.div_ceil(2), 2) } else { (od, 1) };
+        let (th, tw) = (oh.div_ceil(2), ow.div_ceil(2));
+        Tiling { td, th, tw, md, rows: batch * td * th, rows_per_chunk: (CHUNK_TILES / tw).max(1) }
+    }
+    fn chunks(&self) -> usize {
+        self.rows.div_ceil(self.rows_per_chunk)
+    }
+    /// The rows of chunk `c`.
+    fn chunk(&self, c: usize) -> std::ops::Range<usize> {
+        c * self.rows_per_chunk..((c + 1) * self.rows_per_chunk).min(self.rows)
+    }
+    /// (image, tile depth, tile row) of row `row`.
+    fn tile_row(&self, row: usize) -> (usize, usize, usize) {
+        (row / (self.td * self.th), (row / self.th) % self.td, row % self.th)
+    }
+    /// Tiles per chunk at most.
+    fn chunk_tiles(&self) -> usize {
+        self.rows_per_chunk * self.tw
     }
 }
 
@@ -92,60 +121,94 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
     }
 }
 
-/// The transform with `AD` input points along depth (4 for F(2, 3), 1 for a kernel of 1).
+/// The weight gradient `dw [cout, cin, k] = sum_positions dy x` of a geometry that
+/// [`applies`], by the transposed algorithm: per point `p`, `dU[p, ci, co] = sum_t
+/// V[p, ci, t] D[p, co, t]` over all tiles t, with `V` the forward's input transform and
+/// `D = A dy A^T` (on each axis) the output gradient's; then `dw = G^T dU G`. Each group of
+/// chunks sums its own `dU`, and the groups are added in order.
+#[cfg(target_arch = "x86_64")]
+pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    assert!(applies(g), "winograd::weight_grad on {g:?}");
+    assert!(x.len() == batch * g.cin * g.pin() && dy.len() == batch * g.cout * g.pout());
+    if g.k[0] == 3 {
+        grad_run::<4>(g, batch, x, dy)
+    } else {
+        grad_run::<1>(g, batch, x, dy)
+    }
+}
+
+/// The input transform of the rows `rows` of a chunk into `v` (point p, channel ci, tile t
+/// at `v[p vs + ci t_n + t]`, `t_n` the chunk's tiles).
+#[cfg(target_arch = "x86_64")]
+fn input_chunk<const AD: usize>(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize) {
+    let np = AD * 16;
+    let [dn, hn, wn] = g.inp;
+    let plane = dn * hn * wn;
+    let t_n = rows.len() * tl.tw;
+    // channel by channel, so that consecutive rows read overlapping input lines
+    for ci in 0..g.cin {
+        for row in rows.clone() {
+            let (b, td, th) = tl.tile_row(row);
+            let xc = &x[(b * g.cin + ci) * plane..][..plane];
+            // input line (i, j) of the tile row: depth td md + i, row 2 th + j, both
+            // shifted by the padding; None in the padding
+            let mut lines = [[None; 4]; 4];
+            for (i, li) in lines.iter_mut().enumerate().take(AD) {
+                for (j, l) in li.iter_mut().enumerate() {
+                    let d = (td * tl.md + i).checked_sub(g.pad[0]).filter(|&d| d < dn);
+                    let h = (th * 2 + j).checked_sub(g.pad[1]).filter(|&h| h < hn);
+                    *l = d.zip(h).map(|(d, h)| &xc[(d * hn + h) * wn..][..wn]);
+                }
+            }
+            let dst = &mut v[ci * t_n + (row - rows.start) * tl.tw..];
+            assert!(dst.len() > (np - 1) * vs + tl.tw - 1);
+            // SAFETY: AVX-512F is available (`applies`); point p's tw values go to
+            // dst[p vs..], inside dst (asserted)
+            unsafe { input_row::<AD>(&lines, g.pad[2], tl.tw, dst.as_mut_ptr(), vs) };
+        }
+    }
+}
+
+/// Output line (depth a, row c) of tile row (b, td, th) of channel `ch` in a `[B, C, out]`
+/// buffer at `base`, or null where it falls outside the output.
+#[cfg(target_arch = "x86_64")]
+fn out_lines<T>(g: &Geom, tl: &Tiling, base: *mut T, c_n: usize, (b, td, th): (usize, usize, usize), ch: usize) -> [[*mut T; 2]; 2] {
+    let [od_n, oh_n, ow_n] = g.out;
+    let mut out = [[std::ptr::null_mut(); 2]; 2];
+    for (a, oa) in out.iter_mut().enumerate().take(tl.md) {
+        for (cc, o) in oa.iter_mut().enumerate() {
+            let (od, oh) = (td * tl.md + a, th * 2 + cc);
+            if od < od_n && oh < oh_n {
+                *o = base.wrapping_add(((b * c_n + ch) * od_n + od) * oh_n * ow_n + oh * ow_n);
+            }
+        }
+    }
+    out
+}
+
+/// The forward with `AD` input points along depth (4 for F(2, 3), 1 for a kernel of 1).
 #[cfg(target_arch = "x86_64")]
 fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     let np = AD * 16;
     let (cin, cout) = (g.cin, g.cout);
-    let [od_n, oh_n, ow_n] = g.out;
-    let [dn, hn, wn] = g.inp;
-    let (td_n, md) = axis(od_n, g.k[0]);
-    let (th_n, _) = axis(oh_n, 3);
-    let (tw_n, _) = axis(ow_n, 3);
+    let tl = Tiling::new(g, batch);
     let u = weight_transform::<AD>(w, cin, cout);
-    let rows = batch * td_n * th_n;
-    let rows_per_chunk = (CHUNK_TILES / tw_n).max(1);
-    let chunks = rows.div_ceil(rows_per_chunk);
     let n = batch * cout * g.pout();
     // uninitialised: the output transform writes every element
     let mut y: Vec<f32> = Vec::with_capacity(n);
     let yp = SharedMut(y.as_mut_ptr());
     let broken = BROKEN.with(|b| b.get());
-    let plane = dn * hn * wn;
-    for_groups(chunks, |_, range| {
-        let tmax = rows_per_chunk * tw_n;
+    for_groups(tl.chunks(), |_, range| {
         // a point's block of V or M a little longer than its rows: blocks of a power of
         // two bytes would put all 64 points' lines of a tile row in one L1 set
-        let (vs, ms) = (cin * tmax + 16, cout * tmax + 16);
+        let (vs, ms) = (cin * tl.chunk_tiles() + 16, cout * tl.chunk_tiles() + 16);
         let mut v = vec![0f32; np * vs];
         let mut m = vec![0f32; np * ms];
         let (mut offs, mut offs_t) = (Vec::new(), 0);
         for c in range {
-            let (r0, r1) = (c * rows_per_chunk, ((c + 1) * rows_per_chunk).min(rows));
-            let t = (r1 - r0) * tw_n;
-            let tile_row = |row: usize| (row / (td_n * th_n), (row / th_n) % td_n, row % th_n);
-            // channel by channel, so that consecutive rows read overlapping input lines
-            for ci in 0..cin {
-                for row in r0..r1 {
-                    let (b, td, th) = tile_row(row);
-                    let xc = &x[(b * cin + ci) * plane..][..plane];
-                    // input line (i, j) of the tile row: depth td md + i, row 2 th + j,
-                    // both shifted by the padding; None in the padding
-                    let mut lines = [[None; 4]; 4];
-                    for (i, li) in lines.iter_mut().enumerate().take(AD) {
-                        for (j, l) in li.iter_mut().enumerate() {
-                            let d = (td * md + i).checked_sub(g.pad[0]).filter(|&d| d < dn);
-                            let h = (th * 2 + j).checked_sub(g.pad[1]).filter(|&h| h < hn);
-                            *l = d.zip(h).map(|(d, h)| &xc[(d * hn + h) * wn..][..wn]);
-                        }
-                    }
-                    let dst = &mut v[ci * t + (row - r0) * tw_n..];
-                    assert!(dst.len() > (np - 1) * vs + tw_n - 1);
-                    // SAFETY: AVX-512F is available (`applies`); point p's tw_n values go
-                    // to dst[p vs..], inside dst (asserted)
-                    unsafe { input_row::<AD>(&lines, g.pad[2], tw_n, dst.as_mut_ptr(), vs) };
-                }
-            }
+            let rows = tl.chunk(c);
+            let t = rows.len() * tl.tw;
+            input_chunk::<AD>(g, &tl, x, rows.clone(), &mut v, vs);
             if offs_t != t {
                 (offs, offs_t) = (super::kernel::strided_rows(cin, t), t);
             }
@@ -154,38 +217,19 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
                 // tiles, U[p] cin x cout weights, M[p] cout rows of t, all this group's own
                 unsafe {
                     let up = &u[p * cin * cout..(p + 1) * cin * cout];
-                    super::kernel::tile_gemm(
-                        t,
-                        v[p * vs..].as_ptr(),
-                        &offs,
-                        cout,
-                        up,
-                        None,
-                        m[p * ms..].as_mut_ptr(),
-                        t,
-                    );
+                    super::kernel::tile_gemm(t, v[p * vs..].as_ptr(), &offs, cout, up, None, m[p * ms..].as_mut_ptr(), t);
                 }
             }
-            for row in r0..r1 {
-                let (b, td, th) = tile_row(row);
+            for row in rows.clone() {
                 for co in 0..cout {
-                    let mut out = [[std::ptr::null_mut(); 2]; 2];
-                    for (a, oa) in out.iter_mut().enumerate().take(md) {
-                        for (cc, o) in oa.iter_mut().enumerate() {
-                            let (od, oh) = (td * md + a, th * 2 + cc);
-                            if od < od_n && oh < oh_n {
-                                // SAFETY: line (b, co, od, oh) of W' lies inside y
-                                *o = unsafe { yp.get().add(((b * cout + co) * od_n + od) * oh_n * ow_n + oh * ow_n) };
-                            }
-                        }
-                    }
-                    let src = &m[co * t + (row - r0) * tw_n..];
-                    assert!(src.len() > (np - 1) * ms + tw_n - 1);
+                    let out = out_lines(g, &tl, yp.get(), cout, tl.tile_row(row), co);
+                    let src = &m[co * t + (row - rows.start) * tl.tw..];
+                    assert!(src.len() > (np - 1) * ms + tl.tw - 1);
                     let bv = bias.map_or(0.0, |b| b[co]);
                     // SAFETY: AVX-512F is available; reads inside src (asserted); the
-                    // output lines lie in tile row (b, td, th), which only this chunk
-                    // holds, and W' <= 2 tw_n
-                    unsafe { output_row::<AD>(src.as_ptr(), ms, tw_n, ow_n, bv, broken, &out) };
+                    // output lines lie inside y in tile row (b, td, th), which only this
+                    // chunk holds, and W' <= 2 tw
+                    unsafe { output_row::<AD>(src.as_ptr(), ms, tl.tw, g.out[2], bv, broken, &out) };
                 }
             }
         }
@@ -193,6 +237,50 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
     // SAFETY: the tiles cover every (image, channel, position) of the output
     unsafe { y.set_len(n) };
     y
+}
+
+/// The weight gradient with `AD` input points along depth.
+#[cfg(target_arch = "x86_64")]
+fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
+    let np = AD * 16;
+    let (cin, cout) = (g.cin, g.cout);
+    let tl = Tiling::new(g, batch);
+    let broken = BROKEN.with(|b| b.get());
+    let parts = for_groups(tl.chunks(), |_, range| {
+        let (vs, ds) = (cin * tl.chunk_tiles() + 16, cout * tl.chunk_tiles() + 16);
+        let mut v = vec![0f32; np * vs];
+        let mut d = vec![0f32; np * ds];
+        let mut du = vec![0f32; np * cin * cout];
+        for c in range {
+            let rows = tl.chunk(c);
+            let t = rows.len() * tl.tw;
+            input_chunk::<AD>(g, &tl, x, rows.clone(), &mut v, vs);
+            for row in rows.clone() {
+                for co in 0..cout {
+                    let lines = out_lines(g, &tl, dy.as_ptr() as *mut f32, cout, tl.tile_row(row), co);
+                    let dst = &mut d[co * t + (row - rows.start) * tl.tw..];
+                    assert!(dst.len() > (np - 1) * ds + tl.tw - 1);
+                    // SAFETY: AVX-512F is available; the non-null lines are lines of dy
+                    // (W' values each), only read; point p's tw values go to dst[p ds..]
+                    unsafe { grad_row::<AD>(&lines, tl.tw, g.out[2], broken, dst.as_mut_ptr(), ds) };
+                }
+            }
+            for p in 0..np {
+                let a = ArrayView2::from_shape((cin, t).strides((t, 1)), &v[p * vs..][..cin * t]).expect("V[p]");
+                let bt = ArrayView2::from_shape((t, cout).strides((1, t)), &d[p * ds..][..cout * t]).expect("D[p]^T");
+                let mut cm = ArrayViewMut2::from_shape((cin, cout), &mut du[p * cin * cout..][..cin * cout]).expect("dU[p]");
+                autograd::gemm_serial(1.0, &a, &bt, 1.0, &mut cm);
+            }
+        }
+        du
+    });
+    let mut parts = parts.into_iter();
+    let mut du = parts.next().expect("at least one group");
+    for part in parts {
+        du.iter_mut().zip(&part).for_each(|(a, &b)| *a += b);
+    }
+    weight_untransform::<AD>(&du, cin, cout)
 }
 
 /// `U[p, ci, co]`: `w[co, ci]` (3x3x3, or 1x3x3 when `AD` is 1) transformed by `G` on
@@ -260,6 +348,128 @@ fn g_rows(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
         for i in 0..n {
             o[i] = g[0] * a[i] + g[1] * b[i] + g[2] * c[i];
         }
+    }
+}
+
+/// `dw [cout, cin, k]` from `dU[p, ci, co]`: `G^T` on each axis of kernel 3 (points to
+/// taps), the adjoint of [`weight_transform`]; in parallel over input channels, each over
+/// contiguous output channels.
+#[cfg(target_arch = "x86_64")]
+fn weight_untransform<const AD: usize>(du: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+    let kd_n = if AD == 4 { 3 } else { 1 };
+    let kvol = kd_n * 9;
+    let mut dw = vec![0f32; cout * cin * kvol];
+    let dwp = SharedMut(dw.as_mut_ptr());
+    for_groups(cin, |_, cis| {
+        // per channel: points [s][r][q][co], then depth -> [kd][r][q], rows -> [kd][kh][q],
+        // columns -> [kd][kh][kw]
+        let mut pts = vec![0f32; AD * 16 * cout];
+        let mut e = vec![0f32; kd_n * 16 * cout];
+        let mut f = vec![0f32; kd_n * 12 * cout];
+        let mut taps = vec![0f32; kvol * cout];
+        for ci in cis {
+            for p in 0..AD * 16 {
+                pts[p * cout..][..cout].copy_from_slice(&du[(p * cin + ci) * cout..][..cout]);
+            }
+            if AD == 4 {
+                for rq in 0..16 {
+                    gt_rows(&pts[rq * cout..], 16, &mut e[rq * cout..], 16, cout);
+                }
+            } else {
+                e.copy_from_slice(&pts);
+            }
+            for kd in 0..kd_n {
+                for q in 0..4 {
+                    gt_rows(&e[(kd * 16 + q) * cout..], 4, &mut f[(kd * 12 + q) * cout..], 4, cout);
+                }
+            }
+            for kdh in 0..kd_n * 3 {
+                gt_rows(&f[kdh * 4 * cout..], 1, &mut taps[kdh * 3 * cout..], 1, cout);
+            }
+            for co in 0..cout {
+                for t in 0..kvol {
+                    // SAFETY: inside dw; input channel ci is this group's alone
+                    unsafe { *dwp.get().add((co * cin + ci) * kvol + t) = taps[t * cout + co] };
+                }
+            }
+        }
+    });
+    dw
+}
+
+/// `G^T` along one axis over lines of `n` output channels: input lines `p step` (p < 4) of
+/// `src` to output lines `k dstep` (k < 3) of `dst`.
+#[cfg(target_arch = "x86_64")]
+fn gt_rows(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
+    let l = |p: usize| &src[p * step * n..][..n];
+    let pts = [l(0), l(1), l(2), l(3)];
+    for k in 0..3 {
+        let o = &mut dst[k * dstep * n..][..n];
+        let g = [G[0][k], G[1][k], G[2][k], G[3][k]];
+        for i in 0..n {
+            o[i] = g[0] * pts[0][i] + g[1] * pts[1][i] + g[2] * pts[2][i] + g[3] * pts[3][i];
+        }
+    }
+}
+
+/// `A` of F(2, 3) on two vectors: `(y0, y0 + y1, y0 - y1, -s3 y1)` (`s3` is 1, -1 in the
+/// broken variant).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn a4(y0: __m512, y1: __m512, s3: __m512) -> [__m512; 4] {
+    [y0, _mm512_add_ps(y0, y1), _mm512_sub_ps(y0, y1), _mm512_mul_ps(_mm512_sub_ps(_mm512_setzero_ps(), s3), y1)]
+}
+
+/// The output gradient's transform of one row of `tw` tiles of one channel: `A` along
+/// columns, rows and depth of each tile's 2x2x2 (1x2x2) values; point `p` of tile t to
+/// `dst[p stride + t]`. `lines[a][c]` is the gradient's line (depth a, row c) of the row,
+/// `ow_n` values (null outside the output: zeros).
+///
+/// # Safety
+/// AVX-512F is available; non-null lines are valid for `ow_n` reads; `dst` is valid for
+/// writes at `p stride + t`, `p < 16 AD`, `t < tw`; `ow_n <= 2 tw`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn grad_row<const AD: usize>(lines: &[[*mut f32; 2]; 2], tw: usize, ow_n: usize, broken: bool, dst: *mut f32, stride: usize) {
+    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    let s3 = _mm512_set1_ps(if broken { -1.0 } else { 1.0 });
+    let zero = _mm512_setzero_ps();
+    let md = if AD == 4 { 2 } else { 1 };
+    let mut t = 0;
+    while t < tw {
+        let left = ow_n - 2 * t;
+        // cols[a][c][q]: A along columns of line (a, c)
+        let mut cols = [[[zero; 4]; 2]; 2];
+        for a in 0..md {
+            for c in 0..2 {
+                let l = lines[a][c] as *const f32;
+                if !l.is_null() {
+                    let lo = _mm512_maskz_loadu_ps(mask(left), l.add(2 * t));
+                    let hi = _mm512_maskz_loadu_ps(mask(left.saturating_sub(16)), l.wrapping_add(2 * t + 16));
+                    let (e, o) = (_mm512_permutex2var_ps(lo, even, hi), _mm512_permutex2var_ps(lo, odd, hi));
+                    cols[a][c] = a4(e, o, s3);
+                }
+            }
+        }
+        let m = mask(tw - t);
+        for q in 0..4 {
+            // rows: (a, c, q) -> (a, r, q)
+            let r0 = a4(cols[0][0][q], cols[0][1][q], s3);
+            let r1 = if AD == 4 { a4(cols[1][0][q], cols[1][1][q], s3) } else { [zero; 4] };
+            for r in 0..4 {
+                let rq = r * 4 + q;
+                if AD == 1 {
+                    _mm512_mask_storeu_ps(dst.add(rq * stride + t), m, r0[r]);
+                } else {
+                    // depth: (a, r, q) -> (s, r, q)
+                    for (si, v) in a4(r0[r], r1[r], s3).into_iter().enumerate() {
+                        _mm512_mask_storeu_ps(dst.add((si * 16 + rq) * stride + t), m, v);
+                    }
+                }
+            }
+        }
+        t += 16;
     }
 }
 
