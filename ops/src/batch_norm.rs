@@ -20,6 +20,26 @@ fn blocks<T: Copy>(x: &[T], c: usize, channels: usize, s: usize) -> impl Iterato
     x.chunks_exact(channels * s).map(move |img| &img[c * s..(c + 1) * s])
 }
 
+/// Lanes of the f64 sums below: eight independent accumulators, so the loop vectorises;
+/// they are added in a fixed order, so the sum does not depend on anything but the data.
+const LANES: usize = 8;
+
+/// `sum f(i)` for `i < n` in f64, over [`LANES`] accumulators.
+#[inline(always)]
+fn sum_lanes(n: usize, f: impl Fn(usize) -> f64) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let full = n / LANES * LANES;
+    for i in (0..full).step_by(LANES) {
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += f(i + l);
+        }
+    }
+    for (l, i) in (full..n).enumerate() {
+        acc[l] += f(i);
+    }
+    acc.iter().sum()
+}
+
 /// `y = (x - mean) / sqrt(var + eps) * weight + bias` per channel. `x [B, C, ...]`;
 /// `weight`, `bias`, `running_mean`, `running_var` `[C]`. In train mode the running
 /// statistics are updated in place: `r = (1 - momentum) r + momentum * stat`.
@@ -55,9 +75,16 @@ pub fn batch_norm<T: Float>(
 
     let stats = if training {
         let per: Vec<(f64, f64)> = crate::parallel::map_indices(c, |ch| {
-            let sum: f64 = blocks(xd, ch, c, s).flat_map(|b| b.iter()).map(|v| v.as_f64()).sum();
+            let sum: f64 = blocks(xd, ch, c, s).map(|b| sum_lanes(b.len(), |i| b[i].as_f64())).sum();
             let mean = sum / n as f64;
-            let sq: f64 = blocks(xd, ch, c, s).flat_map(|b| b.iter()).map(|v| (v.as_f64() - mean).powi(2)).sum();
+            let sq: f64 = blocks(xd, ch, c, s)
+                .map(|b| {
+                    sum_lanes(b.len(), |i| {
+                        let d = b[i].as_f64() - mean;
+                        d * d
+                    })
+                })
+                .sum();
             (mean, sq / n as f64)
         });
         let m = momentum;
@@ -80,13 +107,16 @@ pub fn batch_norm<T: Float>(
     let mut y = ArrayD::<T>::zeros(x.value().raw_dim());
     let yp = SharedMut(y.as_mut_ptr());
     crate::parallel::map_indices(c, |ch| {
-        let (mean, inv, g, b) = (stats.mean[ch], stats.invstd[ch], gamma[ch], beta[ch]);
+        // y = (x - mean) a + beta per channel in T (subtracting first keeps the digits
+        // of values near the mean)
+        let a = stats.invstd[ch] * gamma[ch];
+        let (mt, at, bt) = (T::from_f64(stats.mean[ch]), T::from_f64(a), T::from_f64(beta[ch]));
         for img in 0..shape[0] {
             let off = (img * c + ch) * s;
             // SAFETY: each channel writes only its own blocks of y.
             let out = unsafe { std::slice::from_raw_parts_mut(yp.get().add(off), s) };
             for (o, &v) in out.iter_mut().zip(&xd[off..off + s]) {
-                *o = T::from_f64((v.as_f64() - mean) * inv * g + b);
+                *o = (v - mt) * at + bt;
             }
         }
     });
@@ -104,11 +134,10 @@ pub fn batch_norm<T: Float>(
             let (mean, inv) = (stats.mean[ch], stats.invstd[ch]);
             let (mut sd, mut sdx) = (0.0, 0.0);
             for (xb, db) in blocks(xd, ch, c, s).zip(blocks(dyd, ch, c, s)) {
-                for (&xv, &dv) in xb.iter().zip(db) {
-                    let d = dv.as_f64();
-                    sd += d;
-                    sdx += d * (xv.as_f64() - mean) * inv;
-                }
+                sd += sum_lanes(db.len(), |i| db[i].as_f64());
+                // sum dy (x - mean) inv = inv (sum dy x - mean sum dy), summed directly
+                // for accuracy
+                sdx += sum_lanes(db.len(), |i| db[i].as_f64() * (xb[i].as_f64() - mean)) * inv;
             }
             (sd, sdx)
         });
@@ -118,18 +147,17 @@ pub fn batch_norm<T: Float>(
             crate::parallel::map_indices(c, |ch| {
                 let (mean, inv, g) = (stats.mean[ch], stats.invstd[ch], gamma[ch]);
                 let (md, mdx) = (sums[ch].0 / n as f64, sums[ch].1 / n as f64);
+                // dx = g inv (dy - md - xhat mdx) with xhat = (x - mean) inv, that is
+                // dx = dy a + (x - mean) b + c per channel (train mode; eval: dx = dy a)
+                let a = g * inv;
+                let (b, c0) = if training { (-a * inv * mdx, -a * md) } else { (0.0, 0.0) };
+                let (mt, at, bt, ct) = (T::from_f64(mean), T::from_f64(a), T::from_f64(b), T::from_f64(c0));
                 for img in 0..shape[0] {
                     let off = (img * c + ch) * s;
                     // SAFETY: each channel writes only its own blocks of dx.
                     let out = unsafe { std::slice::from_raw_parts_mut(dp.get().add(off), s) };
                     for ((o, &xv), &dv) in out.iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]) {
-                        let v = if training {
-                            let xhat = (xv.as_f64() - mean) * inv;
-                            g * inv * (dv.as_f64() - md - xhat * mdx)
-                        } else {
-                            g * inv * dv.as_f64()
-                        };
-                        *o = T::from_f64(v);
+                        *o = dv * at + (xv - mt) * bt + ct;
                     }
                 }
             });
