@@ -166,6 +166,18 @@ fn itertools(k: isize) -> Vec<(isize, isize, isize)> {
 /// convolution's forward (which is that input gradient). With the kernels switched off,
 /// f32 takes the general GEMM, which must agree too.
 fn f32_matches_f64(c: &Case) -> Result<(), TestCaseError> {
+    f32_in_both_settings(c, ops::conv::kernel::set_enabled, || ops::conv::kernel::set_enabled(true), 1.0, "kernel")
+}
+
+/// [`run_n`] in f64, then in f32 with `set(true)` and `set(false)` (each followed by
+/// `reset()`), each compared by [`outputs_close`] with its bound times `factor`.
+fn f32_in_both_settings(
+    c: &Case,
+    set: impl Fn(bool),
+    reset: impl Fn(),
+    factor: f64,
+    label: &str,
+) -> Result<(), TestCaseError> {
     use autograd::Graph;
     let inputs = conv_inputs(c, false);
     let want = {
@@ -174,13 +186,13 @@ fn f32_matches_f64(c: &Case) -> Result<(), TestCaseError> {
         run_n(&g, &v, c)
     };
     let ck = (c.cin.max(c.cout) * c.k.iter().product::<usize>()) as f64;
-    for kernel in [true, false] {
-        ops::conv::kernel::set_enabled(kernel);
+    for on in [true, false] {
+        set(on);
         let g = Graph::<f32>::new();
         let v: Vec<_> = inputs.iter().map(|a| g.param(a.mapv(|x| x as f32))).collect();
         let got = run_n(&g, &v, c);
-        ops::conv::kernel::set_enabled(true);
-        outputs_close(&got, &want, ck, 1.0, &format!("kernel {kernel}"))?;
+        reset();
+        outputs_close(&got, &want, ck, factor, &format!("{label} {on}"))?;
     }
     Ok(())
 }
@@ -314,25 +326,15 @@ fn winograd_case(n: usize) -> impl Strategy<Value = Case> {
 /// gradient. The bounds are the direct f32 check's, twice over: the transforms add a few
 /// roundings per value.
 fn winograd_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
-    use autograd::Graph;
-    let inputs = conv_inputs(c, false);
-    let want = {
-        let g = Graph::<f64>::new();
-        let v: Vec<_> = inputs.iter().map(|a| g.param(a.clone())).collect();
-        run_n(&g, &v, c)
-    };
-    let ck = (c.cin.max(c.cout) * c.k.iter().product::<usize>()) as f64;
-    for on in [true, false] {
+    let set = |on: bool| {
         ops::conv::winograd::set_enabled(on);
         ops::conv::winograd::set_broken(broken);
-        let g = Graph::<f32>::new();
-        let v: Vec<_> = inputs.iter().map(|a| g.param(a.mapv(|x| x as f32))).collect();
-        let got = run_n(&g, &v, c);
+    };
+    let reset = || {
         ops::conv::winograd::set_enabled(true);
         ops::conv::winograd::set_broken(false);
-        outputs_close(&got, &want, ck, 2.0, &format!("winograd {on}"))?;
-    }
-    Ok(())
+    };
+    f32_in_both_settings(c, set, reset, 2.0, "winograd")
 }
 
 proptest! {

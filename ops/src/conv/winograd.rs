@@ -140,7 +140,14 @@ pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
 /// The input transform of the rows `rows` of a chunk into `v` (point p, channel ci, tile t
 /// at `v[p vs + ci t_n + t]`, `t_n` the chunk's tiles).
 #[cfg(target_arch = "x86_64")]
-fn input_chunk<const AD: usize>(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize) {
+fn input_chunk<const AD: usize>(
+    g: &Geom,
+    tl: &Tiling,
+    x: &[f32],
+    rows: std::ops::Range<usize>,
+    v: &mut [f32],
+    vs: usize,
+) {
     let np = AD * 16;
     let [dn, hn, wn] = g.inp;
     let plane = dn * hn * wn;
@@ -172,7 +179,14 @@ fn input_chunk<const AD: usize>(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops
 /// Output line (depth a, row c) of tile row (b, td, th) of channel `ch` in a `[B, C, out]`
 /// buffer at `base`, or null where it falls outside the output.
 #[cfg(target_arch = "x86_64")]
-fn out_lines<T>(g: &Geom, tl: &Tiling, base: *mut T, c_n: usize, (b, td, th): (usize, usize, usize), ch: usize) -> [[*mut T; 2]; 2] {
+fn out_lines<T>(
+    g: &Geom,
+    tl: &Tiling,
+    base: *mut T,
+    c_n: usize,
+    (b, td, th): (usize, usize, usize),
+    ch: usize,
+) -> [[*mut T; 2]; 2] {
     let [od_n, oh_n, ow_n] = g.out;
     let mut out = [[std::ptr::null_mut(); 2]; 2];
     for (a, oa) in out.iter_mut().enumerate().take(tl.md) {
@@ -217,7 +231,16 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
                 // tiles, U[p] cin x cout weights, M[p] cout rows of t, all this group's own
                 unsafe {
                     let up = &u[p * cin * cout..(p + 1) * cin * cout];
-                    super::kernel::tile_gemm(t, v[p * vs..].as_ptr(), &offs, cout, up, None, m[p * ms..].as_mut_ptr(), t);
+                    super::kernel::tile_gemm(
+                        t,
+                        v[p * vs..].as_ptr(),
+                        &offs,
+                        cout,
+                        up,
+                        None,
+                        m[p * ms..].as_mut_ptr(),
+                        t,
+                    );
                 }
             }
             for row in rows.clone() {
@@ -269,7 +292,8 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
             for p in 0..np {
                 let a = ArrayView2::from_shape((cin, t).strides((t, 1)), &v[p * vs..][..cin * t]).expect("V[p]");
                 let bt = ArrayView2::from_shape((t, cout).strides((1, t)), &d[p * ds..][..cout * t]).expect("D[p]^T");
-                let mut cm = ArrayViewMut2::from_shape((cin, cout), &mut du[p * cin * cout..][..cin * cout]).expect("dU[p]");
+                let mut cm =
+                    ArrayViewMut2::from_shape((cin, cout), &mut du[p * cin * cout..][..cin * cout]).expect("dU[p]");
                 autograd::gemm_serial(1.0, &a, &bt, 1.0, &mut cm);
             }
         }
@@ -430,7 +454,14 @@ unsafe fn a4(y0: __m512, y1: __m512, s3: __m512) -> [__m512; 4] {
 /// writes at `p stride + t`, `p < 16 AD`, `t < tw`; `ow_n <= 2 tw`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn grad_row<const AD: usize>(lines: &[[*mut f32; 2]; 2], tw: usize, ow_n: usize, broken: bool, dst: *mut f32, stride: usize) {
+unsafe fn grad_row<const AD: usize>(
+    lines: &[[*mut f32; 2]; 2],
+    tw: usize,
+    ow_n: usize,
+    broken: bool,
+    dst: *mut f32,
+    stride: usize,
+) {
     let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
     let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
     let s3 = _mm512_set1_ps(if broken { -1.0 } else { 1.0 });
