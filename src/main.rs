@@ -222,7 +222,8 @@ struct AblateArgs {
     /// sgce+reconc, sgce+recond, sgce+ce+recond, sgce+sce+recond, psmnet, psmnet-th.
     #[arg(long)]
     rows: Option<String>,
-    /// Seeds per row (1, 2, ...; 3 by default).
+    /// Seeds per row (1, 2, ...; 3 by default). A seed moves initialisation and data
+    /// order; every run has the same crops (--crop-seed, 1 by default).
     #[arg(long, default_value_t = 3)]
     seeds: usize,
     /// The shared budget (--out is the ablation's folder; --model, --ce, --recon, --term,
