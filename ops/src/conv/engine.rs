@@ -15,7 +15,10 @@
 //! In f32 on AVX-512 (`kernel.rs`) the forward and the input gradient's GEMM run on a
 //! kernel that reads their right operand in place; stride-1 forwards skip im2col too, the
 //! kernel reading the zero-padded input directly ([`forward_direct`]), and so do stride-1
-//! input gradients, which are such a convolution of `dy` ([`input_grad_direct`]).
+//! input gradients, which are such a convolution of `dy` ([`input_grad_direct`]). Stride-1
+//! 3x3x3 and 3x3 convolutions take Winograd instead (`winograd.rs`) for all three: the
+//! forward, the input gradient (through the same flipped-kernel convolution) and the
+//! weight gradient.
 
 use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
 use autograd::{gemm_serial, Float};
@@ -165,6 +168,7 @@ fn forward_direct<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Opti
 
 /// An f32 buffer handed over as `Vec<T>`; only called where `T` is f32 (checked by
 /// [`as_f32`] on the inputs).
+#[cfg(target_arch = "x86_64")]
 fn into_t<T: Float>(y: Vec<f32>) -> Vec<T> {
     assert_eq!(std::any::TypeId::of::<T>(), std::any::TypeId::of::<f32>(), "T is f32");
     let mut y = std::mem::ManuallyDrop::new(y);

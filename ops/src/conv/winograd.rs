@@ -18,6 +18,11 @@
 //!   `M[p, co, t] = sum_ci U[p, ci, co] V[p, ci, t]` on the tile kernel (`kernel.rs`, the
 //!   rows of `V[p]` are its right operand as they lie), then the output transform of `M`.
 //!
+//! The weight gradient is the same algorithm transposed ([`weight_grad`]): `V` as above,
+//! the output gradient transformed by `A` (`D[p, co, t]`), one GEMM per point summing
+//! `V[p] D[p]^T` over the tiles, and `G^T` back to the taps. The input gradient is a
+//! stride-1 convolution of `dy` with the flipped kernel (`engine.rs`), so the forward.
+//!
 //! Tiles are grouped by rows (image, tile depth, tile row) of whole tile lines. The
 //! transforms take 16 tiles of a row at once, one AVX-512 lane each, with the whole
 //! 4x4x4 patch in registers: the input is read where it lies (masked loads supply the
@@ -35,6 +40,7 @@ use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
 use crate::parallel::{for_groups, SharedMut};
 
+#[cfg(target_arch = "x86_64")]
 /// Tiles per chunk, about: large enough for the tile kernel's 32-wide blocks, small
 /// enough that a chunk's `V` and `M` (64 x channels x tiles each) stay in L2.
 const CHUNK_TILES: usize = 128;
@@ -50,7 +56,7 @@ pub fn set_enabled(on: bool) {
     ENABLED.with(|e| e.set(on));
 }
 
-/// A deliberately wrong output transform (one sign of `A^T` flipped) for convolutions
+/// A deliberately wrong variant (one sign of `A^T`, and of `A`, flipped) for convolutions
 /// called from this thread: the tests use it to show that their comparison catches a
 /// broken kernel. Never set outside tests.
 #[doc(hidden)]
@@ -359,6 +365,7 @@ fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usize) -> Vec<
 }
 
 /// `G` of F(2, 3): four points from three taps.
+#[cfg(target_arch = "x86_64")]
 const G: [[f32; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
 
 /// `G` along one axis over lines of `n` output channels: input lines `k step` (k < 3) of
