@@ -469,8 +469,6 @@ unsafe fn grad_row<const AD: usize>(
     dst: *mut f32,
     stride: usize,
 ) {
-    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
     let s3 = _mm512_set1_ps(if broken { -1.0 } else { 1.0 });
     let zero = _mm512_setzero_ps();
     let md = if AD == 4 { 2 } else { 1 };
@@ -485,7 +483,7 @@ unsafe fn grad_row<const AD: usize>(
                 if !l.is_null() {
                     let lo = _mm512_maskz_loadu_ps(mask(left), l.add(2 * t));
                     let hi = _mm512_maskz_loadu_ps(mask(left.saturating_sub(16)), l.wrapping_add(2 * t + 16));
-                    let (e, o) = (_mm512_permutex2var_ps(lo, even, hi), _mm512_permutex2var_ps(lo, odd, hi));
+                    let (e, o) = split_even_odd(lo, hi);
                     cols[a][c] = a4(e, o, s3);
                 }
             }
@@ -526,6 +524,16 @@ unsafe fn at(m: [__m512; 4], s3: __m512) -> [__m512; 2] {
     [_mm512_add_ps(_mm512_add_ps(m[0], m[1]), m[2]), _mm512_fnmadd_ps(s3, m[3], _mm512_sub_ps(m[1], m[2]))]
 }
 
+/// The even and odd positions of the 32 values `lo, hi`: `(v0, v2, ..., v30)` and
+/// `(v1, v3, ..., v31)`, one permute each.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn split_even_odd(lo: __m512, hi: __m512) -> (__m512, __m512) {
+    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    (_mm512_permutex2var_ps(lo, even, hi), _mm512_permutex2var_ps(lo, odd, hi))
+}
+
 /// The first `min(k, 16)` lanes.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
@@ -553,9 +561,6 @@ unsafe fn input_row<const AD: usize>(
     dst: *mut f32,
     stride: usize,
 ) {
-    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
-    // 16 values of `line` from column c, zero where c + lane lies outside it
     // every line has the input's width: the lanes of 16 values from column c that lie
     // inside it, the same for all lines of a group
     let width = lines.iter().flatten().flatten().next().map_or(0, |l| l.len()) as isize;
@@ -581,8 +586,7 @@ unsafe fn input_row<const AD: usize>(
                 if let Some(l) = lines[i][j] {
                     let [a_lo, a_hi, b_lo, b_hi] =
                         [0, 1, 2, 3].map(|k| _mm512_maskz_loadu_ps(masks[k], l.as_ptr().wrapping_offset(offs[k])));
-                    let (e0, o0) = (_mm512_permutex2var_ps(a_lo, even, a_hi), _mm512_permutex2var_ps(a_lo, odd, a_hi));
-                    let (e1, o1) = (_mm512_permutex2var_ps(b_lo, even, b_hi), _mm512_permutex2var_ps(b_lo, odd, b_hi));
+                    let ((e0, o0), (e1, o1)) = (split_even_odd(a_lo, a_hi), split_even_odd(b_lo, b_hi));
                     col[j] = bt([e0, o0, e1, o1]);
                 }
             }
