@@ -174,11 +174,10 @@ impl ConvBn {
         let conv_bias = if self.conv.bias { f64s(c.store.param(&join(conv, "bias"))) } else { vec![0.0; scale.len()] };
         let shift: Vec<T> =
             (0..scale.len()).map(|o| T::from_f64(beta[o] + (conv_bias[o] - mean[o]) * scale[o])).collect();
-        let w = c.store.param(&join(conv, "weight")).as_standard_layout().into_owned();
+        let mut w = c.store.param(&join(conv, "weight")).as_standard_layout().into_owned();
         // the output-channel axis: 0 of a convolution's weight, 1 of a transposed one's
         let axis = usize::from(self.conv.transpose.is_some());
         let (n, inner) = (w.shape()[axis], w.shape()[axis + 1..].iter().product::<usize>());
-        let mut w = w;
         for (i, v) in w.as_slice_mut().expect("standard layout").chunks_mut(inner).enumerate() {
             let sc = T::from_f64(scale[i % n]);
             v.iter_mut().for_each(|v| *v = *v * sc);
