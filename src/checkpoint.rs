@@ -68,6 +68,39 @@ pub fn model_tensors(file: &TensorFile) -> BTreeMap<String, TensorData> {
     file.tensors.iter().filter(|(k, _)| !k.starts_with("optimizer.")).map(|(k, v)| (k.clone(), v.clone())).collect()
 }
 
+/// Writes a model-only copy of checkpoint `src` to `out` (atomically): the model tensors
+/// and the metadata, no optimiser state (a third of the size, for shipping a model).
+/// Returns the tensors kept and dropped.
+pub fn strip_optimizer(src: &Path, out: &Path) -> Result<(usize, usize), String> {
+    let file = TensorFile::read(src).map_err(|e| e.to_string())?;
+    Meta::from_map(&file.metadata)
+        .map_err(|e| format!("{}: {e}", src.display()))?
+        .ok_or_else(|| format!("{}: not one of our checkpoints (no model metadata)", src.display()))?;
+    let tensors = model_tensors(&file);
+    check_finite(&tensors, src)?;
+    let kept = tensors.len();
+    let dropped = file.tensors.len() - kept;
+    TensorFile { tensors, metadata: file.metadata }.write(out).map_err(|e| e.to_string())?;
+    Ok((kept, dropped))
+}
+
+/// Where the shipped pretrained model lives in the repository.
+pub const SHIPPED: &str = "weights/scve-pretrain.safetensors";
+
+/// The shipped pretrained model: [`SHIPPED`] under the current folder, else under the
+/// source tree this binary was built from; an error saying how to make one otherwise.
+pub fn shipped_weights() -> Result<std::path::PathBuf, String> {
+    let here = std::path::PathBuf::from(SHIPPED);
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED);
+    [here, built].into_iter().find(|p| p.is_file()).ok_or_else(|| {
+        format!(
+            "no --weights given and no shipped model at {SHIPPED} (here or in {}): pass --weights, or train one with \
+             `scve train --recipe pretrain` and `scve strip`",
+            env!("CARGO_MANIFEST_DIR")
+        )
+    })
+}
+
 /// An error naming the first tensor (by key order) holding a NaN or an infinity: weights
 /// like that would only show up later as a non-finite loss.
 pub fn check_finite(tensors: &BTreeMap<String, TensorData>, path: &Path) -> Result<(), String> {
@@ -90,12 +123,17 @@ pub fn check_finite(tensors: &BTreeMap<String, TensorData>, path: &Path) -> Resu
 /// converted in memory, which says nothing (`None`). Non-finite values are an error naming
 /// the tensor.
 pub fn read_any(path: &Path) -> Result<(BTreeMap<String, TensorData>, Option<Meta>), String> {
-    let mut head = [0u8; 4];
-    let n = std::fs::File::open(path)
-        .and_then(|mut f| std::io::Read::read(&mut f, &mut head))
+    let mut head = [0u8; 9];
+    let (n, len) = std::fs::File::open(path)
+        .and_then(|mut f| Ok((std::io::Read::read(&mut f, &mut head)?, f.metadata()?.len())))
         .map_err(|e| format!("{}: {e}", path.display()))?;
+    // safetensors: an 8-byte little-endian header length that fits the file, then the
+    // header's JSON. Checked first: the length's low bytes may be anything, "PK" or 0x80
+    // too.
+    let header = u64::from_le_bytes(head[..8].try_into().expect("8 bytes"));
+    let safetensors = n == 9 && head[8] == b'{' && header.checked_add(8).is_some_and(|end| end <= len);
     // a zip archive ("PK\x03\x04") or a pickle (protocol opcode 0x80) is PyTorch's
-    if n >= 2 && (&head[..2] == b"PK" || head[0] == 0x80) {
+    if !safetensors && n >= 2 && (&head[..2] == b"PK" || head[0] == 0x80) {
         let (tensors, _) = torch_state_dict(path, None)?;
         check_finite(&tensors, path)?;
         return Ok((tensors, None));

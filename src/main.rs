@@ -47,6 +47,8 @@ enum Command {
     Ablate(AblateArgs),
     /// Convert a published PyTorch checkpoint (torch.save, zip or legacy) to safetensors.
     Convert(ConvertArgs),
+    /// Write a model-only copy of one of our checkpoints (no optimiser state).
+    Strip(StripArgs),
     /// Parameter count and the FLOPs of a training step of a network.
     Info(InfoArgs),
     /// Run PyTorch reference cases from a parity JSON file and compare.
@@ -92,9 +94,10 @@ struct TrainArgs {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp).
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
+    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
     #[arg(long, visible_alias = "loadckpt")]
-    weights: PathBuf,
+    weights: Option<PathBuf>,
     /// Dataset: synthetic (the fixed validation split), sceneflow, kitti, middlebury.
     #[arg(long, default_value = "synthetic")]
     dataset: String,
@@ -112,6 +115,10 @@ struct EvalArgs {
     /// 64x128).
     #[arg(long, value_parser = parse_size)]
     size: Option<(usize, usize)>,
+    /// Style of the synthetic pairs, natural or classic (default: the checkpoint's run's
+    /// --synth-style, else natural).
+    #[arg(long, value_enum)]
+    synth_style: Option<scve::data::synthetic::Style>,
     /// Override the checkpoint's model.
     #[arg(long)]
     model: Option<models::Kind>,
@@ -128,9 +135,10 @@ struct EvalArgs {
 
 #[derive(Args)]
 struct InferArgs {
-    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp).
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
+    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
     #[arg(long, visible_alias = "loadckpt")]
-    weights: PathBuf,
+    weights: Option<PathBuf>,
     /// Left view (PNG, JPEG, WebP or BMP).
     left: PathBuf,
     /// Right view.
@@ -151,9 +159,10 @@ struct InferArgs {
 
 #[derive(Args)]
 struct PredictArgs {
-    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp).
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
+    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
     #[arg(long, visible_alias = "loadckpt")]
-    weights: PathBuf,
+    weights: Option<PathBuf>,
     /// Dataset of the list: sceneflow, kitti, middlebury (only names the layout).
     #[arg(long)]
     dataset: Option<String>,
@@ -259,6 +268,14 @@ struct ListsArgs {
 }
 
 #[derive(Args)]
+struct StripArgs {
+    /// A checkpoint written by `scve train`.
+    ckpt: PathBuf,
+    /// Where to write the model-only copy (safetensors, the same metadata).
+    out: PathBuf,
+}
+
+#[derive(Args)]
 struct ConvertArgs {
     /// The PyTorch checkpoint (e.g. checkpoint_000015.ckpt, SpixelNet_bsd_ckpt.tar).
     ckpt: PathBuf,
@@ -279,9 +296,9 @@ struct ConvertArgs {
 
 #[derive(Args)]
 struct SynthArgs {
-    /// Output folder (created if missing).
-    #[arg(long)]
-    out: PathBuf,
+    /// Output folder (created if missing); optional with --stats.
+    #[arg(long, required_unless_present = "stats")]
+    out: Option<PathBuf>,
     /// Number of pairs.
     #[arg(long, default_value_t = 100)]
     count: usize,
@@ -294,9 +311,24 @@ struct SynthArgs {
     /// Seed of the dataset (pair i uses a seed derived from it).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// No photometric noise and no left/right gain differences.
+    /// The look: natural (dead leaves, fine detail, curved surfaces, camera effects) or
+    /// classic (the earlier smooth textures on planes).
+    #[arg(long, value_enum, default_value = "natural")]
+    style: scve::data::synthetic::Style,
+    /// Every surface of one texture family (natural style): leaves, noise, repetitive,
+    /// text, textureless. Default: a mix.
+    #[arg(long, value_enum)]
+    texture: Option<scve::data::synthetic::Family>,
+    /// How much the two views' cameras differ: none, mild (half), default, strong (double).
+    #[arg(long, value_enum, default_value = "default")]
+    photometric: scve::data::synthetic::Condition,
+    /// Same as --photometric none.
     #[arg(long)]
     clean: bool,
+    /// Print the data's character: the median photometric error at the ground truth and
+    /// at +-1, +-2 px, and the left views' spectral slope (writes files only with --out).
+    #[arg(long)]
+    stats: bool,
 }
 
 #[derive(Args)]
@@ -428,6 +460,16 @@ fn main() -> ExitCode {
             report(scve::plot::plot_runs(&a.runs, &a.out).map(|()| println!("wrote {}", a.out.display())))
         }
         Command::Convert(a) => run_convert(a, quiet),
+        Command::Strip(a) => match scve::checkpoint::strip_optimizer(&a.ckpt, &a.out) {
+            Ok((kept, dropped)) => {
+                println!("wrote {} ({kept} model tensors; {dropped} optimiser tensors left out)", a.out.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("scve strip: {e}");
+                ExitCode::from(1)
+            }
+        },
         Command::Info(a) => run_info(a),
         Command::Gradcheck(a) => run_gradcheck(a),
         Command::Synth(a) => run_synth(a, quiet),
@@ -635,35 +677,44 @@ fn group_digits(n: usize) -> String {
 }
 
 fn run_synth(a: SynthArgs, quiet: bool) -> ExitCode {
+    use scve::data::synthetic::{Condition, Style, SynthConfig};
     let (h, w) = a.size;
     if h == 0 || w == 0 || a.maxdisp < 4 {
         eprintln!("scve synth: --size must be positive and --maxdisp at least 4");
         return ExitCode::from(2);
     }
-    let mut cfg = scve::data::synthetic::SynthConfig::new(h, w, a.maxdisp);
-    if a.clean {
-        cfg = cfg.clean();
+    if a.texture.is_some() && a.style == Style::Classic {
+        eprintln!("scve synth: --texture picks a natural-style family; --style classic has its own mix");
+        return ExitCode::from(2);
     }
+    let mut cfg = SynthConfig::of_style(a.style, h, w, a.maxdisp);
+    cfg.family = a.texture;
+    cfg = cfg.with_condition(if a.clean { Condition::None } else { a.photometric });
     let t = std::time::Instant::now();
-    let bar = scve::progress::bar(a.count, "synth", quiet);
-    let written = scve::data::synth_cmd::write_dataset(&a.out, a.count, &cfg, a.seed, || bar.inc(1));
-    bar.finish_and_clear();
-    match written {
-        Ok(list) => {
-            println!(
-                "wrote {} pairs of {h}x{w} (maxdisp {}) in {:.1} s; list: {}",
+    if let Some(out) = &a.out {
+        let bar = scve::progress::bar(a.count, "synth", quiet);
+        let written = scve::data::synth_cmd::write_dataset(out, a.count, &cfg, a.seed, || bar.inc(1));
+        bar.finish_and_clear();
+        match written {
+            Ok(list) => println!(
+                "wrote {} pairs of {h}x{w} (maxdisp {}, {} style) in {:.1} s; list: {}",
                 a.count,
                 a.maxdisp,
+                a.style.name(),
                 t.elapsed().as_secs_f64(),
                 list.display()
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("scve synth: {e}");
-            ExitCode::from(1)
+            ),
+            Err(e) => {
+                eprintln!("scve synth: {e}");
+                return ExitCode::from(1);
+            }
         }
     }
+    if a.stats {
+        let s = scve::data::synth_cmd::stats(a.count, &cfg, a.seed);
+        print!("{}", scve::data::synth_cmd::stats_report(&s, a.count, &cfg));
+    }
+    ExitCode::SUCCESS
 }
 
 fn run_train(a: TrainArgs, quiet: bool) -> ExitCode {
@@ -688,6 +739,15 @@ fn run_train(a: TrainArgs, quiet: bool) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if let Some(name) = &cfg.options.recipe {
+        let flags = scve::train::config::recipe_flags(name).expect("resolved");
+        println!("recipe {name}: {} (flags given beside it take precedence)", flags.join(" "));
+    }
+    let aug = &cfg.augment;
+    if !aug.is_none() {
+        let scale = aug.scale.map_or("none".to_string(), |(lo, hi)| format!("{lo}-{hi}"));
+        println!("augmentation: colour jitter {} per view, scale {scale}", aug.jitter);
+    }
     let terms: Vec<String> =
         cfg.head.weights.iter().filter(|(_, w)| *w != 0.0).map(|(n, w)| format!("{n} {w}")).collect();
     println!(
@@ -762,9 +822,23 @@ fn run_train(a: TrainArgs, quiet: bool) -> ExitCode {
     }
 }
 
+/// `--weights`, else the shipped pretrained model, saying so.
+fn weights_or_shipped(weights: &Option<PathBuf>) -> Result<PathBuf, String> {
+    if let Some(w) = weights {
+        return Ok(w.clone());
+    }
+    let p = scve::checkpoint::shipped_weights()?;
+    eprintln!(
+        "no --weights: using the shipped pretrained model {} (see README, \"The pretrained model\")",
+        p.display()
+    );
+    Ok(p)
+}
+
 fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
     use scve::data::dataset::{Dataset, DatasetKind};
-    let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
+    let weights = weights_or_shipped(&a.weights)?;
+    let (net, mut store, meta) = scve::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
     let kind: DatasetKind = a.dataset.parse().map_err(|e| format!("--dataset: {e}"))?;
     let ds = if kind == DatasetKind::Synthetic {
         // by default the validation split of the run that wrote the checkpoint, else that
@@ -775,8 +849,9 @@ fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
             .expect("the default training options resolve");
         let size = a.size.unwrap_or(run.crop);
         let count = a.synthetic_test.unwrap_or(run.synthetic_test);
-        eprintln!("synthetic validation split: {count} pairs of {}x{}", size.0, size.1);
-        let cfg = scve::data::synthetic::SynthConfig::new(size.0, size.1, meta.maxdisp);
+        let style = a.synth_style.unwrap_or(run.synth_style);
+        eprintln!("synthetic validation split: {count} pairs of {}x{}, {} style", size.0, size.1, style.name());
+        let cfg = scve::data::synthetic::SynthConfig::of_style(style, size.0, size.1, meta.maxdisp);
         Dataset::synthetic(cfg, count, scve::train::SYNTH_VAL_SEED)
     } else {
         let (Some(root), Some(list)) = (&a.datapath, &a.testlist) else {
@@ -828,7 +903,8 @@ fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
 
 fn run_infer(a: InferArgs) -> Result<(), String> {
     use scve::data::{colormap, image_io, pfm};
-    let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
+    let weights = weights_or_shipped(&a.weights)?;
+    let (net, mut store, meta) = scve::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
     let d = scve::predict::disparity(&net, &mut store, &a.left, &a.right)?;
     image_io::write_rgb(&a.out, &colormap::disparity_colours(&d, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
     if let Some(p) = &a.pfm {
@@ -994,7 +1070,8 @@ fn run_predict(a: PredictArgs, quiet: bool) -> Result<(), String> {
     if a.format.is_empty() {
         return Err("--format names no output (kitti, pfm, color)".into());
     }
-    let (net, mut store, meta) = scve::checkpoint::load_network(&a.weights, a.model, a.maxdisp)?;
+    let weights = weights_or_shipped(&a.weights)?;
+    let (net, mut store, meta) = scve::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
     let names = scve::predict::output_names(&entries, &root);
     let bar = scve::progress::bar(entries.len(), "predict", quiet);
     let t = std::time::Instant::now();

@@ -150,3 +150,26 @@ fn non_finite_weights_fail_naming_the_tensor() {
     let e = load_weights(&mut fresh, &path, false).err().expect("must fail");
     assert!(e.contains("classif3.2.weight"), "{e}");
 }
+
+/// A safetensors file is told from PyTorch's formats by its header, whatever the low
+/// bytes of its header length are: a length ending in 0x80 (a pickle's first byte) or
+/// 0x4b50 ("PK", a zip's) still reads as safetensors.
+#[test]
+fn safetensors_with_a_pickle_or_zip_like_header_length_reads() {
+    for low in [0x80u64, 0x4b50] {
+        let json = r#"{"w":{"dtype":"F32","shape":[1],"data_offsets":[0,4]}}"#;
+        // header lengths may be padded with spaces
+        let mut n = json.len() as u64;
+        while n % if low > 0xff { 0x10000 } else { 0x100 } != low {
+            n += 1;
+        }
+        let mut bytes = n.to_le_bytes().to_vec();
+        bytes.extend_from_slice(json.as_bytes());
+        bytes.resize(8 + n as usize, b' ');
+        bytes.extend_from_slice(&1.5f32.to_le_bytes());
+        let path = tmp(&format!("low-{low:x}.safetensors"));
+        std::fs::write(&path, bytes).unwrap();
+        let (tensors, meta) = scve::checkpoint::read_any(&path).unwrap();
+        assert!(meta.is_none() && tensors.contains_key("w"), "header length {n:#x}");
+    }
+}

@@ -100,6 +100,25 @@ fn synth_writes_a_sceneflow_layout() {
 }
 
 #[test]
+fn synth_stats_prints_the_datas_character_without_writing() {
+    let args = ["synth", "--stats", "--count", "2", "--size", "48x96", "--maxdisp", "16"];
+    let out = scve(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for want in ["delta -2 px", "delta +0 px", "delta +2 px", "to +-2 px", "spectral slope", "natural style"] {
+        assert!(text.contains(want), "{want}: {text}");
+    }
+    // the classic style with one texture family is refused, naming the flags
+    let out = scve(&["synth", "--stats", "--style", "classic", "--texture", "leaves"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--texture"));
+    // without --stats an output folder is needed
+    let out = scve(&["synth", "--count", "1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--out"));
+}
+
+#[test]
 fn train_rejects_bad_flags_by_name() {
     for (args, flag) in [
         (vec!["--crop", "100x192"], "--crop"),
@@ -163,6 +182,18 @@ fn train_then_eval_and_infer(model: &str) {
         .unwrap();
     assert_eq!(v["images"].as_array().unwrap().len(), 2);
     assert_eq!(v["epe"], last_val["epe"], "eval {v} vs the run's validation {last_val}");
+    // a model-only copy is smaller and evaluates the same
+    let stripped = dir.join("model.safetensors");
+    let out = scve(&["strip", ckpt.to_str().unwrap(), stripped.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let size = |p: &std::path::Path| std::fs::metadata(p).unwrap().len();
+    assert!(size(&stripped) * 2 < size(&ckpt), "the optimiser state is left out");
+    let out = scve(&["eval", "--weights", stripped.to_str().unwrap(), "--json"]);
+    let w: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(w["epe"], v["epe"]);
+    let out = scve(&["strip", dir.join("metrics.jsonl").to_str().unwrap(), stripped.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1), "not a checkpoint");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("metrics.jsonl"));
     // infer on an odd-sized pair (padded to 16 and cropped back)
     let syn = dir.join("pair");
     assert!(scve(&["synth", "--out", syn.to_str().unwrap(), "--count", "1", "--size", "37x61", "--maxdisp", "16"])

@@ -1,11 +1,13 @@
 //! The data layer: synthetic geometry (warping the right view by the ground truth
-//! reproduces the left on visible pixels), disparity ranges, determinism, and PFM / PNG
-//! round trips with errors that name the file.
+//! reproduces the left on visible pixels, in both styles), disparity ranges, determinism,
+//! the data statistics of `scve synth --stats`, and PFM / PNG round trips with errors that
+//! name the file.
 
 use std::path::PathBuf;
 
 use autograd::ndarray::{Array2, Array3};
-use scve::data::synthetic::{generate, SynthConfig};
+use scve::data::synthetic::stats::{median, photometric_errors, spectral_slope, summarise};
+use scve::data::synthetic::{generate, Condition, Family, Style, SynthConfig};
 use scve::data::{image_io, pfm};
 
 fn tmp(name: &str) -> PathBuf {
@@ -23,12 +25,12 @@ fn sample(img: &Array3<f32>, c: usize, y: usize, x: f32) -> f32 {
 }
 
 #[test]
-fn warping_the_right_view_by_the_ground_truth_reproduces_the_left() {
-    // Tolerance: textures are band-limited (wavelength >= 4 px), so linear interpolation
+fn warping_the_right_view_by_the_ground_truth_reproduces_the_left_classic() {
+    // Tolerance: classic textures are band-limited (wavelength >= 4 px), so linear interpolation
     // of the right view errs by at most a few hundredths; stated as mean < 0.01 and 99th
     // percentile < 0.06 of the [0, 1] range, over the visible pixels.
     for seed in 0..6 {
-        let cfg = SynthConfig::new(96, 160, 48).clean();
+        let cfg = SynthConfig::classic(96, 160, 48).clean();
         let p = generate(&cfg, seed);
         let mut errs = Vec::new();
         for y in 0..96 {
@@ -52,9 +54,73 @@ fn warping_the_right_view_by_the_ground_truth_reproduces_the_left() {
 }
 
 #[test]
+fn natural_views_match_sharply_at_the_ground_truth() {
+    // Natural textures have sharp edges, so linear interpolation of the right view errs
+    // there; the median error over visible pixels stays small, and moving 1 px off the
+    // ground truth raises it many times (the ratio of `scve synth --stats`).
+    for seed in 0..4 {
+        let p = generate(&SynthConfig::new(96, 160, 48).clean(), seed);
+        let mut e = photometric_errors(&p.left, &p.right, &p.disp, Some(&p.visible));
+        assert!(e[2].len() > 96 * 160 / 2, "seed {seed}: most pixels are measured");
+        let (at, off) = (median(&mut e[2]), 0.5 * (median(&mut e[1]) + median(&mut e[3])));
+        eprintln!("seed {seed}: median error {at:.4} at the ground truth, {off:.4} at +-1 px");
+        assert!(at < 0.01 && at < 0.3 * off, "seed {seed}: {at} at the ground truth, {off} at +-1 px");
+    }
+    // photometric differences raise the error at the ground truth with their strength
+    let ratio = |c: Condition| {
+        let cfg = SynthConfig::new(64, 128, 32).with_condition(c);
+        let pairs: Vec<_> = (0..4).map(|s| generate(&cfg, s)).collect();
+        summarise(&pairs).ratio(2)
+    };
+    let r: Vec<f32> = Condition::ALL.iter().map(|&c| ratio(c)).collect();
+    eprintln!("ratio at +-2 px by condition (none, mild, default, strong): {r:?}");
+    assert!(r.windows(2).all(|w| w[0] < w[1]), "{r:?}");
+}
+
+#[test]
+fn every_texture_family_renders_and_textureless_is_weak() {
+    // the error 2 px off the ground truth measures texture: textureless surfaces have
+    // next to none, dead leaves plenty
+    let off = |f: Family| {
+        let mut cfg = SynthConfig::new(64, 128, 32).clean();
+        cfg.family = Some(f);
+        let pairs: Vec<_> = (0..3).map(|s| generate(&cfg, s)).collect();
+        assert!(pairs.iter().all(|p| p.left.iter().all(|v| (0.0..=1.0).contains(v))), "{f:?}");
+        summarise(&pairs).median[4]
+    };
+    let e: Vec<(Family, f32)> = Family::ALL.iter().map(|&f| (f, off(f))).collect();
+    eprintln!("median error at +2 px per family: {e:?}");
+    let of = |f: Family| e.iter().find(|(g, _)| *g == f).unwrap().1;
+    assert!(of(Family::Textureless) < 0.2 * of(Family::Leaves), "{e:?}");
+    assert!(e.iter().filter(|(f, _)| *f != Family::Textureless).all(|(_, v)| *v > 0.01), "{e:?}");
+}
+
+#[test]
+fn spectral_slope_tells_white_noise_from_natural_textures() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let white = Array3::from_shape_fn((3, 128, 128), |_| rng.random::<f32>());
+    let s = spectral_slope(&white).unwrap();
+    assert!(s.abs() < 0.25, "white noise: slope {s}");
+    let mut cfg = SynthConfig::new(128, 256, 32).clean();
+    cfg.family = Some(Family::Leaves);
+    let slopes: Vec<f32> = (0..4).map(|seed| spectral_slope(&generate(&cfg, seed).left).unwrap()).collect();
+    let mean = slopes.iter().sum::<f32>() / 4.0;
+    eprintln!("dead-leaves slopes {slopes:?}");
+    assert!((-1.5..-0.7).contains(&mean), "dead leaves: mean slope {mean}, photographs have about -1");
+    assert!(spectral_slope(&Array3::zeros((3, 8, 8))).is_none(), "too small to measure");
+}
+
+#[test]
 fn disparities_stay_in_range_and_scenes_are_deterministic() {
-    for (seed, (h, w, d)) in [(1, (64, 128, 16)), (2, (128, 256, 64)), (3, (32, 48, 192))] {
-        let cfg = SynthConfig::new(h, w, d);
+    for (seed, (h, w, d), style) in [
+        (1, (64, 128, 16), Style::Natural),
+        (2, (128, 256, 64), Style::Natural),
+        (3, (32, 48, 192), Style::Natural),
+        (4, (64, 128, 16), Style::Classic),
+        (5, (128, 256, 96), Style::Classic),
+    ] {
+        let cfg = SynthConfig::of_style(style, h, w, d);
         let a = generate(&cfg, seed);
         assert!(
             a.disp.iter().all(|&v| v >= 0.5 && v <= d as f32 - 1.0),
@@ -73,9 +139,11 @@ fn disparities_stay_in_range_and_scenes_are_deterministic() {
 
 #[test]
 fn occluded_pixels_exist_next_to_foreground_objects() {
-    let p = generate(&SynthConfig::new(128, 256, 64), 4);
-    let hidden = p.visible.iter().filter(|v| !**v).count();
-    assert!(hidden > 0 && hidden < 128 * 256 / 2, "{hidden} occluded pixels");
+    for cfg in [SynthConfig::new(128, 256, 64), SynthConfig::classic(128, 256, 64)] {
+        let p = generate(&cfg, 4);
+        let hidden = p.visible.iter().filter(|v| !**v).count();
+        assert!(hidden > 0 && hidden < 128 * 256 / 2, "{:?}: {hidden} occluded pixels", cfg.style);
+    }
 }
 
 #[test]

@@ -11,8 +11,12 @@ pub fn exp_f32(x: f32) -> f32 {
     // ln 2 split so that n * LN2_HI is exact for |n| < 2^9
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
+    // 1.5 * 2^23: adding and subtracting it rounds |v| < 2^22 to the nearest integer (ties
+    // to even) in plain arithmetic, which vectorises on every x86-64 (`round` does not
+    // without SSE4.1)
+    const ROUND: f32 = 12_582_912.0;
     let xc = x.clamp(-87.3, 88.72);
-    let n = (xc * LOG2E).round();
+    let n = (xc * LOG2E + ROUND) - ROUND;
     let r = xc - n * LN2_HI - n * LN2_LO;
     // e^r on |r| <= ln2/2: Taylor to degree 7 (error < 2e-9)
     let p = 1.0

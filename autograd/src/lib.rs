@@ -30,6 +30,7 @@ pub mod parity;
 pub mod profile;
 pub mod reduce;
 pub mod shape;
+pub mod simd;
 pub mod softmax;
 pub mod store;
 mod tape;

@@ -27,7 +27,10 @@ fn blocks(outer: usize, n: usize, inner: usize, f: impl Fn(usize, usize) + Sync)
     (0..outer * per).into_par_iter().for_each(|i| {
         let (o, c) = (i / per, i % per);
         let j0 = c * BLOCK;
-        f(o * n * inner + j0, BLOCK.min(inner - j0));
+        crate::simd::vectorised(
+            #[inline(always)]
+            || f(o * n * inner + j0, BLOCK.min(inner - j0)),
+        );
     });
 }
 
@@ -47,6 +50,7 @@ impl<T> Ptr<T> {
 
 /// Per column of a block: the maximum over the `n` planes (0 for an all -inf column, to
 /// keep the shift finite).
+#[inline(always)]
 fn column_max<T: Float>(x: &[T], base: usize, len: usize, n: usize, inner: usize) -> Vec<T> {
     let mut m = vec![T::neg_infinity(); len];
     for k in 0..n {
@@ -57,6 +61,7 @@ fn column_max<T: Float>(x: &[T], base: usize, len: usize, n: usize, inner: usize
 }
 
 /// Per column of a block: `max` and `ln sum exp(x - max)` over the `n` planes.
+#[inline(always)]
 fn column_lse<T: Float>(x: &[T], base: usize, len: usize, n: usize, inner: usize) -> (Vec<T>, Vec<T>) {
     let m = column_max(x, base, len, n, inner);
     let mut s = vec![T::zero(); len];
@@ -69,33 +74,49 @@ fn column_lse<T: Float>(x: &[T], base: usize, len: usize, n: usize, inner: usize
 
 /// Softmax (`log = false`) or log-softmax of a contiguous `[outer, n, inner]` buffer.
 fn forward<T: Float>(x: &[T], (outer, n, inner): (usize, usize, usize), log: bool) -> Vec<T> {
-    let mut y = vec![T::zero(); x.len()];
+    // not zeroed: every element is written below before it is read
+    let mut y: Vec<T> = Vec::with_capacity(x.len());
     let yp = Ptr(y.as_mut_ptr());
-    blocks(outer, n, inner, |base, len| {
-        // SAFETY: this block alone writes columns base..base+len of every plane.
-        let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.get().add(base + k * inner), len) };
-        if log {
-            let (m, lse) = column_lse(x, base, len, n, inner);
-            for k in 0..n {
-                for (((o, &v), &m), &l) in plane(k).iter_mut().zip(&x[base + k * inner..][..len]).zip(&m).zip(&lse) {
-                    *o = v - m - l;
+    blocks(
+        outer,
+        n,
+        inner,
+        #[inline(always)]
+        |base, len| {
+            // SAFETY: this block alone writes columns base..base+len of every plane; `fresh`
+            // gives them unwritten, `plane` once written.
+            let fresh = |k: usize| unsafe {
+                std::slice::from_raw_parts_mut(yp.get().add(base + k * inner) as *mut std::mem::MaybeUninit<T>, len)
+            };
+            let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(yp.get().add(base + k * inner), len) };
+            if log {
+                let (m, lse) = column_lse(x, base, len, n, inner);
+                for k in 0..n {
+                    for (((o, &v), &m), &l) in fresh(k).iter_mut().zip(&x[base + k * inner..][..len]).zip(&m).zip(&lse)
+                    {
+                        o.write(v - m - l);
+                    }
+                }
+            } else {
+                // one exp per element: e = exp(x - max) kept, then divided by its sum
+                let m = column_max(x, base, len, n, inner);
+                let mut s = vec![T::zero(); len];
+                for k in 0..n {
+                    for (((o, &v), &m), s) in fresh(k).iter_mut().zip(&x[base + k * inner..][..len]).zip(&m).zip(&mut s)
+                    {
+                        let e = (v - m).exp_fast();
+                        o.write(e);
+                        *s += e;
+                    }
+                }
+                for k in 0..n {
+                    plane(k).iter_mut().zip(&s).for_each(|(o, &s)| *o /= s);
                 }
             }
-        } else {
-            // one exp per element: e = exp(x - max) kept, then divided by its sum
-            let m = column_max(x, base, len, n, inner);
-            let mut s = vec![T::zero(); len];
-            for k in 0..n {
-                for (((o, &v), &m), s) in plane(k).iter_mut().zip(&x[base + k * inner..][..len]).zip(&m).zip(&mut s) {
-                    *o = (v - m).exp_fast();
-                    *s += *o;
-                }
-            }
-            for k in 0..n {
-                plane(k).iter_mut().zip(&s).for_each(|(o, &s)| *o /= s);
-            }
-        }
-    });
+        },
+    );
+    // SAFETY: the blocks cover every column of every plane, and each wrote all of its own
+    unsafe { y.set_len(x.len()) };
     y
 }
 
@@ -103,23 +124,29 @@ fn forward<T: Float>(x: &[T], (outer, n, inner): (usize, usize, usize), log: boo
 /// (`dx = g - e^y sum g`), in place on `g`.
 fn backward<T: Float>(g: &mut [T], y: &[T], (outer, n, inner): (usize, usize, usize), log: bool) {
     let gp = Ptr(g.as_mut_ptr());
-    blocks(outer, n, inner, |base, len| {
-        // SAFETY: as in `forward`, blocks own disjoint columns.
-        let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(gp.get().add(base + k * inner), len) };
-        let mut acc = vec![T::zero(); len];
-        for k in 0..n {
-            let (gk, yk) = (plane(k), &y[base + k * inner..][..len]);
-            for ((a, &g), &y) in acc.iter_mut().zip(gk.iter()).zip(yk) {
-                *a += if log { g } else { g * y };
+    blocks(
+        outer,
+        n,
+        inner,
+        #[inline(always)]
+        |base, len| {
+            // SAFETY: as in `forward`, blocks own disjoint columns.
+            let plane = |k: usize| unsafe { std::slice::from_raw_parts_mut(gp.get().add(base + k * inner), len) };
+            let mut acc = vec![T::zero(); len];
+            for k in 0..n {
+                let (gk, yk) = (plane(k), &y[base + k * inner..][..len]);
+                for ((a, &g), &y) in acc.iter_mut().zip(gk.iter()).zip(yk) {
+                    *a += if log { g } else { g * y };
+                }
             }
-        }
-        for k in 0..n {
-            let (gk, yk) = (plane(k), &y[base + k * inner..][..len]);
-            for ((g, &y), &a) in gk.iter_mut().zip(yk).zip(&acc) {
-                *g = if log { *g - y.exp_fast() * a } else { y * (*g - a) };
+            for k in 0..n {
+                let (gk, yk) = (plane(k), &y[base + k * inner..][..len]);
+                for ((g, &y), &a) in gk.iter_mut().zip(yk).zip(&acc) {
+                    *g = if log { *g - y.exp_fast() * a } else { y * (*g - a) };
+                }
             }
-        }
-    });
+        },
+    );
 }
 
 fn softmax_op<T: Float>(x: &Var<T>, axis: usize, log: bool) -> Var<T> {

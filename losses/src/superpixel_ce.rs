@@ -15,7 +15,7 @@
 
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
-use ops::parallel::{map_indices, SharedMut};
+use ops::parallel::{map_indices, written, SharedMut};
 
 use crate::pixel_ce::EPS;
 
@@ -63,27 +63,36 @@ pub fn superpixel_ce<T: Float>(
     let (pr, gt) = (pv.as_standard_layout(), gv.as_standard_layout());
     let eps = T::from_f64(EPS);
     // mean log-probabilities per (image, disparity, segment)
-    let pooled: Vec<(Vec<T>, Vec<T>)> = map_indices(b * d, |bd| {
-        let bi = bd / d;
-        let (pp, gp) =
-            (&pr.as_slice().expect("contiguous")[bd * p..][..p], &gt.as_slice().expect("contiguous")[bd * p..][..p]);
-        // logs of the whole plane first (a vectorised pass), then the scatter by segment
-        let lnp: Vec<T> = pp.iter().map(|&v| (v + eps).ln_fast()).collect();
-        let lng: Vec<T> = gp.iter().map(|&v| (v + eps).ln_fast()).collect();
-        let (mut lp, mut lg) = (vec![T::zero(); ns], vec![T::zero(); ns]);
-        for j in 0..p {
-            if let Some(sg) = seg[bi * p + j] {
-                lp[sg] += lnp[j];
-                lg[sg] += lng[j];
+    let pooled: Vec<(Vec<T>, Vec<T>)> = map_indices(
+        b * d,
+        #[inline(always)]
+        |bd| {
+            let bi = bd / d;
+            let (pp, gp) = (
+                &pr.as_slice().expect("contiguous")[bd * p..][..p],
+                &gt.as_slice().expect("contiguous")[bd * p..][..p],
+            );
+            // logs of the whole plane first (a vectorised pass), then the scatter by segment
+            // (loops into buffers, not `collect`: a collect is its own function, compiled
+            // outside the vectorised frame of `map_indices`)
+            let (mut lnp, mut lng) = (vec![T::zero(); p], vec![T::zero(); p]);
+            lnp.iter_mut().zip(pp).for_each(|(o, &v)| *o = (v + eps).ln_fast());
+            lng.iter_mut().zip(gp).for_each(|(o, &v)| *o = (v + eps).ln_fast());
+            let (mut lp, mut lg) = (vec![T::zero(); ns], vec![T::zero(); ns]);
+            for j in 0..p {
+                if let Some(sg) = seg[bi * p + j] {
+                    lp[sg] += lnp[j];
+                    lg[sg] += lng[j];
+                }
             }
-        }
-        for sg in 0..ns {
-            let c = count[bi * ns + sg].max(1);
-            lp[sg] /= T::from_f64(c as f64);
-            lg[sg] /= T::from_f64(c as f64);
-        }
-        (lp, lg)
-    });
+            for sg in 0..ns {
+                let c = count[bi * ns + sg].max(1);
+                lp[sg] /= T::from_f64(c as f64);
+                lg[sg] /= T::from_f64(c as f64);
+            }
+            (lp, lg)
+        },
+    );
     let mut total = T::zero();
     for (bd, (lp, lg)) in pooled.iter().enumerate() {
         let bi = bd / d;
@@ -101,41 +110,48 @@ pub fn superpixel_ce<T: Float>(
         let (ps, gs) = (pr.as_slice().expect("contiguous"), gt.as_slice().expect("contiguous"));
         // d/d ln P_s(d) = -P_gt,s(d),  d/d ln P_gt,s(d) = -P_gt,s(d) ln P_s(d); each spread
         // over the segment's valid pixels as (1 / n_s) / (x + eps)
-        let mut dprob = vec![T::zero(); if need[0] { b * d * p } else { 0 }];
-        let mut dgt = vec![T::zero(); if need[1] { b * d * p } else { 0 }];
-        let (dpp, dgp) = (SharedMut(dprob.as_mut_ptr()), SharedMut(dgt.as_mut_ptr()));
-        map_indices(b * d, |bd| {
-            let bi = bd / d;
-            let (lp, lg) = &pooled[bd];
-            // per segment (plus a last, zero entry for invalid pixels) the factor that
-            // multiplies 1 / (x + eps): d/d ln P_s = -P_gt,s, d/d ln P_gt,s = -P_gt,s ln P_s,
-            // each spread over the segment's n_s valid pixels
-            let mut tp = vec![T::zero(); ns + 1];
-            let mut tg = vec![T::zero(); ns + 1];
-            for sg in 0..ns {
-                let c = count[bi * ns + sg];
-                if c > 0 {
-                    let w = -lg[sg].exp() * g / T::from_f64(c as f64);
-                    tp[sg] = w;
-                    tg[sg] = w * lp[sg];
-                }
-            }
-            let idx = &seg_idx[bi * p..(bi + 1) * p];
-            let base = bd * p;
-            // SAFETY: each (image, disparity) plane is written by one task.
-            if need[0] {
-                let out = unsafe { std::slice::from_raw_parts_mut(dpp.get().add(base), p) };
-                for ((o, &k), &x) in out.iter_mut().zip(idx).zip(&ps[base..base + p]) {
-                    *o = tp[k as usize] / (x + eps);
-                }
-            }
-            if need[1] {
-                let out = unsafe { std::slice::from_raw_parts_mut(dgp.get().add(base), p) };
-                for ((o, &k), &x) in out.iter_mut().zip(idx).zip(&gs[base..base + p]) {
-                    *o = tg[k as usize] / (x + eps);
-                }
-            }
-        });
+        let spread = |dpp: SharedMut<T>, dgp: SharedMut<T>| {
+            map_indices(
+                b * d,
+                #[inline(always)]
+                |bd| {
+                    let bi = bd / d;
+                    let (lp, lg) = &pooled[bd];
+                    // per segment (plus a last, zero entry for invalid pixels) the factor that
+                    // multiplies 1 / (x + eps): d/d ln P_s = -P_gt,s, d/d ln P_gt,s = -P_gt,s ln P_s,
+                    // each spread over the segment's n_s valid pixels
+                    let mut tp = vec![T::zero(); ns + 1];
+                    let mut tg = vec![T::zero(); ns + 1];
+                    for sg in 0..ns {
+                        let c = count[bi * ns + sg];
+                        if c > 0 {
+                            let w = -lg[sg].exp() * g / T::from_f64(c as f64);
+                            tp[sg] = w;
+                            tg[sg] = w * lp[sg];
+                        }
+                    }
+                    let idx = &seg_idx[bi * p..(bi + 1) * p];
+                    let base = bd * p;
+                    // SAFETY: each (image, disparity) plane is written by one task.
+                    if need[0] {
+                        let out = unsafe { dpp.uninit(base, p) };
+                        for ((o, &k), &x) in out.iter_mut().zip(idx).zip(&ps[base..base + p]) {
+                            o.write(tp[k as usize] / (x + eps));
+                        }
+                    }
+                    if need[1] {
+                        let out = unsafe { dgp.uninit(base, p) };
+                        for ((o, &k), &x) in out.iter_mut().zip(idx).zip(&gs[base..base + p]) {
+                            o.write(tg[k as usize] / (x + eps));
+                        }
+                    }
+                },
+            );
+        };
+        let (n0, n1) = (if need[0] { b * d * p } else { 0 }, if need[1] { b * d * p } else { 0 });
+        let mut dgt = Vec::new();
+        // SAFETY: `spread` writes every element of each requested gradient.
+        let dprob = unsafe { written(n0, |dpp| dgt = written(n1, |dgp| spread(dpp, dgp))) };
         let arr = |v: Vec<T>| ArrayD::from_shape_vec(IxDyn(&s), v).expect("shape");
         vec![need[0].then(|| arr(dprob)), need[1].then(|| arr(dgt))]
     })

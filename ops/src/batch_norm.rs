@@ -74,19 +74,23 @@ pub fn batch_norm<T: Float>(
     let beta: Vec<f64> = bias.map_or(vec![0.0; c], |b| b.value().iter().map(|v| v.as_f64()).collect());
 
     let stats = if training {
-        let per: Vec<(f64, f64)> = crate::parallel::map_indices(c, |ch| {
-            let sum: f64 = blocks(xd, ch, c, s).map(|b| sum_lanes(b.len(), |i| b[i].as_f64())).sum();
-            let mean = sum / n as f64;
-            let sq: f64 = blocks(xd, ch, c, s)
-                .map(|b| {
-                    sum_lanes(b.len(), |i| {
-                        let d = b[i].as_f64() - mean;
-                        d * d
+        let per: Vec<(f64, f64)> = crate::parallel::map_indices(
+            c,
+            #[inline(always)]
+            |ch| {
+                let sum: f64 = blocks(xd, ch, c, s).map(|b| sum_lanes(b.len(), |i| b[i].as_f64())).sum();
+                let mean = sum / n as f64;
+                let sq: f64 = blocks(xd, ch, c, s)
+                    .map(|b| {
+                        sum_lanes(b.len(), |i| {
+                            let d = b[i].as_f64() - mean;
+                            d * d
+                        })
                     })
-                })
-                .sum();
-            (mean, sq / n as f64)
-        });
+                    .sum();
+                (mean, sq / n as f64)
+            },
+        );
         let m = momentum;
         for (ch, &(mean, var)) in per.iter().enumerate() {
             let unbiased = var * n as f64 / (n - 1) as f64;
@@ -106,20 +110,24 @@ pub fn batch_norm<T: Float>(
 
     let mut y = ArrayD::<T>::zeros(x.value().raw_dim());
     let yp = SharedMut(y.as_mut_ptr());
-    crate::parallel::map_indices(c, |ch| {
-        // y = (x - mean) a + beta per channel in T (subtracting first keeps the digits
-        // of values near the mean)
-        let a = stats.invstd[ch] * gamma[ch];
-        let (mt, at, bt) = (T::from_f64(stats.mean[ch]), T::from_f64(a), T::from_f64(beta[ch]));
-        for img in 0..shape[0] {
-            let off = (img * c + ch) * s;
-            // SAFETY: each channel writes only its own blocks of y.
-            let out = unsafe { std::slice::from_raw_parts_mut(yp.get().add(off), s) };
-            for (o, &v) in out.iter_mut().zip(&xd[off..off + s]) {
-                *o = (v - mt) * at + bt;
+    crate::parallel::map_indices(
+        c,
+        #[inline(always)]
+        |ch| {
+            // y = (x - mean) a + beta per channel in T (subtracting first keeps the digits
+            // of values near the mean)
+            let a = stats.invstd[ch] * gamma[ch];
+            let (mt, at, bt) = (T::from_f64(stats.mean[ch]), T::from_f64(a), T::from_f64(beta[ch]));
+            for img in 0..shape[0] {
+                let off = (img * c + ch) * s;
+                // SAFETY: each channel writes only its own blocks of y.
+                let out = unsafe { std::slice::from_raw_parts_mut(yp.get().add(off), s) };
+                for (o, &v) in out.iter_mut().zip(&xd[off..off + s]) {
+                    *o = (v - mt) * at + bt;
+                }
             }
-        }
-    });
+        },
+    );
 
     let xv = x.shared();
     let inputs: Vec<&Var<T>> = [Some(x), weight, bias].into_iter().flatten().collect();
@@ -130,37 +138,45 @@ pub fn batch_norm<T: Float>(
         let xs = xv.as_standard_layout();
         let xd = xs.as_slice().expect("standard layout");
         // per channel: sum(dy), sum(dy * xhat)
-        let sums: Vec<(f64, f64)> = crate::parallel::map_indices(c, |ch| {
-            let (mean, inv) = (stats.mean[ch], stats.invstd[ch]);
-            let (mut sd, mut sdx) = (0.0, 0.0);
-            for (xb, db) in blocks(xd, ch, c, s).zip(blocks(dyd, ch, c, s)) {
-                sd += sum_lanes(db.len(), |i| db[i].as_f64());
-                // sum dy (x - mean) inv = inv (sum dy x - mean sum dy), summed directly
-                // for accuracy
-                sdx += sum_lanes(db.len(), |i| db[i].as_f64() * (xb[i].as_f64() - mean)) * inv;
-            }
-            (sd, sdx)
-        });
+        let sums: Vec<(f64, f64)> = crate::parallel::map_indices(
+            c,
+            #[inline(always)]
+            |ch| {
+                let (mean, inv) = (stats.mean[ch], stats.invstd[ch]);
+                let (mut sd, mut sdx) = (0.0, 0.0);
+                for (xb, db) in blocks(xd, ch, c, s).zip(blocks(dyd, ch, c, s)) {
+                    sd += sum_lanes(db.len(), |i| db[i].as_f64());
+                    // sum dy (x - mean) inv = inv (sum dy x - mean sum dy), summed directly
+                    // for accuracy
+                    sdx += sum_lanes(db.len(), |i| db[i].as_f64() * (xb[i].as_f64() - mean)) * inv;
+                }
+                (sd, sdx)
+            },
+        );
         let dx = need[0].then(|| {
             let mut dx = ArrayD::<T>::zeros(xv.raw_dim());
             let dp = SharedMut(dx.as_mut_ptr());
-            crate::parallel::map_indices(c, |ch| {
-                let (mean, inv, g) = (stats.mean[ch], stats.invstd[ch], gamma[ch]);
-                let (md, mdx) = (sums[ch].0 / n as f64, sums[ch].1 / n as f64);
-                // dx = g inv (dy - md - xhat mdx) with xhat = (x - mean) inv, that is
-                // dx = dy a + (x - mean) b + c per channel (train mode; eval: dx = dy a)
-                let a = g * inv;
-                let (b, c0) = if training { (-a * inv * mdx, -a * md) } else { (0.0, 0.0) };
-                let (mt, at, bt, ct) = (T::from_f64(mean), T::from_f64(a), T::from_f64(b), T::from_f64(c0));
-                for img in 0..shape[0] {
-                    let off = (img * c + ch) * s;
-                    // SAFETY: each channel writes only its own blocks of dx.
-                    let out = unsafe { std::slice::from_raw_parts_mut(dp.get().add(off), s) };
-                    for ((o, &xv), &dv) in out.iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]) {
-                        *o = dv * at + (xv - mt) * bt + ct;
+            crate::parallel::map_indices(
+                c,
+                #[inline(always)]
+                |ch| {
+                    let (mean, inv, g) = (stats.mean[ch], stats.invstd[ch], gamma[ch]);
+                    let (md, mdx) = (sums[ch].0 / n as f64, sums[ch].1 / n as f64);
+                    // dx = g inv (dy - md - xhat mdx) with xhat = (x - mean) inv, that is
+                    // dx = dy a + (x - mean) b + c per channel (train mode; eval: dx = dy a)
+                    let a = g * inv;
+                    let (b, c0) = if training { (-a * inv * mdx, -a * md) } else { (0.0, 0.0) };
+                    let (mt, at, bt, ct) = (T::from_f64(mean), T::from_f64(a), T::from_f64(b), T::from_f64(c0));
+                    for img in 0..shape[0] {
+                        let off = (img * c + ch) * s;
+                        // SAFETY: each channel writes only its own blocks of dx.
+                        let out = unsafe { std::slice::from_raw_parts_mut(dp.get().add(off), s) };
+                        for ((o, &xv), &dv) in out.iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]) {
+                            *o = dv * at + (xv - mt) * bt + ct;
+                        }
                     }
-                }
-            });
+                },
+            );
             dx
         });
         let vec_of = |f: &dyn Fn(&(f64, f64)) -> f64| {

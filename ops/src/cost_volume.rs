@@ -30,25 +30,30 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
     let vol = groups * maxdisp * plane;
     let mut y = vec![T::zero(); b * vol];
     let yp = SharedMut(y.as_mut_ptr());
-    map_indices(b * groups, |bg| {
-        let (bi, g) = (bg / groups, bg % groups);
-        for d in 0..maxdisp.min(w) {
-            // SAFETY: each (image, group) writes its own [D, H, W] block.
-            let out =
-                unsafe { std::slice::from_raw_parts_mut(yp.get().add(bi * vol + (g * maxdisp + d) * plane), plane) };
-            for ch in g * cg..(g + 1) * cg {
-                let base = (bi * c + ch) * plane;
-                for row in 0..h {
-                    let (lrow, rrow) = (&ls[base + row * w..][..w], &rs[base + row * w..][..w]);
-                    let orow = &mut out[row * w..(row + 1) * w];
-                    for ((o, &lv), &rv) in orow[d..].iter_mut().zip(&lrow[d..]).zip(&rrow[..w - d]) {
-                        *o += lv * rv;
+    map_indices(
+        b * groups,
+        #[inline(always)]
+        |bg| {
+            let (bi, g) = (bg / groups, bg % groups);
+            for d in 0..maxdisp.min(w) {
+                // SAFETY: each (image, group) writes its own [D, H, W] block.
+                let out = unsafe {
+                    std::slice::from_raw_parts_mut(yp.get().add(bi * vol + (g * maxdisp + d) * plane), plane)
+                };
+                for ch in g * cg..(g + 1) * cg {
+                    let base = (bi * c + ch) * plane;
+                    for row in 0..h {
+                        let (lrow, rrow) = (&ls[base + row * w..][..w], &rs[base + row * w..][..w]);
+                        let orow = &mut out[row * w..(row + 1) * w];
+                        for ((o, &lv), &rv) in orow[d..].iter_mut().zip(&lrow[d..]).zip(&rrow[..w - d]) {
+                            *o += lv * rv;
+                        }
                     }
                 }
+                out.iter_mut().for_each(|v| *v *= inv);
             }
-            out.iter_mut().for_each(|v| *v *= inv);
-        }
-    });
+        },
+    );
     let y = ArrayD::from_shape_vec(IxDyn(&[b, groups, maxdisp, h, w]), y).expect("shape");
     let (lv, rv) = (left.shared(), right.shared());
     left.graph().op("gwc_volume", y, &[left, right], move |dy, need| {
@@ -57,31 +62,35 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
         let mut dl = vec![T::zero(); if need[0] { b * c * plane } else { 0 }];
         let mut dr = vec![T::zero(); if need[1] { b * c * plane } else { 0 }];
         let (dlp, drp) = (SharedMut(dl.as_mut_ptr()), SharedMut(dr.as_mut_ptr()));
-        map_indices(b * c, |bc| {
-            let (bi, ch) = (bc / c, bc % c);
-            let g = ch / cg;
-            let base = bc * plane;
-            for d in 0..maxdisp.min(w) {
-                let gv = &dys[bi * vol + (g * maxdisp + d) * plane..][..plane];
-                for row in 0..h {
-                    let grow = &gv[row * w..(row + 1) * w];
-                    let (lrow, rrow) = (&ls[base + row * w..][..w], &rs[base + row * w..][..w]);
-                    if need[0] {
-                        // SAFETY: each (image, channel) writes its own plane.
-                        let o = unsafe { std::slice::from_raw_parts_mut(dlp.get().add(base + row * w), w) };
-                        for ((o, &gg), &r) in o[d..].iter_mut().zip(&grow[d..]).zip(&rrow[..w - d]) {
-                            *o += gg * r * inv;
+        map_indices(
+            b * c,
+            #[inline(always)]
+            |bc| {
+                let (bi, ch) = (bc / c, bc % c);
+                let g = ch / cg;
+                let base = bc * plane;
+                for d in 0..maxdisp.min(w) {
+                    let gv = &dys[bi * vol + (g * maxdisp + d) * plane..][..plane];
+                    for row in 0..h {
+                        let grow = &gv[row * w..(row + 1) * w];
+                        let (lrow, rrow) = (&ls[base + row * w..][..w], &rs[base + row * w..][..w]);
+                        if need[0] {
+                            // SAFETY: each (image, channel) writes its own plane.
+                            let o = unsafe { std::slice::from_raw_parts_mut(dlp.get().add(base + row * w), w) };
+                            for ((o, &gg), &r) in o[d..].iter_mut().zip(&grow[d..]).zip(&rrow[..w - d]) {
+                                *o += gg * r * inv;
+                            }
                         }
-                    }
-                    if need[1] {
-                        let o = unsafe { std::slice::from_raw_parts_mut(drp.get().add(base + row * w), w) };
-                        for ((o, &gg), &l) in o[..w - d].iter_mut().zip(&grow[d..]).zip(&lrow[d..]) {
-                            *o += gg * l * inv;
+                        if need[1] {
+                            let o = unsafe { std::slice::from_raw_parts_mut(drp.get().add(base + row * w), w) };
+                            for ((o, &gg), &l) in o[..w - d].iter_mut().zip(&grow[d..]).zip(&lrow[d..]) {
+                                *o += gg * l * inv;
+                            }
                         }
                     }
                 }
-            }
-        });
+            },
+        );
         let shape = [b, c, h, w];
         let arr = |v: Vec<T>| ArrayD::from_shape_vec(IxDyn(&shape), v).expect("shape");
         vec![need[0].then(|| arr(dl)), need[1].then(|| arr(dr))]
@@ -96,46 +105,54 @@ pub fn concat_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize) ->
     let plane = h * w;
     let mut y = vec![T::zero(); b * 2 * c * maxdisp * plane];
     let yp = SharedMut(y.as_mut_ptr());
-    map_indices(b * 2 * c, |bc| {
-        let (bi, ch) = (bc / (2 * c), bc % (2 * c));
-        let (src, sc, is_right) = if ch < c { (&ls, ch, false) } else { (&rs, ch - c, true) };
-        let base = (bi * c + sc) * plane;
-        for d in 0..maxdisp.min(w) {
-            // SAFETY: each (image, output channel) writes its own [D, H, W] block.
-            let out = unsafe { std::slice::from_raw_parts_mut(yp.get().add((bc * maxdisp + d) * plane), plane) };
-            for row in 0..h {
-                let s = &src[base + row * w..][..w];
-                let o = &mut out[row * w..(row + 1) * w];
-                if is_right {
-                    o[d..].copy_from_slice(&s[..w - d]);
-                } else {
-                    o[d..].copy_from_slice(&s[d..]);
-                }
-            }
-        }
-    });
-    let y = ArrayD::from_shape_vec(IxDyn(&[b, 2 * c, maxdisp, h, w]), y).expect("shape");
-    left.graph().op("concat_volume", y, &[left, right], move |dy, need| {
-        let dys = standard_slice(&dy);
-        let grads: Vec<Vec<T>> = map_indices(b * 2 * c, |bc| {
-            let ch = bc % (2 * c);
-            let mut g = vec![T::zero(); if need[usize::from(ch >= c)] { plane } else { 0 }];
-            if g.is_empty() {
-                return g;
-            }
+    map_indices(
+        b * 2 * c,
+        #[inline(always)]
+        |bc| {
+            let (bi, ch) = (bc / (2 * c), bc % (2 * c));
+            let (src, sc, is_right) = if ch < c { (&ls, ch, false) } else { (&rs, ch - c, true) };
+            let base = (bi * c + sc) * plane;
             for d in 0..maxdisp.min(w) {
-                let gv = &dys[(bc * maxdisp + d) * plane..][..plane];
+                // SAFETY: each (image, output channel) writes its own [D, H, W] block.
+                let out = unsafe { std::slice::from_raw_parts_mut(yp.get().add((bc * maxdisp + d) * plane), plane) };
                 for row in 0..h {
-                    let (gr, o) = (&gv[row * w..(row + 1) * w], &mut g[row * w..(row + 1) * w]);
-                    if ch >= c {
-                        o[..w - d].iter_mut().zip(&gr[d..]).for_each(|(o, &v)| *o += v);
+                    let s = &src[base + row * w..][..w];
+                    let o = &mut out[row * w..(row + 1) * w];
+                    if is_right {
+                        o[d..].copy_from_slice(&s[..w - d]);
                     } else {
-                        o[d..].iter_mut().zip(&gr[d..]).for_each(|(o, &v)| *o += v);
+                        o[d..].copy_from_slice(&s[d..]);
                     }
                 }
             }
-            g
-        });
+        },
+    );
+    let y = ArrayD::from_shape_vec(IxDyn(&[b, 2 * c, maxdisp, h, w]), y).expect("shape");
+    left.graph().op("concat_volume", y, &[left, right], move |dy, need| {
+        let dys = standard_slice(&dy);
+        let grads: Vec<Vec<T>> = map_indices(
+            b * 2 * c,
+            #[inline(always)]
+            |bc| {
+                let ch = bc % (2 * c);
+                let mut g = vec![T::zero(); if need[usize::from(ch >= c)] { plane } else { 0 }];
+                if g.is_empty() {
+                    return g;
+                }
+                for d in 0..maxdisp.min(w) {
+                    let gv = &dys[(bc * maxdisp + d) * plane..][..plane];
+                    for row in 0..h {
+                        let (gr, o) = (&gv[row * w..(row + 1) * w], &mut g[row * w..(row + 1) * w]);
+                        if ch >= c {
+                            o[..w - d].iter_mut().zip(&gr[d..]).for_each(|(o, &v)| *o += v);
+                        } else {
+                            o[d..].iter_mut().zip(&gr[d..]).for_each(|(o, &v)| *o += v);
+                        }
+                    }
+                }
+                g
+            },
+        );
         let collect = |right: bool| {
             let mut out = Vec::with_capacity(b * c * plane);
             for bi in 0..b {

@@ -16,6 +16,28 @@ impl<T> SharedMut<T> {
     pub fn get(self) -> *mut T {
         self.0
     }
+
+    /// `len` elements from `offset`, possibly not yet written (see [`written`]).
+    ///
+    /// # Safety
+    /// The range lies in the allocation, and no other thread touches it meanwhile.
+    #[inline(always)]
+    pub unsafe fn uninit<'a>(self, offset: usize, len: usize) -> &'a mut [std::mem::MaybeUninit<T>] {
+        std::slice::from_raw_parts_mut(self.0.add(offset) as *mut std::mem::MaybeUninit<T>, len)
+    }
+}
+
+/// A vector of `n` elements that `fill` writes in full through the pointer it is given
+/// (in parallel, disjoint parts per thread): an output about to be overwritten is not
+/// zeroed first, which would be one more pass over memory.
+///
+/// # Safety
+/// `fill` must write every one of the `n` elements and read none before writing it.
+pub unsafe fn written<T>(n: usize, fill: impl FnOnce(SharedMut<T>)) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    fill(SharedMut(v.as_mut_ptr()));
+    v.set_len(n);
+    v
 }
 
 /// Splits `0..n` into `groups` contiguous ranges (the first ones one longer).
@@ -34,14 +56,39 @@ pub fn ranges(n: usize, groups: usize) -> Vec<std::ops::Range<usize>> {
 }
 
 /// Runs `f(group, range)` for the fixed groups of `0..n` in parallel and returns the
-/// results in group order.
+/// results in group order. Each group runs in [`autograd::simd::vectorised`]: pass `f`
+/// as `#[inline(always)] |g, range| ...` and its loops are compiled for the CPU's widest
+/// vector unit (without the attribute `f` stays a call of its own, compiled for baseline
+/// x86-64).
 pub fn for_groups<R: Send>(n: usize, f: impl Fn(usize, std::ops::Range<usize>) -> R + Sync) -> Vec<R> {
     use rayon::prelude::*;
     let rs = ranges(n, rayon::current_num_threads());
-    rs.into_par_iter().enumerate().map(|(g, r)| f(g, r)).collect()
+    rs.into_par_iter()
+        .enumerate()
+        .map(|(g, r)| {
+            autograd::simd::vectorised(
+                #[inline(always)]
+                || f(g, r),
+            )
+        })
+        .collect()
 }
 
 /// `f(i)` for every `i` in `0..n`, in parallel over fixed groups; results in index order.
+/// As with [`for_groups`], an `#[inline(always)]` closure is compiled for the vector unit.
 pub fn map_indices<R: Send>(n: usize, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
-    for_groups(n, |_, r| r.map(&f).collect::<Vec<R>>()).into_iter().flatten().collect()
+    // each call in its own vectorised frame: `f` is then inlined into, and compiled for,
+    // the CPU's vector unit (`for_groups`' frame would see only a call through `&f`)
+    for_groups(n, |_, r| {
+        r.map(|i| {
+            autograd::simd::vectorised(
+                #[inline(always)]
+                || f(i),
+            )
+        })
+        .collect::<Vec<R>>()
+    })
+    .into_iter()
+    .flatten()
+    .collect()
 }

@@ -66,59 +66,63 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
     let (yp, sp, wp) = (SharedMut(y.as_mut_ptr()), SharedMut(sel.as_mut_ptr()), SharedMut(wts.as_mut_ptr()));
     let blocks: Vec<(usize, usize, usize)> =
         (0..b).flat_map(|bi| (0..p).step_by(BLOCK).map(move |p0| (bi, p0, BLOCK.min(p - p0)))).collect();
-    for_groups(blocks.len(), |_, range| {
-        // sorted (descending) top-k values and disparities of each pixel of a block
-        let mut vals = vec![T::neg_infinity(); BLOCK * k];
-        let mut idx = vec![0u32; BLOCK * k];
-        let mut filled = vec![0usize; BLOCK];
-        let mut ex = vec![T::zero(); k];
-        for &(bi, p0, len) in &blocks[range] {
-            filled[..len].fill(0);
-            for dd in 0..d {
-                let plane = &xs[plane_start(bi, dd, d, p) + p0..][..len];
-                for (j, &v) in plane.iter().enumerate() {
-                    let (vs, is) = (&mut vals[j * k..(j + 1) * k], &mut idx[j * k..(j + 1) * k]);
-                    let f = filled[j];
-                    // strictly greater than the k-th: an equal later (higher) disparity
-                    // ranks after the earlier one, so it never displaces it
-                    #[allow(clippy::neg_cmp_op_on_partial_ord)] // a NaN never enters a full list
-                    if f == k && !(v > vs[k - 1]) {
-                        continue;
+    for_groups(
+        blocks.len(),
+        #[inline(always)]
+        |_, range| {
+            // sorted (descending) top-k values and disparities of each pixel of a block
+            let mut vals = vec![T::neg_infinity(); BLOCK * k];
+            let mut idx = vec![0u32; BLOCK * k];
+            let mut filled = vec![0usize; BLOCK];
+            let mut ex = vec![T::zero(); k];
+            for &(bi, p0, len) in &blocks[range] {
+                filled[..len].fill(0);
+                for dd in 0..d {
+                    let plane = &xs[plane_start(bi, dd, d, p) + p0..][..len];
+                    for (j, &v) in plane.iter().enumerate() {
+                        let (vs, is) = (&mut vals[j * k..(j + 1) * k], &mut idx[j * k..(j + 1) * k]);
+                        let f = filled[j];
+                        // strictly greater than the k-th: an equal later (higher) disparity
+                        // ranks after the earlier one, so it never displaces it
+                        #[allow(clippy::neg_cmp_op_on_partial_ord)] // a NaN never enters a full list
+                        if f == k && !(v > vs[k - 1]) {
+                            continue;
+                        }
+                        let mut pos = f.min(k - 1);
+                        while pos > 0 && v > vs[pos - 1] {
+                            vs[pos] = vs[pos - 1];
+                            is[pos] = is[pos - 1];
+                            pos -= 1;
+                        }
+                        vs[pos] = v;
+                        is[pos] = dd as u32;
+                        filled[j] = (f + 1).min(k);
                     }
-                    let mut pos = f.min(k - 1);
-                    while pos > 0 && v > vs[pos - 1] {
-                        vs[pos] = vs[pos - 1];
-                        is[pos] = is[pos - 1];
-                        pos -= 1;
+                }
+                for j in 0..len {
+                    let (vs, is) = (&vals[j * k..(j + 1) * k], &idx[j * k..(j + 1) * k]);
+                    let m = vs[0];
+                    let mut z = T::zero();
+                    for (e, &v) in ex.iter_mut().zip(vs) {
+                        *e = (v - m).exp();
+                        z += *e;
                     }
-                    vs[pos] = v;
-                    is[pos] = dd as u32;
-                    filled[j] = (f + 1).min(k);
+                    let pix = bi * p + p0 + j;
+                    let mut disp = T::zero();
+                    for i in 0..k {
+                        let wgt = ex[i] / z;
+                        disp += wgt * T::from_f64(is[i] as f64);
+                        // SAFETY: each pixel belongs to exactly one block.
+                        unsafe {
+                            *wp.get().add(pix * k + i) = wgt;
+                            *sp.get().add(pix * k + i) = is[i];
+                        }
+                    }
+                    unsafe { *yp.get().add(pix) = disp };
                 }
             }
-            for j in 0..len {
-                let (vs, is) = (&vals[j * k..(j + 1) * k], &idx[j * k..(j + 1) * k]);
-                let m = vs[0];
-                let mut z = T::zero();
-                for (e, &v) in ex.iter_mut().zip(vs) {
-                    *e = (v - m).exp();
-                    z += *e;
-                }
-                let pix = bi * p + p0 + j;
-                let mut disp = T::zero();
-                for i in 0..k {
-                    let wgt = ex[i] / z;
-                    disp += wgt * T::from_f64(is[i] as f64);
-                    // SAFETY: each pixel belongs to exactly one block.
-                    unsafe {
-                        *wp.get().add(pix * k + i) = wgt;
-                        *sp.get().add(pix * k + i) = is[i];
-                    }
-                }
-                unsafe { *yp.get().add(pix) = disp };
-            }
-        }
-    });
+        },
+    );
     let y = ArrayD::from_shape_vec(IxDyn(&[s[0], s[2], s[3]]), y).expect("shape");
     let disp: Vec<T> = y.iter().copied().collect();
     note_topk_sets(cost, "topk_regression", &sel, k);

@@ -15,6 +15,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::augment::Augment;
 use super::dataset::{crop3, normalise, pad16, Dataset};
 use super::DataError;
 
@@ -35,14 +36,14 @@ pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     order
 }
 
-/// A random `h x w` crop of sample `i` in `epoch`, normalised.
+/// A random `h x w` crop of sample `i` in `epoch`, augmented as `aug` says, normalised.
 pub fn train_sample(
     ds: &Dataset,
     i: usize,
-    h: usize,
-    w: usize,
+    (h, w): (usize, usize),
     seed: u64,
     epoch: usize,
+    aug: &Augment,
 ) -> Result<(Array3<f32>, Array3<f32>, Array2<f32>, String), DataError> {
     let s = ds.get(i)?;
     let (_, ih, iw) = s.left.dim();
@@ -54,6 +55,10 @@ pub fn train_sample(
     }
     let mut rng =
         ChaCha8Rng::seed_from_u64(seed ^ ((epoch as u64) << 32) ^ (i as u64).wrapping_mul(0x5851_F42D_4C95_7F2D));
+    if !aug.is_none() {
+        let (l, r, d) = super::augment::crop((&s.left, &s.right, &s.disp), (h, w), aug, &mut rng);
+        return Ok((normalise(&l), normalise(&r), d, s.name));
+    }
     let (y0, x0) = (rng.random_range(0..=ih - h), rng.random_range(0..=iw - w));
     let d = s.disp.slice(autograd::ndarray::s![y0..y0 + h, x0..x0 + w]).to_owned();
     Ok((normalise(&crop3(&s.left, y0, x0, h, w)), normalise(&crop3(&s.right, y0, x0, h, w)), d, s.name))
@@ -84,14 +89,24 @@ pub fn train_batches(
     seeds: (u64, u64),
     epoch: usize,
 ) -> impl Iterator<Item = Result<Batch, DataError>> + Send + 'static {
+    train_batches_with(ds, batch, crop, seeds, epoch, Augment::NONE)
+}
+
+/// [`train_batches`] with augmentation (drawn from the crop seed as well).
+pub fn train_batches_with(
+    ds: Dataset,
+    batch: usize,
+    crop: (usize, usize),
+    seeds: (u64, u64),
+    epoch: usize,
+    aug: Augment,
+) -> impl Iterator<Item = Result<Batch, DataError>> + Send + 'static {
     let (seed, crop_seed) = seeds;
     let order = epoch_order(ds.len(), seed, epoch);
     let chunks: Vec<Vec<usize>> = order.chunks(batch.max(1)).map(|c| c.to_vec()).collect();
     chunks.into_iter().map(move |idx| {
-        let items = idx
-            .iter()
-            .map(|&i| train_sample(&ds, i, crop.0, crop.1, crop_seed, epoch))
-            .collect::<Result<Vec<_>, _>>()?;
+        let items =
+            idx.iter().map(|&i| train_sample(&ds, i, crop, crop_seed, epoch, &aug)).collect::<Result<Vec<_>, _>>()?;
         Ok(assemble(items, (0, 0)))
     })
 }

@@ -1,6 +1,7 @@
-//! Data: the synthetic generator, image and disparity files (PFM, PNG), and errors that
-//! name the file at fault.
+//! Data: the synthetic generator, image and disparity files (PFM, PNG), training
+//! augmentation, and errors that name the file at fault.
 
+pub mod augment;
 pub mod colormap;
 pub mod dataset;
 pub mod image_io;

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
+use super::synthetic::stats::{summarise, Summary, OFFSETS};
 use super::synthetic::{generate, SynthConfig};
 use super::{image_io, pfm, DataError};
 
@@ -43,4 +44,38 @@ pub fn write_dataset(
     autograd::io::write_atomic(&list, (lines.join("\n") + "\n").as_bytes())
         .map_err(|e| DataError::format(&list, e.to_string()))?;
     Ok(list)
+}
+
+/// The [`Summary`] of the `count` pairs of a dataset seeded with `seed` (generated in
+/// parallel, measured in order).
+pub fn stats(count: usize, cfg: &SynthConfig, seed: u64) -> Summary {
+    let pairs: Vec<_> = (0..count).into_par_iter().map(|i| generate(cfg, pair_seed(seed, i))).collect();
+    summarise(&pairs)
+}
+
+/// `scve synth --stats`' report of a [`Summary`].
+pub fn stats_report(s: &Summary, count: usize, cfg: &SynthConfig) -> String {
+    let texture = cfg.family.map_or("mixed", |f| f.name());
+    let mut out = format!(
+        "{count} pairs of {}x{} (maxdisp {}, {} style, textures {texture}): {} visible pixels measured\n",
+        cfg.height,
+        cfg.width,
+        cfg.maxdisp,
+        cfg.style.name(),
+        s.pixels
+    );
+    out += "median photometric error |L - R(x - d - delta)|, [0, 1] scale:\n";
+    for (delta, e) in OFFSETS.iter().zip(&s.median) {
+        out += &format!("  delta {delta:+} px: {e:.4}\n");
+    }
+    out += &format!(
+        "ratio at the ground truth to +-1 px: {:.3}, to +-2 px: {:.3} (lower: matches pinned more sharply)\n",
+        s.ratio(1),
+        s.ratio(2)
+    );
+    out += &format!(
+        "spectral slope of the left views (amplitude, log-log; photographs about -1): {:.3} +- {:.3}\n",
+        s.slope.0, s.slope.1
+    );
+    out
 }

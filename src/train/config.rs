@@ -7,7 +7,9 @@ use losses::HeadConfig;
 use models::{Kind, Preset};
 use serde::{Deserialize, Serialize};
 
+use crate::data::augment::Augment;
 use crate::data::dataset::DatasetKind;
+use crate::data::synthetic::Style;
 use crate::train::schedule::LrSchedule;
 
 /// Every option, as given (flags or TOML keys of the same names, with `-` as `_`).
@@ -42,6 +44,22 @@ pub struct TrainOptions {
     /// Synthetic validation pairs (default 32).
     #[arg(long, alias = "synthetic_test")]
     pub synthetic_test: Option<usize>,
+    /// Synthetic data style: natural (default; dead leaves, fine detail, curved surfaces,
+    /// camera differences) or classic (the earlier smooth textures on planes).
+    #[arg(long, alias = "synth_style")]
+    pub synth_style: Option<String>,
+    /// Colour jitter per view, strength in [0, 1) (default 0: off): contrast and
+    /// saturation 1 +- J, brightness +- J/4, gamma 1 +- J/2, drawn for each view.
+    #[arg(long, alias = "color_jitter")]
+    pub color_jitter: Option<f64>,
+    /// Random scale of each training pair, LO,HI (e.g. 0.8,1.25), the disparity scaled
+    /// with it (default: none).
+    #[arg(long, alias = "scale_aug")]
+    pub scale_aug: Option<String>,
+    /// A named set of defaults under the other flags: pretrain (SCVE small, maxdisp 96,
+    /// 64x256 crops, augmentation for real pairs; see the README).
+    #[arg(long)]
+    pub recipe: Option<String>,
     /// Training crop HxW, multiples of 16 (default 64x128; synthetic training pairs are
     /// generated at this size plus a margin, validation pairs at this size).
     #[arg(long)]
@@ -226,6 +244,10 @@ impl TrainOptions {
             testlist,
             synthetic_train,
             synthetic_test,
+            synth_style,
+            color_jitter,
+            scale_aug,
+            recipe,
             crop,
             batch_size,
             test_batch_size,
@@ -254,6 +276,9 @@ pub struct TrainConfig {
     pub testlist: Option<PathBuf>,
     pub synthetic_train: usize,
     pub synthetic_test: usize,
+    pub synth_style: Style,
+    /// Training-time augmentation.
+    pub augment: Augment,
     pub crop: (usize, usize),
     pub batch_size: usize,
     pub test_batch_size: usize,
@@ -280,6 +305,14 @@ fn bad(flag: &str, msg: impl std::fmt::Display) -> String {
 impl TrainConfig {
     /// Resolves options (flags over TOML over defaults) and checks them.
     pub fn resolve(o: TrainOptions) -> Result<TrainConfig, String> {
+        let o = match o.recipe.as_deref() {
+            None => o,
+            Some(name) => {
+                let base = recipe(name)?;
+                let recipe = o.recipe.clone();
+                TrainOptions { recipe, ..o.over(base)? }
+            }
+        };
         let model: Kind = o.model.as_deref().unwrap_or("scve").parse().map_err(|e| bad("model", e))?;
         if !model.is_stereo() {
             return Err(bad("model", "spixelnet is not a stereo network"));
@@ -311,6 +344,28 @@ impl TrainConfig {
         {
             return Err(format!("--dataset {dataset} needs --datapath, --trainlist and --testlist"));
         }
+        let synth_style = match o.synth_style.as_deref().unwrap_or("natural") {
+            "natural" => Style::Natural,
+            "classic" => Style::Classic,
+            other => return Err(bad("synth-style", format!("'{other}' is not natural or classic"))),
+        };
+        let jitter = o.color_jitter.unwrap_or(0.0);
+        if !(0.0..1.0).contains(&jitter) {
+            return Err(bad("color-jitter", format!("{jitter} is not in [0, 1)")));
+        }
+        let scale = match o.scale_aug.as_deref() {
+            None | Some("none") => None,
+            Some(t) => {
+                let parsed = t
+                    .split_once(',')
+                    .and_then(|(a, b)| Some((a.trim().parse::<f32>().ok()?, b.trim().parse::<f32>().ok()?)));
+                match parsed {
+                    Some((lo, hi)) if lo > 0.0 && lo <= hi && hi.is_finite() => Some((lo, hi)),
+                    _ => return Err(bad("scale-aug", format!("'{t}' is not LO,HI with 0 < LO <= HI"))),
+                }
+            }
+        };
+        let augment = Augment { jitter: jitter as f32, scale };
         let batch_size = o.batch_size.unwrap_or(4);
         if batch_size == 0 {
             return Err(bad("batch-size", "must be at least 1"));
@@ -364,6 +419,8 @@ impl TrainConfig {
             testlist: o.testlist.clone(),
             synthetic_train: o.synthetic_train.unwrap_or(256),
             synthetic_test: o.synthetic_test.unwrap_or(32),
+            synth_style,
+            augment,
             crop,
             batch_size,
             test_batch_size,
@@ -399,6 +456,10 @@ impl TrainConfig {
             testlist: self.testlist.clone(),
             synthetic_train: Some(self.synthetic_train),
             synthetic_test: Some(self.synthetic_test),
+            synth_style: Some(self.synth_style.name().to_string()),
+            color_jitter: Some(self.augment.jitter as f64),
+            scale_aug: Some(self.augment.scale.map_or("none".to_string(), |(lo, hi)| format!("{lo},{hi}"))),
+            recipe: self.options.recipe.clone(),
             crop: Some(format!("{}x{}", self.crop.0, self.crop.1)),
             batch_size: Some(self.batch_size),
             test_batch_size: Some(self.test_batch_size),
@@ -421,4 +482,56 @@ impl TrainConfig {
             reference_ops: h.kernels.is_reference(),
         }
     }
+}
+
+/// The options of a named recipe (`--recipe`), as flags would give them.
+pub fn recipe_flags(name: &str) -> Result<&'static [&'static str], String> {
+    match name {
+        // SCVE to transfer to real pairs: disparities up to 96, crops wide enough for
+        // them, the natural synthetic data, augmentation real pairs need. About 80 minutes
+        // on 2 cores (7 epochs of 1024 pairs); resumable (`--resume`) after any epoch.
+        "pretrain" => Ok(&[
+            "--model",
+            "scve",
+            "--preset",
+            "small",
+            "--maxdisp",
+            "96",
+            "--crop",
+            "64x256",
+            "--synth-style",
+            "natural",
+            "--synthetic-train",
+            "1024",
+            "--synthetic-test",
+            "32",
+            "--batch-size",
+            "4",
+            "--epochs",
+            "7",
+            "--lrepochs",
+            "5,6:2",
+            "--color-jitter",
+            "0.2",
+            "--scale-aug",
+            "0.8,1.25",
+            "--out",
+            "runs/pretrain",
+        ]),
+        other => Err(bad("recipe", format!("unknown recipe '{other}' (known: pretrain)"))),
+    }
+}
+
+/// [`recipe_flags`] parsed into options.
+fn recipe(name: &str) -> Result<TrainOptions, String> {
+    use clap::Parser;
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        o: TrainOptions,
+    }
+    let flags = recipe_flags(name)?;
+    Flags::try_parse_from(std::iter::once("recipe").chain(flags.iter().copied()))
+        .map(|f| f.o)
+        .map_err(|e| bad("recipe", format!("{name}: {e}")))
 }

@@ -18,7 +18,7 @@ use serde_json::json;
 
 use crate::checkpoint::{self, Meta};
 use crate::data::dataset::Dataset;
-use crate::data::loader::{train_batches, Prefetch};
+use crate::data::loader::{train_batches_with, Prefetch};
 use crate::data::synthetic::SynthConfig;
 use crate::optim::Adam;
 use config::{TrainConfig, TrainOptions};
@@ -47,8 +47,11 @@ pub fn datasets(cfg: &TrainConfig) -> Result<(Dataset, Dataset), String> {
     if cfg.dataset == crate::data::dataset::DatasetKind::Synthetic {
         let (h, w) = cfg.crop;
         // training pairs a little larger than the crop, so that crops vary
-        let train = SynthConfig::new(h + 16, w + 32, cfg.head.maxdisp);
-        let val = SynthConfig::new(h, w, cfg.head.maxdisp);
+        // pairs larger than the crop by the scale augmentation's reach and a margin
+        let m = cfg.augment.margin();
+        let (th, tw) = ((h as f32 * m).ceil() as usize + 16, (w as f32 * m).ceil() as usize + 32);
+        let train = SynthConfig::of_style(cfg.synth_style, th, tw, cfg.head.maxdisp);
+        let val = SynthConfig::of_style(cfg.synth_style, h, w, cfg.head.maxdisp);
         return Ok((
             Dataset::synthetic(train, cfg.synthetic_train, SYNTH_TRAIN_SEED),
             Dataset::synthetic(val, cfg.synthetic_test, SYNTH_VAL_SEED),
@@ -283,8 +286,9 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         opt.lr = cfg.schedule.lr(cfg.lr, epoch);
         let t0 = Instant::now();
         let ds = train_ds.clone();
-        let (batch, crop, seeds) = (cfg.batch_size, cfg.crop, (cfg.seed, cfg.crop_seed));
-        let mut batches = Prefetch::new(2, move || Box::new(train_batches(ds, batch, crop, seeds, epoch)));
+        let (batch, crop, seeds, augment) = (cfg.batch_size, cfg.crop, (cfg.seed, cfg.crop_seed), cfg.augment);
+        let mut batches =
+            Prefetch::new(2, move || Box::new(train_batches_with(ds, batch, crop, seeds, epoch, augment)));
         let of = train_ds.len().div_ceil(cfg.batch_size);
         let (mut pairs, mut epe_sum, mut epe_n) = (0usize, 0.0, 0usize);
         let mut i = 0;
