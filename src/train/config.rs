@@ -488,8 +488,8 @@ impl TrainConfig {
 pub fn recipe_flags(name: &str) -> Result<&'static [&'static str], String> {
     match name {
         // SCVE to transfer to real pairs: disparities up to 96, crops wide enough for
-        // them, the natural synthetic data, augmentation real pairs need. About 80 minutes
-        // on 2 cores (7 epochs of 1024 pairs); resumable (`--resume`) after any epoch.
+        // them, the natural synthetic data, augmentation real pairs need. About 50 minutes
+        // on 2 cores (7 epochs of 1024 pairs, 380-440 s each); resumable (`--resume`).
         "pretrain" => Ok(&[
             "--model",
             "scve",

@@ -1,0 +1,62 @@
+//! The shipped pretrained model (`weights/scve-pretrain.safetensors`): it loads, the
+//! commands use it when no `--weights` is given and say so, and it reproduces the
+//! synthetic validation EPE recorded beside it (`weights/scve-pretrain.json`): exactly on
+//! a CPU with AVX-512 at the recorded thread count, within 1e-3 elsewhere (another GEMM
+//! path rounds differently).
+
+use std::process::Command;
+
+fn scve(args: &[&str], threads: usize) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_scve"))
+        .args(["--threads", &threads.to_string()])
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run scve")
+}
+
+#[test]
+fn the_shipped_model_reproduces_its_recorded_validation() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("weights/scve-pretrain.json")).unwrap()).unwrap();
+    let threads = rec["threads"].as_u64().unwrap() as usize;
+    let out = scve(&["-q", "eval", "--json"], threads);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("using the shipped pretrained model"), "says which weights: {err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (epe, want) = (v["epe"].as_f64().unwrap(), rec["epe"].as_f64().unwrap());
+    #[cfg(target_arch = "x86_64")]
+    let exact = std::arch::is_x86_feature_detected!("avx512f");
+    #[cfg(not(target_arch = "x86_64"))]
+    let exact = false;
+    eprintln!("validation EPE {epe} (recorded {want}, {})", if exact { "bit for bit" } else { "within 1e-3" });
+    if exact {
+        assert_eq!(epe, want, "the recorded EPE, bit for bit at {threads} threads");
+    } else {
+        assert!((epe - want).abs() < 1e-3, "{epe} against {want}");
+    }
+    assert_eq!(v["images"].as_array().unwrap().len(), rec["pairs"].as_u64().unwrap() as usize);
+}
+
+#[test]
+fn infer_and_predict_default_to_the_shipped_model() {
+    let dir = std::env::temp_dir().join(format!("scve-pretrained-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let syn = dir.join("pair");
+    let out =
+        scve(&["-q", "synth", "--out", syn.to_str().unwrap(), "--count", "1", "--size", "48x96", "--maxdisp", "32"], 2);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (l, r) = (syn.join("left/000000.png"), syn.join("right/000000.png"));
+    let png = dir.join("d.png");
+    let out = scve(&["-q", "infer", l.to_str().unwrap(), r.to_str().unwrap(), "-o", png.to_str().unwrap()], 2);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("using the shipped pretrained model"));
+    assert!(png.is_file());
+    let pred = dir.join("pred");
+    let out = scve(&["-q", "predict", l.to_str().unwrap(), r.to_str().unwrap(), "--out", pred.to_str().unwrap()], 2);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("using the shipped pretrained model"));
+    assert!(pred.join("pfm/000000.pfm").is_file(), "{:?}", std::fs::read_dir(&pred).map(|d| d.count()));
+}
