@@ -13,7 +13,7 @@
 //! Two styles. `Natural` (the default) aims at the statistics of photographs: dead-leaves
 //! textures on most surfaces with fine detail down to 2 px, sharp repetitive patterns and
 //! text-like marks, large textureless regions, thin structures, curved surfaces, and
-//! per-view blur, vignetting, gain, gamma and noise. `Classic` is the earlier look:
+//! per-view blur, vignetting, gain, a gamma-like tone curve and noise. `Classic` is the earlier look:
 //! smooth band-limited textures (wavelengths of 4 px and more), planes only, gain and
 //! noise.
 
@@ -33,8 +33,7 @@ pub use texture::Family;
 use texture::{Detail, Texture};
 
 /// The look of the generated scenes (see the module docs).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Style {
     /// Dead leaves, fine detail, sharp edges, curved surfaces, camera effects.
     #[default]
@@ -79,7 +78,7 @@ impl SynthConfig {
             objects: (4, 10),
             style: Style::Natural,
             family: None,
-            photometric: Photometric { noise: 0.005, gain: 0.02, gamma: 0.05, blur: 0.15, vignette: 0.08 },
+            photometric: Photometric { noise: 0.005, gain: 0.02, tone: 0.05, blur: 0.15, vignette: 0.08 },
         }
     }
 
@@ -114,7 +113,7 @@ impl SynthConfig {
         self.photometric = Photometric {
             noise: base.noise * k,
             gain: base.gain * k,
-            gamma: base.gamma * k,
+            tone: base.tone * k,
             blur: (base.blur * k).min(0.33),
             vignette: (base.vignette * k).min(0.6),
         };

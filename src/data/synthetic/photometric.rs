@@ -2,11 +2,12 @@
 //! views of a pair differ as real stereo cameras do.
 //!
 //! Classic: a gain per channel, a bias, Gaussian-like noise. Natural, in the order of the
-//! imaging chain: a slight blur (the optics: a separable `[a, 1 - 2a, a]` kernel,
-//! `a <= 0.2`, i.e. a standard deviation up to 0.63 px), vignetting (a radial fall-off to
-//! `1 - v` in the corners, `v <= 0.25`), a gain per channel and a bias, a gamma-like tone curve
-//! `v + k v (1 - v)` (a polynomial: `powf` per pixel would cost more than the rendering),
-//! then noise of a per-view level up to `noise`.
+//! imaging chain: a slight blur (the optics: a separable `[a, 1 - 2a, a]` kernel; `a =
+//! 0.15`, the default's largest, is a standard deviation of 0.55 px), vignetting (a radial
+//! fall-off to `1 - v` in the corners), a gain per channel and a bias, a gamma-like tone
+//! curve `v + k v (1 - v)` (a polynomial: `powf` per pixel would cost more than the
+//! rendering), then noise of a per-view level up to `noise`. Each view draws its own
+//! values up to the [`Photometric`] strengths.
 
 use autograd::ndarray::Array3;
 use rand::Rng;
@@ -43,8 +44,8 @@ pub struct Photometric {
     /// Largest relative gain difference.
     pub gain: f32,
     /// Largest strength `|k|` of the gamma-like tone curve `v + k v (1 - v)` (natural
-    /// style; `k = 0.15` is close to `v^0.8`).
-    pub gamma: f32,
+    /// style; `k = 0.15` is close to `v^0.9`).
+    pub tone: f32,
     /// Largest blur tap `a` of `[a, 1 - 2a, a]` (natural style).
     pub blur: f32,
     /// Largest corner fall-off (natural style).
@@ -52,7 +53,7 @@ pub struct Photometric {
 }
 
 impl Photometric {
-    pub const NONE: Photometric = Photometric { noise: 0.0, gain: 0.0, gamma: 0.0, blur: 0.0, vignette: 0.0 };
+    pub const NONE: Photometric = Photometric { noise: 0.0, gain: 0.0, tone: 0.0, blur: 0.0, vignette: 0.0 };
 
     pub fn is_none(&self) -> bool {
         *self == Photometric::NONE
@@ -83,7 +84,7 @@ pub fn natural(img: &mut Array3<f32>, p: &Photometric, rng: &mut ChaCha8Rng, see
     let vig = p.vignette * rng.random::<f32>();
     let gains: [f32; 3] = [0, 1, 2].map(|_| 1.0 + p.gain * rng.random_range(-1.0..1.0f32));
     let bias: f32 = 0.25 * p.gain * rng.random_range(-1.0..1.0f32);
-    let tone = p.gamma * rng.random_range(-1.0..1.0f32);
+    let tone = p.tone * rng.random_range(-1.0..1.0f32);
     let seed32 = (seed ^ (seed >> 32)) as u32;
     let noise = p.noise * rng.random_range(0.3..1.0f32);
     let plane = h * w;

@@ -165,8 +165,7 @@ pub fn hash(seed: u64, i: u64) -> u64 {
 }
 
 /// The texture families; `Classic` draws the first four only.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum)]
 pub enum Family {
     /// Dead leaves: occluding shapes of random colours, power-law sizes.
     Leaves,
@@ -217,7 +216,8 @@ pub enum Texture {
         lattice: Lattice,
     },
     Leaves(Leaves),
-    /// Checkerboard of period `1 / k` along rotated axes.
+    /// Checkerboard along rotated axes: squares of half a period `pi / k`, the rows of
+    /// `m` being `k` times the rotated axes.
     Checker {
         m: [f32; 4],
         phase: [f32; 2],
