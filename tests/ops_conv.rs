@@ -377,3 +377,122 @@ fn a_broken_winograd_fails_the_comparison() {
         assert!(winograd_matches_f64(&c, true).is_err(), "{n}-D: the broken kernel must fail");
     }
 }
+
+/// Cases for the phase kernels (`phase.rs`): strides 1-3, dilation 1-3, kernels 1-3,
+/// padding 0-2, output lines from 1 to about 40 wide (several rows a kernel call, tails
+/// of 1-16 and 17-31 positions), up to 29 output channels.
+fn phase_case(n: usize) -> impl Strategy<Value = Case> {
+    (wide_case(n), prop::collection::vec(1usize..=3, n), 1usize..=3, 1usize..=80).prop_map(
+        move |(mut c, stride, dil, last)| {
+            c.stride = stride;
+            c.dil = vec![dil.min(2); n];
+            *c.dil.last_mut().expect("n > 0") = dil;
+            for a in 0..n {
+                c.size[a] = c.size[a].clamp(1, 7);
+            }
+            c.size[n - 1] = last;
+            c
+        },
+    )
+}
+
+/// The phase kernels (on, and off: im2col) against the direct f64 convolution.
+fn phase_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
+    let set = |on: bool| {
+        ops::conv::phase::set_enabled(on);
+        ops::conv::phase::set_broken(broken);
+    };
+    let reset = || {
+        ops::conv::phase::set_enabled(true);
+        ops::conv::phase::set_broken(false);
+    };
+    f32_in_both_settings(c, set, reset, 1.0, "phase")
+}
+
+/// Dilated 3x3(x3) stride-1 cases: Winograd on the input's phases (`dilated.rs`),
+/// dilation 2-3, padding 0-3, odd and even sizes (residues with fewer outputs).
+fn dilated_case(n: usize) -> impl Strategy<Value = Case> {
+    (winograd_case(n), 2usize..=3, prop::collection::vec(0usize..=3, n)).prop_map(move |(mut c, dil, pad)| {
+        c.dil = vec![dil; n];
+        c.pad = pad;
+        for a in 0..n {
+            // at least one output: size + 2 pad >= 2 dil + 1
+            c.size[a] = c.size[a].min(40).max((2 * dil + 1).saturating_sub(2 * c.pad[a]));
+        }
+        c
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn conv2d_phase_matches_f64(c in phase_case(2)) {
+        prop_assume!(fits(&c));
+        phase_matches_f64(&c, false)?;
+    }
+
+    #[test]
+    fn conv3d_phase_matches_f64(c in phase_case(3)) {
+        prop_assume!(fits(&c));
+        phase_matches_f64(&c, false)?;
+    }
+
+    #[test]
+    fn conv2d_dilated_winograd_matches_f64(c in dilated_case(2)) {
+        prop_assume!(fits(&c));
+        winograd_matches_f64(&c, false)?;
+    }
+
+    #[test]
+    fn conv3d_dilated_winograd_matches_f64(c in dilated_case(3)) {
+        prop_assume!(fits(&c));
+        winograd_matches_f64(&c, false)?;
+    }
+}
+
+/// The phase comparison catches phase kernels that drop a tap, on a strided case (the
+/// forward, the input gradient by phases, the weight gradient) and on a stride-1 one with
+/// a kernel Winograd does not take; the Winograd comparison catches a broken Winograd
+/// under a dilated convolution.
+#[test]
+fn broken_phase_and_dilated_kernels_fail_the_comparison() {
+    if !ops::conv::kernel::available() {
+        eprintln!("no AVX-512: the phase kernels do not run on this CPU, nothing to break");
+        return;
+    }
+    for n in [2, 3] {
+        for (k, stride, dil) in [(3, 2, 1), (2, 1, 2)] {
+            let c = Case {
+                batch: 2,
+                cin: 3,
+                cout: 5,
+                size: vec![7; n],
+                k: vec![k; n],
+                stride: vec![stride; n],
+                pad: vec![1; n],
+                dil: vec![dil; n],
+                out_pad: vec![0; n],
+                bias: true,
+                seed: 5,
+            };
+            assert!(phase_matches_f64(&c, false).is_ok(), "{n}-D k{k} s{stride}: the sound kernels pass");
+            assert!(phase_matches_f64(&c, true).is_err(), "{n}-D k{k} s{stride}: the broken kernels must fail");
+        }
+        let c = Case {
+            batch: 1,
+            cin: 4,
+            cout: 6,
+            size: vec![9; n],
+            k: vec![3; n],
+            stride: vec![1; n],
+            pad: vec![2; n],
+            dil: vec![2; n],
+            out_pad: vec![0; n],
+            bias: false,
+            seed: 6,
+        };
+        assert!(winograd_matches_f64(&c, false).is_ok(), "{n}-D dilated: the sound kernel passes");
+        assert!(winograd_matches_f64(&c, true).is_err(), "{n}-D dilated: the broken kernel must fail");
+    }
+}

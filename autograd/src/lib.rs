@@ -26,6 +26,7 @@ pub mod io;
 pub mod kinks;
 pub mod matmul;
 pub mod operators;
+pub mod par;
 pub mod parity;
 pub mod profile;
 pub mod reduce;

@@ -1,8 +1,6 @@
 //! Elementwise unary ops. Each is a pair `f`, `df` plus what `df` reads (the input or the
 //! output), so a backward keeps only that one array (dfdx's scheme).
 
-use ndarray::Zip;
-
 use crate::float::c;
 use crate::{Float, Var};
 
@@ -19,10 +17,10 @@ fn unary<T: Float>(
     x: &Var<T>,
     name: &'static str,
     from: From,
-    f: impl Fn(T) -> T,
-    df: impl Fn(T) -> T + 'static,
+    f: impl Fn(T) -> T + Sync,
+    df: impl Fn(T) -> T + Sync + 'static,
 ) -> Var<T> {
-    let y = std::rc::Rc::new(x.value().mapv(f));
+    let y = std::rc::Rc::new(crate::par::map(x.value(), f));
     let g = x.graph();
     if !g.needs_grad(&[x]) {
         // computed all the same: the profiler charges it here
@@ -34,7 +32,7 @@ fn unary<T: Float>(
         From::Output => y.clone(),
     };
     g.op_shared(name, y, &[x], move |mut grad, _| {
-        Zip::from(&mut grad).and(&*saved).for_each(|g, &s| *g *= df(s));
+        crate::par::zip_in_place(&mut grad, &saved, |g, s| g * df(s));
         vec![Some(grad)]
     })
 }

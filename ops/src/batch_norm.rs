@@ -108,26 +108,28 @@ pub fn batch_norm<T: Float>(
         }
     };
 
-    let mut y = ArrayD::<T>::zeros(x.value().raw_dim());
-    let yp = SharedMut(y.as_mut_ptr());
-    crate::parallel::map_indices(
-        c,
-        #[inline(always)]
-        |ch| {
-            // y = (x - mean) a + beta per channel in T (subtracting first keeps the digits
-            // of values near the mean)
-            let a = stats.invstd[ch] * gamma[ch];
-            let (mt, at, bt) = (T::from_f64(stats.mean[ch]), T::from_f64(a), T::from_f64(beta[ch]));
-            for img in 0..shape[0] {
-                let off = (img * c + ch) * s;
-                // SAFETY: each channel writes only its own blocks of y.
-                let out = unsafe { std::slice::from_raw_parts_mut(yp.get().add(off), s) };
-                for (o, &v) in out.iter_mut().zip(&xd[off..off + s]) {
-                    *o = (v - mt) * at + bt;
-                }
-            }
-        },
-    );
+    // SAFETY: the channels write every value of y, each its own blocks, reading none
+    let y = unsafe {
+        crate::parallel::written(xd.len(), |yp: SharedMut<T>| {
+            crate::parallel::map_indices(
+                c,
+                #[inline(always)]
+                |ch| {
+                    // y = (x - mean) a + beta per channel in T (subtracting first keeps the
+                    // digits of values near the mean)
+                    let a = stats.invstd[ch] * gamma[ch];
+                    let (mt, at, bt) = (T::from_f64(stats.mean[ch]), T::from_f64(a), T::from_f64(beta[ch]));
+                    for img in 0..shape[0] {
+                        let off = (img * c + ch) * s;
+                        for (o, &v) in yp.uninit(off, s).iter_mut().zip(&xd[off..off + s]) {
+                            o.write((v - mt) * at + bt);
+                        }
+                    }
+                },
+            );
+        })
+    };
+    let y = ArrayD::from_shape_vec(x.value().raw_dim(), y).expect("x's shape");
 
     let xv = x.shared();
     let inputs: Vec<&Var<T>> = [Some(x), weight, bias].into_iter().flatten().collect();
@@ -154,30 +156,33 @@ pub fn batch_norm<T: Float>(
             },
         );
         let dx = need[0].then(|| {
-            let mut dx = ArrayD::<T>::zeros(xv.raw_dim());
-            let dp = SharedMut(dx.as_mut_ptr());
-            crate::parallel::map_indices(
-                c,
-                #[inline(always)]
-                |ch| {
-                    let (mean, inv, g) = (stats.mean[ch], stats.invstd[ch], gamma[ch]);
-                    let (md, mdx) = (sums[ch].0 / n as f64, sums[ch].1 / n as f64);
-                    // dx = g inv (dy - md - xhat mdx) with xhat = (x - mean) inv, that is
-                    // dx = dy a + (x - mean) b + c per channel (train mode; eval: dx = dy a)
-                    let a = g * inv;
-                    let (b, c0) = if training { (-a * inv * mdx, -a * md) } else { (0.0, 0.0) };
-                    let (mt, at, bt, ct) = (T::from_f64(mean), T::from_f64(a), T::from_f64(b), T::from_f64(c0));
-                    for img in 0..shape[0] {
-                        let off = (img * c + ch) * s;
-                        // SAFETY: each channel writes only its own blocks of dx.
-                        let out = unsafe { std::slice::from_raw_parts_mut(dp.get().add(off), s) };
-                        for ((o, &xv), &dv) in out.iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]) {
-                            *o = dv * at + (xv - mt) * bt + ct;
-                        }
-                    }
-                },
-            );
-            dx
+            // SAFETY: the channels write every value of dx, each its own blocks, reading none
+            let dx = unsafe {
+                crate::parallel::written(xd.len(), |dp: SharedMut<T>| {
+                    crate::parallel::map_indices(
+                        c,
+                        #[inline(always)]
+                        |ch| {
+                            let (mean, inv, g) = (stats.mean[ch], stats.invstd[ch], gamma[ch]);
+                            let (md, mdx) = (sums[ch].0 / n as f64, sums[ch].1 / n as f64);
+                            // dx = g inv (dy - md - xhat mdx) with xhat = (x - mean) inv, that
+                            // is dx = dy a + (x - mean) b + c per channel (train mode; eval:
+                            // dx = dy a)
+                            let a = g * inv;
+                            let (b, c0) = if training { (-a * inv * mdx, -a * md) } else { (0.0, 0.0) };
+                            let (mt, at, bt, ct) = (T::from_f64(mean), T::from_f64(a), T::from_f64(b), T::from_f64(c0));
+                            for img in 0..shape[0] {
+                                let off = (img * c + ch) * s;
+                                let out = dp.uninit(off, s);
+                                for ((o, &xv), &dv) in out.iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]) {
+                                    o.write(dv * at + (xv - mt) * bt + ct);
+                                }
+                            }
+                        },
+                    );
+                })
+            };
+            ArrayD::from_shape_vec(xv.raw_dim(), dx).expect("x's shape")
         });
         let vec_of = |f: &dyn Fn(&(f64, f64)) -> f64| {
             ArrayD::from_shape_vec(autograd::ndarray::IxDyn(&[c]), sums.iter().map(|p| T::from_f64(f(p))).collect())

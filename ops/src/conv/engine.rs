@@ -12,13 +12,17 @@
 //! A transposed convolution is the adjoint of a convolution: its forward is this input
 //! gradient and its input gradient is this forward (see `conv/mod.rs`).
 //!
-//! In f32 on AVX-512 (`kernel.rs`) the forward and the input gradient's GEMM run on a
-//! kernel that reads their right operand in place; stride-1 forwards skip im2col too, the
-//! kernel reading the zero-padded input directly ([`forward_direct`]), and so do stride-1
-//! input gradients, which are such a convolution of `dy` ([`input_grad_direct`]). Stride-1
-//! 3x3x3 and 3x3 convolutions take Winograd instead (`winograd.rs`) for all three: the
-//! forward, the input gradient (through the same flipped-kernel convolution) and the
-//! weight gradient.
+//! That general path is f64's (so f64 parity stays exact) and f32's without AVX-512. In
+//! f32 on AVX-512 all three skip im2col and col2im, on the tile kernel (`kernel.rs`) that
+//! reads its right operand in place:
+//! - stride-1 3x3x3 and 3x3 convolutions take Winograd (`winograd.rs`), dilated ones
+//!   through their phases (`dilated.rs`): the forward, the input gradient (a stride-1
+//!   convolution of `dy` with the flipped kernel, [`input_grad_fast`]) and the weight
+//!   gradient;
+//! - every other convolution takes the phase kernels (`phase.rs`): the forward reads the
+//!   input split into its stride phases, the input gradient of a strided convolution (the
+//!   forward of a strided transposed one) is one stride-1 convolution of `dy` per phase
+//!   of the input, and the weight gradient copies its columns out of the split input.
 
 use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
 use autograd::{gemm_serial, Float};
@@ -97,73 +101,18 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
 }
 
 /// The forward without im2col where one applies: Winograd (`winograd.rs`) for f32 3x3(x3)
-/// stride-1 kernels, else the direct line kernel ([`forward_direct`]).
+/// stride-1 kernels, else the phase kernel (`phase.rs`) for any other f32 convolution.
 #[cfg(target_arch = "x86_64")]
 fn forward_fast<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Option<Vec<T>> {
-    if let (Some(x32), Some(w32)) = (as_f32(x), as_f32(w)) {
-        if super::winograd::applies(g) {
-            let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
-            return Some(into_t(super::winograd::forward(g, batch, x32, w32, bias32)));
-        }
-    }
-    forward_direct(g, batch, x, w, bias)
-}
-
-/// The forward of a stride-1 f32 convolution on the tile kernel without im2col. Each
-/// output line (image b, depth od, row oh, columns `0..W'`) is one kernel call: under tap
-/// (ci, kd, kh, kw) its `W'` inputs are consecutive values of the zero-padded input, line
-/// (ci, od + kd dd, oh + kh dh) from column kw dw, so the tap's "column row" is a pointer
-/// into the padded input, not a copy. The padded input is 1 + O(padding / size) times the
-/// input, where im2col writes (and the GEMM then packs) `kvol` times it. `None` when the
-/// case is not one for it (other types or strides, no kernel, or output lines so short
-/// that the 32-wide register block would idle more than an eighth of its lanes; im2col
-/// tiles then pack positions across lines).
-#[cfg(target_arch = "x86_64")]
-fn forward_direct<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Option<Vec<T>> {
     let (x32, w32) = (as_f32(x)?, as_f32(w)?);
     let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
-    let ow_n = g.out[2];
-    let lanes = ow_n.div_ceil(32) * 32;
-    if !super::kernel::enabled() || g.stride != [1, 1, 1] || (lanes - ow_n) * 8 > lanes {
-        return None;
+    if super::winograd::applies_forward(g) {
+        return Some(into_t(super::winograd::forward(g, batch, x32, w32, bias32)));
     }
-    let (ck, pout, cin, cout) = (g.ck(), g.pout(), g.cin, g.cout);
-    let (xp, [dp, hp, wp]) = padded(g, batch, x32);
-    let plane = dp * hp * wp;
-    let mut offs = Vec::with_capacity(ck);
-    for ci in 0..cin {
-        for kd in 0..g.k[0] {
-            for kh in 0..g.k[1] {
-                for kw in 0..g.k[2] {
-                    offs.push(ci * plane + (kd * g.dil[0] * hp + kh * g.dil[1]) * wp + kw * g.dil[2]);
-                }
-            }
-        }
+    if super::dilated::applies(g) {
+        return Some(into_t(super::dilated::forward(g, batch, x32, w32, bias32)));
     }
-    let wt = transposed(w32, cout, ck);
-    let [od_n, oh_n, _] = g.out;
-    // uninitialised: the lines below write every element (zeroing would be a wasted pass)
-    let n = batch * cout * pout;
-    let mut y: Vec<f32> = Vec::with_capacity(n);
-    let yp = SharedMut(y.as_mut_ptr());
-    let xpp = SharedMut(xp.as_ptr() as *mut f32);
-    for_groups(batch * od_n * oh_n, |_, lines| {
-        for line in lines {
-            let (b, od, oh) = (line / (od_n * oh_n), (line / oh_n) % od_n, line % oh_n);
-            // SAFETY: the kernel is available (checked above). Reads: tap s of column
-            // ow < W' is at offs[s] + ow from the line's start, inside image b's padded
-            // block because every tap of a valid output lies in the padded input. Writes:
-            // line (b, od, oh) of every output channel, which no other line touches.
-            unsafe {
-                let src = (xpp.get() as *const f32).add(b * cin * plane + (od * hp + oh) * wp);
-                let out = yp.get().add(b * cout * pout + (od * oh_n + oh) * ow_n);
-                super::kernel::tile_gemm(ow_n, src, &offs, cout, &wt, bias32, out, pout);
-            }
-        }
-    });
-    // SAFETY: the lines (b, od, oh) times the channels and columns cover [B, cout, pout]
-    unsafe { y.set_len(n) };
-    Some(into_t(y))
+    super::phase::enabled().then(|| into_t(super::phase::forward(g, batch, x32, w32, bias32)))
 }
 
 /// An f32 buffer handed over as `Vec<T>`; only called where `T` is f32 (checked by
@@ -174,35 +123,6 @@ fn into_t<T: Float>(y: Vec<f32>) -> Vec<T> {
     let mut y = std::mem::ManuallyDrop::new(y);
     // SAFETY: T is f32, so the same layout and allocation
     unsafe { Vec::from_raw_parts(y.as_mut_ptr() as *mut T, y.len(), y.capacity()) }
-}
-
-/// `x [B, cin, D, H, W]` zero-padded by the convolution's padding on every side (borrowed
-/// when there is none), and its padded sizes.
-fn padded<'a>(g: &Geom, batch: usize, x: &'a [f32]) -> (std::borrow::Cow<'a, [f32]>, [usize; 3]) {
-    let [dn, hn, wn] = g.inp;
-    let [pd, ph, pw] = g.pad;
-    let (dp, hp, wp) = (dn + 2 * pd, hn + 2 * ph, wn + 2 * pw);
-    if g.pad == [0, 0, 0] {
-        return (std::borrow::Cow::Borrowed(x), [dp, hp, wp]);
-    }
-    let mut out = vec![0f32; batch * g.cin * dp * hp * wp];
-    let op = SharedMut(out.as_mut_ptr());
-    for_groups(batch * g.cin, |_, planes| {
-        for pl in planes {
-            let src = &x[pl * dn * hn * wn..(pl + 1) * dn * hn * wn];
-            for d in 0..dn {
-                for h in 0..hn {
-                    let from = &src[(d * hn + h) * wn..][..wn];
-                    // SAFETY: plane pl's padded block, which only this iteration writes
-                    let to = unsafe {
-                        std::slice::from_raw_parts_mut(op.get().add(((pl * dp + d + pd) * hp + h + ph) * wp + pw), wn)
-                    };
-                    to.copy_from_slice(from);
-                }
-            }
-        }
-    });
-    (std::borrow::Cow::Owned(out), [dp, hp, wp])
 }
 
 /// Gradients of a convolution from `dy [B, cout, out]`: the input gradient (needs `w`) and
@@ -219,7 +139,7 @@ pub fn backward<T: Float>(
     let (ck, pout, pin) = (g.ck(), g.pout(), g.pin());
     assert!(!need_dw || x.is_some(), "conv backward: the weight gradient needs the input");
     #[cfg(target_arch = "x86_64")]
-    let direct_dx = if need_dx { input_grad_direct(g, batch, w, dy) } else { None };
+    let direct_dx = if need_dx { input_grad_fast(g, batch, w, dy) } else { None };
     #[cfg(not(target_arch = "x86_64"))]
     let direct_dx: Option<Vec<T>> = None;
     // the tiles compute the input gradient only when the direct way does not apply, and
@@ -286,22 +206,31 @@ pub fn backward<T: Float>(
     (direct_dx.or(need_dx.then_some(dx)), fast_dw.or(need_dw.then_some(dw)))
 }
 
-/// The weight gradient by Winograd (`winograd.rs`) where it applies: f32, 3x3(x3), stride 1.
+/// The f32 weight gradient by Winograd (`winograd.rs`) where it applies (3x3(x3), stride
+/// 1), else on columns copied from the phase-split input (`phase.rs`).
 #[cfg(target_arch = "x86_64")]
 fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Option<Vec<T>> {
     let (x32, dy32) = (as_f32(x)?, as_f32(dy)?);
-    super::winograd::applies(g).then(|| into_t(super::winograd::weight_grad(g, batch, x32, dy32)))
+    if super::winograd::applies(g) {
+        return Some(into_t(super::winograd::weight_grad(g, batch, x32, dy32)));
+    }
+    if super::dilated::applies(g) {
+        return Some(into_t(super::dilated::weight_grad(g, batch, x32, dy32)));
+    }
+    super::phase::enabled().then(|| into_t(super::phase::weight_grad(g, batch, x32, dy32)))
 }
 
-/// The input gradient of a stride-1 convolution as a stride-1 convolution itself, run by
-/// [`forward_fast`] (so without `dcol` and col2im): `dx[ci, i] = sum_{co, t} w[co, ci, t]
-/// dy[co, i + pad - t dil]`, that is `dy` convolved with the kernel flipped on every axis
-/// and its channel axes swapped, under padding `dil (k - 1) - pad`. `None` when that
-/// padding would be negative or [`forward_fast`] declines.
+/// The input gradient without `dcol` and col2im. Of a stride-1 convolution, as a
+/// stride-1 convolution itself, run by [`forward_fast`]: `dx[ci, i] = sum_{co, t}
+/// w[co, ci, t] dy[co, i + pad - t dil]`, that is `dy` convolved with the kernel flipped on
+/// every axis and its channel axes swapped, under padding `dil (k - 1) - pad` (`None` when
+/// that would be negative or [`forward_fast`] declines). Of a strided one, by phases
+/// (`phase.rs`).
 #[cfg(target_arch = "x86_64")]
-fn input_grad_direct<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Option<Vec<T>> {
+fn input_grad_fast<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Option<Vec<T>> {
     if g.stride != [1, 1, 1] {
-        return None;
+        let (w32, dy32) = (as_f32(w)?, as_f32(dy)?);
+        return super::phase::enabled().then(|| into_t(super::phase::input_grad(g, batch, w32, dy32)));
     }
     let mut pad = [0; 3];
     for a in 0..3 {

@@ -1,11 +1,12 @@
 //! The f32 convolution kernel on AVX-512, a GEMM `out[o, p] = bias[o] + sum_s wt[s, o]
 //! src_s[p]` whose right operand is given as rows `src_s` with positions contiguous, each
-//! at its own offset. That covers three uses without a packing copy:
-//! - forward on an im2col tile (`src_s` = the tile's rows);
-//! - forward without im2col for stride-1 convolutions (`src_s` = the padded input's line
-//!   under kernel tap s; see `engine.rs`), which also runs their input gradients (a
-//!   stride-1 convolution of `dy`);
-//! - the other input gradients' `w^T dy` (`src_s` = the rows of `dy`), before col2im.
+//! at its own offset. That covers, without a packing copy:
+//! - the forward of any convolution on its phase-split input (`src_s` = the line of the
+//!   split input under kernel tap s; see `phase.rs`), which also runs stride-1 input
+//!   gradients (a stride-1 convolution of `dy`), and the strided ones phase by phase;
+//! - Winograd's per-point products (`winograd.rs`);
+//! - with the phase kernels off, the forward on an im2col tile (`src_s` = the tile's rows)
+//!   and the input gradients' `w^T dy` (`src_s` = the rows of `dy`), before col2im.
 //!
 //! A general GEMM would first copy the operand into its packed panel layout (about a third
 //! of the multiply's own time); here the rows already are that layout for a kernel that
@@ -14,6 +15,7 @@
 //!
 //! Register block: 32 positions (two 16-lane vectors) by up to [`NR`] outputs, 24
 //! accumulators; each step over `s` loads two source vectors and broadcasts `NR` weights.
+//! A tail of at most 16 positions takes a one-vector block.
 //! Each output is summed in the order s = 0, 1, ..., so results do not depend on threads.
 
 #[cfg(target_arch = "x86_64")]
@@ -77,6 +79,25 @@ pub unsafe fn tile_gemm(
     tile_gemm_avx512(len, src, offs, no, wt.as_ptr(), bias, out, ldo)
 }
 
+/// The kernel's stand-in off x86-64, where [`available`] is false and no caller reaches it.
+///
+/// # Safety
+/// Never called: callers check [`enabled`] first.
+#[cfg(not(target_arch = "x86_64"))]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn tile_gemm(
+    _: usize,
+    _: *const f32,
+    _: &[usize],
+    _: usize,
+    _: &[f32],
+    _: Option<&[f32]>,
+    _: *mut f32,
+    _: usize,
+) {
+    unreachable!("the tile kernel runs on x86-64 only, and callers check `enabled` first")
+}
+
 /// Row offsets `0, ld, 2 ld, ...` of `n` rows at a fixed stride.
 pub fn strided_rows(n: usize, ld: usize) -> Vec<usize> {
     (0..n).map(|s| s * ld).collect()
@@ -98,30 +119,16 @@ unsafe fn tile_gemm_avx512(
     let mut p = 0;
     while p < len {
         let n = (len - p).min(16 * V);
-        // lanes of the vectors that hold positions of this tile
-        let mut m = [0 as __mmask16; V];
-        for (v, mv) in m.iter_mut().enumerate() {
-            let lanes = n.saturating_sub(16 * v).min(16);
-            *mv = ((1u32 << lanes) - 1) as u16;
-        }
         let mut o = 0;
         while o < no {
             let nr = (no - o).min(NR);
-            let blk = Block { src: src.add(p), offs, no, wt: wt.add(o), out: out.add(o * ldo + p), ldo, m };
-            let b = bias.map(|b| &b[o..o + nr]);
-            match nr {
-                12 => blk.run::<12>(b),
-                11 => blk.run::<11>(b),
-                10 => blk.run::<10>(b),
-                9 => blk.run::<9>(b),
-                8 => blk.run::<8>(b),
-                7 => blk.run::<7>(b),
-                6 => blk.run::<6>(b),
-                5 => blk.run::<5>(b),
-                4 => blk.run::<4>(b),
-                3 => blk.run::<3>(b),
-                2 => blk.run::<2>(b),
-                _ => blk.run::<1>(b),
+            let (src, wt, out, b) = (src.add(p), wt.add(o), out.add(o * ldo + p), bias.map(|b| &b[o..o + nr]));
+            // a tail of at most 16 positions takes one vector, not two with one masked
+            // off: half the loads and multiplies for the same results
+            if n <= 16 {
+                Block::<1> { src, offs, no, wt, out, ldo, m: masks(n) }.run_n(nr, b);
+            } else {
+                Block::<V> { src, offs, no, wt, out, ldo, m: masks(n) }.run_n(nr, b);
             }
             o += nr;
         }
@@ -129,46 +136,75 @@ unsafe fn tile_gemm_avx512(
     }
 }
 
-/// One register block: `16 V` positions from `src`, `N` outputs from `wt`, into `out`.
+/// The lane masks of `W` vectors holding the first `n` positions.
 #[cfg(target_arch = "x86_64")]
-struct Block<'a> {
+fn masks<const W: usize>(n: usize) -> [__mmask16; W] {
+    std::array::from_fn(|v| {
+        let lanes = n.saturating_sub(16 * v).min(16);
+        ((1u32 << lanes) - 1) as u16
+    })
+}
+
+/// One register block: `16 W` positions from `src`, `N` outputs from `wt`, into `out`.
+#[cfg(target_arch = "x86_64")]
+struct Block<'a, const W: usize> {
     src: *const f32,
     offs: &'a [usize],
     no: usize,
     wt: *const f32,
     out: *mut f32,
     ldo: usize,
-    m: [__mmask16; V],
+    m: [__mmask16; W],
 }
 
 #[cfg(target_arch = "x86_64")]
-impl Block<'_> {
+impl<const W: usize> Block<'_, W> {
+    /// [`Block::run`] for `nr` (at most [`NR`]) outputs.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn run_n(&self, nr: usize, b: Option<&[f32]>) {
+        match nr {
+            12 => self.run::<12>(b),
+            11 => self.run::<11>(b),
+            10 => self.run::<10>(b),
+            9 => self.run::<9>(b),
+            8 => self.run::<8>(b),
+            7 => self.run::<7>(b),
+            6 => self.run::<6>(b),
+            5 => self.run::<5>(b),
+            4 => self.run::<4>(b),
+            3 => self.run::<3>(b),
+            2 => self.run::<2>(b),
+            _ => self.run::<1>(b),
+        }
+    }
+
     #[target_feature(enable = "avx512f")]
     #[inline]
     unsafe fn run<const N: usize>(&self, bias: Option<&[f32]>) {
-        let mut acc = [[_mm512_setzero_ps(); V]; N];
+        let mut acc = [[_mm512_setzero_ps(); W]; N];
         if let Some(b) = bias {
             for j in 0..N {
-                acc[j] = [_mm512_set1_ps(b[j]); V];
+                acc[j] = [_mm512_set1_ps(b[j]); W];
             }
         }
         for (k, &off) in self.offs.iter().enumerate() {
             let row = self.src.add(off);
-            let mut a = [_mm512_setzero_ps(); V];
-            for v in 0..V {
+            let mut a = [_mm512_setzero_ps(); W];
+            for v in 0..W {
                 a[v] = _mm512_maskz_loadu_ps(self.m[v], row.add(16 * v));
             }
             let w = self.wt.add(k * self.no);
             for j in 0..N {
                 let b = _mm512_set1_ps(*w.add(j));
-                for v in 0..V {
+                for v in 0..W {
                     acc[j][v] = _mm512_fmadd_ps(a[v], b, acc[j][v]);
                 }
             }
         }
         for (j, a) in acc.iter().enumerate() {
             let o = self.out.add(j * self.ldo);
-            for v in 0..V {
+            for v in 0..W {
                 _mm512_mask_storeu_ps(o.add(16 * v), self.m[v], a[v]);
             }
         }

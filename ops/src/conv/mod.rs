@@ -7,10 +7,14 @@
 //! that input gradient and its input gradient is that forward (burn's derivation, once for
 //! 2-D and 3-D).
 
+#[cfg(target_arch = "x86_64")]
+mod dilated;
+mod dot_kernel;
 mod engine;
 pub mod geometry;
 mod im2col;
 pub mod kernel;
+pub mod phase;
 pub mod winograd;
 
 use std::cell::Cell;

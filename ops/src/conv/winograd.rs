@@ -75,6 +75,20 @@ pub fn applies(g: &Geom) -> bool {
         && (g.k == [3, 3, 3] || g.k == [1, 3, 3])
 }
 
+/// Fewest input channels for which the Winograd forward pays: with fewer, its transforms
+/// of the output (per output channel) outweigh the multiplies it saves (per channel pair),
+/// and the direct kernel is faster (the input gradient of the 32 -> 1 classifier
+/// convolutions, a 1 -> 32 convolution: 2x as fast direct). With few output channels
+/// instead, Winograd stays: the direct kernel then reads `kvol` input rows for every
+/// output row it computes.
+const MIN_FORWARD_CHANNELS: usize = 4;
+
+/// Whether the forward of `g` (and so the input gradient, a forward too) runs here: it
+/// [`applies`] and has at least [`MIN_FORWARD_CHANNELS`] input channels.
+pub fn applies_forward(g: &Geom) -> bool {
+    applies(g) && g.cin >= MIN_FORWARD_CHANNELS
+}
+
 /// The tiles of a geometry: rows (image, tile depth, tile row) of `tw` tiles, grouped in
 /// chunks of `rows_per_chunk` rows.
 #[cfg(target_arch = "x86_64")]
@@ -271,7 +285,6 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
 /// The weight gradient with `AD` input points along depth.
 #[cfg(target_arch = "x86_64")]
 fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
-    use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
     let np = AD * 16;
     let (cin, cout) = (g.cin, g.cout);
     let tl = Tiling::new(g, batch);
@@ -295,12 +308,25 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
                     unsafe { grad_row::<AD>(&lines, tl.tw, g.out[2], broken, dst.as_mut_ptr(), ds) };
                 }
             }
+            // dU[p][ci, co] += sum over the chunk's tiles of V[p][ci, t] D[p][co, t]
+            let d_rows = super::kernel::strided_rows(cout, t);
             for p in 0..np {
-                let a = ArrayView2::from_shape((cin, t).strides((t, 1)), &v[p * vs..][..cin * t]).expect("V[p]");
-                let bt = ArrayView2::from_shape((t, cout).strides((1, t)), &d[p * ds..][..cout * t]).expect("D[p]^T");
-                let mut cm =
-                    ArrayViewMut2::from_shape((cin, cout), &mut du[p * cin * cout..][..cin * cout]).expect("dU[p]");
-                autograd::gemm_serial(1.0, &a, &bt, 1.0, &mut cm);
+                // SAFETY: the kernel is available (`applies`); V[p] holds cin rows of t
+                // values, D[p] cout rows, dU[p] is this group's [cin, cout] block
+                unsafe {
+                    super::dot_kernel::dot_gemm(
+                        cin,
+                        t,
+                        v[p * vs..].as_ptr(),
+                        t,
+                        &[0],
+                        d[p * ds..].as_ptr(),
+                        &d_rows,
+                        &[0],
+                        du[p * cin * cout..].as_mut_ptr(),
+                        cout,
+                    )
+                };
             }
         }
         du

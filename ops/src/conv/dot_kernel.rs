@@ -1,0 +1,191 @@
+//! The f32 weight-gradient kernel on AVX-512: `C[i, j] += sum_k A[i, k] B[j, k]`, both
+//! operands read in place as rows of runs ("lines") of `w` consecutive values:
+//! ```text
+//! C[i ldc + j] += sum_l sum_{x < w} a[i lda + a_lo[l] + x] * b[b_offs[j] + b_lo[l] + x]
+//! ```
+//! A weight gradient sums over positions, which lie along both operands' rows: the output
+//! gradient's (`A`, one row per output channel) and the input's under each kernel tap
+//! (`B`, one row per tap, each line a run of the phase-split input; see `phase.rs`), or
+//! Winograd's transformed `V` and `D` (one line of tiles). A general GEMM wants the sum
+//! axis across its packed panels, so it first copies both operands (and the columns
+//! before that, `kvol` copies of the input); here the lanes run along the sum and nothing
+//! is copied.
+//!
+//! Register block: 4 rows of `A` by 4 of `B`, 16 accumulators of 16 lanes, 8 loads per 16
+//! multiply-adds. At the end of the lines the 16 accumulators are summed across their
+//! lanes in one transposing tree (45 instructions for the 16 sums). Every sum runs in a
+//! fixed order (lanes, then the tree), so results do not depend on threads.
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// Rows of `A` and of `B` per register block.
+const MB: usize = 4;
+/// Rows of `A` per group (see [`dot_gemm_avx512`]): 16 rows of a 256-position tile are
+/// 16 KB, a third of L1.
+const GROUP: usize = 16;
+
+/// `c[i * ldc + j] += sum_l sum_{x < w} a[i * lda + a_lo[l] + x] * b[b_offs[j] + b_lo[l] + x]`
+/// for `i < m`, `j < b_offs.len()`.
+///
+/// # Safety
+/// [`super::kernel::available`] must be true; every `a` and `b` index above is valid for
+/// reads, and `c` for reads and writes at `i * ldc + j`, with no other thread touching it.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn dot_gemm(
+    m: usize,
+    w: usize,
+    a: *const f32,
+    lda: usize,
+    a_lo: &[usize],
+    b: *const f32,
+    b_offs: &[usize],
+    b_lo: &[usize],
+    c: *mut f32,
+    ldc: usize,
+) {
+    assert_eq!(a_lo.len(), b_lo.len(), "one A and one B offset per line");
+    if m == 0 || w == 0 || b_offs.is_empty() {
+        return;
+    }
+    dot_gemm_avx512(m, w, a, lda, a_lo, b, b_offs, b_lo, c, ldc)
+}
+
+/// The kernel's stand-in off x86-64, where no caller reaches it (see `kernel.rs`).
+///
+/// # Safety
+/// Never called: callers check [`super::kernel::enabled`] first.
+#[cfg(not(target_arch = "x86_64"))]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn dot_gemm(
+    _: usize,
+    _: usize,
+    _: *const f32,
+    _: usize,
+    _: &[usize],
+    _: *const f32,
+    _: &[usize],
+    _: &[usize],
+    _: *mut f32,
+    _: usize,
+) {
+    unreachable!("the weight-gradient kernel runs on x86-64 only, and callers check `enabled` first")
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn dot_gemm_avx512(
+    m: usize,
+    w: usize,
+    a: *const f32,
+    lda: usize,
+    a_lo: &[usize],
+    b: *const f32,
+    b_offs: &[usize],
+    b_lo: &[usize],
+    c: *mut f32,
+    ldc: usize,
+) {
+    let n = b_offs.len();
+    // lane masks of the 16-wide steps along a line: all full but the last
+    let steps = w.div_ceil(16);
+    let last = (1u32 << (w - 16 * (steps - 1))) - 1;
+    // A's rows in groups of [`GROUP`]: a group's lines stay in L1 while every block of B
+    // passes, and each block of B, loaded once per group, serves the group's blocks
+    for ig in (0..m).step_by(GROUP) {
+        for j0 in (0..n).step_by(MB) {
+            // rows past the end repeat the last one (valid to read); their sums are dropped
+            let rb: [*const f32; MB] = std::array::from_fn(|j| b.add(b_offs[(j0 + j).min(n - 1)]));
+            for i0 in (ig..(ig + GROUP).min(m)).step_by(MB) {
+                let ra: [*const f32; MB] = std::array::from_fn(|i| a.add((i0 + i).min(m - 1) * lda));
+                let mut acc = [_mm512_setzero_ps(); MB * MB];
+                for (&la, &lb) in a_lo.iter().zip(b_lo) {
+                    for s in 0..steps {
+                        let k = 16 * s;
+                        let mask = if s + 1 == steps { last as __mmask16 } else { 0xffff };
+                        let bv: [__m512; MB] = std::array::from_fn(|j| _mm512_maskz_loadu_ps(mask, rb[j].add(lb + k)));
+                        for i in 0..MB {
+                            let av = _mm512_maskz_loadu_ps(mask, ra[i].add(la + k));
+                            for j in 0..MB {
+                                acc[i * MB + j] = _mm512_fmadd_ps(av, bv[j], acc[i * MB + j]);
+                            }
+                        }
+                    }
+                }
+                let mut sums = [0f32; 16];
+                _mm512_storeu_ps(sums.as_mut_ptr(), lane_sums(&acc));
+                for i in 0..MB.min(m - i0) {
+                    for j in 0..MB.min(n - j0) {
+                        *c.add((i0 + i) * ldc + j0 + j) += sums[i * MB + j];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `r[q] = sum of the lanes of v[q]`, by a transposing tree: pairs within 128-bit blocks,
+/// then quadruples, then across blocks.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn lane_sums(v: &[__m512; 16]) -> __m512 {
+    // t[p]: per 128-bit block [v0 a+c, v1 a+c, v0 b+d, v1 b+d] of the pair (v 2p, v 2p+1)
+    let t: [__m512; 8] = std::array::from_fn(|p| {
+        let (x, y) = (v[2 * p], v[2 * p + 1]);
+        _mm512_add_ps(_mm512_unpacklo_ps(x, y), _mm512_unpackhi_ps(x, y))
+    });
+    // u[g]: per block the block's sums of v 4g .. v 4g+3
+    let u: [__m512; 4] = std::array::from_fn(|g| {
+        let (x, y) = (t[2 * g], t[2 * g + 1]);
+        _mm512_add_ps(_mm512_shuffle_ps::<0x44>(x, y), _mm512_shuffle_ps::<0xEE>(x, y))
+    });
+    // blocks [u0 b0+b2, u0 b1+b3, u1 b0+b2, u1 b1+b3], and likewise of u2, u3
+    let x: [__m512; 2] = std::array::from_fn(|h| {
+        let (p, q) = (u[2 * h], u[2 * h + 1]);
+        _mm512_add_ps(_mm512_shuffle_f32x4::<0x44>(p, q), _mm512_shuffle_f32x4::<0xEE>(p, q))
+    });
+    _mm512_add_ps(_mm512_shuffle_f32x4::<0x88>(x[0], x[1]), _mm512_shuffle_f32x4::<0xDD>(x[0], x[1]))
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// Against a plain sum, over sizes that leave partial blocks and partial lane steps.
+    #[test]
+    fn matches_the_plain_sum() {
+        if !super::super::kernel::available() {
+            return;
+        }
+        let val = |i: usize| ((i * 7919) % 97) as f32 / 97.0 - 0.5;
+        for (m, n, w, lines) in [(1, 1, 1, 1), (5, 7, 16, 2), (4, 4, 33, 3), (9, 2, 7, 4), (3, 13, 48, 1)] {
+            let (lda, pitch) = (w * lines + 3, w + 2);
+            let a: Vec<f32> = (0..m * lda).map(val).collect();
+            let b: Vec<f32> = (0..n * pitch * lines + 5).map(|i| val(i + 11)).collect();
+            let a_lo: Vec<usize> = (0..lines).map(|l| l * w + 1).collect();
+            let b_lo: Vec<usize> = (0..lines).map(|l| l * pitch).collect();
+            let b_offs: Vec<usize> =
+                (0..n).map(|j| (j * pitch * lines + 5) % (n * pitch * lines + 5 - pitch * lines)).collect();
+            let mut c = vec![0.5f32; m * n];
+            unsafe { dot_gemm(m, w, a.as_ptr(), lda, &a_lo, b.as_ptr(), &b_offs, &b_lo, c.as_mut_ptr(), n) };
+            for i in 0..m {
+                for j in 0..n {
+                    let mut want = 0.5f64;
+                    for l in 0..lines {
+                        for x in 0..w {
+                            want += a[i * lda + a_lo[l] + x] as f64 * b[b_offs[j] + b_lo[l] + x] as f64;
+                        }
+                    }
+                    assert!(
+                        (c[i * n + j] as f64 - want).abs() < 1e-4,
+                        "{m}x{n} w{w}: c[{i},{j}] {} vs {want}",
+                        c[i * n + j]
+                    );
+                }
+            }
+        }
+    }
+}

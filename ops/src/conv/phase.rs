@@ -1,0 +1,473 @@
+//! f32 convolutions of any stride and dilation on the tile kernel (`kernel.rs`) without
+//! im2col or col2im: the forward, and the input gradient of a strided convolution (which
+//! is also a strided transposed convolution's forward).
+//!
+//! **Phases.** Along an axis of stride `s`, output `o` under tap `t` reads the padded
+//! input at `s o + d t = s (o + q_t) + r_t` with `q_t = d t / s`, `r_t = d t % s`. Split
+//! the padded input into its `s` phases (`phase r, index q` = padded sample `s q + r`)
+//! and every tap reads consecutive samples of one phase for consecutive outputs: the
+//! kernel's "column rows" are pointers into the split input, as in the stride-1 case,
+//! and no sample is copied `kvol` times. The split is one pass over the input.
+//!
+//! **Input gradient.** `dx[i] = sum_{o, t: s o + d t = i + p} w[t] dy[o]`. Write
+//! `i + p = s a + r` (`0 <= r < s`): the taps that reach `i` are those with `d t % s = r`,
+//! and each reads `dy[a - e_t]`, `e_t = d t / s`. So the inputs of one phase `r` (every
+//! `s`-th input) are a stride-1 convolution of `dy` with that phase's taps, flipped: one
+//! kernel call per line of the phase, written back every `s`-th input. Each input belongs
+//! to one phase and one line, so every value is written once, in a fixed order (the
+//! transposed convolution's col2im summed `kvol` partial columns into each value).
+//!
+//! **Short lines.** The kernel works on 32 positions at a time (16 in a tail). Where an
+//! output line is short (16 or fewer at the coarse scales of the hourglasses) a call
+//! takes several consecutive rows at once: the split input's rows are contiguous, so the
+//! columns between the rows' ends are computed too and dropped ([`rows_per_call`]).
+
+use std::cell::Cell;
+
+use super::geometry::Geom;
+use crate::parallel::{for_groups, SharedMut};
+
+thread_local! {
+    static ENABLED: Cell<bool> = const { Cell::new(true) };
+    static BROKEN: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Turns the phase kernels on (the default) or off for convolutions called from this
+/// thread; off, strided convolutions take im2col and col2im. For benchmarks and tests.
+pub fn set_enabled(on: bool) {
+    ENABLED.with(|e| e.set(on));
+}
+
+/// A deliberately wrong variant (every call drops its last tap) for convolutions called
+/// from this thread: the tests use it to show that their comparison catches a broken
+/// kernel. Never set outside tests.
+#[doc(hidden)]
+pub fn set_broken(on: bool) {
+    BROKEN.with(|e| e.set(on));
+}
+
+/// Whether the phase kernels run here: enabled and the tile kernel available.
+pub fn enabled() -> bool {
+    ENABLED.with(|e| e.get()) && super::kernel::enabled()
+}
+
+/// The taps' row offsets of one call, with the broken variant's change applied.
+fn finish(mut offs: Vec<usize>) -> Vec<usize> {
+    if BROKEN.with(|b| b.get()) {
+        offs.pop();
+    }
+    offs
+}
+
+/// Where [`split`] puts the phases: inside each channel (`[B, c, phases, q..]`, the
+/// kernels' layout here) or outside the channels (`[B, phases, c, q..]`: every phase an
+/// image of its own, for `dilated.rs`).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Layout {
+    PhasesInChannels,
+    PhasesAsImages,
+}
+
+/// `x [B, c, n]` split into phases along every axis: phase `r`, index `q` holds
+/// `x[b, c, s q + r - lo]` per axis, 0 outside `x`; `s` phases of `q` samples per axis,
+/// laid out as `layout` says. Borrowed when that is `x` itself (stride 1, no padding).
+pub(crate) fn split<'a>(
+    x: &'a [f32],
+    (batch, c): (usize, usize),
+    n: [usize; 3],
+    lo: [usize; 3],
+    s: [usize; 3],
+    q: [usize; 3],
+    layout: Layout,
+) -> std::borrow::Cow<'a, [f32]> {
+    if s == [1; 3] && lo == [0; 3] && q == n {
+        return std::borrow::Cow::Borrowed(x);
+    }
+    let (pin, qvol, nph) = (n.iter().product::<usize>(), q.iter().product::<usize>(), s.iter().product::<usize>());
+    // the first value of phase r of plane (b, ci)
+    let at = move |pl: usize, r: usize| match layout {
+        Layout::PhasesInChannels => (pl * nph + r) * qvol,
+        Layout::PhasesAsImages => (((pl / c) * nph + r) * c + pl % c) * qvol,
+    };
+    // SAFETY: plane pl writes its phases' blocks of the output, every element of them
+    // (every q-row and column of every phase); the planes' blocks are disjoint
+    let out = unsafe {
+        crate::parallel::written(batch * c * nph * qvol, |op: SharedMut<f32>| {
+            for_groups(
+                batch * c,
+                #[inline(always)]
+                |_, range| {
+                    for pl in range {
+                        for r in 0..nph {
+                            let rr = [r / (s[1] * s[2]), (r / s[2]) % s[1], r % s[2]];
+                            let dst = op.uninit(at(pl, r), qvol);
+                            split_phase(&x[pl * pin..(pl + 1) * pin], dst, n, lo, s, rr, q);
+                        }
+                    }
+                },
+            );
+        })
+    };
+    std::borrow::Cow::Owned(out)
+}
+
+/// Phase `r` of one plane for [`split`]: every value of `dst [q..]` from `src [n..]`.
+#[inline(always)]
+fn split_phase(
+    src: &[f32],
+    dst: &mut [std::mem::MaybeUninit<f32>],
+    n: [usize; 3],
+    lo: [usize; 3],
+    s: [usize; 3],
+    r: [usize; 3],
+    q: [usize; 3],
+) {
+    let mut rows = dst.chunks_exact_mut(q[2]);
+    for qd in 0..q[0] {
+        let id = (s[0] * qd + r[0]).checked_sub(lo[0]).filter(|&v| v < n[0]);
+        for qh in 0..q[1] {
+            let ih = (s[1] * qh + r[1]).checked_sub(lo[1]).filter(|&v| v < n[1]);
+            let row = rows.next().expect("dst holds every row of the phase");
+            match (id, ih) {
+                (Some(id), Some(ih)) => fill_row(row, &src[(id * n[1] + ih) * n[2]..][..n[2]], s[2], r[2], lo[2]),
+                _ => row.iter_mut().for_each(|v| {
+                    v.write(0.0);
+                }),
+            }
+        }
+    }
+}
+
+/// `row[q] = line[s q + r - lo]` where that lies in `line`, else 0.
+#[inline(always)]
+fn fill_row(row: &mut [std::mem::MaybeUninit<f32>], line: &[f32], s: usize, r: usize, lo: usize) {
+    // the valid q: lo <= s q + r < lo + line.len()
+    let first = lo.saturating_sub(r).div_ceil(s).min(row.len());
+    let end = (lo + line.len()).saturating_sub(r).div_ceil(s).clamp(first, row.len());
+    row[..first].iter_mut().for_each(|v| {
+        v.write(0.0);
+    });
+    row[end..].iter_mut().for_each(|v| {
+        v.write(0.0);
+    });
+    if first == end {
+        return;
+    }
+    let from = &line[s * first + r - lo..];
+    if s == 1 {
+        for (v, &x) in row[first..end].iter_mut().zip(from) {
+            v.write(x);
+        }
+    } else {
+        for (v, &x) in row[first..end].iter_mut().zip(from.iter().step_by(s)) {
+            v.write(x);
+        }
+    }
+}
+
+/// Rows of `width` outputs, `pitch` apart in the source, that one kernel call takes:
+/// the count up to `rows` (and 16) whose call wastes the fewest lanes. The cost model is
+/// the kernel's: 12 cycles a tap per 32 positions, 6.5 for a tail of at most 16 (one
+/// vector: half the multiplies, but as many weight loads).
+fn rows_per_call(width: usize, pitch: usize, rows: usize) -> usize {
+    let cost = |len: usize| 12.0 * (len / 32) as f64 + [0.0, 6.5, 12.0][(len % 32).div_ceil(16)];
+    let mut best = (0.0, 1);
+    for n in 1..=rows.clamp(1, 16) {
+        let useful = (n * width) as f64 * 12.0 / 32.0;
+        let eff = useful / cost((n - 1) * pitch + width);
+        if eff > best.0 + 1e-9 {
+            best = (eff, n);
+        }
+    }
+    best.1
+}
+
+/// One kernel call: `rows` output rows, the first at `dst_row0`, whose sources start at
+/// `src` (row pitch `pitch`, `width` valid columns each).
+#[derive(Clone, Copy)]
+struct Call {
+    /// Which tap set (phase) the call uses.
+    set: usize,
+    /// Offset of the call's first position in the source buffer.
+    src: usize,
+    /// Image and destination coordinates of the first row's first value, and rows.
+    b: usize,
+    dd: usize,
+    dh: usize,
+    dw: usize,
+    rows: usize,
+}
+
+/// A tap set: the kernel's row offsets and weights `wt [taps, no]`, and the destination
+/// strides of one call's values (row step and column step, in destination coordinates).
+struct TapSet {
+    offs: Vec<usize>,
+    wt: Vec<f32>,
+    width: usize,
+    pitch: usize,
+}
+
+/// Runs `calls` on the tile kernel, writing every call's `rows x width` values per output
+/// channel into `y [B, no, dst]` at rows `dh + r sh`, columns `dw + j sw` of depth `dd`.
+/// The calls cover every value of `y` exactly once.
+#[allow(clippy::too_many_arguments)]
+fn run(
+    calls: &[Call],
+    sets: &[TapSet],
+    src: &[f32],
+    no: usize,
+    bias: Option<&[f32]>,
+    dst: [usize; 3],
+    step: [usize; 2],
+    batch: usize,
+) -> Vec<f32> {
+    let pd = dst.iter().product::<usize>();
+    let n = batch * no * pd;
+    let max_len = calls.iter().map(|c| (c.rows - 1) * sets[c.set].pitch + sets[c.set].width).max().unwrap_or(0);
+    // SAFETY: the calls cover every value once (the caller's promise), and each group
+    // writes only its own calls' values
+    unsafe {
+        crate::parallel::written(n, |yp: SharedMut<f32>| {
+            let sp = SharedMut(src.as_ptr() as *mut f32);
+            for_groups(calls.len(), |_, range| {
+                let mut scratch = vec![0f32; no * max_len];
+                for c in &calls[range] {
+                    let set = &sets[c.set];
+                    let len = (c.rows - 1) * set.pitch + set.width;
+                    let first = yp.get().add(c.b * no * pd + (c.dd * dst[1] + c.dh) * dst[2] + c.dw);
+                    // one row of consecutive values: straight into y, else via the scratch
+                    let direct = c.rows == 1 && step[1] == 1;
+                    let (out, ldo) = if direct { (first, pd) } else { (scratch.as_mut_ptr(), len) };
+                    // SAFETY: the kernel is available (`enabled`); the caller lays out the
+                    // source so that every tap of every position read lies inside it
+                    let src = (sp.get() as *const f32).add(c.src);
+                    super::kernel::tile_gemm(len, src, &set.offs, no, &set.wt, bias, out, ldo);
+                    if direct {
+                        continue;
+                    }
+                    for o in 0..no {
+                        let from = &scratch[o * len..];
+                        let plane = yp.get().add((c.b * no + o) * pd + c.dd * dst[1] * dst[2]);
+                        for r in 0..c.rows {
+                            let line = plane.add((c.dh + r * step[0]) * dst[2] + c.dw);
+                            let row = &from[r * set.pitch..][..set.width];
+                            if step[1] == 1 {
+                                std::ptr::copy_nonoverlapping(row.as_ptr(), line, set.width);
+                            } else {
+                                for (j, &v) in row.iter().enumerate() {
+                                    *line.add(j * step[1]) = v;
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+        })
+    }
+}
+
+/// The forward of any f32 convolution: `y [B, cout, out] = conv(x, w) + bias`. The
+/// caller checks [`enabled`].
+pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    let (xs, q, offs) = split_input(g, batch, x);
+    let wt: Vec<f32> = (0..g.ck() * g.cout).map(|i| w[(i % g.cout) * g.ck() + i / g.cout]).collect();
+    let [od_n, oh_n, ow_n] = g.out;
+    let rows = rows_per_call(ow_n, q[2], oh_n);
+    let image = g.cin * g.stride.iter().product::<usize>() * q.iter().product::<usize>();
+    let mut calls = Vec::with_capacity(batch * od_n * oh_n.div_ceil(rows));
+    for b in 0..batch {
+        for od in 0..od_n {
+            for oh in (0..oh_n).step_by(rows) {
+                let src = b * image + (od * q[1] + oh) * q[2];
+                calls.push(Call { set: 0, src, b, dd: od, dh: oh, dw: 0, rows: rows.min(oh_n - oh) });
+            }
+        }
+    }
+    let set = TapSet { offs: finish(offs), wt, width: ow_n, pitch: q[2] };
+    run(&calls, &[set], &xs, g.cout, bias, g.out, [1, 1], batch)
+}
+
+/// The input of a convolution split into its phases (`[B, cin, phases, q..]`), the
+/// phases' lengths `q`, and every tap's offset from an output line's start: tap `(ci, t)`
+/// of output `(od, oh, ow)` is at `offs[ci kvol + t] + (od q_h + oh) q_w + ow` in image b.
+fn split_input<'a>(g: &Geom, batch: usize, x: &'a [f32]) -> (std::borrow::Cow<'a, [f32]>, [usize; 3], Vec<usize>) {
+    let (s, d) = (g.stride, g.dil);
+    // phase length per axis: the outputs plus the largest tap's q
+    let q: [usize; 3] = std::array::from_fn(|a| g.out[a] + d[a] * (g.k[a] - 1) / s[a]);
+    let xs = split(x, (batch, g.cin), g.inp, g.pad, s, q, Layout::PhasesInChannels);
+    let (qvol, nph) = (q.iter().product::<usize>(), s.iter().product::<usize>());
+    let mut offs = Vec::with_capacity(g.ck());
+    for ci in 0..g.cin {
+        for kd in 0..g.k[0] {
+            for kh in 0..g.k[1] {
+                for kw in 0..g.k[2] {
+                    let t = [kd, kh, kw];
+                    let r: [usize; 3] = std::array::from_fn(|a| d[a] * t[a] % s[a]);
+                    let qt: [usize; 3] = std::array::from_fn(|a| d[a] * t[a] / s[a]);
+                    let phase = (r[0] * s[1] + r[1]) * s[2] + r[2];
+                    offs.push((ci * nph + phase) * qvol + (qt[0] * q[1] + qt[1]) * q[2] + qt[2]);
+                }
+            }
+        }
+    }
+    (xs, q, offs)
+}
+
+/// The weight gradient `dw [cout, cin, k] = sum_{b, o} dy[b, :, o] x[b, :, s o + d t - p]`
+/// of any f32 convolution, on the dot kernel (`dot_kernel.rs`): row `co` of `dy` against,
+/// per tap, the split input's runs under it, line by line (no column matrix). Tiles of
+/// whole output lines go to the threads; their partial sums add up in group order.
+pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    let (xs, q, offs) = split_input(g, batch, x);
+    let offs = finish(offs);
+    let (ck, pout) = (g.ck(), g.pout());
+    let [od_n, oh_n, ow_n] = g.out;
+    let image = g.cin * g.stride.iter().product::<usize>() * q.iter().product::<usize>();
+    // tiles of whole lines, about `tile_len` positions each
+    let lines = (2 * super::engine::tile_len(ck) / ow_n).max(1);
+    let items: Vec<(usize, usize, usize)> = (0..batch)
+        .flat_map(|b| (0..od_n * oh_n).step_by(lines).map(move |l| (b, l, lines.min(od_n * oh_n - l))))
+        .collect();
+    let parts = for_groups(items.len(), |_, range| {
+        let mut dw = vec![0f32; g.cout * ck];
+        for &(b, l0, n) in &items[range] {
+            let a_lo: Vec<usize> = (l0..l0 + n).map(|l| l * ow_n).collect();
+            let b_lo: Vec<usize> = (l0..l0 + n).map(|l| ((l / oh_n) * q[1] + l % oh_n) * q[2]).collect();
+            // SAFETY: the kernel is available (`enabled`); dy row co of image b holds the
+            // lines' positions, and every tap's run of a line lies in image b's split
+            // input (see `split_input`); dw is this group's own
+            unsafe {
+                super::dot_kernel::dot_gemm(
+                    g.cout,
+                    ow_n,
+                    dy[b * g.cout * pout..].as_ptr(),
+                    pout,
+                    &a_lo,
+                    xs[b * image..].as_ptr(),
+                    &offs,
+                    &b_lo,
+                    dw.as_mut_ptr(),
+                    ck,
+                )
+            };
+        }
+        dw
+    });
+    let mut parts = parts.into_iter();
+    let mut dw = parts.next().expect("at least one group");
+    for p in parts {
+        dw.iter_mut().zip(&p).for_each(|(a, &b)| *a += b);
+    }
+    dw
+}
+
+/// Per axis, the taps of one phase `r` of the input gradient: `(t, e_t)` for the taps with
+/// `d t % s = r`, and the phase's first `a` and count of inputs (`i = s a + r - p`).
+struct AxisPhase {
+    taps: Vec<(usize, usize)>,
+    a0: usize,
+    count: usize,
+}
+
+fn axis_phases(n_in: usize, k: usize, s: usize, p: usize, d: usize) -> Vec<AxisPhase> {
+    (0..s)
+        .map(|r| {
+            let taps = (0..k).filter(|t| d * t % s == r).map(|t| (t, d * t / s)).collect();
+            // 0 <= s a + r - p <= n_in - 1
+            let a0 = (p.saturating_sub(r)).div_ceil(s);
+            let count = (n_in - 1 + p).checked_sub(r).map_or(0, |top| (top / s + 1).saturating_sub(a0));
+            AxisPhase { taps, a0, count }
+        })
+        .collect()
+}
+
+/// The input gradient of an f32 convolution of stride above 1 on some axis: `dx [B, cin,
+/// inp]` from `dy [B, cout, out]`, one stride-1 convolution of `dy` per phase of the
+/// input (see the module docs). The caller checks [`enabled`].
+pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
+    let (s, d, kvol) = (g.stride, g.dil, g.kvol());
+    let ph: [Vec<AxisPhase>; 3] = std::array::from_fn(|a| axis_phases(g.inp[a], g.k[a], s[a], g.pad[a], d[a]));
+    // dy padded by the largest e on the low side and up to the largest a on the high side
+    let lo: [usize; 3] = std::array::from_fn(|a| d[a] * (g.k[a] - 1) / s[a]);
+    let q: [usize; 3] = std::array::from_fn(|a| {
+        let a_end = ph[a].iter().map(|p| p.a0 + p.count).max().unwrap_or(0);
+        lo[a] + g.out[a].max(a_end)
+    });
+    let dys = split(dy, (batch, g.cout), g.out, lo, [1; 3], q, Layout::PhasesInChannels);
+    let qvol = q.iter().product::<usize>();
+    let mut sets = Vec::new();
+    let mut calls = Vec::new();
+    for (rd, pd) in ph[0].iter().enumerate() {
+        for (rh, phh) in ph[1].iter().enumerate() {
+            for (rw, pw) in ph[2].iter().enumerate() {
+                if pd.count == 0 || phh.count == 0 || pw.count == 0 {
+                    continue;
+                }
+                let (mut offs, mut wt) = (Vec::new(), Vec::new());
+                for co in 0..g.cout {
+                    for &(td, ed) in &pd.taps {
+                        for &(th, eh) in &phh.taps {
+                            for &(tw, ew) in &pw.taps {
+                                let shift = ((lo[0] - ed) * q[1] + lo[1] - eh) * q[2] + lo[2] - ew;
+                                offs.push(co * qvol + shift);
+                                let t = (td * g.k[1] + th) * g.k[2] + tw;
+                                wt.extend((0..g.cin).map(|ci| w[(co * g.cin + ci) * kvol + t]));
+                            }
+                        }
+                    }
+                }
+                let set = sets.len();
+                let rows = rows_per_call(pw.count, q[2], phh.count);
+                sets.push(TapSet { offs: finish(offs), wt, width: pw.count, pitch: q[2] });
+                let i0 = |p: &AxisPhase, a: usize, r: usize| s[a] * p.a0 + r - g.pad[a];
+                for b in 0..batch {
+                    for ad in 0..pd.count {
+                        for ah in (0..phh.count).step_by(rows) {
+                            let src = b * g.cout * qvol + ((pd.a0 + ad) * q[1] + phh.a0 + ah) * q[2] + pw.a0;
+                            calls.push(Call {
+                                set,
+                                src,
+                                b,
+                                dd: i0(pd, 0, rd) + ad * s[0],
+                                dh: i0(phh, 1, rh) + ah * s[1],
+                                dw: i0(pw, 2, rw),
+                                rows: rows.min(phh.count - ah),
+                            });
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // interleave the phases (their tap counts differ) so that the threads' contiguous
+    // shares of the calls cost alike
+    calls.sort_by_key(|c| (c.b, c.dd / s[0], c.dh / s[1], c.set));
+    run(&calls, &sets, &dys, g.cin, None, g.inp, [s[1], s[2]], batch)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_per_call_packs_short_lines_only() {
+        assert_eq!(rows_per_call(64, 66, 32), 1);
+        assert_eq!(rows_per_call(32, 34, 16), 1);
+        assert_eq!(rows_per_call(16, 17, 8), 1);
+        assert!(rows_per_call(8, 9, 8) > 1);
+        assert_eq!(rows_per_call(4, 6, 1), 1);
+    }
+
+    #[test]
+    fn every_input_is_in_one_phase() {
+        for (n, k, s, p, d) in [(7, 3, 2, 1, 1), (8, 3, 2, 1, 1), (5, 1, 3, 0, 1), (9, 3, 3, 2, 2), (4, 2, 2, 0, 1)] {
+            let mut seen = vec![0; n];
+            for (r, ph) in axis_phases(n, k, s, p, d).iter().enumerate() {
+                for a in ph.a0..ph.a0 + ph.count {
+                    seen[s * a + r - p] += 1;
+                }
+            }
+            assert!(seen.iter().all(|&c| c == 1), "{n} {k} {s} {p} {d}: {seen:?}");
+        }
+    }
+}
