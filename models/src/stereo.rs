@@ -95,5 +95,6 @@ pub fn regress<N: CostNet, T: Float>(net: &N, c: &mut Ctx<'_, T>, left: &Var<T>,
 /// Head logits `[B, 1, D/4, H/4, W/4]` upsampled to `[B, maxdisp, H, W]` (trilinear,
 /// align_corners false), as both published networks do.
 pub fn upsample_logits<T: Float>(x: &Var<T>, maxdisp: usize, h: usize, w: usize) -> Var<T> {
-    ops::interpolate_trilinear(x, [maxdisp, h, w], false).squeeze(1)
+    // squeezed before: a copy of the coarse volume, where after it would copy the full one
+    ops::interpolate_trilinear(&x.squeeze(1), [maxdisp, h, w], false)
 }
