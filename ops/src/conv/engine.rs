@@ -22,7 +22,8 @@
 //! - every other convolution takes the phase kernels (`phase.rs`): the forward reads the
 //!   input split into its stride phases, the input gradient of a strided convolution (the
 //!   forward of a strided transposed one) is one stride-1 convolution of `dy` per phase
-//!   of the input, and the weight gradient copies its columns out of the split input.
+//!   of the input, and the weight gradient runs on the dot kernel (`dot_kernel.rs`),
+//!   reading the output gradient and the split input in place.
 
 use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
 use autograd::{gemm_serial, Float};
@@ -101,7 +102,8 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
 }
 
 /// The forward without im2col where one applies: Winograd (`winograd.rs`) for f32 3x3(x3)
-/// stride-1 kernels, else the phase kernel (`phase.rs`) for any other f32 convolution.
+/// stride-1 kernels (dilated ones through their phases, `dilated.rs`), else the phase
+/// kernel (`phase.rs`) for any other f32 convolution.
 #[cfg(target_arch = "x86_64")]
 fn forward_fast<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Option<Vec<T>> {
     let (x32, w32) = (as_f32(x)?, as_f32(w)?);
@@ -207,7 +209,7 @@ pub fn backward<T: Float>(
 }
 
 /// The f32 weight gradient by Winograd (`winograd.rs`) where it applies (3x3(x3), stride
-/// 1), else on columns copied from the phase-split input (`phase.rs`).
+/// 1, dilated ones through their phases), else by the phase kernels (`phase.rs`).
 #[cfg(target_arch = "x86_64")]
 fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Option<Vec<T>> {
     let (x32, dy32) = (as_f32(x)?, as_f32(dy)?);

@@ -1,6 +1,7 @@
-//! f32 convolutions of any stride and dilation on the tile kernel (`kernel.rs`) without
-//! im2col or col2im: the forward, and the input gradient of a strided convolution (which
-//! is also a strided transposed convolution's forward).
+//! f32 convolutions of any stride and dilation without im2col or col2im: the forward and
+//! the input gradient of a strided convolution (which is also a strided transposed
+//! convolution's forward) on the tile kernel (`kernel.rs`), the weight gradient on the
+//! dot kernel (`dot_kernel.rs`), all three reading the input split into its phases.
 //!
 //! **Phases.** Along an axis of stride `s`, output `o` under tap `t` reads the padded
 //! input at `s o + d t = s (o + q_t) + r_t` with `q_t = d t / s`, `r_t = d t % s`. Split
@@ -18,9 +19,13 @@
 //! transposed convolution's col2im summed `kvol` partial columns into each value).
 //!
 //! **Short lines.** The kernel works on 32 positions at a time (16 in a tail). Where an
-//! output line is short (16 or fewer at the coarse scales of the hourglasses) a call
+//! output line is much shorter (8 or so at the coarse scales of the hourglasses) a call
 //! takes several consecutive rows at once: the split input's rows are contiguous, so the
 //! columns between the rows' ends are computed too and dropped ([`rows_per_call`]).
+//!
+//! **Weight gradient.** `dw[co, ci, t] = sum_o dy[co, o] x_split[ci, phase(t), o + q_t]`:
+//! per output line, row `co` of `dy` against the split input's run under each tap, which
+//! the dot kernel reads where they lie (no column matrix).
 
 use std::cell::Cell;
 
@@ -182,8 +187,9 @@ fn rows_per_call(width: usize, pitch: usize, rows: usize) -> usize {
     best.1
 }
 
-/// One kernel call: `rows` output rows, the first at `dst_row0`, whose sources start at
-/// `src` (row pitch `pitch`, `width` valid columns each).
+/// One kernel call: `rows` output rows of its tap set's `width` values, the first at
+/// destination `(b, dd, dh, dw)`, their sources from `src` on (rows the set's `pitch`
+/// apart).
 #[derive(Clone, Copy)]
 struct Call {
     /// Which tap set (phase) the call uses.
