@@ -1,5 +1,6 @@
 //! The `conv` suite: forward plus input and weight gradients of the convolutions that
-//! dominate training, in f32 (sizes as in GwcNet's 3-D aggregation and 2-D features); and
+//! dominate training, in f32 (sizes as in GwcNet's 3-D aggregation and 2-D features, a
+//! strided and a 1x1 2-D convolution); and
 //! the 3-D forward alone, by Winograd (the default), by the direct tile kernel, and by the
 //! general GEMM (rates count the direct convolution's multiply-adds throughout).
 
@@ -77,6 +78,14 @@ pub fn suite() -> Vec<Measurement> {
         }),
         fwd_bwd("conv_transpose3d_fwd_bwd", &[1, 64, 24, 16, 32], &[64, 32, 3, 3, 3], |x, w| {
             ops::conv_transpose3d(x, w, None, [2; 3], [1; 3], [1; 3], [1; 3])
+        }),
+        // the phase kernels' other cases: a strided 3x3 (feature downsampling) and a 1x1
+        // (PSMNet's last feature convolution), both on the dot kernel's weight gradient
+        fwd_bwd("conv2d_s2_fwd_bwd", &[1, 32, 128, 256], &[64, 32, 3, 3], |x, w| {
+            ops::conv2d(x, w, None, [2; 2], [1; 2], [1; 2])
+        }),
+        fwd_bwd("conv2d_1x1_fwd_bwd", &[1, 128, 64, 128], &[32, 128, 1, 1], |x, w| {
+            ops::conv2d(x, w, None, [1; 2], [0; 2], [1; 2])
         }),
     ]
     .into_iter()
