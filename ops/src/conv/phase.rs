@@ -329,7 +329,8 @@ pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     let (ck, pout) = (g.ck(), g.pout());
     let [od_n, oh_n, ow_n] = g.out;
     let image = g.cin * g.stride.iter().product::<usize>() * q.iter().product::<usize>();
-    // tiles of whole lines, about `tile_len` positions each
+    // tiles of whole lines, about twice `tile_len` positions each: the dot kernel's
+    // closing sums across lanes cost less on longer tiles
     let lines = (2 * super::engine::tile_len(ck) / ow_n).max(1);
     let items: Vec<(usize, usize, usize)> = (0..batch)
         .flat_map(|b| (0..od_n * oh_n).step_by(lines).map(move |l| (b, l, lines.min(od_n * oh_n - l))))

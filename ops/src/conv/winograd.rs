@@ -78,7 +78,8 @@ pub fn applies(g: &Geom) -> bool {
 /// Fewest input channels for which the Winograd forward pays: with fewer, its transforms
 /// of the output (per output channel) outweigh the multiplies it saves (per channel pair),
 /// and the direct kernel is faster (the input gradient of the 32 -> 1 classifier
-/// convolutions, a 1 -> 32 convolution: 2x as fast direct). With few output channels
+/// convolutions is a 1 -> 32 convolution: their backward in the GwcNet-GC step took 45 ms
+/// with it direct, 69 ms by Winograd). With few output channels
 /// instead, Winograd stays: the direct kernel then reads `kvol` input rows for every
 /// output row it computes.
 const MIN_FORWARD_CHANNELS: usize = 4;
