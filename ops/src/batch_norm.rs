@@ -24,18 +24,22 @@ fn blocks<T: Copy>(x: &[T], c: usize, channels: usize, s: usize) -> impl Iterato
 /// they are added in a fixed order, so the sum does not depend on anything but the data.
 const LANES: usize = 8;
 
-/// `sum f(i)` for `i < n` in f64, over [`LANES`] accumulators.
+/// `sum f(a[i], b[i])` over the slices' common length in f64, over [`LANES`]
+/// accumulators: element `i` goes to lane `i % LANES`, the tail to lanes `0, 1, ...`.
+/// Whole chunks of lanes, so that the loop has no bounds checks and vectorises (indexing
+/// kept it to scalar conversions and adds: a third of the step's batch-norm time).
 #[inline(always)]
-fn sum_lanes(n: usize, f: impl Fn(usize) -> f64) -> f64 {
+fn sum_lanes<T: Copy, U: Copy>(a: &[T], b: &[U], f: impl Fn(T, U) -> f64) -> f64 {
     let mut acc = [0.0f64; LANES];
-    let full = n / LANES * LANES;
-    for i in (0..full).step_by(LANES) {
-        for (l, a) in acc.iter_mut().enumerate() {
-            *a += f(i + l);
+    let (ca, cb) = (a.chunks_exact(LANES), b[..a.len()].chunks_exact(LANES));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (ka, kb) in ca.zip(cb) {
+        for l in 0..LANES {
+            acc[l] += f(ka[l], kb[l]);
         }
     }
-    for (l, i) in (full..n).enumerate() {
-        acc[l] += f(i);
+    for (l, (&x, &y)) in ra.iter().zip(rb).enumerate() {
+        acc[l] += f(x, y);
     }
     acc.iter().sum()
 }
@@ -78,12 +82,12 @@ pub fn batch_norm<T: Float>(
             c,
             #[inline(always)]
             |ch| {
-                let sum: f64 = blocks(xd, ch, c, s).map(|b| sum_lanes(b.len(), |i| b[i].as_f64())).sum();
+                let sum: f64 = blocks(xd, ch, c, s).map(|b| sum_lanes(b, b, |v, _| v.as_f64())).sum();
                 let mean = sum / n as f64;
                 let sq: f64 = blocks(xd, ch, c, s)
                     .map(|b| {
-                        sum_lanes(b.len(), |i| {
-                            let d = b[i].as_f64() - mean;
+                        sum_lanes(b, b, |v, _| {
+                            let d = v.as_f64() - mean;
                             d * d
                         })
                     })
@@ -147,10 +151,10 @@ pub fn batch_norm<T: Float>(
                 let (mean, inv) = (stats.mean[ch], stats.invstd[ch]);
                 let (mut sd, mut sdx) = (0.0, 0.0);
                 for (xb, db) in blocks(xd, ch, c, s).zip(blocks(dyd, ch, c, s)) {
-                    sd += sum_lanes(db.len(), |i| db[i].as_f64());
+                    sd += sum_lanes(db, db, |d, _| d.as_f64());
                     // sum dy (x - mean) inv = inv (sum dy x - mean sum dy), summed directly
                     // for accuracy
-                    sdx += sum_lanes(db.len(), |i| db[i].as_f64() * (xb[i].as_f64() - mean)) * inv;
+                    sdx += sum_lanes(db, xb, |d, x| d.as_f64() * (x.as_f64() - mean)) * inv;
                 }
                 (sd, sdx)
             },

@@ -159,14 +159,26 @@ fn fill_row(row: &mut [std::mem::MaybeUninit<f32>], line: &[f32], s: usize, r: u
         return;
     }
     let from = &line[s * first + r - lo..];
-    if s == 1 {
-        for (v, &x) in row[first..end].iter_mut().zip(from) {
-            v.write(x);
+    // the stride a constant where it is common, so that the copy vectorises (a gather by
+    // `step_by` does not: the split of the hourglasses' inputs took a fifth of their
+    // strided convolutions' time)
+    match s {
+        1 => copy_every::<1>(&mut row[first..end], from),
+        2 => copy_every::<2>(&mut row[first..end], from),
+        _ => {
+            for (v, &x) in row[first..end].iter_mut().zip(from.iter().step_by(s)) {
+                v.write(x);
+            }
         }
-    } else {
-        for (v, &x) in row[first..end].iter_mut().zip(from.iter().step_by(s)) {
-            v.write(x);
-        }
+    }
+}
+
+/// `dst[j] = src[S j]` for every `j` of `dst`.
+#[inline(always)]
+fn copy_every<const S: usize>(dst: &mut [std::mem::MaybeUninit<f32>], src: &[f32]) {
+    let src = &src[..S * (dst.len() - 1) + 1];
+    for (j, v) in dst.iter_mut().enumerate() {
+        v.write(src[S * j]);
     }
 }
 
