@@ -64,28 +64,34 @@ fn pass<T: Float>(x: &[T], shape: &[usize], a: usize, taps: &Taps<T>) -> Vec<T> 
     let outer: usize = shape[..a].iter().product();
     let (n_in, n_out) = (shape[a], taps.taps.len());
     let inner: usize = shape[a + 1..].iter().product();
-    let mut y = vec![T::zero(); outer * n_out * inner];
+    let rows = outer * n_out;
     // several output rows per task, so that short rows do not drown in scheduling
     let rows_per_task = (4096 / inner).max(1);
-    y.par_chunks_mut(inner * rows_per_task).enumerate().for_each(|(task, rows)| {
-        for (r, dst) in rows.chunks_mut(inner).enumerate() {
-            let row = task * rows_per_task + r;
-            let (o_outer, o) = (row / n_out, row % n_out);
-            let base = o_outer * n_in * inner;
-            let (i0, w0, second) = taps.taps[o];
-            let s0 = &x[base + i0 * inner..][..inner];
-            match second {
-                None => dst.copy_from_slice(s0),
-                Some((i1, w1)) => {
-                    let s1 = &x[base + i1 * inner..][..inner];
-                    for ((d, &a), &b) in dst.iter_mut().zip(s0).zip(s1) {
-                        *d = w0 * a + w1 * b;
+    // SAFETY: the tasks write disjoint rows of y, each row whole, and read none of it
+    unsafe {
+        crate::parallel::written(rows * inner, |yp: SharedMut<T>| {
+            (0..rows.div_ceil(rows_per_task)).into_par_iter().for_each(|task| {
+                for row in task * rows_per_task..((task + 1) * rows_per_task).min(rows) {
+                    let dst = yp.uninit(row * inner, inner);
+                    let (o_outer, o) = (row / n_out, row % n_out);
+                    let base = o_outer * n_in * inner;
+                    let (i0, w0, second) = taps.taps[o];
+                    let s0 = &x[base + i0 * inner..][..inner];
+                    match second {
+                        None => dst.iter_mut().zip(s0).for_each(|(d, &a)| {
+                            d.write(a);
+                        }),
+                        Some((i1, w1)) => {
+                            let s1 = &x[base + i1 * inner..][..inner];
+                            for ((d, &a), &b) in dst.iter_mut().zip(s0).zip(s1) {
+                                d.write(w0 * a + w1 * b);
+                            }
+                        }
                     }
                 }
-            }
-        }
-    });
-    y
+            });
+        })
+    }
 }
 
 /// The adjoint of [`pass`]: scatters `dy` (axis `a` of size `taps.len()`) back onto an axis
@@ -134,12 +140,17 @@ fn resample<T: Float>(op: &'static str, x: &Var<T>, taps: Vec<Taps<T>>) -> Var<T
     }
     let y = ArrayD::from_shape_vec(IxDyn(&cur_shape), cur).expect("shape");
     x.graph().op(op, y, &[x], move |dy, _| {
-        let mut g: Vec<T> = dy.as_standard_layout().as_slice().expect("standard layout").to_vec();
+        // the first pass reads dy where it lies (a copy of the full-resolution gradient
+        // would be one more pass over the largest buffer)
+        let dys = dy.as_standard_layout();
+        let mut g: Option<Vec<T>> = None;
         let mut s = cur_shape.clone();
         for (k, t) in taps.iter().enumerate() {
-            g = pass_adjoint(&g, &s, first + k, shape[first + k], t);
+            let src = g.as_deref().unwrap_or_else(|| dys.as_slice().expect("standard layout"));
+            g = Some(pass_adjoint(src, &s, first + k, shape[first + k], t));
             s[first + k] = shape[first + k];
         }
+        let g = g.unwrap_or_else(|| dys.as_slice().expect("standard layout").to_vec());
         vec![Some(ArrayD::from_shape_vec(IxDyn(&shape), g).expect("shape"))]
     })
 }
