@@ -208,6 +208,35 @@ pub fn backward<T: Float>(
     (direct_dx.or(need_dx.then_some(dx)), fast_dw.or(need_dw.then_some(dw)))
 }
 
+/// The forward `y = conv(x, w)` (no bias) and the weight gradient `dw` from `dy`, each only
+/// when asked for, of one convolution: a transposed convolution's backward, whose input
+/// gradient is this forward and whose weight gradient is this weight gradient, both of
+/// its `dy` (here `x`). Where both take the phase kernels, `x` is split into its phases
+/// once for the two (a pass over the largest tensor of the op; the hourglasses' `dy` is
+/// 12.6 MB).
+pub fn forward_and_weight_grad<T: Float>(
+    g: &Geom,
+    batch: usize,
+    x: &[T],
+    w: &[T],
+    dy: &[T],
+    need_y: bool,
+    need_dw: bool,
+) -> (Option<Vec<T>>, Option<Vec<T>>) {
+    #[cfg(target_arch = "x86_64")]
+    if need_y && need_dw && !super::winograd::applies(g) && !super::dilated::applies(g) && super::phase::enabled() {
+        if let (Some(x32), Some(w32), Some(dy32)) = (as_f32(x), as_f32(w), as_f32(dy)) {
+            let split = super::phase::split_input(g, batch, x32);
+            let y = super::phase::forward_split(g, batch, &split, w32, None);
+            let dw = super::phase::weight_grad_split(g, batch, &split, dy32);
+            return (Some(into_t(y)), Some(into_t(dw)));
+        }
+    }
+    let y = need_y.then(|| forward(g, batch, x, w, None));
+    let dw = need_dw.then(|| backward(g, batch, Some(x), w, dy, false, true).1.expect("weight gradient requested"));
+    (y, dw)
+}
+
 /// The f32 weight gradient by Winograd (`winograd.rs`) where it applies (3x3(x3), stride
 /// 1, dilated ones through their phases), else by the phase kernels (`phase.rs`).
 #[cfg(target_arch = "x86_64")]

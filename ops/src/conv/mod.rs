@@ -189,20 +189,14 @@ fn conv_transpose_nd<T: Float>(
     x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
         let dy = standard_slice(&dy);
         let wc = standard_slice(&wv);
-        let count_only = counted(macs * (usize::from(need[0]) + usize::from(need[1])));
-        let dx = need[0].then(|| {
-            if count_only {
-                return ArrayD::zeros(xv.raw_dim());
-            }
-            array(xv.shape(), engine::forward(&g, batch, &dy, &wc, None))
-        });
-        let dw = need[1].then(|| {
-            if count_only {
-                return ArrayD::zeros(wv.raw_dim());
-            }
-            let (_, dw) = engine::backward(&g, batch, Some(&dy), &wc, &standard_slice(&xv), false, true);
-            array(wv.shape(), dw.expect("weight gradient requested"))
-        });
+        let (dx, dw) = if counted(macs * (usize::from(need[0]) + usize::from(need[1]))) {
+            (need[0].then(|| ArrayD::zeros(xv.raw_dim())), need[1].then(|| ArrayD::zeros(wv.raw_dim())))
+        } else {
+            // the input gradient is the convolution's forward of dy, the weight gradient
+            // its weight gradient with dy as the input: one split of dy serves both
+            let (dx, dw) = engine::forward_and_weight_grad(&g, batch, &dy, &wc, &standard_slice(&xv), need[0], need[1]);
+            (dx.map(|d| array(xv.shape(), d)), dw.map(|d| array(wv.shape(), d)))
+        };
         let mut grads = vec![dx, dw];
         if need.len() == 3 {
             grads.push(need[2].then(|| array(&[g.cin], engine::bias_grad(&dy, batch, g.cin, g.pin()))));

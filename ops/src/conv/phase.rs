@@ -287,7 +287,12 @@ fn run(
 /// The forward of any f32 convolution: `y [B, cout, out] = conv(x, w) + bias`. The
 /// caller checks [`enabled`].
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
-    let (xs, q, offs) = split_input(g, batch, x);
+    forward_split(g, batch, &split_input(g, batch, x), w, bias)
+}
+
+/// [`forward`] on an input already split by [`split_input`].
+pub fn forward_split(g: &Geom, batch: usize, split: &SplitInput<'_>, w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    let (xs, q, offs) = (&split.xs, split.q, split.offs.clone());
     let wt: Vec<f32> = (0..g.ck() * g.cout).map(|i| w[(i % g.cout) * g.ck() + i / g.cout]).collect();
     let [od_n, oh_n, ow_n] = g.out;
     let rows = rows_per_call(ow_n, q[2], oh_n);
@@ -302,13 +307,24 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
         }
     }
     let set = TapSet { offs: finish(offs), wt, width: ow_n, pitch: q[2] };
-    run(&calls, &[set], &xs, g.cout, bias, g.out, [1, 1], batch)
+    run(&calls, &[set], xs, g.cout, bias, g.out, [1, 1], batch)
 }
 
-/// The input of a convolution split into its phases (`[B, cin, phases, q..]`), the
-/// phases' lengths `q`, and every tap's offset from an output line's start: tap `(ci, t)`
-/// of output `(od, oh, ow)` is at `offs[ci kvol + t] + (od q_h + oh) q_w + ow` in image b.
-fn split_input<'a>(g: &Geom, batch: usize, x: &'a [f32]) -> (std::borrow::Cow<'a, [f32]>, [usize; 3], Vec<usize>) {
+/// The input of a convolution split into its phases, as the forward and the weight
+/// gradient read it: a transposed convolution's backward runs both on the same tensor
+/// (its `dy`) and splits it once.
+pub struct SplitInput<'a> {
+    /// `[B, cin, phases, q..]`.
+    xs: std::borrow::Cow<'a, [f32]>,
+    /// The phases' lengths per axis.
+    q: [usize; 3],
+    /// Every tap's offset from an output line's start: tap `(ci, t)` of output
+    /// `(od, oh, ow)` is at `offs[ci kvol + t] + (od q_h + oh) q_w + ow` in image b.
+    offs: Vec<usize>,
+}
+
+/// `x [B, cin, inp]` of convolution `g` split into its phases (one pass over `x`).
+pub fn split_input<'a>(g: &Geom, batch: usize, x: &'a [f32]) -> SplitInput<'a> {
     let (s, d) = (g.stride, g.dil);
     // phase length per axis: the outputs plus the largest tap's q
     let q: [usize; 3] = std::array::from_fn(|a| g.out[a] + d[a] * (g.k[a] - 1) / s[a]);
@@ -328,7 +344,7 @@ fn split_input<'a>(g: &Geom, batch: usize, x: &'a [f32]) -> (std::borrow::Cow<'a
             }
         }
     }
-    (xs, q, offs)
+    SplitInput { xs, q, offs }
 }
 
 /// The weight gradient `dw [cout, cin, k] = sum_{b, o} dy[b, :, o] x[b, :, s o + d t - p]`
@@ -336,8 +352,13 @@ fn split_input<'a>(g: &Geom, batch: usize, x: &'a [f32]) -> (std::borrow::Cow<'a
 /// per tap, the split input's runs under it, line by line (no column matrix). Tiles of
 /// whole output lines go to the threads; their partial sums add up in group order.
 pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
-    let (xs, q, offs) = split_input(g, batch, x);
-    let offs = finish(offs);
+    weight_grad_split(g, batch, &split_input(g, batch, x), dy)
+}
+
+/// [`weight_grad`] on an input already split by [`split_input`].
+pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f32]) -> Vec<f32> {
+    let (xs, q) = (&split.xs, split.q);
+    let offs = finish(split.offs.clone());
     let (ck, pout) = (g.ck(), g.pout());
     let [od_n, oh_n, ow_n] = g.out;
     let image = g.cin * g.stride.iter().product::<usize>() * q.iter().product::<usize>();
