@@ -270,12 +270,14 @@ fn input_grad_fast<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Optio
     let gt = Geom { cin: g.cout, cout: g.cin, inp: g.out, out: g.inp, k: g.k, stride: [1; 3], pad, dil: g.dil };
     let kvol = g.kvol();
     // w'[ci, co, t] = w[co, ci, kvol - 1 - t]: reversing the flat tap index flips every axis
-    let wf: Vec<T> = (0..g.cin * g.cout * kvol)
-        .map(|i| {
-            let (ci, co, t) = (i / (g.cout * kvol), (i / kvol) % g.cout, i % kvol);
-            w[(co * g.cin + ci) * kvol + kvol - 1 - t]
-        })
-        .collect();
+    // (a reversed copy of each kernel; computing every index by division cost more than
+    // the 2-D convolutions' Winograd input gradient itself)
+    let mut wf: Vec<T> = Vec::with_capacity(g.cin * g.cout * kvol);
+    for ci in 0..g.cin {
+        for co in 0..g.cout {
+            wf.extend(w[(co * g.cin + ci) * kvol..][..kvol].iter().rev());
+        }
+    }
     forward_fast(&gt, batch, dy, &wf, None)
 }
 
@@ -291,9 +293,16 @@ pub fn bias_grad<T: Float>(dy: &[T], batch: usize, c: usize, p: usize) -> Vec<T>
 }
 
 /// `w [rows, cols]` transposed to `[cols, rows]` (the kernel wants the weight's output
-/// channels contiguous for each tap).
-fn transposed(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    (0..rows * cols).map(|i| w[(i % rows) * cols + i / rows]).collect()
+/// channels contiguous for each tap). Row by row, without a division per element: those
+/// cost milliseconds on the larger weights, against a convolution of a few.
+pub(crate) fn transposed(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0f32; rows * cols];
+    for (r, row) in w.chunks_exact(cols).enumerate() {
+        for (c, &v) in row.iter().enumerate() {
+            t[c * rows + r] = v;
+        }
+    }
+    t
 }
 
 /// `a` as f32 when `T` is f32 (the tile kernel's element type).

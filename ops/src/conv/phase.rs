@@ -293,7 +293,7 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
 /// [`forward`] on an input already split by [`split_input`].
 pub fn forward_split(g: &Geom, batch: usize, split: &SplitInput<'_>, w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     let (xs, q, offs) = (&split.xs, split.q, split.offs.clone());
-    let wt: Vec<f32> = (0..g.ck() * g.cout).map(|i| w[(i % g.cout) * g.ck() + i / g.cout]).collect();
+    let wt = super::engine::transposed(w, g.cout, g.ck());
     let [od_n, oh_n, ow_n] = g.out;
     let rows = rows_per_call(ow_n, q[2], oh_n);
     let image = g.cin * g.stride.iter().product::<usize>() * q.iter().product::<usize>();
