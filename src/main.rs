@@ -419,9 +419,10 @@ fn report(r: Result<(), String>) -> ExitCode {
     }
 }
 
-/// Keeps freed pages mapped: a training step frees and reallocates the same large tensors,
-/// and returning them to the kernel would make it zero them again on every touch.
-fn keep_freed_pages() {
+/// The allocator's memory settings: freed pages stay mapped (a training step frees and
+/// reallocates the same large tensors, and returning them to the kernel would make it
+/// zero them again on every touch), and pages are the small ones.
+fn allocator_settings() {
     // `mi_option_purge_delay` in mimalloc v2's option enum (libmimalloc-sys names only some).
     const PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
     // SAFETY: options may be set at any time; -1 disables purging.
@@ -438,7 +439,7 @@ fn keep_freed_pages() {
 }
 
 fn main() -> ExitCode {
-    keep_freed_pages();
+    allocator_settings();
     // `scve train --help` lists the loss terms from the registry
     let cmd = <Cli as clap::CommandFactory>::command().mut_subcommand("train", |c| c.after_help(terms_help()));
     let cli = <Cli as clap::FromArgMatches>::from_arg_matches(&cmd.get_matches()).unwrap_or_else(|e| e.exit());
