@@ -127,30 +127,38 @@ fn pass_adjoint<T: Float>(dy: &[T], shape_out: &[usize], a: usize, n_in: usize, 
     dx
 }
 
+/// `step(src, k)` for every `k` of `ks` in turn, the first reading `x` where it lies and
+/// each later one the result before it (a copy of the input, the full-resolution gradient
+/// in the backward, would be one more pass over the largest buffer); `x` copied only when
+/// `ks` is empty.
+fn chain<T: Copy>(x: &[T], ks: impl Iterator<Item = usize>, mut step: impl FnMut(&[T], usize) -> Vec<T>) -> Vec<T> {
+    let mut cur: Option<Vec<T>> = None;
+    for k in ks {
+        cur = Some(step(cur.as_deref().unwrap_or(x), k));
+    }
+    cur.unwrap_or_else(|| x.to_vec())
+}
+
 /// Resamples the trailing `taps.len()` axes of `x`, one pass per axis, last axis first.
 fn resample<T: Float>(op: &'static str, x: &Var<T>, taps: Vec<Taps<T>>) -> Var<T> {
     let shape = x.shape().to_vec();
     let first = shape.len() - taps.len();
     let xs = x.value().as_standard_layout();
-    let mut cur: Vec<T> = xs.as_slice().expect("standard layout").to_vec();
     let mut cur_shape = shape.clone();
-    for (k, t) in taps.iter().enumerate().rev() {
-        cur = pass(&cur, &cur_shape, first + k, t);
-        cur_shape[first + k] = t.taps.len();
-    }
-    let y = ArrayD::from_shape_vec(IxDyn(&cur_shape), cur).expect("shape");
+    let y = chain(xs.as_slice().expect("standard layout"), (0..taps.len()).rev(), |src, k| {
+        let y = pass(src, &cur_shape, first + k, &taps[k]);
+        cur_shape[first + k] = taps[k].taps.len();
+        y
+    });
+    let y = ArrayD::from_shape_vec(IxDyn(&cur_shape), y).expect("shape");
     x.graph().op(op, y, &[x], move |dy, _| {
-        // the first pass reads dy where it lies (a copy of the full-resolution gradient
-        // would be one more pass over the largest buffer)
         let dys = dy.as_standard_layout();
-        let mut g: Option<Vec<T>> = None;
         let mut s = cur_shape.clone();
-        for (k, t) in taps.iter().enumerate() {
-            let src = g.as_deref().unwrap_or_else(|| dys.as_slice().expect("standard layout"));
-            g = Some(pass_adjoint(src, &s, first + k, shape[first + k], t));
+        let g = chain(dys.as_slice().expect("standard layout"), 0..taps.len(), |src, k| {
+            let g = pass_adjoint(src, &s, first + k, shape[first + k], &taps[k]);
             s[first + k] = shape[first + k];
-        }
-        let g = g.unwrap_or_else(|| dys.as_slice().expect("standard layout").to_vec());
+            g
+        });
         vec![Some(ArrayD::from_shape_vec(IxDyn(&shape), g).expect("shape"))]
     })
 }
