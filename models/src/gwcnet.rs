@@ -22,7 +22,7 @@ struct BasicBlock {
 
 impl BasicBlock {
     fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        let h = self.conv1.forward(c, x).relu();
+        let h = self.conv1.forward_relu(c, x);
         let out = self.conv2.forward(c, &h);
         let skip = match &self.downsample {
             Some(d) => d.forward(c, x),
@@ -100,7 +100,7 @@ impl FeatureExtraction {
     pub fn trunk<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Vec<Var<T>> {
         let mut h = x.clone();
         for cb in &self.firstconv {
-            h = cb.forward(c, &h).relu();
+            h = cb.forward_relu(c, &h);
         }
         let mut outs = Vec::new();
         for layer in &self.layers {
@@ -117,7 +117,7 @@ impl FeatureExtraction {
         let outs = self.trunk(c, x);
         let gwc = concat(&[&outs[1], &outs[2], &outs[3]], 1);
         let cat = self.lastconv.as_ref().map(|(a, b)| {
-            let h = a.forward(c, &gwc).relu();
+            let h = a.forward_relu(c, &gwc);
             b.forward(c, &h)
         });
         (gwc, cat)
@@ -153,10 +153,10 @@ impl Hourglass {
     }
 
     pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        let c1 = self.conv[0].forward(c, x).relu();
-        let c2 = self.conv[1].forward(c, &c1).relu();
-        let c3 = self.conv[2].forward(c, &c2).relu();
-        let c4 = self.conv[3].forward(c, &c3).relu();
+        let c1 = self.conv[0].forward_relu(c, x);
+        let c2 = self.conv[1].forward_relu(c, &c1);
+        let c3 = self.conv[2].forward_relu(c, &c2);
+        let c4 = self.conv[3].forward_relu(c, &c3);
         let c5 = self.conv5.forward(c, &c4).add(&self.redir2.forward(c, &c2)).relu();
         self.conv6.forward(c, &c5).add(&self.redir1.forward(c, x)).relu()
     }
@@ -179,9 +179,9 @@ impl Dres {
     }
 
     pub(crate) fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, vol: &Var<T>) -> Var<T> {
-        let h = self.dres0[0].forward(c, vol).relu();
-        let cost0 = self.dres0[1].forward(c, &h).relu();
-        let h = self.dres1[0].forward(c, &cost0).relu();
+        let h = self.dres0[0].forward_relu(c, vol);
+        let cost0 = self.dres0[1].forward_relu(c, &h);
+        let h = self.dres1[0].forward_relu(c, &cost0);
         self.dres1[1].forward(c, &h).add(&cost0)
     }
 }
@@ -201,7 +201,7 @@ impl Classif {
     }
 
     pub(crate) fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        let h = self.hidden.forward(c, x).relu();
+        let h = self.hidden.forward_relu(c, x);
         self.out.forward(c, &h)
     }
 }

@@ -123,8 +123,8 @@ impl TrainingHead {
             Some((g, atts)) => {
                 let up_add =
                     |x: &Var<T>, y: &Var<T>| ops::interpolate_bilinear(x, [y.shape()[2], y.shape()[3]], true).add(y);
-                let a = g.conv0.forward(c, &sp.f16).relu();
-                let b = g.conv1.forward(c, &up_add(&a, &sp.f8)).relu();
+                let a = g.conv0.forward_relu(c, &sp.f16);
+                let b = g.conv1.forward_relu(c, &up_add(&a, &sp.f8));
                 let guide = g.smooth.forward(c, &up_add(&b, &sp.f4));
                 let excite = |c: &mut Ctx<'_, T>, i: usize, cost: &Var<T>| {
                     let h = atts[i].basic.forward(c, &guide).leaky_relu(T::from_f64(0.01));
@@ -158,7 +158,7 @@ impl TrainingHead {
     pub fn confidence_logit<T: Float>(&self, c: &mut Ctx<'_, T>, stage: usize, logits: &Var<T>) -> (Var<T>, Var<T>) {
         let head = &self.conf[stage];
         let prob = logits.softmax(1);
-        let h = head.conv.forward(c, &prob).relu();
+        let h = head.conv.forward_relu(c, &prob);
         let logit = head.out.forward(c, &h).squeeze(1);
         (prob, logit)
     }

@@ -118,10 +118,24 @@ impl BatchNorm {
     /// Normalises `x [B, C, ...]`; in train mode updates the running statistics and counts
     /// the batch.
     pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        self.apply(c, x, false)
+    }
+
+    /// `relu(forward(x))`, as one op ([`ops::batch_norm_relu`], equal to the two bit for
+    /// bit); the two ops under `--reference-ops`.
+    pub fn forward_relu<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        if c.kernels.is_reference() {
+            return self.apply(c, x, false).relu();
+        }
+        self.apply(c, x, true)
+    }
+
+    fn apply<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>, relu: bool) -> Var<T> {
         let (mk, vk) = (join(&self.name, "running_mean"), join(&self.name, "running_var"));
         let (mut rm, mut rv) = (c.store.buffer(&mk).clone(), c.store.buffer(&vk).clone());
         let (w, b) = (c.param(&join(&self.name, "weight")).clone(), c.param(&join(&self.name, "bias")).clone());
-        let y = ops::batch_norm(x, Some(&w), Some(&b), &mut rm, &mut rv, c.train, BN_MOMENTUM, BN_EPS);
+        let bn = if relu { ops::batch_norm_relu } else { ops::batch_norm };
+        let y = bn(x, Some(&w), Some(&b), &mut rm, &mut rv, c.train, BN_MOMENTUM, BN_EPS);
         if c.train {
             *c.store.buffer_mut(&mk) = rm;
             *c.store.buffer_mut(&vk) = rv;
@@ -165,6 +179,21 @@ impl ConvBn {
             let y = self.conv.forward(c, x);
             return self.bn.forward(c, &y);
         }
+        self.folded(c, x)
+    }
+
+    /// `relu(forward(x))`: batch norm and ReLU as one op when they are two
+    /// ([`BatchNorm::forward_relu`]), the ReLU after the folded convolution in inference.
+    pub fn forward_relu<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+        if c.train || x.graph().is_recording() {
+            let y = self.conv.forward(c, x);
+            return self.bn.forward_relu(c, &y);
+        }
+        self.folded(c, x).relu()
+    }
+
+    /// The convolution with the batch norm folded in (eval mode, nothing recorded).
+    fn folded<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
         let (bn, conv) = (&self.bn.name, &self.conv.name);
         let f64s = |a: &ArrayD<T>| a.iter().map(|v| v.as_f64()).collect::<Vec<f64>>();
         let (gamma, beta) = (f64s(c.store.param(&join(bn, "weight"))), f64s(c.store.param(&join(bn, "bias"))));

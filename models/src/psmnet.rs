@@ -54,15 +54,15 @@ impl Hourglass {
         presqu: Option<&Var<T>>,
         postsqu: Option<&Var<T>>,
     ) -> (Var<T>, Var<T>, Var<T>) {
-        let h = self.conv1.forward(c, x).relu();
+        let h = self.conv1.forward_relu(c, x);
         let pre = self.conv2.forward(c, &h);
         let pre = match postsqu {
             Some(p) => pre.add(p),
             None => pre,
         }
         .relu();
-        let h = self.conv3.forward(c, &pre).relu();
-        let out = self.conv4.forward(c, &h).relu();
+        let h = self.conv3.forward_relu(c, &pre);
+        let out = self.conv4.forward_relu(c, &h);
         let post = self.conv5.forward(c, &out).add(presqu.unwrap_or(&pre)).relu();
         (self.conv6.forward(c, &post), pre, post)
     }
@@ -135,10 +135,10 @@ impl PsmNet {
         // smallest pool first, as published: (pool8, pool16, pool32, pool64)
         for b in self.branches.iter().rev() {
             let pooled = ops::avg_pool2d(skip, [b.pool; 2], [b.pool; 2]);
-            let h = b.conv.forward(c, &pooled).relu();
+            let h = b.conv.forward_relu(c, &pooled);
             parts.push(ops::interpolate_bilinear(&h, size, false));
         }
-        let h = self.lastconv.0.forward(c, &concat(&parts.iter().collect::<Vec<_>>(), 1)).relu();
+        let h = self.lastconv.0.forward_relu(c, &concat(&parts.iter().collect::<Vec<_>>(), 1));
         self.lastconv.1.forward(c, &h)
     }
 }

@@ -58,6 +58,75 @@ pub fn batch_norm<T: Float>(
     momentum: f64,
     eps: f64,
 ) -> Var<T> {
+    normalise(x, weight, bias, running_mean, running_var, training, momentum, eps, false)
+}
+
+/// `relu(batch_norm(x, ...))` as one op, equal to the two bit for bit (values, gradients
+/// and the kink record): the ReLU is applied as each value is written, and its gradient
+/// `dy * (z > 0)` is taken inside the batch norm's backward, from the pre-activation `z`
+/// recomputed from `x` exactly as the forward computed it. Saves the ReLU's passes over
+/// the feature map and its copy of it (every `convbn` + ReLU of the networks).
+#[allow(clippy::too_many_arguments)]
+pub fn batch_norm_relu<T: Float>(
+    x: &Var<T>,
+    weight: Option<&Var<T>>,
+    bias: Option<&Var<T>>,
+    running_mean: &mut ArrayD<T>,
+    running_var: &mut ArrayD<T>,
+    training: bool,
+    momentum: f64,
+    eps: f64,
+) -> Var<T> {
+    normalise(x, weight, bias, running_mean, running_var, training, momentum, eps, true)
+}
+
+/// The forward's affine map of one channel, `z = (x - mean) a + beta` in `T` (subtracting
+/// first keeps the digits of values near the mean), and the ReLU's gate on it.
+#[derive(Clone, Copy)]
+struct Affine<T> {
+    mean: T,
+    a: T,
+    beta: T,
+}
+
+impl<T: Float> Affine<T> {
+    fn of(stats: &Stats, gamma: &[f64], beta: &[f64], ch: usize) -> Self {
+        let a = stats.invstd[ch] * gamma[ch];
+        Affine { mean: T::from_f64(stats.mean[ch]), a: T::from_f64(a), beta: T::from_f64(beta[ch]) }
+    }
+    #[inline(always)]
+    fn z(self, x: T) -> T {
+        (x - self.mean) * self.a + self.beta
+    }
+    /// `relu(z)`, as `Var::relu` computes it.
+    #[inline(always)]
+    fn relu(self, x: T) -> T {
+        let z = self.z(x);
+        if z > T::zero() {
+            z
+        } else {
+            T::zero()
+        }
+    }
+    /// `dy` through the ReLU, as `Var::relu`'s backward computes it: `dy * 1` or `dy * 0`.
+    #[inline(always)]
+    fn gate(self, dy: T, x: T) -> T {
+        dy * if self.z(x) > T::zero() { T::one() } else { T::zero() }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn normalise<T: Float>(
+    x: &Var<T>,
+    weight: Option<&Var<T>>,
+    bias: Option<&Var<T>>,
+    running_mean: &mut ArrayD<T>,
+    running_var: &mut ArrayD<T>,
+    training: bool,
+    momentum: f64,
+    eps: f64,
+    relu: bool,
+) -> Var<T> {
     let shape = x.shape().to_vec();
     assert!(shape.len() >= 2, "batch_norm: input {shape:?} needs a channel axis");
     let c = shape[1];
@@ -119,14 +188,18 @@ pub fn batch_norm<T: Float>(
                 c,
                 #[inline(always)]
                 |ch| {
-                    // y = (x - mean) a + beta per channel in T (subtracting first keeps the
-                    // digits of values near the mean)
-                    let a = stats.invstd[ch] * gamma[ch];
-                    let (mt, at, bt) = (T::from_f64(stats.mean[ch]), T::from_f64(a), T::from_f64(beta[ch]));
+                    let f = Affine::<T>::of(&stats, &gamma, &beta, ch);
                     for img in 0..shape[0] {
                         let off = (img * c + ch) * s;
-                        for (o, &v) in yp.uninit(off, s).iter_mut().zip(&xd[off..off + s]) {
-                            o.write((v - mt) * at + bt);
+                        let (out, xs) = (yp.uninit(off, s), &xd[off..off + s]);
+                        if relu {
+                            out.iter_mut().zip(xs).for_each(|(o, &v)| {
+                                o.write(f.relu(v));
+                            });
+                        } else {
+                            out.iter_mut().zip(xs).for_each(|(o, &v)| {
+                                o.write(f.z(v));
+                            });
                         }
                     }
                 },
@@ -134,11 +207,16 @@ pub fn batch_norm<T: Float>(
         })
     };
     let y = ArrayD::from_shape_vec(x.value().raw_dim(), y).expect("x's shape");
+    if relu {
+        // the ReLU's record, on its output: y > 0 exactly where its input z > 0
+        x.graph().note_kink("relu", || y.iter().map(|&v| u32::from(v > T::zero())));
+    }
 
     let xv = x.shared();
     let inputs: Vec<&Var<T>> = [Some(x), weight, bias].into_iter().flatten().collect();
     let (has_w, has_b) = (weight.is_some(), bias.is_some());
-    x.graph().op("batch_norm", y, &inputs, move |dy, need| {
+    let name = if relu { "batch_norm_relu" } else { "batch_norm" };
+    x.graph().op(name, y, &inputs, move |dy, need| {
         let dys = dy.as_standard_layout();
         let dyd = dys.as_slice().expect("standard layout");
         let xs = xv.as_standard_layout();
@@ -149,12 +227,18 @@ pub fn batch_norm<T: Float>(
             #[inline(always)]
             |ch| {
                 let (mean, inv) = (stats.mean[ch], stats.invstd[ch]);
+                let f = Affine::<T>::of(&stats, &gamma, &beta, ch);
                 let (mut sd, mut sdx) = (0.0, 0.0);
                 for (xb, db) in blocks(xd, ch, c, s).zip(blocks(dyd, ch, c, s)) {
-                    sd += sum_lanes(db, db, |d, _| d.as_f64());
                     // sum dy (x - mean) inv = inv (sum dy x - mean sum dy), summed directly
                     // for accuracy
-                    sdx += sum_lanes(db, xb, |d, x| d.as_f64() * (x.as_f64() - mean)) * inv;
+                    if relu {
+                        sd += sum_lanes(db, xb, |d, x| f.gate(d, x).as_f64());
+                        sdx += sum_lanes(db, xb, |d, x| f.gate(d, x).as_f64() * (x.as_f64() - mean)) * inv;
+                    } else {
+                        sd += sum_lanes(db, db, |d, _| d.as_f64());
+                        sdx += sum_lanes(db, xb, |d, x| d.as_f64() * (x.as_f64() - mean)) * inv;
+                    }
                 }
                 (sd, sdx)
             },
@@ -175,11 +259,18 @@ pub fn batch_norm<T: Float>(
                             let a = g * inv;
                             let (b, c0) = if training { (-a * inv * mdx, -a * md) } else { (0.0, 0.0) };
                             let (mt, at, bt, ct) = (T::from_f64(mean), T::from_f64(a), T::from_f64(b), T::from_f64(c0));
+                            let f = Affine::<T>::of(&stats, &gamma, &beta, ch);
                             for img in 0..shape[0] {
                                 let off = (img * c + ch) * s;
-                                let out = dp.uninit(off, s);
-                                for ((o, &xv), &dv) in out.iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]) {
-                                    o.write(dv * at + (xv - mt) * bt + ct);
+                                let out = dp.uninit(off, s).iter_mut().zip(&xd[off..off + s]).zip(&dyd[off..off + s]);
+                                if relu {
+                                    out.for_each(|((o, &xv), &dv)| {
+                                        o.write(f.gate(dv, xv) * at + (xv - mt) * bt + ct);
+                                    });
+                                } else {
+                                    out.for_each(|((o, &xv), &dv)| {
+                                        o.write(dv * at + (xv - mt) * bt + ct);
+                                    });
                                 }
                             }
                         },

@@ -16,7 +16,7 @@ pub mod regression;
 pub mod superpixel;
 
 pub use autograd;
-pub use batch_norm::batch_norm;
+pub use batch_norm::{batch_norm, batch_norm_relu};
 pub use conv::{conv2d, conv3d, conv_transpose2d, conv_transpose3d, count_macs};
 pub use cost_volume::{concat_volume, gwc_volume};
 pub use interpolate::{interpolate_bilinear, interpolate_nearest, interpolate_trilinear};

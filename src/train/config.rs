@@ -126,6 +126,7 @@ pub struct TrainOptions {
     pub pos_weight: Option<f64>,
     /// Train with the tape-op references of the fused head ops (slower; the same values and
     /// gradients to rounding): a check of a changed loss before porting it to a kernel.
+    /// Batch norm and its ReLU then run as two ops as well (the same bits either way).
     #[arg(long, alias = "reference_ops")]
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub reference_ops: bool,
