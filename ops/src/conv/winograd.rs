@@ -40,10 +40,29 @@ use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
 use crate::parallel::{for_groups, SharedMut};
 
+/// Tiles per chunk of the weight gradient, about: its dot kernel sums each chunk across
+/// its lanes at the end (the longer the chunk, the less that costs), and a chunk's `V`
+/// and `D` (64 x channels x tiles each) should stay in L2 (64..512 measured: 128 best,
+/// within a few per cent of 64 and 256). The chunks fix the order of the tiles' sums, so
+/// this sets the weight gradient's rounding.
 #[cfg(target_arch = "x86_64")]
-/// Tiles per chunk, about: large enough for the tile kernel's 32-wide blocks, small
-/// enough that a chunk's `V` and `M` (64 x channels x tiles each) stay in L2.
-const CHUNK_TILES: usize = 128;
+const GRAD_CHUNK_TILES: usize = 128;
+
+/// Tiles per chunk of the forward (and so of the input gradient): no sum crosses tiles,
+/// so any size gives the same bits, and smaller chunks keep `V` and `M` nearer the
+/// core. Measured (min of 20, same process) on 3-D 3x3x3 maps against 128 tiles: 32
+/// channels at 48x32x64 11.6 against 13.1 ms, 64 at 24x16x32 5.0 against 6.0 ms, 128 at
+/// 12x8x16 3.75 against 4.4 ms (16 tiles: slower again, the tile kernel's blocks go
+/// half empty). In 2-D (16 points, a quarter of the bytes) 64 tiles: 64 channels at
+/// 32x64 0.36 against 0.43 ms, 128 channels alike from 32 to 256 tiles.
+#[cfg(target_arch = "x86_64")]
+const fn forward_chunk_tiles(ad: usize) -> usize {
+    if ad == 4 {
+        32
+    } else {
+        64
+    }
+}
 
 thread_local! {
     static ENABLED: Cell<bool> = const { Cell::new(true) };
@@ -106,11 +125,13 @@ struct Tiling {
 
 #[cfg(target_arch = "x86_64")]
 impl Tiling {
-    fn new(g: &Geom, batch: usize) -> Tiling {
+    /// The tiling of `g`'s output in chunks of about `chunk_tiles` tiles (whole rows, at
+    /// least one).
+    fn new(g: &Geom, batch: usize, chunk_tiles: usize) -> Tiling {
         let [od, oh, ow] = g.out;
         let (td, md) = if g.k[0] == 3 { (od.div_ceil(2), 2) } else { (od, 1) };
         let (th, tw) = (oh.div_ceil(2), ow.div_ceil(2));
-        Tiling { td, th, tw, md, rows: batch * td * th, rows_per_chunk: (CHUNK_TILES / tw).max(1) }
+        Tiling { td, th, tw, md, rows: batch * td * th, rows_per_chunk: (chunk_tiles / tw).max(1) }
     }
     fn chunks(&self) -> usize {
         self.rows.div_ceil(self.rows_per_chunk)
@@ -226,7 +247,7 @@ fn out_lines<T>(
 fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     let np = AD * 16;
     let (cin, cout) = (g.cin, g.cout);
-    let tl = Tiling::new(g, batch);
+    let tl = Tiling::new(g, batch, forward_chunk_tiles(AD));
     let u = weight_transform::<AD>(w, cin, cout);
     let n = batch * cout * g.pout();
     // uninitialised: the output transform writes every element
@@ -288,7 +309,7 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
 fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     let np = AD * 16;
     let (cin, cout) = (g.cin, g.cout);
-    let tl = Tiling::new(g, batch);
+    let tl = Tiling::new(g, batch, GRAD_CHUNK_TILES);
     let broken = BROKEN.with(|b| b.get());
     let parts = for_groups(tl.chunks(), |_, range| {
         let (vs, ds) = (cin * tl.chunk_tiles() + 16, cout * tl.chunk_tiles() + 16);
