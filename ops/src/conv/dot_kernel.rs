@@ -114,11 +114,29 @@ unsafe fn dot_gemm_avx512(
                         }
                     }
                 }
-                let mut sums = [0f32; 16];
-                _mm512_storeu_ps(sums.as_mut_ptr(), lane_sums(&acc));
-                for i in 0..MB.min(m - i0) {
-                    for j in 0..MB.min(n - j0) {
-                        *c.add((i0 + i) * ldc + j0 + j) += sums[i * MB + j];
+                let sums = lane_sums(&acc);
+                // row i's four sums are the vector's 128-bit block i: added to C's row as one
+                // 4-wide vector where the block is whole (through memory, a 512-bit store
+                // read back in 128-bit parts stalls on store forwarding)
+                let (rows, cols) = (MB.min(m - i0), MB.min(n - j0));
+                if cols == MB {
+                    let block = [
+                        _mm512_extractf32x4_ps::<0>(sums),
+                        _mm512_extractf32x4_ps::<1>(sums),
+                        _mm512_extractf32x4_ps::<2>(sums),
+                        _mm512_extractf32x4_ps::<3>(sums),
+                    ];
+                    for (i, &b) in block.iter().enumerate().take(rows) {
+                        let row = c.add((i0 + i) * ldc + j0);
+                        _mm_storeu_ps(row, _mm_add_ps(_mm_loadu_ps(row), b));
+                    }
+                } else {
+                    let mut s = [0f32; 16];
+                    _mm512_storeu_ps(s.as_mut_ptr(), sums);
+                    for i in 0..rows {
+                        for j in 0..cols {
+                            *c.add((i0 + i) * ldc + j0 + j) += s[i * MB + j];
+                        }
                     }
                 }
             }
