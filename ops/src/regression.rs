@@ -5,7 +5,7 @@ use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
 use crate::layout::plane_start;
-use crate::parallel::{for_groups, SharedMut};
+use crate::parallel::{for_groups, written, SharedMut};
 
 fn dims<T: Float>(op: &str, x: &Var<T>) -> (usize, usize, usize) {
     assert_eq!(x.ndim(), 4, "{op}: input {:?} must be [B, D, H, W]", x.shape());
@@ -13,36 +13,69 @@ fn dims<T: Float>(op: &str, x: &Var<T>) -> (usize, usize, usize) {
     (s[0], s[1], s[2] * s[3])
 }
 
-/// Soft-argmin: `prob [B, D, H, W]` -> `[B, H, W]`, `disp = sum_d d * p_d`.
+/// Soft-argmin: `prob [B, D, H, W]` -> `[B, H, W]`, `disp = sum_d d * p_d`, summed in
+/// disparity order. Blocks of [`BLOCK`] pixels (each sweeping the `D` planes) go to the
+/// threads, so the result does not depend on their number.
 pub fn disparity_regression<T: Float>(prob: &Var<T>) -> Var<T> {
     let (b, d, p) = dims("disparity_regression", prob);
     let s = prob.shape().to_vec();
     let x = prob.value().as_standard_layout();
     let xs = x.as_slice().expect("standard layout");
-    let mut y = vec![T::zero(); b * p];
-    for bi in 0..b {
-        for k in 0..d {
-            let dk = T::from_f64(k as f64);
-            let plane = &xs[plane_start(bi, k, d, p)..][..p];
-            y[bi * p..(bi + 1) * p].iter_mut().zip(plane).for_each(|(o, &v)| *o += dk * v);
-        }
-    }
+    let blocks = pixel_blocks(b, p);
+    // SAFETY: the blocks cover every pixel once, each writing its own
+    let y = unsafe {
+        written(b * p, |yp: SharedMut<T>| {
+            for_groups(
+                blocks.len(),
+                #[inline(always)]
+                |_, range| {
+                    let mut acc = [T::zero(); BLOCK];
+                    for &(bi, p0, len) in &blocks[range] {
+                        let acc = &mut acc[..len];
+                        acc.fill(T::zero());
+                        for k in 0..d {
+                            let dk = T::from_f64(k as f64);
+                            let plane = &xs[plane_start(bi, k, d, p) + p0..][..len];
+                            acc.iter_mut().zip(plane).for_each(|(o, &v)| *o += dk * v);
+                        }
+                        for (o, &v) in yp.uninit(bi * p + p0, len).iter_mut().zip(acc.iter()) {
+                            o.write(v);
+                        }
+                    }
+                },
+            );
+        })
+    };
     let y = ArrayD::from_shape_vec(IxDyn(&[s[0], s[2], s[3]]), y).expect("shape");
     prob.graph().op("disparity_regression", y, &[prob], move |g, _| {
         let gs = g.as_standard_layout();
         let gv = gs.as_slice().expect("standard layout");
-        let mut dx = vec![T::zero(); b * d * p];
-        for bi in 0..b {
-            for k in 0..d {
-                let dk = T::from_f64(k as f64);
-                dx[plane_start(bi, k, d, p)..][..p]
-                    .iter_mut()
-                    .zip(&gv[bi * p..(bi + 1) * p])
-                    .for_each(|(o, &v)| *o = dk * v);
-            }
-        }
+        // dx[b, k, j] = k g[b, j], plane by plane
+        // SAFETY: every plane (b, k) writes all of its p values, each plane its own
+        let dx = unsafe {
+            written(b * d * p, |dp: SharedMut<T>| {
+                for_groups(
+                    b * d,
+                    #[inline(always)]
+                    |_, planes| {
+                        for pl in planes {
+                            let dk = T::from_f64((pl % d) as f64);
+                            let g = &gv[(pl / d) * p..][..p];
+                            for (o, &v) in dp.uninit(pl * p, p).iter_mut().zip(g) {
+                                o.write(dk * v);
+                            }
+                        }
+                    },
+                );
+            })
+        };
         vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
     })
+}
+
+/// (image, first pixel, length) of every block of [`BLOCK`] pixels.
+fn pixel_blocks(b: usize, p: usize) -> Vec<(usize, usize, usize)> {
+    (0..b).flat_map(|bi| (0..p).step_by(BLOCK).map(move |p0| (bi, p0, BLOCK.min(p - p0)))).collect()
 }
 
 /// Pixels processed together, so that each disparity plane is read in contiguous runs.
@@ -64,8 +97,7 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
     let mut sel = vec![0u32; n * k];
     let mut wts = vec![T::zero(); n * k];
     let (yp, sp, wp) = (SharedMut(y.as_mut_ptr()), SharedMut(sel.as_mut_ptr()), SharedMut(wts.as_mut_ptr()));
-    let blocks: Vec<(usize, usize, usize)> =
-        (0..b).flat_map(|bi| (0..p).step_by(BLOCK).map(move |p0| (bi, p0, BLOCK.min(p - p0)))).collect();
+    let blocks = pixel_blocks(b, p);
     for_groups(
         blocks.len(),
         #[inline(always)]
