@@ -42,9 +42,9 @@ use crate::parallel::{for_groups, SharedMut};
 
 /// Tiles per chunk of the weight gradient, about: its dot kernel sums each chunk across
 /// its lanes at the end (the longer the chunk, the less that costs), and a chunk's `V`
-/// and `D` (64 x channels x tiles each) should stay in L2 (64..512 measured: 128 best,
-/// within a few per cent of 64 and 256). The chunks fix the order of the tiles' sums, so
-/// this sets the weight gradient's rounding.
+/// and `D` (64 x channels x tiles each) should stay in L2 (64, 128 and 256 measured within
+/// a few per cent of each other, 32 and 512 slower). The chunks fix the order of the
+/// tiles' sums, so this sets the weight gradient's rounding.
 #[cfg(target_arch = "x86_64")]
 const GRAD_CHUNK_TILES: usize = 128;
 
