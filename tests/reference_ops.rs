@@ -15,10 +15,16 @@ use rand_chacha::ChaCha8Rng;
 
 type Op<'a> = dyn Fn(&[Var<f64>]) -> Var<f64> + 'a;
 
-/// `|got - want| <= 1e-10 max|want|` for every element (1e-300 guards an all-zero want).
+/// `|got - want| <= 1e-10 max(max|want|, 1e-3)` for every element. The floor is for
+/// results that are small by cancellation: the inputs and upstream weights here are O(1),
+/// so a gradient that is a difference of O(1) terms carries an absolute rounding error of
+/// about 1e-15 in either implementation, which a bound relative to its own size alone
+/// calls a mismatch (a one-pixel image pools its own features back: the gradient to its
+/// association map peaked at 8e-6 there, the two implementations 6e-15 apart; see
+/// [`spixel_poolfeat_of_one_pixel`]).
 fn close(what: &str, got: &ArrayD<f64>, want: &ArrayD<f64>) -> Result<(), TestCaseError> {
     prop_assert_eq!(got.shape(), want.shape(), "{}: shapes", what);
-    let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+    let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-3);
     let worst = got.iter().zip(want).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
     prop_assert!(worst <= 1e-10 * scale, "{}: max |diff| {:e} against max |value| {:e}", what, worst, scale);
     Ok(())
@@ -194,4 +200,20 @@ fn smoothness_matches_its_definition() {
     }
     let want = sx / (b * h * (w - 1)) as f64 + sy / (b * (h - 1) * w) as f64;
     approx::assert_relative_eq!(got, want, max_relative = 1e-12);
+}
+
+/// The case that showed the need for [`close`]'s floor: a 1x1 image, one superpixel, three
+/// channels, whose gradient to the association map nearly cancels.
+#[test]
+fn spixel_poolfeat_of_one_pixel() {
+    let seed = 1810742537701333305;
+    let feat = rand_arr(seed, &[1, 3, 1, 1]);
+    let q = probs(seed ^ 1, &[1, 9, 1, 1]);
+    same(
+        &|v| ops::spixel_poolfeat(&v[0], &v[1], 1),
+        &|v| ops::superpixel::spixel_poolfeat_reference(&v[0], &v[1], 1),
+        &[feat, q],
+        seed,
+    )
+    .unwrap();
 }
