@@ -6,17 +6,12 @@ use std::rc::Rc;
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
-use crate::layout::plane_start;
+use crate::layout::{pixel_blocks, plane_start};
 use crate::parallel::{for_groups, written, SharedMut};
 use autograd::shape::standard_slice;
 
 /// Pixels per block: each block sweeps the `D` planes over contiguous pixel runs.
 const BLOCK: usize = 512;
-
-/// (image, first pixel, length) of every block.
-fn blocks(b: usize, p: usize) -> Vec<(usize, usize, usize)> {
-    (0..b).flat_map(|bi| (0..p).step_by(BLOCK).map(move |j0| (bi, j0, BLOCK.min(p - j0)))).collect()
-}
 
 /// `dgt, sigma [B, H, W]` -> `[B, D, H, W]`. The gradient flows to `sigma` (the confidence
 /// heads learn through it); `dgt` is ground truth and receives none.
@@ -31,7 +26,7 @@ pub fn laplace_gt<T: Float>(dgt: &Var<T>, sigma: &Var<T>, maxdisp: usize) -> Var
     let (b, p, d) = (s[0], s[1] * s[2], maxdisp);
     // owned: the backward keeps them
     let (gt, sg) = (standard_slice(dgt.value()).into_owned(), standard_slice(sigma.value()).into_owned());
-    let work = blocks(b, p);
+    let work = pixel_blocks(b, p, BLOCK);
     // SAFETY: the blocks cover every pixel of every plane, each plane's columns written
     // (the exponentials) before they are read (the normalisation).
     let y = unsafe { written(b * d * p, |yp| fill(yp, &work, (&gt, &sg), (d, p))) };

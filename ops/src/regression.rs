@@ -4,7 +4,7 @@
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
-use crate::layout::plane_start;
+use crate::layout::{pixel_blocks, plane_start};
 use crate::parallel::{for_groups, written, SharedMut};
 
 fn dims<T: Float>(op: &str, x: &Var<T>) -> (usize, usize, usize) {
@@ -21,7 +21,7 @@ pub fn disparity_regression<T: Float>(prob: &Var<T>) -> Var<T> {
     let s = prob.shape().to_vec();
     let x = prob.value().as_standard_layout();
     let xs = x.as_slice().expect("standard layout");
-    let blocks = pixel_blocks(b, p);
+    let blocks = pixel_blocks(b, p, BLOCK);
     // SAFETY: the blocks cover every pixel once, each writing its own
     let y = unsafe {
         written(b * p, |yp: SharedMut<T>| {
@@ -73,11 +73,6 @@ pub fn disparity_regression<T: Float>(prob: &Var<T>) -> Var<T> {
     })
 }
 
-/// (image, first pixel, length) of every block of [`BLOCK`] pixels.
-fn pixel_blocks(b: usize, p: usize) -> Vec<(usize, usize, usize)> {
-    (0..b).flat_map(|bi| (0..p).step_by(BLOCK).map(move |p0| (bi, p0, BLOCK.min(p - p0)))).collect()
-}
-
 /// Pixels processed together, so that each disparity plane is read in contiguous runs.
 const BLOCK: usize = 256;
 
@@ -97,7 +92,7 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
     let mut sel = vec![0u32; n * k];
     let mut wts = vec![T::zero(); n * k];
     let (yp, sp, wp) = (SharedMut(y.as_mut_ptr()), SharedMut(sel.as_mut_ptr()), SharedMut(wts.as_mut_ptr()));
-    let blocks = pixel_blocks(b, p);
+    let blocks = pixel_blocks(b, p, BLOCK);
     for_groups(
         blocks.len(),
         #[inline(always)]
