@@ -380,10 +380,14 @@ fn a_broken_winograd_fails_the_comparison() {
 
 /// Cases for the phase kernels (`phase.rs`): strides 1-3, dilation 1-3, kernels 1-3,
 /// padding 0-2, output lines from 1 to about 40 wide (several rows a kernel call, tails
-/// of 1-16 and 17-31 positions), up to 29 output channels.
+/// of 1-16 and 17-31 positions), up to 29 output channels, and in a quarter of the cases
+/// 30-70 output and 16-40 input channels: the weight gradient's outer-product kernel at
+/// every register-block width (one to four vectors of channels, a partial last one), for
+/// a convolution's channels and a transposed one's.
 fn phase_case(n: usize) -> impl Strategy<Value = Case> {
-    (wide_case(n), prop::collection::vec(1usize..=3, n), 1usize..=3, 1usize..=80).prop_map(
-        move |(mut c, stride, dil, last)| {
+    let wide = prop_oneof![3 => Just(None), 1 => (30usize..=70, 16usize..=40).prop_map(Some)];
+    (wide_case(n), prop::collection::vec(1usize..=3, n), 1usize..=3, 1usize..=80, wide).prop_map(
+        move |(mut c, stride, dil, last, wide)| {
             c.stride = stride;
             c.dil = vec![dil.min(2); n];
             *c.dil.last_mut().expect("n > 0") = dil;
@@ -391,6 +395,9 @@ fn phase_case(n: usize) -> impl Strategy<Value = Case> {
                 c.size[a] = c.size[a].clamp(1, 7);
             }
             c.size[n - 1] = last;
+            if let Some((cout, cin)) = wide {
+                (c.cout, c.cin) = (cout, cin);
+            }
             c
         },
     )
@@ -462,11 +469,12 @@ fn broken_phase_and_dilated_kernels_fail_the_comparison() {
         return;
     }
     for n in [2, 3] {
-        for (k, stride, dil) in [(3, 2, 1), (2, 1, 2)] {
+        // 5 output channels: the dot kernel's weight gradient; 37: the outer product's
+        for (k, stride, dil, cout) in [(3, 2, 1, 5), (2, 1, 2, 5), (3, 2, 1, 37)] {
             let c = Case {
                 batch: 2,
                 cin: 3,
-                cout: 5,
+                cout,
                 size: vec![7; n],
                 k: vec![k; n],
                 stride: vec![stride; n],
@@ -476,8 +484,11 @@ fn broken_phase_and_dilated_kernels_fail_the_comparison() {
                 bias: true,
                 seed: 5,
             };
-            assert!(phase_matches_f64(&c, false).is_ok(), "{n}-D k{k} s{stride}: the sound kernels pass");
-            assert!(phase_matches_f64(&c, true).is_err(), "{n}-D k{k} s{stride}: the broken kernels must fail");
+            assert!(phase_matches_f64(&c, false).is_ok(), "{n}-D k{k} s{stride} cout {cout}: the sound kernels pass");
+            assert!(
+                phase_matches_f64(&c, true).is_err(),
+                "{n}-D k{k} s{stride} cout {cout}: the broken kernels must fail"
+            );
         }
         let c = Case {
             batch: 1,
@@ -585,10 +596,12 @@ fn a_broken_transposed_backward_fails_the_comparison() {
         eprintln!("no AVX-512: the phase kernels do not run on this CPU, nothing to break");
         return;
     }
-    for n in [2, 3] {
+    // 6 and 20 input channels: the weight gradient (a convolution's to 6 or 20 output
+    // channels) on the dot kernel and on the outer product
+    for (n, cin) in [(2, 6), (3, 6), (2, 20), (3, 20)] {
         let c = Case {
             batch: 2,
-            cin: 6,
+            cin,
             cout: 5,
             size: vec![5; n],
             k: vec![3; n],
@@ -599,10 +612,10 @@ fn a_broken_transposed_backward_fails_the_comparison() {
             bias: false,
             seed: 7,
         };
-        assert!(transpose_backward_matches_f64(&c).is_ok(), "{n}-D: the sound kernels pass");
+        assert!(transpose_backward_matches_f64(&c).is_ok(), "{n}-D cin {cin}: the sound kernels pass");
         ops::conv::phase::set_broken(true);
         let broken = transpose_backward_matches_f64(&c);
         ops::conv::phase::set_broken(false);
-        assert!(broken.is_err(), "{n}-D: the broken kernels must fail");
+        assert!(broken.is_err(), "{n}-D cin {cin}: the broken kernels must fail");
     }
 }

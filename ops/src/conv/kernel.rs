@@ -15,6 +15,7 @@
 //!
 //! Register block: 32 positions (two 16-lane vectors) by up to [`NR`] outputs, 24
 //! accumulators; each step over `s` loads two source vectors and broadcasts `NR` weights.
+//! The outputs are split into blocks of near-equal size (64 as 11, 11, 11, 11, 10, 10).
 //! A tail of at most 16 positions takes a one-vector block.
 //! Each output is summed in the order s = 0, 1, ..., so results do not depend on threads.
 
@@ -116,12 +117,15 @@ unsafe fn tile_gemm_avx512(
     out: *mut f32,
     ldo: usize,
 ) {
+    // the outputs in blocks of as equal sizes as fit NR: a last block of a few outputs
+    // would run load-bound (its two source vectors serve only a few broadcasts)
+    let per_block = no.div_ceil(no.div_ceil(NR));
     let mut p = 0;
     while p < len {
         let n = (len - p).min(16 * V);
         let mut o = 0;
         while o < no {
-            let nr = (no - o).min(NR);
+            let nr = (no - o).min(per_block);
             let (src, wt, out, b) = (src.add(p), wt.add(o), out.add(o * ldo + p), bias.map(|b| &b[o..o + nr]));
             // a tail of at most 16 positions takes one vector, not two with one masked
             // off: half the loads and multiplies for the same results

@@ -14,6 +14,7 @@ mod engine;
 pub mod geometry;
 mod im2col;
 pub mod kernel;
+mod outer_kernel;
 pub mod phase;
 pub mod winograd;
 

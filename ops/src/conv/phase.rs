@@ -1,7 +1,8 @@
 //! f32 convolutions of any stride and dilation without im2col or col2im: the forward and
 //! the input gradient of a strided convolution (which is also a strided transposed
 //! convolution's forward) on the tile kernel (`kernel.rs`), the weight gradient on the
-//! dot kernel (`dot_kernel.rs`), all three reading the input split into its phases.
+//! outer-product or the dot kernel (`outer_kernel.rs`, `dot_kernel.rs`), all three
+//! reading the input split into its phases.
 //!
 //! **Phases.** Along an axis of stride `s`, output `o` under tap `t` reads the padded
 //! input at `s o + d t = s (o + q_t) + r_t` with `q_t = d t / s`, `r_t = d t % s`. Split
@@ -25,7 +26,7 @@
 //!
 //! **Weight gradient.** `dw[co, ci, t] = sum_o dy[co, o] x_split[ci, phase(t), o + q_t]`:
 //! per output line, row `co` of `dy` against the split input's run under each tap, which
-//! the dot kernel reads where they lie (no column matrix).
+//! the kernels read where they lie (no column matrix).
 
 use std::cell::Cell;
 
@@ -164,12 +165,53 @@ fn fill_row(row: &mut [std::mem::MaybeUninit<f32>], line: &[f32], s: usize, r: u
     // strided convolutions' time)
     match s {
         1 => copy_every::<1>(&mut row[first..end], from),
-        2 => copy_every::<2>(&mut row[first..end], from),
+        2 => copy_evens(&mut row[first..end], from),
         _ => {
             for (v, &x) in row[first..end].iter_mut().zip(from.iter().step_by(s)) {
                 v.write(x);
             }
         }
+    }
+}
+
+/// `dst[j] = src[2 j]` for every `j` of `dst` (not empty): [`copy_every`], 16 values at a
+/// time by a two-register permute where the CPU has AVX-512 (the compiler leaves the
+/// stride-2 gather scalar: a fifth of a strided 3-D convolution's backward).
+#[inline(always)]
+fn copy_evens(dst: &mut [std::mem::MaybeUninit<f32>], src: &[f32]) {
+    let src = &src[..2 * (dst.len() - 1) + 1];
+    #[cfg(target_arch = "x86_64")]
+    if super::kernel::available() {
+        // SAFETY: AVX-512 is available; `src` holds the 2 n - 1 values read
+        unsafe { evens_avx512(dst.as_mut_ptr() as *mut f32, dst.len(), src.as_ptr()) };
+        return;
+    }
+    copy_every::<2>(dst, src)
+}
+
+/// [`copy_evens`] of `n` values from the `2 n - 1` at `src`, the last block's loads and
+/// store masked to what it holds.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn evens_avx512(dst: *mut f32, n: usize, src: *const f32) {
+    use std::arch::x86_64::*;
+    let idx = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let mut j = 0;
+    while j < n {
+        let (a, b) = if j + 16 < n {
+            (_mm512_loadu_ps(src.add(2 * j)), _mm512_loadu_ps(src.add(2 * j + 16)))
+        } else {
+            // the last r values need the 2 r - 1 from src[2 j]
+            let need = 2 * (n - j) - 1;
+            let mask = |lanes: usize| ((1u32 << lanes.min(16)) - 1) as __mmask16;
+            (
+                _mm512_maskz_loadu_ps(mask(need), src.add(2 * j)),
+                _mm512_maskz_loadu_ps(mask(need.saturating_sub(16)), src.add(2 * j + 16)),
+            )
+        };
+        let out = _mm512_permutex2var_ps(a, idx, b);
+        _mm512_mask_storeu_ps(dst.add(j), ((1u32 << (n - j).min(16)) - 1) as __mmask16, out);
+        j += 16;
     }
 }
 
@@ -228,6 +270,11 @@ struct TapSet {
 /// Runs `calls` on the tile kernel, writing every call's `rows x width` values per output
 /// channel into `y [B, no, dst]` at rows `dh + r sh`, columns `dw + j sw` of depth `dd`.
 /// The calls cover every value of `y` exactly once.
+///
+/// At a column step of 2 (the strided input gradient, a transposed convolution's
+/// forward), a call and the next one on the same rows one column over (the other column
+/// phase: the calls are sorted so) are written together, their values interleaved into
+/// whole rows 32 at a time; a call without that partner is written value by value.
 #[allow(clippy::too_many_arguments)]
 fn run(
     calls: &[Call],
@@ -241,39 +288,74 @@ fn run(
 ) -> Vec<f32> {
     let pd = dst.iter().product::<usize>();
     let n = batch * no * pd;
-    let max_len = calls.iter().map(|c| (c.rows - 1) * sets[c.set].pitch + sets[c.set].width).max().unwrap_or(0);
+    let len = |c: &Call| (c.rows - 1) * sets[c.set].pitch + sets[c.set].width;
+    let max_len = calls.iter().map(len).max().unwrap_or(0);
+    let partners = |c: &Call, d: &Call| {
+        step[1] == 2
+            && (c.b, c.dd, c.dh, c.rows) == (d.b, d.dd, d.dh, d.rows)
+            && c.dw.abs_diff(d.dw) == 1
+            && sets[c.set].pitch == sets[d.set].pitch
+    };
     // SAFETY: the calls cover every value once (the caller's promise), and each group
     // writes only its own calls' values
     unsafe {
         crate::parallel::written(n, |yp: SharedMut<f32>| {
             let sp = SharedMut(src.as_ptr() as *mut f32);
+            // one call's values: straight into y where they are one row of consecutive
+            // values, else into `out` (`[no, len]`); returns whether they went to y
+            let compute = |c: &Call, out: &mut [f32]| {
+                let set = &sets[c.set];
+                let first = yp.get().add(c.b * no * pd + (c.dd * dst[1] + c.dh) * dst[2] + c.dw);
+                let direct = c.rows == 1 && step[1] == 1;
+                let (o, ldo) = if direct { (first, pd) } else { (out.as_mut_ptr(), len(c)) };
+                // SAFETY: the kernel is available (`enabled`); the caller lays out the
+                // source so that every tap of every position read lies inside it
+                let src = (sp.get() as *const f32).add(c.src);
+                super::kernel::tile_gemm(len(c), src, &set.offs, no, &set.wt, bias, o, ldo);
+                direct
+            };
+            // row r of output channel o of call c in y, and its values in `out`
+            let line = |c: &Call, o: usize, r: usize| {
+                yp.get().add((c.b * no + o) * pd + (c.dd * dst[1] + c.dh + r * step[0]) * dst[2] + c.dw)
+            };
+            let values = |c: &Call, o: usize, r: usize| {
+                let set = &sets[c.set];
+                let at = o * len(c) + r * set.pitch;
+                at..at + set.width
+            };
             for_groups(calls.len(), |_, range| {
-                let mut scratch = vec![0f32; no * max_len];
-                for c in &calls[range] {
-                    let set = &sets[c.set];
-                    let len = (c.rows - 1) * set.pitch + set.width;
-                    let first = yp.get().add(c.b * no * pd + (c.dd * dst[1] + c.dh) * dst[2] + c.dw);
-                    // one row of consecutive values: straight into y, else via the scratch
-                    let direct = c.rows == 1 && step[1] == 1;
-                    let (out, ldo) = if direct { (first, pd) } else { (scratch.as_mut_ptr(), len) };
-                    // SAFETY: the kernel is available (`enabled`); the caller lays out the
-                    // source so that every tap of every position read lies inside it
-                    let src = (sp.get() as *const f32).add(c.src);
-                    super::kernel::tile_gemm(len, src, &set.offs, no, &set.wt, bias, out, ldo);
-                    if direct {
+                let mut scratch = vec![0f32; 2 * no * max_len];
+                let (first, second) = scratch.split_at_mut(no * max_len);
+                let calls = &calls[range];
+                let mut i = 0;
+                while i < calls.len() {
+                    let c = &calls[i];
+                    if let Some(d) = calls.get(i + 1).filter(|d| partners(c, d)) {
+                        compute(c, first);
+                        compute(d, second);
+                        // the call whose columns start first, and the other
+                        let ((lo, lo_out), (hi, hi_out)) =
+                            if c.dw < d.dw { ((c, &*first), (d, &*second)) } else { ((d, &*second), (c, &*first)) };
+                        for o in 0..no {
+                            for r in 0..c.rows {
+                                interleave(line(lo, o, r), &lo_out[values(lo, o, r)], &hi_out[values(hi, o, r)]);
+                            }
+                        }
+                        i += 2;
+                        continue;
+                    }
+                    i += 1;
+                    if compute(c, first) {
                         continue;
                     }
                     for o in 0..no {
-                        let from = &scratch[o * len..];
-                        let plane = yp.get().add((c.b * no + o) * pd + c.dd * dst[1] * dst[2]);
                         for r in 0..c.rows {
-                            let line = plane.add((c.dh + r * step[0]) * dst[2] + c.dw);
-                            let row = &from[r * set.pitch..][..set.width];
+                            let (to, row) = (line(c, o, r), &first[values(c, o, r)]);
                             if step[1] == 1 {
-                                std::ptr::copy_nonoverlapping(row.as_ptr(), line, set.width);
+                                std::ptr::copy_nonoverlapping(row.as_ptr(), to, row.len());
                             } else {
                                 for (j, &v) in row.iter().enumerate() {
-                                    *line.add(j * step[1]) = v;
+                                    *to.add(j * step[1]) = v;
                                 }
                             }
                         }
@@ -281,6 +363,45 @@ fn run(
                 }
             });
         })
+    }
+}
+
+/// `to[2 j] = lo[j]`, `to[2 j + 1] = hi[j]`: the two column phases of one row at column
+/// step 2 (`lo` as long as `hi` or one longer), 16 pairs at a time by two permutes.
+///
+/// # Safety
+/// `to` is valid for `lo.len() + hi.len()` writes, and AVX-512 is available.
+#[inline(always)]
+unsafe fn interleave(to: *mut f32, lo: &[f32], hi: &[f32]) {
+    debug_assert!(lo.len() == hi.len() || lo.len() == hi.len() + 1);
+    #[cfg(target_arch = "x86_64")]
+    interleave_avx512(to, lo, hi);
+    #[cfg(not(target_arch = "x86_64"))]
+    for (j, &v) in lo.iter().enumerate() {
+        *to.add(2 * j) = v;
+        if let Some(&h) = hi.get(j) {
+            *to.add(2 * j + 1) = h;
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn interleave_avx512(to: *mut f32, lo: &[f32], hi: &[f32]) {
+    use std::arch::x86_64::*;
+    let first = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    let second = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    let mask = |lanes: usize| ((1u32 << lanes.min(16)) - 1) as __mmask16;
+    let total = lo.len() + hi.len();
+    let mut j = 0;
+    while j < lo.len() {
+        let a = _mm512_maskz_loadu_ps(mask(lo.len() - j), lo.as_ptr().add(j));
+        let b = _mm512_maskz_loadu_ps(mask(hi.len().saturating_sub(j)), hi.as_ptr().add(j));
+        // the values from column 2 j on: a prefix of the 32 (lo and hi alternate)
+        let left = total - 2 * j;
+        _mm512_mask_storeu_ps(to.add(2 * j), mask(left), _mm512_permutex2var_ps(a, first, b));
+        _mm512_mask_storeu_ps(to.add(2 * j + 16), mask(left.saturating_sub(16)), _mm512_permutex2var_ps(a, second, b));
+        j += 16;
     }
 }
 
@@ -348,12 +469,19 @@ pub fn split_input<'a>(g: &Geom, batch: usize, x: &'a [f32]) -> SplitInput<'a> {
 }
 
 /// The weight gradient `dw [cout, cin, k] = sum_{b, o} dy[b, :, o] x[b, :, s o + d t - p]`
-/// of any f32 convolution, on the dot kernel (`dot_kernel.rs`): row `co` of `dy` against,
-/// per tap, the split input's runs under it, line by line (no column matrix). Tiles of
-/// whole output lines go to the threads; their partial sums add up in group order.
+/// of any f32 convolution: row `co` of `dy` against, per tap, the split input's runs
+/// under it, line by line (no column matrix). With 16 or more output channels on the
+/// outer-product kernel (`outer_kernel.rs`, lanes across the channels), with fewer on the
+/// dot kernel (`dot_kernel.rs`, lanes along the positions), where most of the outer
+/// kernel's lanes would be empty. Tiles of whole output lines go to the threads; their
+/// partial sums add up in group order.
 pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     weight_grad_split(g, batch, &split_input(g, batch, x), dy)
 }
+
+/// Positions per tile of the outer-product weight gradient: its transposed `dy` tile (at
+/// 64 channels, 32 KB) stays in L1 while every row block of the input passes.
+const OUTER_TILE: usize = 128;
 
 /// [`weight_grad`] on an input already split by [`split_input`].
 pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f32]) -> Vec<f32> {
@@ -362,22 +490,31 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
     let (ck, pout) = (g.ck(), g.pout());
     let [od_n, oh_n, ow_n] = g.out;
     let image = g.cin * g.stride.iter().product::<usize>() * q.iter().product::<usize>();
-    // tiles of whole lines, about twice `tile_len` positions each: the dot kernel's
+    let outer = g.cout >= 16;
+    // the outer kernel sums into dw transposed, `[taps, channels rounded up to 16]`
+    let (kernel, ldc, sums) = if outer {
+        let ldc = super::outer_kernel::padded(g.cout);
+        (super::outer_kernel::outer_gemm as Kernel, ldc, offs.len() * ldc)
+    } else {
+        (super::dot_kernel::dot_gemm as Kernel, ck, g.cout * ck)
+    };
+    // tiles of whole lines: about twice `tile_len` positions each on the dot kernel, whose
     // closing sums across lanes cost less on longer tiles
-    let lines = (2 * super::engine::tile_len(ck) / ow_n).max(1);
+    let positions = if outer { OUTER_TILE } else { 2 * super::engine::tile_len(ck) };
+    let lines = (positions / ow_n).max(1);
     let items: Vec<(usize, usize, usize)> = (0..batch)
         .flat_map(|b| (0..od_n * oh_n).step_by(lines).map(move |l| (b, l, lines.min(od_n * oh_n - l))))
         .collect();
     let parts = for_groups(items.len(), |_, range| {
-        let mut dw = vec![0f32; g.cout * ck];
+        let mut part = vec![0f32; sums];
         for &(b, l0, n) in &items[range] {
             let a_lo: Vec<usize> = (l0..l0 + n).map(|l| l * ow_n).collect();
             let b_lo: Vec<usize> = (l0..l0 + n).map(|l| ((l / oh_n) * q[1] + l % oh_n) * q[2]).collect();
             // SAFETY: the kernel is available (`enabled`); dy row co of image b holds the
             // lines' positions, and every tap's run of a line lies in image b's split
-            // input (see `split_input`); dw is this group's own
+            // input (see `split_input`); `part` is this group's own, `ldc` a row of it
             unsafe {
-                super::dot_kernel::dot_gemm(
+                kernel(
                     g.cout,
                     ow_n,
                     dy[b * g.cout * pout..].as_ptr(),
@@ -386,20 +523,32 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
                     xs[b * image..].as_ptr(),
                     &offs,
                     &b_lo,
-                    dw.as_mut_ptr(),
-                    ck,
+                    part.as_mut_ptr(),
+                    ldc,
                 )
             };
         }
-        dw
+        part
     });
     let mut parts = parts.into_iter();
-    let mut dw = parts.next().expect("at least one group");
+    let mut sum = parts.next().expect("at least one group");
     for p in parts {
-        dw.iter_mut().zip(&p).for_each(|(a, &b)| *a += b);
+        sum.iter_mut().zip(&p).for_each(|(a, &b)| *a += b);
+    }
+    if !outer {
+        return sum;
+    }
+    let mut dw = vec![0f32; g.cout * ck];
+    for (t, row) in sum.chunks_exact(ldc).enumerate() {
+        for (co, &v) in row[..g.cout].iter().enumerate() {
+            dw[co * ck + t] = v;
+        }
     }
     dw
 }
+
+/// The two weight-gradient kernels' common signature (see `dot_kernel::dot_gemm`).
+type Kernel = unsafe fn(usize, usize, *const f32, usize, &[usize], *const f32, &[usize], &[usize], *mut f32, usize);
 
 /// Per axis, the taps of one phase `r` of the input gradient: `(t, e_t)` for the taps with
 /// `d t % s = r`, and the phase's first `a` and count of inputs (`i = s a + r - p`).
