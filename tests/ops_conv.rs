@@ -305,20 +305,29 @@ proptest! {
 
 /// Cases for Winograd: 3x3(x3) kernels at stride 1 and dilation 1, padding 0-2, outputs
 /// odd and even (partial tiles), lines up to 140 wide (one to several tile rows per
-/// chunk, and chunks of one row), up to 29 output channels (partial register blocks).
+/// chunk, and chunks of one row), up to 29 output channels (partial register blocks), and
+/// in a quarter of the cases 32, 48 or 64 output and 32-40 input channels (the weight
+/// gradient's outer-product kernel, lines up to 40 wide).
 fn winograd_case(n: usize) -> impl Strategy<Value = Case> {
-    (wide_case(n), prop::collection::vec(0usize..=2, n), 1usize..=140).prop_map(move |(mut c, pad, last)| {
-        c.k = vec![3; n];
-        c.stride = vec![1; n];
-        c.dil = vec![1; n];
-        c.pad = pad;
-        for a in 0..n {
-            // at least one output: size + 2 pad >= 3
-            c.size[a] = c.size[a].clamp(1, 7).max(3usize.saturating_sub(2 * c.pad[a]));
-        }
-        c.size[n - 1] = last.max(3usize.saturating_sub(2 * c.pad[n - 1]));
-        c
-    })
+    let wide = prop_oneof![3 => Just(None), 1 => (prop_oneof![Just(32usize), Just(48), Just(64)], 32usize..=40).prop_map(Some)];
+    (wide_case(n), prop::collection::vec(0usize..=2, n), 1usize..=140, wide).prop_map(
+        move |(mut c, pad, last, wide)| {
+            c.k = vec![3; n];
+            c.stride = vec![1; n];
+            c.dil = vec![1; n];
+            c.pad = pad;
+            for a in 0..n {
+                // at least one output: size + 2 pad >= 3
+                c.size[a] = c.size[a].clamp(1, 7).max(3usize.saturating_sub(2 * c.pad[a]));
+            }
+            c.size[n - 1] = last.max(3usize.saturating_sub(2 * c.pad[n - 1]));
+            if let Some((cout, cin)) = wide {
+                (c.cout, c.cin) = (cout, cin);
+                c.size[n - 1] = c.size[n - 1].min(40);
+            }
+            c
+        },
+    )
 }
 
 /// Winograd (on and off) against the direct f64 convolution: forward, input gradient
@@ -359,11 +368,12 @@ fn a_broken_winograd_fails_the_comparison() {
         eprintln!("no AVX-512: Winograd does not run on this CPU, nothing to break");
         return;
     }
-    for n in [2, 3] {
+    // 5 output channels: the weight gradient on the dot kernel; 32: on the outer product
+    for (n, cin, cout) in [(2, 3, 5), (3, 3, 5), (2, 32, 32), (3, 32, 32)] {
         let c = Case {
             batch: 1,
-            cin: 3,
-            cout: 5,
+            cin,
+            cout,
             size: vec![6; n],
             k: vec![3; n],
             stride: vec![1; n],
@@ -373,8 +383,8 @@ fn a_broken_winograd_fails_the_comparison() {
             bias: true,
             seed: 3,
         };
-        assert!(winograd_matches_f64(&c, false).is_ok(), "{n}-D: the sound kernel passes");
-        assert!(winograd_matches_f64(&c, true).is_err(), "{n}-D: the broken kernel must fail");
+        assert!(winograd_matches_f64(&c, false).is_ok(), "{n}-D {cin}->{cout}: the sound kernel passes");
+        assert!(winograd_matches_f64(&c, true).is_err(), "{n}-D {cin}->{cout}: the broken kernel must fail");
     }
 }
 
@@ -517,6 +527,8 @@ fn transpose_backward_matches_f64(c: &Case) -> Result<(), TestCaseError> {
     // output_padding below the case's own stride or dilation (phase_case changes both)
     let mut c = c.clone();
     c.out_pad = (0..n).map(|a| c.out_pad[a] % c.stride[a].max(c.dil[a])).collect();
+    // (a smaller output padding can leave no output)
+    prop_assume!(fits_transpose(&c));
     let c = &c;
     let inputs = conv_inputs(c, true);
     // y = convT(x, w); the gradients of sum(y * y) / 2 with respect to the inputs marked

@@ -57,18 +57,81 @@ pub unsafe fn outer_gemm(
     }
     // A^T over the call's positions, channels padded with zeros to whole vectors
     let mp = padded(m);
-    let mut at = vec![0f32; a_lo.len() * w * mp];
+    let mut at = Vec::with_capacity(a_lo.len() * w * mp);
+    transpose(at.as_mut_ptr(), mp, m, w, a, lda, a_lo);
+    // SAFETY: `transpose` wrote every value
+    at.set_len(a_lo.len() * w * mp);
+    let job = Job { w, at: at.as_ptr(), mp, b, b_offs, b_lo, ct, ldc };
+    job.run();
+}
+
+/// `at[(l w + x) mp + i] = a[i lda + a_lo[l] + x]` for every line `l`, position `x < w`
+/// and channel `i < mp`, 0 for `i >= m`: blocks of 16 channels by 16 positions loaded as
+/// 16 vectors and transposed in registers (a scalar transpose cost as much as the
+/// multiplies at a 1x1 convolution's 128 input channels).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn transpose(at: *mut f32, mp: usize, m: usize, w: usize, a: *const f32, lda: usize, a_lo: &[usize]) {
     for (l, &lo) in a_lo.iter().enumerate() {
-        let block = &mut at[l * w * mp..(l + 1) * w * mp];
-        for i in 0..m {
-            let row = std::slice::from_raw_parts(a.add(i * lda + lo), w);
-            for (x, &v) in row.iter().enumerate() {
-                block[x * mp + i] = v;
+        let block = at.add(l * w * mp);
+        for i0 in (0..mp).step_by(16) {
+            for x0 in (0..w).step_by(16) {
+                let cols = (w - x0).min(16);
+                let mask = ((1u32 << cols) - 1) as __mmask16;
+                let rows: [__m512; 16] = std::array::from_fn(|i| {
+                    if i0 + i < m {
+                        _mm512_maskz_loadu_ps(mask, a.add((i0 + i) * lda + lo + x0))
+                    } else {
+                        _mm512_setzero_ps()
+                    }
+                });
+                let t = transpose16(&rows);
+                for (x, v) in t.iter().enumerate().take(cols) {
+                    _mm512_storeu_ps(block.add((x0 + x) * mp + i0), *v);
+                }
             }
         }
     }
-    let job = Job { w, at: at.as_ptr(), mp, b, b_offs, b_lo, ct, ldc };
-    job.run();
+}
+
+/// The 16x16 transpose of `r` (row `i` in `r[i]`): `t[x]` lane `i` = `r[i]` lane `x`. By
+/// pairs within 128-bit blocks, then 4x4 blocks, then across blocks twice.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn transpose16(r: &[__m512; 16]) -> [__m512; 16] {
+    // per 128-bit block b: t[2k] = [r2k b0, r2k+1 b0, r2k b1, r2k+1 b1], t[2k+1] lanes 2, 3
+    let t: [__m512; 16] = std::array::from_fn(|q| {
+        let (x, y) = (r[q & !1], r[q | 1]);
+        if q % 2 == 0 {
+            _mm512_unpacklo_ps(x, y)
+        } else {
+            _mm512_unpackhi_ps(x, y)
+        }
+    });
+    // u[4k + j]: per block b, lane 4b + j of rows 4k .. 4k + 3
+    let u: [__m512; 16] = std::array::from_fn(|q| {
+        let (k, j) = (q / 4, q % 4);
+        let (x, y) = (t[4 * k + j / 2], t[4 * k + 2 + j / 2]);
+        if j % 2 == 0 {
+            _mm512_shuffle_ps::<0x44>(x, y)
+        } else {
+            _mm512_shuffle_ps::<0xEE>(x, y)
+        }
+    });
+    // out[4 b + j] gathers block b of u[j], u[4 + j], u[8 + j], u[12 + j]
+    let mut out = [_mm512_setzero_ps(); 16];
+    for j in 0..4 {
+        let v0 = _mm512_shuffle_f32x4::<0x88>(u[j], u[4 + j]);
+        let v1 = _mm512_shuffle_f32x4::<0xDD>(u[j], u[4 + j]);
+        let w0 = _mm512_shuffle_f32x4::<0x88>(u[8 + j], u[12 + j]);
+        let w1 = _mm512_shuffle_f32x4::<0xDD>(u[8 + j], u[12 + j]);
+        out[j] = _mm512_shuffle_f32x4::<0x88>(v0, w0);
+        out[4 + j] = _mm512_shuffle_f32x4::<0x88>(v1, w1);
+        out[8 + j] = _mm512_shuffle_f32x4::<0xDD>(v0, w0);
+        out[12 + j] = _mm512_shuffle_f32x4::<0xDD>(v1, w1);
+    }
+    out
 }
 
 /// The kernel's stand-in off x86-64, where no caller reaches it (see `kernel.rs`).
@@ -191,6 +254,23 @@ impl Job<'_> {
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
+
+    #[test]
+    fn transpose16_transposes() {
+        if !super::super::kernel::available() {
+            return;
+        }
+        let vals: Vec<f32> = (0..256).map(|v| v as f32).collect();
+        unsafe {
+            let rows: [__m512; 16] = std::array::from_fn(|i| _mm512_loadu_ps(vals[16 * i..].as_ptr()));
+            let t = transpose16(&rows);
+            for (x, v) in t.iter().enumerate() {
+                let mut lanes = [0f32; 16];
+                _mm512_storeu_ps(lanes.as_mut_ptr(), *v);
+                assert!((0..16).all(|i| lanes[i] == vals[16 * i + x]), "column {x}: {lanes:?}");
+            }
+        }
+    }
 
     /// Against a plain sum, over channel counts that leave partial vectors and blocks,
     /// row counts that leave partial row blocks, and lines of several lengths.

@@ -20,7 +20,8 @@
 //!
 //! The weight gradient is the same algorithm transposed ([`weight_grad`]): `V` as above,
 //! the output gradient transformed by `A` (`D[p, co, t]`), one GEMM per point summing
-//! `V[p] D[p]^T` over the tiles, and `G^T` back to the taps. The input gradient is a
+//! `V[p] D[p]^T` over the tiles (`outer_kernel.rs` or `dot_kernel.rs`), and `G^T` back to
+//! the taps. The input gradient is a
 //! stride-1 convolution of `dy` with the flipped kernel (`engine.rs`), so the forward.
 //!
 //! Tiles are grouped by rows (image, tile depth, tile row) of whole tile lines. The
@@ -167,7 +168,9 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
 /// [`applies`], by the transposed algorithm: per point `p`, `dU[p, ci, co] = sum_t
 /// V[p, ci, t] D[p, co, t]` over all tiles t, with `V` the forward's input transform and
 /// `D = A dy A^T` (on each axis) the output gradient's; then `dw = G^T dU G`. Each group of
-/// chunks sums its own `dU`, and the groups are added in order.
+/// chunks sums its own `dU`, and the groups are added in order. The per-point products run
+/// on the outer-product kernel at 32 or more channels each way (a multiple of 16 out),
+/// else on the dot kernel.
 #[cfg(target_arch = "x86_64")]
 pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     assert!(applies(g), "winograd::weight_grad on {g:?}");
@@ -311,6 +314,10 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
     let (cin, cout) = (g.cin, g.cout);
     let tl = Tiling::new(g, batch, GRAD_CHUNK_TILES);
     let broken = BROKEN.with(|b| b.get());
+    // the outer-product kernel where its lanes are full and it has enough rows of V to
+    // pay for transposing D (measured faster from 32 channels each way, by 7% at 32 to 25%
+    // at 128; slower at 16, or at 20 output channels in 32 lanes)
+    let outer = cout >= 32 && cout % 16 == 0 && cin >= 32;
     let parts = for_groups(tl.chunks(), |_, range| {
         let (vs, ds) = (cin * tl.chunk_tiles() + 16, cout * tl.chunk_tiles() + 16);
         let mut v = vec![0f32; np * vs];
@@ -331,6 +338,29 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
                 }
             }
             // dU[p][ci, co] += sum over the chunk's tiles of V[p][ci, t] D[p][co, t]
+            if outer {
+                // the same sums with the lanes across output channels: D as A (transposed
+                // by the kernel), V's rows as B, dU[p] as C transposed ([ci, co] again)
+                let v_rows = super::kernel::strided_rows(cin, t);
+                for p in 0..np {
+                    // SAFETY: as below, and cout is a whole number of vectors
+                    unsafe {
+                        super::outer_kernel::outer_gemm(
+                            cout,
+                            t,
+                            d[p * ds..].as_ptr(),
+                            t,
+                            &[0],
+                            v[p * vs..].as_ptr(),
+                            &v_rows,
+                            &[0],
+                            du[p * cin * cout..].as_mut_ptr(),
+                            cout,
+                        )
+                    };
+                }
+                continue;
+            }
             let d_rows = super::kernel::strided_rows(cout, t);
             for p in 0..np {
                 // SAFETY: the kernel is available (`applies`); V[p] holds cin rows of t
