@@ -631,3 +631,24 @@ fn a_broken_transposed_backward_fails_the_comparison() {
         assert!(broken.is_err(), "{n}-D cin {cin}: the broken kernels must fail");
     }
 }
+
+/// A stride-1 dilated transposed convolution with output padding: its forward is a
+/// dilated convolution of `x` whose output runs past the natural count, which the dilated
+/// Winograd once read from outside its phases (a CI run's random case, kept).
+#[test]
+fn a_dilated_transposed_convolution_with_output_padding() {
+    let c = Case {
+        batch: 1,
+        cin: 4,
+        cout: 29,
+        size: vec![7, 6, 36],
+        k: vec![3, 3, 3],
+        stride: vec![1, 1, 1],
+        pad: vec![2, 1, 1],
+        dil: vec![2, 2, 3],
+        out_pad: vec![1, 1, 0],
+        bias: false,
+        seed: 1,
+    };
+    transpose_backward_matches_f64(&c).expect("f32 gradients match f64");
+}

@@ -6,7 +6,9 @@
 //! undilated convolution (padding 0) of the input's phase `r`, every `d`-th padded sample
 //! from `r`. With `Q = ceil((n + 2p) / d)` samples per phase, that convolution has
 //! `Q - 2 = ceil(out / d)` outputs, the most any residue has (a residue with fewer
-//! computes one more, from the phase's zero tail, and drops it). So the `d^n` phases,
+//! computes one more, from the phase's zero tail, and drops it; outputs past the natural
+//! count, which the input gradient of a transposed convolution with output padding asks
+//! for, read more of the zero tail, see [`phase_geom`]). So the `d^n` phases,
 //! stacked as images of one batch, are one Winograd convolution, whose outputs are
 //! interleaved back. GwcNet's last feature layer (3x3, dilation 2) runs this way.
 //!
@@ -25,9 +27,15 @@ pub fn applies(g: &Geom) -> bool {
     g.stride == [1; 3] && g.dil != [1; 3] && super::winograd::applies(&phase_geom(g))
 }
 
-/// The undilated convolution of one phase.
+/// The undilated convolution of one phase. Its phases hold the padded input and, where
+/// `g` asks for outputs past the padded input's natural count (the input gradient of a
+/// dilated transposed convolution with output padding: a stride-1 convolution of its
+/// `dy` whose output is the transposed convolution's, padded on the high side), the
+/// zeros those outputs read: `ceil(out / d) + k - 1` samples at least.
 fn phase_geom(g: &Geom) -> Geom {
-    let q: [usize; 3] = std::array::from_fn(|a| (g.inp[a] + 2 * g.pad[a]).div_ceil(g.dil[a]));
+    let q: [usize; 3] = std::array::from_fn(|a| {
+        (g.inp[a] + 2 * g.pad[a]).div_ceil(g.dil[a]).max(g.out[a].div_ceil(g.dil[a]) + g.k[a] - 1)
+    });
     Geom {
         cin: g.cin,
         cout: g.cout,
@@ -114,6 +122,33 @@ mod tests {
                 dil: [d; 3],
             };
             assert_eq!(phase_geom(&g).out[0], g.out[0].div_ceil(d), "{n} {p} {d}");
+        }
+    }
+
+    /// Against the phase kernel, with outputs fewer than the natural count and more (a
+    /// dilated transposed convolution's backward and forward under output padding).
+    #[test]
+    fn outputs_past_the_natural_count_read_zeros() {
+        if !super::super::kernel::available() {
+            return;
+        }
+        // the natural output of 8x9x40 under padding (2, 1, 1) and dilation (2, 2, 3)
+        for out in [[8, 7, 36], [7, 6, 36], [9, 7, 36], [8, 8, 36], [8, 7, 37], [10, 9, 39]] {
+            let g = Geom {
+                cin: 5,
+                cout: 3,
+                inp: [8, 9, 40],
+                out,
+                k: [3; 3],
+                stride: [1; 3],
+                pad: [2, 1, 1],
+                dil: [2, 2, 3],
+            };
+            let x: Vec<f32> = (0..g.cin * g.pin()).map(|i| ((i * 7919) % 97) as f32 / 97.0 - 0.5).collect();
+            let w: Vec<f32> = (0..g.cout * g.ck()).map(|i| ((i * 104729) % 89) as f32 / 89.0 - 0.5).collect();
+            let (a, b) = (forward(&g, 1, &x, &w, None), super::super::phase::forward(&g, 1, &x, &w, None));
+            let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-4, "outputs {out:?}: differ by {worst}");
         }
     }
 }

@@ -20,6 +20,10 @@ pub mod winograd;
 
 use std::cell::Cell;
 
+/// The signature the two weight-gradient kernels share, `dot_kernel::dot_gemm` and
+/// `outer_kernel::outer_gemm` (see the first for the arguments), so that a caller picks one.
+type GradKernel = unsafe fn(usize, usize, *const f32, usize, &[usize], *const f32, &[usize], &[usize], *mut f32, usize);
+
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 

@@ -67,8 +67,8 @@ pub unsafe fn outer_gemm(
 
 /// `at[(l w + x) mp + i] = a[i lda + a_lo[l] + x]` for every line `l`, position `x < w`
 /// and channel `i < mp`, 0 for `i >= m`: blocks of 16 channels by 16 positions loaded as
-/// 16 vectors and transposed in registers (a scalar transpose cost as much as the
-/// multiplies at a 1x1 convolution's 128 input channels).
+/// 16 vectors and transposed in registers (a scalar transpose took about a fifth of a 1x1
+/// convolution's weight gradient at 128 input channels: 0.34 against 0.28 ms).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn transpose(at: *mut f32, mp: usize, m: usize, w: usize, a: *const f32, lda: usize, a_lo: &[usize]) {

@@ -494,9 +494,9 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
     // the outer kernel sums into dw transposed, `[taps, channels rounded up to 16]`
     let (kernel, ldc, sums) = if outer {
         let ldc = super::outer_kernel::padded(g.cout);
-        (super::outer_kernel::outer_gemm as Kernel, ldc, offs.len() * ldc)
+        (super::outer_kernel::outer_gemm as super::GradKernel, ldc, offs.len() * ldc)
     } else {
-        (super::dot_kernel::dot_gemm as Kernel, ck, g.cout * ck)
+        (super::dot_kernel::dot_gemm as super::GradKernel, ck, g.cout * ck)
     };
     // tiles of whole lines: about twice `tile_len` positions each on the dot kernel, whose
     // closing sums across lanes cost less on longer tiles
@@ -546,9 +546,6 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
     }
     dw
 }
-
-/// The two weight-gradient kernels' common signature (see `dot_kernel::dot_gemm`).
-type Kernel = unsafe fn(usize, usize, *const f32, usize, &[usize], *const f32, &[usize], &[usize], *mut f32, usize);
 
 /// Per axis, the taps of one phase `r` of the input gradient: `(t, e_t)` for the taps with
 /// `d t % s = r`, and the phase's first `a` and count of inputs (`i = s a + r - p`).

@@ -337,43 +337,30 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
                     unsafe { grad_row::<AD>(&lines, tl.tw, g.out[2], broken, dst.as_mut_ptr(), ds) };
                 }
             }
-            // dU[p][ci, co] += sum over the chunk's tiles of V[p][ci, t] D[p][co, t]
-            if outer {
-                // the same sums with the lanes across output channels: D as A (transposed
-                // by the kernel), V's rows as B, dU[p] as C transposed ([ci, co] again)
-                let v_rows = super::kernel::strided_rows(cin, t);
-                for p in 0..np {
-                    // SAFETY: as below, and cout is a whole number of vectors
-                    unsafe {
-                        super::outer_kernel::outer_gemm(
-                            cout,
-                            t,
-                            d[p * ds..].as_ptr(),
-                            t,
-                            &[0],
-                            v[p * vs..].as_ptr(),
-                            &v_rows,
-                            &[0],
-                            du[p * cin * cout..].as_mut_ptr(),
-                            cout,
-                        )
-                    };
-                }
-                continue;
-            }
-            let d_rows = super::kernel::strided_rows(cout, t);
+            // dU[p][ci, co] += sum over the chunk's tiles of V[p][ci, t] D[p][co, t]: on the
+            // outer-product kernel with the lanes across output channels (D as A, which the
+            // kernel transposes; V's rows as B; dU[p] as its C transposed, [ci, co] again),
+            // else on the dot kernel (V as A, D's rows as B)
+            let ((kernel, m), (a, a_pitch), (b, b_pitch, b_rows)) = if outer {
+                let k = super::outer_kernel::outer_gemm as super::GradKernel;
+                ((k, cout), (&d, ds), (&v, vs, super::kernel::strided_rows(cin, t)))
+            } else {
+                let k = super::dot_kernel::dot_gemm as super::GradKernel;
+                ((k, cin), (&v, vs), (&d, ds, super::kernel::strided_rows(cout, t)))
+            };
             for p in 0..np {
                 // SAFETY: the kernel is available (`applies`); V[p] holds cin rows of t
-                // values, D[p] cout rows, dU[p] is this group's [cin, cout] block
+                // values, D[p] cout rows, dU[p] is this group's [cin, cout] block (and on
+                // the outer kernel cout is a whole number of vectors)
                 unsafe {
-                    super::dot_kernel::dot_gemm(
-                        cin,
+                    kernel(
+                        m,
                         t,
-                        v[p * vs..].as_ptr(),
+                        a[p * a_pitch..].as_ptr(),
                         t,
                         &[0],
-                        d[p * ds..].as_ptr(),
-                        &d_rows,
+                        b[p * b_pitch..].as_ptr(),
+                        &b_rows,
                         &[0],
                         du[p * cin * cout..].as_mut_ptr(),
                         cout,
