@@ -20,16 +20,16 @@ pub mod winograd;
 
 use std::cell::Cell;
 
-/// The signature the two weight-gradient kernels share, `dot_kernel::dot_gemm` and
-/// `outer_kernel::outer_gemm` (see the first for the arguments), so that a caller picks one.
-type GradKernel = unsafe fn(usize, usize, *const f32, usize, &[usize], *const f32, &[usize], &[usize], *mut f32, usize);
-
 use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
 use autograd::shape::standard_slice;
 pub use engine::tile_len;
 use geometry::{conv_out, conv_transpose_out, to3, Geom};
+
+/// The signature the two weight-gradient kernels share, `dot_kernel::dot_gemm` and
+/// `outer_kernel::outer_gemm` (see the first for the arguments), so that a caller picks one.
+type GradKernel = unsafe fn(usize, usize, *const f32, usize, &[usize], *const f32, &[usize], &[usize], *mut f32, usize);
 
 thread_local! {
     /// Multiply-adds counted instead of computed, while [`count_macs`] runs.

@@ -21,8 +21,8 @@
 //! The weight gradient is the same algorithm transposed ([`weight_grad`]): `V` as above,
 //! the output gradient transformed by `A` (`D[p, co, t]`), one GEMM per point summing
 //! `V[p] D[p]^T` over the tiles (`outer_kernel.rs` or `dot_kernel.rs`), and `G^T` back to
-//! the taps. The input gradient is a
-//! stride-1 convolution of `dy` with the flipped kernel (`engine.rs`), so the forward.
+//! the taps. The input gradient is a stride-1 convolution of `dy` with the flipped kernel
+//! (`engine.rs`), so the forward.
 //!
 //! Tiles are grouped by rows (image, tile depth, tile row) of whole tile lines. The
 //! transforms take 16 tiles of a row at once, one AVX-512 lane each, with the whole
