@@ -17,7 +17,16 @@
 //! accumulators; each step over `s` loads two source vectors and broadcasts `NR` weights.
 //! The outputs are split into blocks of near-equal size (64 as 11, 11, 11, 11, 10, 10).
 //! A tail of at most 16 positions takes a one-vector block.
-//! Each output is summed in the order s = 0, 1, ..., so results do not depend on threads.
+//!
+//! The taps `s` run in passes of [`taps_per_pass`], each pass over every block, so that a
+//! pass's source rows (`32 x 4` bytes a tap) and weights (`no x 4` bytes a tap) stay in L1
+//! while its blocks reuse them; a later pass starts its blocks from the partial sums in
+//! `out`. Without the passes, a phase of the transposed convolution (64 channels x 8 taps)
+//! reads 64 KB of rows and 64 KB of weights per 32 positions, and on a core with 32 KB of
+//! L1 the 3-D direct convolutions ran 8-19% slower (same process, min of 12), 1-5% on
+//! one with 48 KB. A partial sum stored and loaded back is the same f32, so each output
+//! is still summed in the order s = 0, 1, ... and the passes change no bit; results do
+//! not depend on threads.
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -25,6 +34,9 @@ use std::cell::Cell;
 
 /// Output channels per register block.
 const NR: usize = 12;
+/// Bytes of L1 one pass's source rows and weights may fill (of 32 KB on the smallest
+/// cores here; the rest holds the partial sums and the stack).
+const PASS_BYTES: usize = 24 * 1024;
 /// 16-lane position vectors per register block.
 const V: usize = 2;
 
@@ -77,7 +89,15 @@ pub unsafe fn tile_gemm(
     ldo: usize,
 ) {
     debug_assert!(wt.len() >= offs.len() * no && bias.is_none_or(|b| b.len() >= no));
-    tile_gemm_avx512(len, src, offs, no, wt.as_ptr(), bias, out, ldo)
+    tile_gemm_avx512(len, src, offs, no, wt.as_ptr(), bias, out, ldo, taps_per_pass(offs.len(), no))
+}
+
+/// Taps per pass for `taps` taps of `no` outputs: all of them when their rows and
+/// weights fit [`PASS_BYTES`], else passes of near-equal size (a last pass of a few taps
+/// would pay the partial sums' loads and stores for little work). At least 1.
+pub fn taps_per_pass(taps: usize, no: usize) -> usize {
+    let fit = (PASS_BYTES / (16 * V * 4 + 4 * no)).max(16);
+    taps.div_ceil(taps.div_ceil(fit).max(1)).max(1)
 }
 
 /// The kernel's stand-in off x86-64, where [`available`] is false and no caller reaches it.
@@ -116,28 +136,50 @@ unsafe fn tile_gemm_avx512(
     bias: Option<&[f32]>,
     out: *mut f32,
     ldo: usize,
+    per_pass: usize,
 ) {
     // the outputs in blocks of as equal sizes as fit NR: a last block of a few outputs
     // would run load-bound (its two source vectors serve only a few broadcasts)
     let per_block = no.div_ceil(no.div_ceil(NR));
-    let mut p = 0;
-    while p < len {
-        let n = (len - p).min(16 * V);
-        let mut o = 0;
-        while o < no {
-            let nr = (no - o).min(per_block);
-            let (src, wt, out, b) = (src.add(p), wt.add(o), out.add(o * ldo + p), bias.map(|b| &b[o..o + nr]));
-            // a tail of at most 16 positions takes one vector, not two with one masked
-            // off: half the loads and multiplies for the same results
-            if n <= 16 {
-                Block::<1> { src, offs, no, wt, out, ldo, m: masks(n) }.run_n(nr, b);
-            } else {
-                Block::<V> { src, offs, no, wt, out, ldo, m: masks(n) }.run_n(nr, b);
+    let ns = offs.len();
+    // one pass at least, so that a kernel without taps still writes its bias (or zeros)
+    let mut k0 = 0;
+    loop {
+        let k1 = (k0 + per_pass).min(ns);
+        let (offs, wt) = (&offs[k0..k1], wt.add(k0 * no));
+        let mut p = 0;
+        while p < len {
+            let n = (len - p).min(16 * V);
+            let mut o = 0;
+            while o < no {
+                let nr = (no - o).min(per_block);
+                let (src, wt, out) = (src.add(p), wt.add(o), out.add(o * ldo + p));
+                let start = if k0 > 0 { Start::Out } else { bias.map_or(Start::Zero, |b| Start::Bias(&b[o..o + nr])) };
+                // a tail of at most 16 positions takes one vector, not two with one masked
+                // off: half the loads and multiplies for the same results
+                if n <= 16 {
+                    Block::<1> { src, offs, no, wt, out, ldo, m: masks(n) }.run_n(nr, start);
+                } else {
+                    Block::<V> { src, offs, no, wt, out, ldo, m: masks(n) }.run_n(nr, start);
+                }
+                o += nr;
             }
-            o += nr;
+            p += n;
         }
-        p += n;
+        k0 = k1;
+        if k0 >= ns {
+            break;
+        }
     }
+}
+
+/// Where a register block's sums start.
+#[derive(Clone, Copy)]
+enum Start<'a> {
+    Zero,
+    Bias(&'a [f32]),
+    /// the partial sums already in `out` (a later pass over the taps)
+    Out,
 }
 
 /// The lane masks of `W` vectors holding the first `n` positions.
@@ -166,7 +208,7 @@ impl<const W: usize> Block<'_, W> {
     /// [`Block::run`] for `nr` (at most [`NR`]) outputs.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    unsafe fn run_n(&self, nr: usize, b: Option<&[f32]>) {
+    unsafe fn run_n(&self, nr: usize, b: Start) {
         match nr {
             12 => self.run::<12>(b),
             11 => self.run::<11>(b),
@@ -185,11 +227,21 @@ impl<const W: usize> Block<'_, W> {
 
     #[target_feature(enable = "avx512f")]
     #[inline]
-    unsafe fn run<const N: usize>(&self, bias: Option<&[f32]>) {
+    unsafe fn run<const N: usize>(&self, start: Start) {
         let mut acc = [[_mm512_setzero_ps(); W]; N];
-        if let Some(b) = bias {
-            for j in 0..N {
-                acc[j] = [_mm512_set1_ps(b[j]); W];
+        match start {
+            Start::Zero => {}
+            Start::Bias(b) => {
+                for j in 0..N {
+                    acc[j] = [_mm512_set1_ps(b[j]); W];
+                }
+            }
+            Start::Out => {
+                for j in 0..N {
+                    for v in 0..W {
+                        acc[j][v] = _mm512_maskz_loadu_ps(self.m[v], self.out.add(j * self.ldo + 16 * v));
+                    }
+                }
             }
         }
         for (k, &off) in self.offs.iter().enumerate() {
@@ -212,5 +264,66 @@ impl<const W: usize> Block<'_, W> {
                 _mm512_mask_storeu_ps(o.add(16 * v), self.m[v], a[v]);
             }
         }
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// Against a plain f64 sum, and bit for bit against one pass over all taps, for pass
+    /// sizes that leave a short last pass, output counts across the register blocks and
+    /// position counts across both block widths; with and without bias.
+    #[test]
+    fn passes_over_the_taps_change_no_bit() {
+        if !available() {
+            return;
+        }
+        let val = |i: usize| ((i * 7919) % 101) as f32 / 101.0 - 0.5;
+        for (taps, no, len, per_pass) in
+            [(5, 1, 7, 2), (40, 13, 33, 16), (97, 24, 50, 24), (64, 7, 16, 63), (3, 12, 64, 1)]
+        {
+            let ld = len + 5;
+            let src: Vec<f32> = (0..taps * ld + 3).map(val).collect();
+            // rows out of order and overlapping, as the phase kernels' taps are
+            let offs: Vec<usize> = (0..taps).map(|s| (s * 37) % taps * ld + s % 3).collect();
+            let wt: Vec<f32> = (0..taps * no).map(|i| val(i + 11)).collect();
+            let bias: Vec<f32> = (0..no).map(|i| val(i + 5)).collect();
+            for b in [None, Some(bias.as_slice())] {
+                let run = |per: usize| {
+                    let mut out = vec![f32::NAN; no * len];
+                    // SAFETY: the offsets and lengths lie inside `src`, `wt` and `out`
+                    unsafe {
+                        tile_gemm_avx512(len, src.as_ptr(), &offs, no, wt.as_ptr(), b, out.as_mut_ptr(), len, per)
+                    };
+                    out
+                };
+                let (passes, whole) = (run(per_pass), run(taps));
+                assert!(
+                    passes.iter().zip(&whole).all(|(a, c)| a.to_bits() == c.to_bits()),
+                    "{taps} taps in {per_pass}s"
+                );
+                for o in 0..no {
+                    for p in 0..len {
+                        let want = b.map_or(0.0, |b| b[o] as f64)
+                            + (0..taps).map(|s| wt[s * no + o] as f64 * src[offs[s] + p] as f64).sum::<f64>();
+                        let got = passes[o * len + p] as f64;
+                        assert!(
+                            (got - want).abs() < 1e-4,
+                            "{taps} taps, output {o}, position {p}: {got} against {want}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn passes_are_near_equal_and_fit() {
+        assert_eq!(taps_per_pass(0, 32), 1);
+        assert_eq!(taps_per_pass(27, 32), 27);
+        // 64 channels x 8 taps of 32 outputs: 512 taps of 256 bytes, in 6 passes of 86
+        let per = taps_per_pass(512, 32);
+        assert!(per * (128 + 4 * 32) <= PASS_BYTES && 512usize.div_ceil(per) == 512usize.div_ceil(PASS_BYTES / 256));
     }
 }
