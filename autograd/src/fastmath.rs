@@ -16,14 +16,20 @@ pub fn exp_f32(x: f32) -> f32 {
     // without SSE4.1)
     const ROUND: f32 = 12_582_912.0;
     let xc = x.clamp(-87.3, 88.72);
-    let n = (xc * LOG2E + ROUND) - ROUND;
+    // t = 1.5 * 2^23 + n exactly (ulp 1 there), so its low bits hold n
+    let t = xc * LOG2E + ROUND;
+    let n = t - ROUND;
     let r = xc - n * LN2_HI - n * LN2_LO;
     // e^r on |r| <= ln2/2: Taylor to degree 7 (error < 2e-9)
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // 2^n from t's bits: the low 9 bits of t's + 127 are n + 127 (in 1..=255), shifted
+    // into the exponent; the same bits as `((n as i32 + 127) as u32) << 23`, whose
+    // saturating conversion the compiler does one lane at a time (about 80 scalar
+    // instructions per 16 values, most of an AVX-512 exp's time)
+    let scale = f32::from_bits(t.to_bits().wrapping_add(127) << 23);
     let y = p * scale;
     if x.is_nan() {
         x
