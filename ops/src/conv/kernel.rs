@@ -23,8 +23,8 @@
 //! while its blocks reuse them; a later pass starts its blocks from the partial sums in
 //! `out`. Without the passes, a phase of the transposed convolution (64 channels x 8 taps)
 //! reads 64 KB of rows and 64 KB of weights per 32 positions, and on a core with 32 KB of
-//! L1 the 3-D direct convolutions ran 8-19% slower (same process, min of 12), 1-5% on
-//! one with 48 KB. A partial sum stored and loaded back is the same f32, so each output
+//! L1 the 3-D direct convolutions ran 8-19% slower (same process, min of 12; 2-5% on
+//! another CPU of this machine kind). A partial sum stored and loaded back is the same f32, so each output
 //! is still summed in the order s = 0, 1, ... and the passes change no bit; results do
 //! not depend on threads.
 
