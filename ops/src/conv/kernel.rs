@@ -24,9 +24,9 @@
 //! `out`. Without the passes, a phase of the transposed convolution (64 channels x 8 taps)
 //! reads 64 KB of rows and 64 KB of weights per 32 positions, and on a core with 32 KB of
 //! L1 the 3-D direct convolutions ran 8-19% slower (same process, min of 12; 2-5% on
-//! another CPU of this machine kind). A partial sum stored and loaded back is the same f32, so each output
-//! is still summed in the order s = 0, 1, ... and the passes change no bit; results do
-//! not depend on threads.
+//! another CPU of this machine kind). A partial sum stored and loaded back is the same
+//! f32, so each output is still summed in the order s = 0, 1, ... and the passes change
+//! no bit; results do not depend on threads.
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -174,6 +174,7 @@ unsafe fn tile_gemm_avx512(
 }
 
 /// Where a register block's sums start.
+#[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 enum Start<'a> {
     Zero,
