@@ -26,7 +26,8 @@
 //! L1 the 3-D direct convolutions ran 8-19% slower (same process, min of 12; 2-5% on
 //! another CPU of this machine kind). A partial sum stored and loaded back is the same
 //! f32, so each output is still summed in the order s = 0, 1, ... and the passes change
-//! no bit; results do not depend on threads.
+//! no bit; results do not depend on threads. A pass's first block prefetches its rows
+//! [`PREFETCH_TAPS`] taps ahead.
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -39,6 +40,13 @@ const NR: usize = 12;
 const PASS_BYTES: usize = 24 * 1024;
 /// 16-lane position vectors per register block.
 const V: usize = 2;
+/// Taps ahead that a pass's first register block prefetches its source rows. The rows of
+/// one pass lie in different channels and phases, kilobytes apart, where the hardware
+/// prefetchers do not follow; a tap takes about 12 cycles, so 8 taps ask about 100 cycles
+/// before the load. Measured on the transposed 3-D convolution's forward and backward
+/// (same process, min of 30, 2 threads): 45.3 -> 41.0 ms at 8 taps, 41.4 at 16, 42.2 at
+/// 4; the Winograd paths unchanged.
+const PREFETCH_TAPS: usize = 8;
 
 thread_local! {
     static ENABLED: Cell<bool> = const { Cell::new(true) };
@@ -155,12 +163,15 @@ unsafe fn tile_gemm_avx512(
                 let nr = (no - o).min(per_block);
                 let (src, wt, out) = (src.add(p), wt.add(o), out.add(o * ldo + p));
                 let start = if k0 > 0 { Start::Out } else { bias.map_or(Start::Zero, |b| Start::Bias(&b[o..o + nr])) };
+                // the first block of a pass reads its rows from L2 or further (the later
+                // blocks find them in L1): it asks for them some taps ahead
+                let ahead = if o == 0 { PREFETCH_TAPS } else { 0 };
                 // a tail of at most 16 positions takes one vector, not two with one masked
                 // off: half the loads and multiplies for the same results
                 if n <= 16 {
-                    Block::<1> { src, offs, no, wt, out, ldo, m: masks(n) }.run_n(nr, start);
+                    Block::<1> { src, offs, no, wt, out, ldo, m: masks(n), ahead }.run_n(nr, start);
                 } else {
-                    Block::<V> { src, offs, no, wt, out, ldo, m: masks(n) }.run_n(nr, start);
+                    Block::<V> { src, offs, no, wt, out, ldo, m: masks(n), ahead }.run_n(nr, start);
                 }
                 o += nr;
             }
@@ -202,6 +213,8 @@ struct Block<'a, const W: usize> {
     out: *mut f32,
     ldo: usize,
     m: [__mmask16; W],
+    /// How many taps ahead the block prefetches its source rows (0: not at all).
+    ahead: usize,
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -247,6 +260,18 @@ impl<const W: usize> Block<'_, W> {
         }
         for (k, &off) in self.offs.iter().enumerate() {
             let row = self.src.add(off);
+            if self.ahead > 0 {
+                if let Some(&next) = self.offs.get(k + self.ahead) {
+                    // every cache line of that row's 64 W bytes, wherever it starts; in a
+                    // masked tail these may point past the buffer, hence the wrapping
+                    // arithmetic (a prefetch never faults)
+                    let r = self.src.wrapping_add(next) as *const i8;
+                    for line in 0..W {
+                        _mm_prefetch::<_MM_HINT_T0>(r.wrapping_add(64 * line));
+                    }
+                    _mm_prefetch::<_MM_HINT_T0>(r.wrapping_add(64 * W - 4));
+                }
+            }
             let mut a = [_mm512_setzero_ps(); W];
             for v in 0..W {
                 a[v] = _mm512_maskz_loadu_ps(self.m[v], row.add(16 * v));
