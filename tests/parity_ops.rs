@@ -1,6 +1,8 @@
 //! The PyTorch op cases (tests/fixtures/parity, a copy of ../shared/parity/ops.json) pass
 //! through the same runner as `scve parity`, in f64 with each case's tolerance and in f32
-//! by the f32 rule. Every case must pass: none may fail and none may be skipped.
+//! by the f32 rule. Every case must pass: none may fail and none may be skipped. So must
+//! the random-shape cases of tests/fixtures/parity/sweep.json (`tools/parity_sweep.py ops
+//! --seed 4`: strides, paddings, dilations, output paddings, odd sizes, empty masks, ties).
 
 use std::path::Path;
 
@@ -10,22 +12,36 @@ fn fixture() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/parity/ops.json"))
 }
 
-fn check(precision: Precision) {
-    let results = run_file(fixture(), precision, None).expect("fixture readable");
+fn sweep() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/parity/sweep.json"))
+}
+
+fn check(file: &Path, precision: Precision, cases: usize) {
+    let results = run_file(file, precision, None).expect("fixture readable");
     for r in &results {
         assert_eq!(r.status, Status::Pass, "{r}");
     }
-    assert_eq!(results.len(), 58, "the op file holds 58 cases");
+    assert_eq!(results.len(), cases, "{} holds {cases} cases", file.display());
 }
 
 #[test]
 fn op_cases_pass_in_f64() {
-    check(Precision::F64);
+    check(fixture(), Precision::F64, 58);
 }
 
 #[test]
 fn op_cases_pass_in_f32() {
-    check(Precision::F32);
+    check(fixture(), Precision::F32, 58);
+}
+
+#[test]
+fn random_shape_cases_pass_in_f64() {
+    check(sweep(), Precision::F64, 119);
+}
+
+#[test]
+fn random_shape_cases_pass_in_f32() {
+    check(sweep(), Precision::F32, 119);
 }
 
 #[test]
