@@ -518,6 +518,36 @@ fn broken_phase_and_dilated_kernels_fail_the_comparison() {
     }
 }
 
+/// A strided 3-D convolution whose kernel takes its 648 taps in several passes and keeps
+/// the partial sums between them in a contiguous buffer rather than in `y` (one output
+/// line of 32 by 40 channels): forward and both gradients against f64, and a broken
+/// kernel caught on the same shape.
+#[test]
+fn a_strided_convolution_of_several_passes_matches_f64() {
+    if !ops::conv::kernel::available() {
+        eprintln!("no AVX-512: the phase kernels do not run on this CPU");
+        return;
+    }
+    let c = Case {
+        batch: 1,
+        cin: 24,
+        cout: 40,
+        size: vec![5, 6, 64],
+        k: vec![3; 3],
+        stride: vec![2; 3],
+        pad: vec![1; 3],
+        dil: vec![1; 3],
+        out_pad: vec![0; 3],
+        bias: true,
+        seed: 8,
+    };
+    let taps = c.cin * 27;
+    assert!(taps > ops::conv::kernel::taps_per_pass(taps, c.cout), "the taps must take several passes");
+    assert!(c.cout * 32 * 4 <= ops::conv::kernel::SUMS_BYTES, "the sums must fit their buffer");
+    assert!(phase_matches_f64(&c, false).is_ok(), "the sound kernels pass");
+    assert!(phase_matches_f64(&c, true).is_err(), "the broken kernels must fail");
+}
+
 /// The f32 backward of a transposed convolution (both gradients from one phase split of
 /// `dy`, `engine::forward_and_weight_grad`) against f64, and bit for bit against each
 /// gradient asked for alone (which split `dy` on their own).

@@ -38,6 +38,10 @@ const NR: usize = 12;
 /// Bytes of L1 one pass's source rows and weights may fill (of 32 KB on the smallest
 /// cores here; the rest holds the partial sums and the stack).
 const PASS_BYTES: usize = 24 * 1024;
+/// Bytes of L1 left beside a pass's rows and weights ([`PASS_BYTES`]) for the partial
+/// sums the passes keep in `out`: a caller whose output rows are far apart (and so may
+/// share L1 sets) gives the kernel a contiguous `out` of at most this size instead.
+pub const SUMS_BYTES: usize = 8 * 1024;
 /// 16-lane position vectors per register block.
 const V: usize = 2;
 /// Taps ahead that a pass's first register block prefetches its source rows. The rows of

@@ -302,11 +302,19 @@ fn run(
         crate::parallel::written(n, |yp: SharedMut<f32>| {
             let sp = SharedMut(src.as_ptr() as *mut f32);
             // one call's values: straight into y where they are one row of consecutive
-            // values, else into `out` (`[no, len]`); returns whether they went to y
+            // values, else into `out` (`[no, len]`); returns whether they went to y.
+            // Between passes over the taps the kernel keeps its partial sums in its
+            // output, where a call's `no` rows of y lie a channel apart (often a multiple
+            // of 4 KB, so that they share a few L1 sets and evict each other and the
+            // pass's rows): so a call of several passes whose sums fit L1's share for them
+            // goes to `out` too, whose rows are contiguous (same process, alternating,
+            // median of 40: strided 3-D forwards 9-14% faster on one thread, 4-8% on two)
             let compute = |c: &Call, out: &mut [f32]| {
                 let set = &sets[c.set];
                 let first = yp.get().add(c.b * no * pd + (c.dd * dst[1] + c.dh) * dst[2] + c.dw);
-                let direct = c.rows == 1 && step[1] == 1;
+                let passes = set.offs.len() > super::kernel::taps_per_pass(set.offs.len(), no);
+                let sums_fit = no * len(c) * 4 <= super::kernel::SUMS_BYTES;
+                let direct = c.rows == 1 && step[1] == 1 && !(passes && sums_fit);
                 let (o, ldo) = if direct { (first, pd) } else { (out.as_mut_ptr(), len(c)) };
                 // SAFETY: the kernel is available (`enabled`); the caller lays out the
                 // source so that every tap of every position read lies inside it
