@@ -4,16 +4,21 @@
 //! the random-shape cases of tests/fixtures/parity/sweep.json (`tools/parity_sweep.py ops
 //! --seed 4`: strides, paddings, dilations, output paddings, odd sizes, empty masks, ties).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use scve::parity::{run_file, Precision, Status};
 
-fn fixture() -> &'static Path {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/parity/ops.json"))
+/// A case file of tests/fixtures/parity.
+fn fixture_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/parity").join(name)
 }
 
-fn sweep() -> &'static Path {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/parity/sweep.json"))
+fn fixture() -> PathBuf {
+    fixture_file("ops.json")
+}
+
+fn sweep() -> PathBuf {
+    fixture_file("sweep.json")
 }
 
 fn check(file: &Path, precision: Precision, cases: usize) {
@@ -26,22 +31,22 @@ fn check(file: &Path, precision: Precision, cases: usize) {
 
 #[test]
 fn op_cases_pass_in_f64() {
-    check(fixture(), Precision::F64, 58);
+    check(&fixture(), Precision::F64, 58);
 }
 
 #[test]
 fn op_cases_pass_in_f32() {
-    check(fixture(), Precision::F32, 58);
+    check(&fixture(), Precision::F32, 58);
 }
 
 #[test]
 fn random_shape_cases_pass_in_f64() {
-    check(sweep(), Precision::F64, 119);
+    check(&sweep(), Precision::F64, 119);
 }
 
 #[test]
 fn random_shape_cases_pass_in_f32() {
-    check(sweep(), Precision::F32, 119);
+    check(&sweep(), Precision::F32, 119);
 }
 
 #[test]
