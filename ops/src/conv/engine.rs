@@ -102,8 +102,9 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
 }
 
 /// The forward without im2col where one applies: Winograd (`winograd.rs`) for f32 3x3(x3)
-/// stride-1 kernels (dilated ones through their phases, `dilated.rs`), else the phase
-/// kernel (`phase.rs`) for any other f32 convolution.
+/// stride-1 kernels (dilated ones through their phases, `dilated.rs`), the lane kernel
+/// (`lanes.rs`) for strided ones with enough channels and taps, else the phase kernel
+/// (`phase.rs`) for any other f32 convolution.
 #[cfg(target_arch = "x86_64")]
 fn forward_fast<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Option<Vec<T>> {
     let (x32, w32) = (as_f32(x)?, as_f32(w)?);
@@ -113,6 +114,9 @@ fn forward_fast<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option
     }
     if super::dilated::applies(g) {
         return Some(into_t(super::dilated::forward(g, batch, x32, w32, bias32)));
+    }
+    if super::lanes::applies(g) {
+        return Some(into_t(super::lanes::forward(g, batch, x32, w32, bias32)));
     }
     super::phase::enabled().then(|| into_t(super::phase::forward(g, batch, x32, w32, bias32)))
 }
@@ -211,9 +215,9 @@ pub fn backward<T: Float>(
 /// The forward `y = conv(x, w)` (no bias) and the weight gradient `dw` from `dy`, each only
 /// when asked for, of one convolution: a transposed convolution's backward, whose input
 /// gradient is this forward and whose weight gradient is this weight gradient, both of
-/// its `dy` (here `x`). Where both take the phase kernels, `x` is split into its phases
-/// once for the two (a pass over the largest tensor of the op; the hourglasses' `dy` is
-/// 12.6 MB).
+/// its `dy` (here `x`). On the lane path both read `x` where it lies, by one plan of
+/// calls; where both take the phase kernels, `x` is split into its phases once for the two
+/// (a pass over the largest tensor of the op; the hourglasses' `dy` is 12.6 MB).
 pub fn forward_and_weight_grad<T: Float>(
     g: &Geom,
     batch: usize,
@@ -226,6 +230,13 @@ pub fn forward_and_weight_grad<T: Float>(
     #[cfg(target_arch = "x86_64")]
     if need_y && need_dw && !super::winograd::applies(g) && !super::dilated::applies(g) && super::phase::enabled() {
         if let (Some(x32), Some(w32), Some(dy32)) = (as_f32(x), as_f32(w), as_f32(dy)) {
+            if super::lanes::applies(g) {
+                // both read x where it lies, by the same calls
+                let plan = super::lanes::plan(g, batch);
+                let y = super::lanes::forward_planned(g, batch, &plan, x32, w32, None);
+                let dw = super::lanes::weight_grad_planned(g, &plan, x32, dy32);
+                return (Some(into_t(y)), Some(into_t(dw)));
+            }
             let split = super::phase::split_input(g, batch, x32);
             let y = super::phase::forward_split(g, batch, &split, w32, None);
             let dw = super::phase::weight_grad_split(g, batch, &split, dy32);
@@ -238,7 +249,8 @@ pub fn forward_and_weight_grad<T: Float>(
 }
 
 /// The f32 weight gradient by Winograd (`winograd.rs`) where it applies (3x3(x3), stride
-/// 1, dilated ones through their phases), else by the phase kernels (`phase.rs`).
+/// 1, dilated ones through their phases), by the lane path's regions (`lanes.rs`) where
+/// it does, else by the phase kernels (`phase.rs`).
 #[cfg(target_arch = "x86_64")]
 fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Option<Vec<T>> {
     let (x32, dy32) = (as_f32(x)?, as_f32(dy)?);
@@ -247,6 +259,9 @@ fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Opti
     }
     if super::dilated::applies(g) {
         return Some(into_t(super::dilated::weight_grad(g, batch, x32, dy32)));
+    }
+    if super::lanes::applies(g) {
+        return Some(into_t(super::lanes::weight_grad(g, batch, x32, dy32)));
     }
     super::phase::enabled().then(|| into_t(super::phase::weight_grad(g, batch, x32, dy32)))
 }

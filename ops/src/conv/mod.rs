@@ -14,6 +14,8 @@ mod engine;
 pub mod geometry;
 mod im2col;
 pub mod kernel;
+mod lane_kernel;
+pub mod lanes;
 mod outer_kernel;
 pub mod phase;
 pub mod winograd;

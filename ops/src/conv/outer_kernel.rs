@@ -50,9 +50,42 @@ pub unsafe fn outer_gemm(
     ct: *mut f32,
     ldc: usize,
 ) {
+    let rows = BRows { offs: b_offs, step: 1, crows: None };
+    outer_gemm_rows(m, w, a, lda, a_lo, b, &rows, b_lo, ct, ldc)
+}
+
+/// Where [`outer_gemm_rows`] reads `B`'s rows from and sums them into: row `j` from
+/// offset `offs[j]` with its positions `step` apart, into row `crows[j]` of `C` (row `j`
+/// without `crows`).
+pub struct BRows<'a> {
+    pub offs: &'a [usize],
+    pub step: usize,
+    pub crows: Option<&'a [usize]>,
+}
+
+/// [`outer_gemm`] with `B`'s rows as `rows` says: `ct[crow_j * ldc + i] += sum_l sum_{x <
+/// w} a[i * lda + a_lo[l] + x] * b[offs_j + b_lo[l] + step x]`.
+///
+/// # Safety
+/// As for [`outer_gemm`], for the reads and writes above.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn outer_gemm_rows(
+    m: usize,
+    w: usize,
+    a: *const f32,
+    lda: usize,
+    a_lo: &[usize],
+    b: *const f32,
+    rows: &BRows<'_>,
+    b_lo: &[usize],
+    ct: *mut f32,
+    ldc: usize,
+) {
     assert_eq!(a_lo.len(), b_lo.len(), "one A and one B offset per line");
     assert!(ldc >= padded(m), "C's rows hold {ldc} channels, under {m} rounded up");
-    if m == 0 || w == 0 || b_offs.is_empty() || a_lo.is_empty() {
+    assert!(rows.crows.is_none_or(|c| c.len() == rows.offs.len()), "one C row per B row");
+    if m == 0 || w == 0 || rows.offs.is_empty() || a_lo.is_empty() {
         return;
     }
     // A^T over the call's positions, channels padded with zeros to whole vectors
@@ -61,7 +94,7 @@ pub unsafe fn outer_gemm(
     transpose(at.as_mut_ptr(), mp, m, w, a, lda, a_lo);
     // SAFETY: `transpose` wrote every value
     at.set_len(a_lo.len() * w * mp);
-    let job = Job { w, at: at.as_ptr(), mp, b, b_offs, b_lo, ct, ldc };
+    let job = Job { w, at: at.as_ptr(), mp, b, rows, b_lo, ct, ldc };
     job.run();
 }
 
@@ -99,7 +132,7 @@ unsafe fn transpose(at: *mut f32, mp: usize, m: usize, w: usize, a: *const f32, 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn transpose16(r: &[__m512; 16]) -> [__m512; 16] {
+pub(super) unsafe fn transpose16(r: &[__m512; 16]) -> [__m512; 16] {
     // per 128-bit block b: t[2k] = [r2k b0, r2k+1 b0, r2k b1, r2k+1 b1], t[2k+1] lanes 2, 3
     let t: [__m512; 16] = std::array::from_fn(|q| {
         let (x, y) = (r[q & !1], r[q | 1]);
@@ -163,7 +196,7 @@ struct Job<'a> {
     at: *const f32,
     mp: usize,
     b: *const f32,
-    b_offs: &'a [usize],
+    rows: &'a BRows<'a>,
     b_lo: &'a [usize],
     ct: *mut f32,
     ldc: usize,
@@ -175,7 +208,7 @@ impl Job<'_> {
     /// `B`'s rows in blocks of as many as keep 24 accumulators.
     #[target_feature(enable = "avx512f")]
     unsafe fn run(&self) {
-        let n = self.b_offs.len();
+        let n = self.rows.offs.len();
         let vecs = self.mp / 16;
         let mut v0 = 0;
         while v0 < vecs {
@@ -191,33 +224,45 @@ impl Job<'_> {
         }
     }
 
-    /// Channels `i0 .. i0 + 16 VA` against every row of `B`, `NB` rows a block.
+    /// Channels `i0 .. i0 + 16 VA` against every row of `B`, `NB` rows a block; at step 1
+    /// by the blocks compiled for it (a step read from memory in the inner loop made the
+    /// Winograd weight gradients' products 8% slower).
     #[target_feature(enable = "avx512f")]
     #[inline]
     unsafe fn rows<const VA: usize, const NB: usize>(&self, i0: usize, n: usize) {
+        if self.rows.step == 1 {
+            self.rows_at::<VA, NB, true>(i0, n)
+        } else {
+            self.rows_at::<VA, NB, false>(i0, n)
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn rows_at<const VA: usize, const NB: usize, const STEP1: bool>(&self, i0: usize, n: usize) {
         let mut j0 = 0;
         while j0 + NB <= n {
-            self.block::<VA, NB>(i0, j0);
+            self.block::<VA, NB, STEP1>(i0, j0);
             j0 += NB;
         }
         // the last rows: a block of their own count
         match n - j0 {
             0 => {}
-            1 => self.block::<VA, 1>(i0, j0),
-            2 => self.block::<VA, 2>(i0, j0),
-            3 => self.block::<VA, 3>(i0, j0),
-            4 => self.block::<VA, 4>(i0, j0),
-            5 => self.block::<VA, 5>(i0, j0),
-            6 => self.block::<VA, 6>(i0, j0),
-            7 => self.block::<VA, 7>(i0, j0),
-            8 => self.block::<VA, 8>(i0, j0),
-            9 => self.block::<VA, 9>(i0, j0),
-            10 => self.block::<VA, 10>(i0, j0),
-            11 => self.block::<VA, 11>(i0, j0),
-            12 => self.block::<VA, 12>(i0, j0),
-            13 => self.block::<VA, 13>(i0, j0),
-            14 => self.block::<VA, 14>(i0, j0),
-            _ => self.block::<VA, 15>(i0, j0),
+            1 => self.block::<VA, 1, STEP1>(i0, j0),
+            2 => self.block::<VA, 2, STEP1>(i0, j0),
+            3 => self.block::<VA, 3, STEP1>(i0, j0),
+            4 => self.block::<VA, 4, STEP1>(i0, j0),
+            5 => self.block::<VA, 5, STEP1>(i0, j0),
+            6 => self.block::<VA, 6, STEP1>(i0, j0),
+            7 => self.block::<VA, 7, STEP1>(i0, j0),
+            8 => self.block::<VA, 8, STEP1>(i0, j0),
+            9 => self.block::<VA, 9, STEP1>(i0, j0),
+            10 => self.block::<VA, 10, STEP1>(i0, j0),
+            11 => self.block::<VA, 11, STEP1>(i0, j0),
+            12 => self.block::<VA, 12, STEP1>(i0, j0),
+            13 => self.block::<VA, 13, STEP1>(i0, j0),
+            14 => self.block::<VA, 14, STEP1>(i0, j0),
+            _ => self.block::<VA, 15, STEP1>(i0, j0),
         }
     }
 
@@ -225,15 +270,17 @@ impl Job<'_> {
     /// summed over every position of every line, then added to `C`.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    unsafe fn block<const VA: usize, const N: usize>(&self, i0: usize, j0: usize) {
+    unsafe fn block<const VA: usize, const N: usize, const STEP1: bool>(&self, i0: usize, j0: usize) {
         let mut acc = [[_mm512_setzero_ps(); VA]; N];
         let mut ap = self.at.add(i0);
         for &lb in self.b_lo {
-            let rows: [*const f32; N] = std::array::from_fn(|j| self.b.add(self.b_offs[j0 + j] + lb));
+            // wrapping: a caller's `b` may lie before its buffer (`lanes.rs`), the rows never
+            let rows: [*const f32; N] = std::array::from_fn(|j| self.b.wrapping_add(self.rows.offs[j0 + j] + lb));
+            let step = if STEP1 { 1 } else { self.rows.step };
             for x in 0..self.w {
                 let a: [__m512; VA] = std::array::from_fn(|v| _mm512_loadu_ps(ap.add(16 * v)));
                 for (j, row) in rows.iter().enumerate() {
-                    let bj = _mm512_set1_ps(*row.add(x));
+                    let bj = _mm512_set1_ps(*row.add(step * x));
                     for v in 0..VA {
                         acc[j][v] = _mm512_fmadd_ps(a[v], bj, acc[j][v]);
                     }
@@ -242,7 +289,8 @@ impl Job<'_> {
             }
         }
         for (j, acc) in acc.iter().enumerate() {
-            let c = self.ct.add((j0 + j) * self.ldc + i0);
+            let crow = self.rows.crows.map_or(j0 + j, |c| c[j0 + j]);
+            let c = self.ct.add(crow * self.ldc + i0);
             for (v, &s) in acc.iter().enumerate() {
                 let c = c.add(16 * v);
                 _mm512_storeu_ps(c, _mm512_add_ps(_mm512_loadu_ps(c), s));

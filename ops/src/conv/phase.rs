@@ -2,7 +2,9 @@
 //! the input gradient of a strided convolution (which is also a strided transposed
 //! convolution's forward) on the tile kernel (`kernel.rs`), the weight gradient on the
 //! outer-product or the dot kernel (`outer_kernel.rs`, `dot_kernel.rs`), all three
-//! reading the input split into its phases.
+//! reading the input split into its phases. Strided forwards and weight gradients of 32
+//! or more output channels and 64 or more taps take the lane kernel instead, which reads
+//! the input unsplit (`lanes.rs`).
 //!
 //! **Phases.** Along an axis of stride `s`, output `o` under tap `t` reads the padded
 //! input at `s o + d t = s (o + q_t) + r_t` with `q_t = d t / s`, `r_t = d t % s`. Split
@@ -59,10 +61,16 @@ pub fn enabled() -> bool {
 
 /// The taps' row offsets of one call, with the broken variant's change applied.
 fn finish(mut offs: Vec<usize>) -> Vec<usize> {
+    finish_taps(&mut offs);
+    offs
+}
+
+/// The broken variant's change to one call's taps (see [`set_broken`]), for every kernel
+/// that reads its taps from a list: the last one dropped.
+pub(super) fn finish_taps<T>(offs: &mut Vec<T>) {
     if BROKEN.with(|b| b.get()) {
         offs.pop();
     }
-    offs
 }
 
 /// Where [`split`] puts the phases: inside each channel (`[B, c, phases, q..]`, the
@@ -538,17 +546,29 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
         }
         part
     });
+    let sum = add_parts(parts);
+    if !outer {
+        return sum;
+    }
+    from_transposed(&sum, ldc, g.cout, ck)
+}
+
+/// The threads' partial sums added up in group order (so the same for a given thread
+/// count, bit for bit).
+pub(super) fn add_parts(parts: Vec<Vec<f32>>) -> Vec<f32> {
     let mut parts = parts.into_iter();
     let mut sum = parts.next().expect("at least one group");
     for p in parts {
         sum.iter_mut().zip(&p).for_each(|(a, &b)| *a += b);
     }
-    if !outer {
-        return sum;
-    }
-    let mut dw = vec![0f32; g.cout * ck];
+    sum
+}
+
+/// `dw [cout, ck]` from the outer kernel's transposed sums `[ck, ldc]`.
+pub(super) fn from_transposed(sum: &[f32], ldc: usize, cout: usize, ck: usize) -> Vec<f32> {
+    let mut dw = vec![0f32; cout * ck];
     for (t, row) in sum.chunks_exact(ldc).enumerate() {
-        for (co, &v) in row[..g.cout].iter().enumerate() {
+        for (co, &v) in row[..cout].iter().enumerate() {
             dw[co * ck + t] = v;
         }
     }

@@ -1,0 +1,341 @@
+//! The f32 convolution kernel on AVX-512 with the lanes across output channels:
+//! `out[i, c] = bias[c] + sum_k wt[wrow_k, c] src[pos_i + off_k]`, every position `i` at
+//! its own offset `pos_i` and every tap `k` at its own offset `off_k` (signed: a tap may
+//! lie before the position's anchor). The source is read where it lies, one value at a
+//! time, broadcast across the channels: any stride and dilation read as cheaply as
+//! stride 1, so a strided convolution needs neither its input split into phases nor a
+//! padded copy (`lanes.rs` leaves out the taps that fall into the padding).
+//!
+//! The tile kernel (`kernel.rs`) has the lanes along the positions instead: it needs each
+//! tap's positions contiguous (hence the phase split of a strided input), and per tap it
+//! loads two source vectors and broadcasts 11 weights for 22 multiply-adds. Here a tap
+//! loads up to 4 weight vectors (64 channels) and broadcasts 6 source values for 24, fewer
+//! loads and instructions a multiply-add. On the transposed 3-D convolution's input
+//! gradient (a stride-2 convolution from 32 to 64 channels at 48x32x64, one thread, min and
+//! median of 15) it ran 1.12x and 1.20x faster than the tile kernel, before counting the
+//! split that the tile kernel needs.
+//!
+//! With 32 output channels and a stride-1 source (the strided input gradient, which is
+//! the transposed convolution's forward) it ran 1.3-1.45x slower than the tile kernel:
+//! there a pass's 128 taps each want their own source line per block of positions, and
+//! those lines and the weights together overflow L1, where the tile kernel loads a tap's
+//! row once for all its outputs. That case stays on the tile kernel.
+//!
+//! Register block: `16 C` channels by `P` positions, `C P <= 24` accumulators (6 positions
+//! at 64 channels, 12 at 32). The taps run in passes whose weights fit [`PASS_BYTES`] of
+//! L1, each pass over every position block of the call, so the weights stay in L1 while
+//! the source values stream past; a later pass starts from the partial sums in `out`. A
+//! partial sum stored and loaded back is the same f32, so each output is summed in tap
+//! order whatever the passes, and the results do not depend on threads.
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// Channel vectors of the widest register block (64 channels).
+const CMAX: usize = 4;
+/// Bytes of L1 one pass's weights may fill. Measured on the transposed convolution's
+/// input gradient (64 channels, 864 taps, one thread): passes of 64 taps (16 KB) 19.1 ms,
+/// of 32 20.4, of 96 20.0, of 144 20.9, all taps in one pass 32.4.
+const PASS_BYTES: usize = 16 * 1024;
+
+/// Channels rounded up to whole vectors: the row length of the kernel's weights and
+/// outputs.
+pub fn padded(c: usize) -> usize {
+    c.div_ceil(16) * 16
+}
+
+/// Taps per pass at `vecs` channel vectors: as many as fit [`PASS_BYTES`] (at least 8), in
+/// passes of near-equal size.
+pub fn taps_per_pass(taps: usize, vecs: usize) -> usize {
+    let fit = (PASS_BYTES / (64 * vecs.max(1))).max(8);
+    taps.div_ceil(taps.div_ceil(fit).max(1)).max(1)
+}
+
+/// The taps of one kernel call: source offsets from a position's anchor and the weight
+/// row of each (offsets into `wt` of `ldo` values each).
+pub struct Taps<'a> {
+    pub offs: &'a [isize],
+    pub wrows: &'a [usize],
+}
+
+/// `out[i * ldo + c] = bias[c] + sum_k wt[wrows[k] * ldo + c] * src[pos[i] + offs[k]]` for
+/// `i < pos.len()`, `c < ldo`.
+///
+/// # Safety
+/// [`super::kernel::available`] must be true; `ldo` is a multiple of 16; every
+/// `src[pos[i] + offs[k]]` is valid for reads (the sum never negative), `wt` holds rows
+/// `wrows[k]` of `ldo` values, `bias` (if any) `ldo` values, and `out` is valid for writes
+/// of `pos.len() * ldo` values that no other thread touches.
+#[cfg(target_arch = "x86_64")]
+pub unsafe fn lane_gemm(
+    src: *const f32,
+    pos: &[usize],
+    taps: &Taps<'_>,
+    wt: *const f32,
+    ldo: usize,
+    bias: Option<&[f32]>,
+    out: *mut f32,
+) {
+    debug_assert!(ldo.is_multiple_of(16) && taps.offs.len() == taps.wrows.len());
+    debug_assert!(bias.is_none_or(|b| b.len() >= ldo));
+    lane_gemm_avx512(src, pos, taps, wt, ldo, bias, out)
+}
+
+/// The kernel's stand-in off x86-64, where no caller reaches it (see `kernel.rs`).
+///
+/// # Safety
+/// Never called: callers check [`super::kernel::enabled`] first.
+#[cfg(not(target_arch = "x86_64"))]
+pub unsafe fn lane_gemm(
+    _: *const f32,
+    _: &[usize],
+    _: &Taps<'_>,
+    _: *const f32,
+    _: usize,
+    _: Option<&[f32]>,
+    _: *mut f32,
+) {
+    unreachable!("the lane kernel runs on x86-64 only, and callers check `enabled` first")
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn lane_gemm_avx512(
+    src: *const f32,
+    pos: &[usize],
+    taps: &Taps<'_>,
+    wt: *const f32,
+    ldo: usize,
+    bias: Option<&[f32]>,
+    out: *mut f32,
+) {
+    let vecs = ldo / 16;
+    let ns = taps.offs.len();
+    let mut v0 = 0;
+    while v0 < vecs {
+        let c = (vecs - v0).min(CMAX);
+        let per_pass = taps_per_pass(ns, c);
+        // one pass at least, so that a call without taps still writes its bias (or zeros)
+        let mut k0 = 0;
+        loop {
+            let k1 = (k0 + per_pass).min(ns);
+            let block = Block {
+                src,
+                offs: &taps.offs[k0..k1],
+                wrows: &taps.wrows[k0..k1],
+                wt: wt.add(16 * v0),
+                ldo,
+                start: if k0 > 0 {
+                    Start::Out
+                } else {
+                    bias.map_or(Start::Zero, |b| Start::Bias(b[16 * v0..].as_ptr()))
+                },
+            };
+            let out = out.add(16 * v0);
+            match c {
+                4 => block.positions::<4, 6>(pos, out),
+                3 => block.positions::<3, 8>(pos, out),
+                2 => block.positions::<2, 12>(pos, out),
+                _ => block.positions::<1, 16>(pos, out),
+            }
+            k0 = k1;
+            if k0 >= ns {
+                break;
+            }
+        }
+        v0 += c;
+    }
+}
+
+/// Where a register block's sums start.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+enum Start {
+    Zero,
+    /// `16 C` values from here
+    Bias(*const f32),
+    /// the partial sums already in `out` (a later pass over the taps)
+    Out,
+}
+
+/// One pass of taps for one group of channel vectors.
+#[cfg(target_arch = "x86_64")]
+struct Block<'a> {
+    src: *const f32,
+    offs: &'a [isize],
+    wrows: &'a [usize],
+    /// the group's first channel of weight row 0
+    wt: *const f32,
+    ldo: usize,
+    start: Start,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Block<'_> {
+    /// Every position in blocks of `P`, the last block of its own count.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn positions<const C: usize, const P: usize>(&self, pos: &[usize], out: *mut f32) {
+        let mut i = 0;
+        while i + P <= pos.len() {
+            self.run::<C, P>(&pos[i..], out.add(i * self.ldo));
+            i += P;
+        }
+        let (rest, out) = (&pos[i..], out.add(i * self.ldo));
+        match rest.len() {
+            0 => {}
+            1 => self.run::<C, 1>(rest, out),
+            2 => self.run::<C, 2>(rest, out),
+            3 => self.run::<C, 3>(rest, out),
+            4 => self.run::<C, 4>(rest, out),
+            5 => self.run::<C, 5>(rest, out),
+            6 => self.run::<C, 6>(rest, out),
+            7 => self.run::<C, 7>(rest, out),
+            8 => self.run::<C, 8>(rest, out),
+            9 => self.run::<C, 9>(rest, out),
+            10 => self.run::<C, 10>(rest, out),
+            11 => self.run::<C, 11>(rest, out),
+            12 => self.run::<C, 12>(rest, out),
+            13 => self.run::<C, 13>(rest, out),
+            14 => self.run::<C, 14>(rest, out),
+            _ => self.run::<C, 15>(rest, out),
+        }
+    }
+
+    /// Positions `pos[..P]` by channels `16 C`, into `out` (rows `ldo` apart).
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn run<const C: usize, const P: usize>(&self, pos: &[usize], out: *mut f32) {
+        let mut acc = [[_mm512_setzero_ps(); C]; P];
+        match self.start {
+            Start::Zero => {}
+            Start::Bias(b) => {
+                let b: [__m512; C] = std::array::from_fn(|c| _mm512_loadu_ps(b.add(16 * c)));
+                acc = [b; P];
+            }
+            Start::Out => {
+                for (p, acc) in acc.iter_mut().enumerate() {
+                    for (c, a) in acc.iter_mut().enumerate() {
+                        *a = _mm512_loadu_ps(out.add(p * self.ldo + 16 * c));
+                    }
+                }
+            }
+        }
+        let at: [*const f32; P] = std::array::from_fn(|p| self.src.add(pos[p]));
+        for (&off, &wrow) in self.offs.iter().zip(self.wrows) {
+            let w = self.wt.add(wrow * self.ldo);
+            let wv: [__m512; C] = std::array::from_fn(|c| _mm512_loadu_ps(w.add(16 * c)));
+            for p in 0..P {
+                let x = _mm512_set1_ps(*at[p].offset(off));
+                for c in 0..C {
+                    acc[p][c] = _mm512_fmadd_ps(wv[c], x, acc[p][c]);
+                }
+            }
+        }
+        for (p, acc) in acc.iter().enumerate() {
+            for (c, a) in acc.iter().enumerate() {
+                _mm512_storeu_ps(out.add(p * self.ldo + 16 * c), *a);
+            }
+        }
+    }
+}
+
+/// `dst[c * pitch + i] = rows[i * ldo + c]` for `i < n`, `c < channels`: a call's outputs
+/// (positions outer, `n` of them consecutive in the destination) written channel by
+/// channel, 16 x 16 blocks transposed in registers.
+///
+/// # Safety
+/// AVX-512 is available; `rows` holds `n` rows of `ldo >= padded(channels)` values, and
+/// `dst` is valid for writes at every `c * pitch + i` above.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub unsafe fn store_transposed(rows: *const f32, ldo: usize, n: usize, channels: usize, dst: *mut f32, pitch: usize) {
+    for i0 in (0..n).step_by(16) {
+        let cols = (n - i0).min(16);
+        let mask = ((1u32 << cols) - 1) as __mmask16;
+        for c0 in (0..channels).step_by(16) {
+            let r: [__m512; 16] = std::array::from_fn(|i| {
+                if i < cols {
+                    _mm512_loadu_ps(rows.add((i0 + i) * ldo + c0))
+                } else {
+                    _mm512_setzero_ps()
+                }
+            });
+            let t = super::outer_kernel::transpose16(&r);
+            for (c, v) in t.iter().enumerate().take(channels - c0) {
+                _mm512_mask_storeu_ps(dst.add((c0 + c) * pitch + i0), mask, *v);
+            }
+        }
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// Against a plain f64 sum, for channel counts across the register blocks' widths
+    /// and beyond 64, position counts across every block tail, tap counts across passes,
+    /// signed offsets and repeated weight rows; with and without bias; then the
+    /// transposed store against the plain loop.
+    #[test]
+    fn matches_the_plain_sum() {
+        if !super::super::kernel::available() {
+            return;
+        }
+        let val = |i: usize| ((i * 7919) % 101) as f32 / 101.0 - 0.5;
+        for (ch, npos, ntaps) in
+            [(16, 1, 1), (32, 13, 300), (48, 17, 5), (64, 23, 700), (80, 7, 40), (128, 6, 70), (20, 31, 9)]
+        {
+            let ldo = padded(ch);
+            let src: Vec<f32> = (0..4000).map(val).collect();
+            // anchors in the middle, taps before and after them
+            let pos: Vec<usize> = (0..npos).map(|i| 1500 + (i * 37) % 900).collect();
+            let offs: Vec<isize> = (0..ntaps).map(|k| ((k * 53) % 2400) as isize - 1200).collect();
+            let nrows = ntaps / 2 + 1;
+            let wrows: Vec<usize> = (0..ntaps).map(|k| (k * 7) % nrows).collect();
+            let wt: Vec<f32> = (0..nrows * ldo).map(|i| val(i + 17)).collect();
+            let bias: Vec<f32> = (0..ldo).map(|i| val(i + 3)).collect();
+            for b in [None, Some(bias.as_slice())] {
+                let mut out = vec![f32::NAN; npos * ldo];
+                let taps = Taps { offs: &offs, wrows: &wrows };
+                unsafe { lane_gemm(src.as_ptr(), &pos, &taps, wt.as_ptr(), ldo, b, out.as_mut_ptr()) };
+                for i in 0..npos {
+                    for c in 0..ldo {
+                        let want = b.map_or(0.0, |b| b[c] as f64)
+                            + (0..ntaps)
+                                .map(|k| {
+                                    wt[wrows[k] * ldo + c] as f64 * src[(pos[i] as isize + offs[k]) as usize] as f64
+                                })
+                                .sum::<f64>();
+                        let got = out[i * ldo + c] as f64;
+                        assert!(
+                            (got - want).abs() < 1e-4,
+                            "{ch} channels, {ntaps} taps: out[{i}, {c}] {got} vs {want}"
+                        );
+                    }
+                }
+                let pitch = npos + 3;
+                let mut dst = vec![f32::NAN; ch * pitch];
+                unsafe { store_transposed(out.as_ptr(), ldo, npos, ch, dst.as_mut_ptr(), pitch) };
+                for c in 0..ch {
+                    for i in 0..pitch {
+                        let got = dst[c * pitch + i];
+                        if i < npos {
+                            assert_eq!(got.to_bits(), out[i * ldo + c].to_bits(), "channel {c}, position {i}");
+                        } else {
+                            assert!(got.is_nan(), "channel {c}: wrote past the positions at {i}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn passes_are_near_equal_and_fit() {
+        assert_eq!(taps_per_pass(0, 4), 1);
+        assert_eq!(taps_per_pass(64, 4), 64);
+        let per = taps_per_pass(864, 4);
+        assert!(per * 256 <= PASS_BYTES && 864usize.div_ceil(per) == 864usize.div_ceil(PASS_BYTES / 256));
+    }
+}

@@ -1,0 +1,300 @@
+//! The forward of a strided f32 convolution on the lane kernel (`lane_kernel.rs`),
+//! reading the input where it lies: no phase split and no padded copy.
+//!
+//! **Regions.** Along an axis, output `o` under tap `t` reads input `s o + d t - p`; the
+//! taps inside the input form a range `t0 <= t < t1`, the whole kernel except near the
+//! borders. The outputs fall into runs of equal range per axis (usually a border run on
+//! each side and the interior between), and the product of one run per axis is a
+//! region: every output of a region sums the same taps, all inside the input. Leaving out
+//! the taps in the padding is exact: they would add `w * 0`.
+//!
+//! **Calls.** One kernel call takes rows of one region along the last axis, about
+//! [`CALL_POSITIONS`] positions, each at its anchor `s o` (tap 0's input offset before
+//! the padding shift), and writes them transposed into `y`. Each output belongs to one
+//! region and one call, so every value is written once, summed over its taps in the order
+//! `(ci, kd, kh, kw)` like the other kernels. The forward is bit for bit the phase
+//! kernels' (the same sums in the same order, less the padding's zeros); the weight
+//! gradient sums its positions in other groups than `phase.rs`, so its rounding differs.
+//!
+//! Measured against the phase kernels (same process, alternating, median of 30 paired
+//! runs, two threads, forward and both gradients): the transposed convolution of
+//! `conv_transpose3d_fwd_bwd` (64 -> 32 channels to 48x32x64) 0.87x the time, the strided
+//! 3-D convolutions of the hourglasses (32 -> 64 channels at 48x32x64, 64 -> 128 at
+//! 24x16x32) 0.77-0.81x, the strided 2-D one (32 -> 64 at 128x256) 0.85x.
+
+use std::cell::Cell;
+
+use super::geometry::Geom;
+#[cfg(target_arch = "x86_64")]
+use super::lane_kernel::{lane_gemm, padded, store_transposed, Taps};
+#[cfg(target_arch = "x86_64")]
+use crate::parallel::{for_groups, SharedMut};
+
+thread_local! {
+    static ENABLED: Cell<bool> = const { Cell::new(true) };
+}
+
+/// Positions a kernel call aims for: whole rows of a region up to about this many.
+#[cfg(target_arch = "x86_64")]
+const CALL_POSITIONS: usize = 128;
+
+/// Turns this path on (the default) or off for convolutions called from this thread;
+/// off, strided forwards take the phase kernels. For benchmarks and tests.
+pub fn set_enabled(on: bool) {
+    ENABLED.with(|e| e.set(on));
+}
+
+/// Whether the forward and weight gradient of `g` take this path: enabled, the lane
+/// kernel available, a stride above 1 (stride-1 inputs need no split, and the tile kernel
+/// reads them as they lie), at least 32 output channels (two vectors: with one, each tap's
+/// weight load serves too few multiply-adds) and 64 taps (GwcNet's first convolution, 3
+/// channels by 3x3 to 32 at stride 2, ran 5% slower here than on the phase kernels).
+pub fn applies(g: &Geom) -> bool {
+    ENABLED.with(|e| e.get()) && super::phase::enabled() && g.stride != [1; 3] && g.cout >= 32 && g.ck() >= 64
+}
+
+/// Outputs `o0 .. o0 + n` of one axis, all of whose taps `t0 .. t1` lie in the input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Run {
+    o0: usize,
+    n: usize,
+    t0: usize,
+    t1: usize,
+}
+
+/// The outputs of one axis in runs of equal tap range.
+fn runs(n_in: usize, n_out: usize, k: usize, s: usize, p: usize, d: usize) -> Vec<Run> {
+    let range = |o: usize| {
+        // 0 <= s o + d t - p <= n_in - 1
+        let t0 = p.saturating_sub(s * o).div_ceil(d).min(k);
+        let t1 = (n_in - 1 + p).checked_sub(s * o).map_or(0, |top| (top / d + 1).min(k)).max(t0);
+        (t0, t1)
+    };
+    let mut out: Vec<Run> = Vec::new();
+    for o in 0..n_out {
+        let (t0, t1) = range(o);
+        match out.last_mut() {
+            Some(r) if (r.t0, r.t1) == (t0, t1) => r.n += 1,
+            _ => out.push(Run { o0: o, n: 1, t0, t1 }),
+        }
+    }
+    out
+}
+
+/// One region's taps: offsets from a position's anchor and weight rows, in the order
+/// `(ci, kd, kh, kw)`.
+#[cfg(target_arch = "x86_64")]
+struct Region {
+    r: [Run; 3],
+    offs: Vec<isize>,
+    wrows: Vec<usize>,
+    /// The lowest offset (0 without taps), and every offset from it, for the weight
+    /// gradient's kernel, which takes them unsigned from a base that far before the anchor.
+    lowest: isize,
+    from_lowest: Vec<usize>,
+}
+
+#[cfg(target_arch = "x86_64")]
+fn regions(g: &Geom) -> Vec<Region> {
+    let rs: [Vec<Run>; 3] = std::array::from_fn(|a| runs(g.inp[a], g.out[a], g.k[a], g.stride[a], g.pad[a], g.dil[a]));
+    let (n, d, p, k) = (g.inp, g.dil, g.pad, g.k);
+    let mut out = Vec::new();
+    for &rd in &rs[0] {
+        for &rh in &rs[1] {
+            for &rw in &rs[2] {
+                let (mut offs, mut wrows) = (Vec::new(), Vec::new());
+                for ci in 0..g.cin {
+                    for kd in rd.t0..rd.t1 {
+                        for kh in rh.t0..rh.t1 {
+                            for kw in rw.t0..rw.t1 {
+                                let at = |a: usize, t: usize| (d[a] * t) as isize - p[a] as isize;
+                                let rel = (at(0, kd) * n[1] as isize + at(1, kh)) * n[2] as isize + at(2, kw);
+                                offs.push((ci * g.pin()) as isize + rel);
+                                wrows.push(ci * g.kvol() + (kd * k[1] + kh) * k[2] + kw);
+                            }
+                        }
+                    }
+                }
+                super::phase::finish_taps(&mut offs);
+                wrows.truncate(offs.len());
+                let lowest = offs.iter().copied().min().unwrap_or(0);
+                let from_lowest = offs.iter().map(|&o| (o - lowest) as usize).collect();
+                out.push(Region { r: [rd, rh, rw], offs, wrows, lowest, from_lowest });
+            }
+        }
+    }
+    out
+}
+
+/// One kernel call: `rows` rows of region `region` along the last axis, the first at
+/// `(od, oh0)` of image `b` (rows of one depth, consecutive heights of the region's run).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Call {
+    region: usize,
+    b: usize,
+    od: usize,
+    oh0: usize,
+    rows: usize,
+}
+
+/// A convolution's regions and kernel calls, shared by its forward and weight gradient
+/// (a transposed convolution's backward runs both on its `dy`).
+#[cfg(target_arch = "x86_64")]
+pub struct Plan {
+    regions: Vec<Region>,
+    calls: Vec<Call>,
+}
+
+/// The plan of convolution `g` over `batch` images: calls in the order of the output rows
+/// (each depth's regions together), so that consecutive calls read neighbouring input.
+#[cfg(target_arch = "x86_64")]
+pub fn plan(g: &Geom, batch: usize) -> Plan {
+    let regions = regions(g);
+    let mut calls = Vec::new();
+    for b in 0..batch {
+        for od in 0..g.out[0] {
+            for (i, reg) in regions.iter().enumerate() {
+                let [rd, rh, rw] = reg.r;
+                if od < rd.o0 || od >= rd.o0 + rd.n {
+                    continue;
+                }
+                let per = (CALL_POSITIONS / rw.n).clamp(1, rh.n);
+                for oh0 in (rh.o0..rh.o0 + rh.n).step_by(per) {
+                    calls.push(Call { region: i, b, od, oh0, rows: per.min(rh.o0 + rh.n - oh0) });
+                }
+            }
+        }
+    }
+    Plan { regions, calls }
+}
+
+/// `y [B, cout, out] = conv(x, w) + bias` of a convolution that [`applies`].
+#[cfg(target_arch = "x86_64")]
+pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    forward_planned(g, batch, &plan(g, batch), x, w, bias)
+}
+
+/// [`forward`] by the calls of `plan` (made by [`plan`] for `g` and `batch`).
+#[cfg(target_arch = "x86_64")]
+pub fn forward_planned(g: &Geom, batch: usize, plan: &Plan, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    let (cp, ck, pin, pout) = (padded(g.cout), g.ck(), g.pin(), g.pout());
+    // the weight as rows `[ci kvol + t]` of `cp` channels, zeros past `cout`
+    let mut wt = vec![0f32; ck * cp];
+    for co in 0..g.cout {
+        for (t, &v) in w[co * ck..(co + 1) * ck].iter().enumerate() {
+            wt[t * cp + co] = v;
+        }
+    }
+    let bias: Option<Vec<f32>> = bias.map(|b| (0..cp).map(|c| b.get(c).copied().unwrap_or(0.0)).collect());
+    let Plan { regions, calls } = plan;
+    let max_pos = calls.iter().map(|c| c.rows * regions[c.region].r[2].n).max().unwrap_or(0);
+    let [s, [_, n1, n2], [_, o1, o2]] = [g.stride, g.inp, g.out];
+    // SAFETY: the regions partition the outputs, the calls each region's rows, so every
+    // value of y is written once, by the group that owns its call
+    unsafe {
+        crate::parallel::written(batch * g.cout * pout, |yp: SharedMut<f32>| {
+            for_groups(calls.len(), |_, range| {
+                let mut rows = vec![0f32; max_pos * cp];
+                let mut pos = Vec::with_capacity(max_pos);
+                for c in &calls[range] {
+                    let reg = &regions[c.region];
+                    let rw = reg.r[2];
+                    pos.clear();
+                    for oh in c.oh0..c.oh0 + c.rows {
+                        let row = c.b * g.cin * pin + (s[0] * c.od * n1 + s[1] * oh) * n2;
+                        pos.extend((rw.o0..rw.o0 + rw.n).map(|ow| row + s[2] * ow));
+                    }
+                    let taps = Taps { offs: &reg.offs, wrows: &reg.wrows };
+                    // SAFETY: the kernel is available (`applies`); every tap of a region
+                    // lies inside the input for every position of it (see `runs`)
+                    lane_gemm(x.as_ptr(), &pos, &taps, wt.as_ptr(), cp, bias.as_deref(), rows.as_mut_ptr());
+                    for (r, oh) in (c.oh0..c.oh0 + c.rows).enumerate() {
+                        let dst = yp.get().add(c.b * g.cout * pout + (c.od * o1 + oh) * o2 + rw.o0);
+                        store_transposed(rows[r * rw.n * cp..].as_ptr(), cp, rw.n, g.cout, dst, pout);
+                    }
+                }
+            });
+        })
+    }
+}
+
+/// The weight gradient `dw [cout, cin, k] = sum_{b, o} dy[b, :, o] x[b, :, s o + d t - p]`
+/// of a convolution that [`applies`], on the outer-product kernel (`outer_kernel.rs`)
+/// reading `x` where it lies: per call, the call's rows of `dy` against the input under
+/// each of its region's taps (positions `s` apart), summed into those taps' rows. The
+/// threads' partial sums add up in group order.
+#[cfg(target_arch = "x86_64")]
+pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    weight_grad_planned(g, &plan(g, batch), x, dy)
+}
+
+/// [`weight_grad`] by the calls of `plan` (made by [`plan`] for `g` and `batch`).
+#[cfg(target_arch = "x86_64")]
+pub fn weight_grad_planned(g: &Geom, plan: &Plan, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    use super::outer_kernel::{outer_gemm_rows, BRows};
+    let (ldc, ck, pin, pout) = (padded(g.cout), g.ck(), g.pin(), g.pout());
+    let Plan { regions, calls } = plan;
+    let [s, [_, n1, n2], [_, o1, o2]] = [g.stride, g.inp, g.out];
+    let parts = for_groups(calls.len(), |_, range| {
+        // dw transposed, `[ci kvol + t, ldc]`
+        let mut part = vec![0f32; ck * ldc];
+        let (mut a_lo, mut b_lo) = (Vec::new(), Vec::new());
+        for c in &calls[range] {
+            let reg = &regions[c.region];
+            let rw = reg.r[2];
+            a_lo.clear();
+            b_lo.clear();
+            for oh in c.oh0..c.oh0 + c.rows {
+                a_lo.push((c.od * o1 + oh) * o2 + rw.o0);
+                b_lo.push((s[0] * c.od * n1 + s[1] * oh) * n2 + s[2] * rw.o0);
+            }
+            let rows = BRows { offs: &reg.from_lowest, step: s[2], crows: Some(&reg.wrows) };
+            // SAFETY: the kernel is available (`applies`); dy's rows of the call lie in
+            // image b's block, every tap of the region inside image b's input for every
+            // position of the call (see `runs`), read from a base `lowest` before the
+            // image (never read there itself); `part` is this group's own
+            unsafe {
+                outer_gemm_rows(
+                    g.cout,
+                    rw.n,
+                    dy[c.b * g.cout * pout..].as_ptr(),
+                    pout,
+                    &a_lo,
+                    x[c.b * g.cin * pin..].as_ptr().wrapping_offset(reg.lowest),
+                    &rows,
+                    &b_lo,
+                    part.as_mut_ptr(),
+                    ldc,
+                )
+            };
+        }
+        part
+    });
+    super::phase::from_transposed(&super::phase::add_parts(parts), ldc, g.cout, ck)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every output in one run, and each run's taps exactly those inside the input.
+    #[test]
+    fn runs_cover_the_outputs_with_the_taps_inside() {
+        for (n, k, s, p, d) in
+            [(48, 3, 2, 1, 1), (7, 3, 2, 1, 1), (5, 5, 3, 4, 1), (9, 3, 2, 2, 2), (4, 1, 2, 0, 1), (3, 3, 1, 3, 1)]
+        {
+            let out = super::super::geometry::conv_out(n, k, s, p, d).unwrap();
+            let rs = runs(n, out, k, s, p, d);
+            assert_eq!(rs.iter().map(|r| r.n).sum::<usize>(), out);
+            for r in &rs {
+                for o in r.o0..r.o0 + r.n {
+                    for t in 0..k {
+                        let inside = (s * o + d * t).checked_sub(p).is_some_and(|i| i < n);
+                        assert_eq!(inside, (r.t0..r.t1).contains(&t), "{n} {k} {s} {p} {d}: output {o}, tap {t}");
+                    }
+                }
+            }
+        }
+    }
+}
