@@ -27,8 +27,10 @@
 //! the source values stream past; a later pass starts from the partial sums in `out`. A
 //! partial sum stored and loaded back is the same f32, so each output is summed in tap
 //! order whatever the passes, and the results do not depend on threads.
+//!
+//! x86-64 only (the module is compiled there alone): elsewhere no caller reaches it, as
+//! [`super::kernel::enabled`] is false.
 
-#[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
 /// Channel vectors of the widest register block (64 channels).
@@ -66,7 +68,6 @@ pub struct Taps<'a> {
 /// `src[pos[i] + offs[k]]` is valid for reads (the sum never negative), `wt` holds rows
 /// `wrows[k]` of `ldo` values, `bias` (if any) `ldo` values, and `out` is valid for writes
 /// of `pos.len() * ldo` values that no other thread touches.
-#[cfg(target_arch = "x86_64")]
 pub unsafe fn lane_gemm(
     src: *const f32,
     pos: &[usize],
@@ -81,24 +82,6 @@ pub unsafe fn lane_gemm(
     lane_gemm_avx512(src, pos, taps, wt, ldo, bias, out)
 }
 
-/// The kernel's stand-in off x86-64, where no caller reaches it (see `kernel.rs`).
-///
-/// # Safety
-/// Never called: callers check [`super::kernel::enabled`] first.
-#[cfg(not(target_arch = "x86_64"))]
-pub unsafe fn lane_gemm(
-    _: *const f32,
-    _: &[usize],
-    _: &Taps<'_>,
-    _: *const f32,
-    _: usize,
-    _: Option<&[f32]>,
-    _: *mut f32,
-) {
-    unreachable!("the lane kernel runs on x86-64 only, and callers check `enabled` first")
-}
-
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn lane_gemm_avx512(
     src: *const f32,
@@ -148,7 +131,6 @@ unsafe fn lane_gemm_avx512(
 }
 
 /// Where a register block's sums start.
-#[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 enum Start {
     Zero,
@@ -159,7 +141,6 @@ enum Start {
 }
 
 /// One pass of taps for one group of channel vectors.
-#[cfg(target_arch = "x86_64")]
 struct Block<'a> {
     src: *const f32,
     offs: &'a [isize],
@@ -170,7 +151,6 @@ struct Block<'a> {
     start: Start,
 }
 
-#[cfg(target_arch = "x86_64")]
 impl Block<'_> {
     /// Every position in blocks of `P`, the last block of its own count.
     #[target_feature(enable = "avx512f")]
@@ -247,7 +227,6 @@ impl Block<'_> {
 /// # Safety
 /// AVX-512 is available; `rows` holds `n` rows of `ldo >= padded(channels)` values, and
 /// `dst` is valid for writes at every `c * pitch + i` above.
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 pub unsafe fn store_transposed(rows: *const f32, ldo: usize, n: usize, channels: usize, dst: *mut f32, pitch: usize) {
     for i0 in (0..n).step_by(16) {
@@ -269,7 +248,7 @@ pub unsafe fn store_transposed(rows: *const f32, ldo: usize, n: usize, channels:
     }
 }
 
-#[cfg(all(test, target_arch = "x86_64"))]
+#[cfg(test)]
 mod tests {
     use super::*;
 

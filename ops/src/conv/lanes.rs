@@ -1,5 +1,6 @@
-//! The forward of a strided f32 convolution on the lane kernel (`lane_kernel.rs`),
-//! reading the input where it lies: no phase split and no padded copy.
+//! The forward and the weight gradient of a strided f32 convolution on the lane kernel
+//! (`lane_kernel.rs`) and the outer-product kernel (`outer_kernel.rs`), reading the input
+//! where it lies: no phase split and no padded copy.
 //!
 //! **Regions.** Along an axis, output `o` under tap `t` reads input `s o + d t - p`; the
 //! taps inside the input form a range `t0 <= t < t1`, the whole kernel except near the
@@ -55,6 +56,7 @@ pub fn applies(g: &Geom) -> bool {
 
 /// Outputs `o0 .. o0 + n` of one axis, all of whose taps `t0 .. t1` lie in the input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Run {
     o0: usize,
     n: usize,
@@ -63,6 +65,7 @@ struct Run {
 }
 
 /// The outputs of one axis in runs of equal tap range.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 fn runs(n_in: usize, n_out: usize, k: usize, s: usize, p: usize, d: usize) -> Vec<Run> {
     let range = |o: usize| {
         // 0 <= s o + d t - p <= n_in - 1

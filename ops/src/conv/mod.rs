@@ -14,6 +14,7 @@ mod engine;
 pub mod geometry;
 mod im2col;
 pub mod kernel;
+#[cfg(target_arch = "x86_64")]
 mod lane_kernel;
 pub mod lanes;
 mod outer_kernel;
