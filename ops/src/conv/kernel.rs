@@ -108,7 +108,12 @@ pub unsafe fn tile_gemm(
 /// weights fit [`PASS_BYTES`], else passes of near-equal size (a last pass of a few taps
 /// would pay the partial sums' loads and stores for little work). At least 1.
 pub fn taps_per_pass(taps: usize, no: usize) -> usize {
-    let fit = (PASS_BYTES / (16 * V * 4 + 4 * no)).max(16);
+    near_equal_passes(taps, (PASS_BYTES / (16 * V * 4 + 4 * no)).max(16))
+}
+
+/// Taps per pass for `taps` taps of which `fit` fit one pass: passes of near-equal size
+/// (at least 1 tap each).
+pub(super) fn near_equal_passes(taps: usize, fit: usize) -> usize {
     taps.div_ceil(taps.div_ceil(fit).max(1)).max(1)
 }
 
@@ -191,7 +196,7 @@ unsafe fn tile_gemm_avx512(
 /// Where a register block's sums start.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
-enum Start<'a> {
+pub(super) enum Start<'a> {
     Zero,
     Bias(&'a [f32]),
     /// the partial sums already in `out` (a later pass over the taps)

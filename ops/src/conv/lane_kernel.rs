@@ -33,6 +33,8 @@
 
 use std::arch::x86_64::*;
 
+use super::kernel::Start;
+
 /// Channel vectors of the widest register block (64 channels).
 const CMAX: usize = 4;
 /// Bytes of L1 one pass's weights may fill. Measured on the transposed convolution's
@@ -40,34 +42,28 @@ const CMAX: usize = 4;
 /// of 32 20.4, of 96 20.0, of 144 20.9, all taps in one pass 32.4.
 const PASS_BYTES: usize = 16 * 1024;
 
-/// Channels rounded up to whole vectors: the row length of the kernel's weights and
-/// outputs.
-pub fn padded(c: usize) -> usize {
-    c.div_ceil(16) * 16
-}
-
 /// Taps per pass at `vecs` channel vectors: as many as fit [`PASS_BYTES`] (at least 8), in
 /// passes of near-equal size.
 pub fn taps_per_pass(taps: usize, vecs: usize) -> usize {
-    let fit = (PASS_BYTES / (64 * vecs.max(1))).max(8);
-    taps.div_ceil(taps.div_ceil(fit).max(1)).max(1)
+    super::kernel::near_equal_passes(taps, (PASS_BYTES / (64 * vecs.max(1))).max(8))
 }
 
-/// The taps of one kernel call: source offsets from a position's anchor and the weight
-/// row of each (offsets into `wt` of `ldo` values each).
+/// The taps of one kernel call: source offsets from a position's base and the weight row
+/// of each (offsets into `wt` of `ldo` values each).
 pub struct Taps<'a> {
-    pub offs: &'a [isize],
+    pub offs: &'a [usize],
     pub wrows: &'a [usize],
 }
 
 /// `out[i * ldo + c] = bias[c] + sum_k wt[wrows[k] * ldo + c] * src[pos[i] + offs[k]]` for
-/// `i < pos.len()`, `c < ldo`.
+/// `i < pos.len()`, `c < ldo`. `src` may lie before the caller's buffer (a base below
+/// every position's lowest tap, as `lanes.rs` gives it): only the sums are read.
 ///
 /// # Safety
-/// [`super::kernel::available`] must be true; `ldo` is a multiple of 16; every
-/// `src[pos[i] + offs[k]]` is valid for reads (the sum never negative), `wt` holds rows
-/// `wrows[k]` of `ldo` values, `bias` (if any) `ldo` values, and `out` is valid for writes
-/// of `pos.len() * ldo` values that no other thread touches.
+/// AVX-512 is available; `ldo` is a multiple of 16; every `src[pos[i] + offs[k]]` is valid
+/// for reads, `wt` holds rows `wrows[k]` of `ldo` values, `bias` (if any) `ldo` values, and
+/// `out` is valid for writes of `pos.len() * ldo` values that no other thread touches.
+#[target_feature(enable = "avx512f")]
 pub unsafe fn lane_gemm(
     src: *const f32,
     pos: &[usize],
@@ -79,19 +75,6 @@ pub unsafe fn lane_gemm(
 ) {
     debug_assert!(ldo.is_multiple_of(16) && taps.offs.len() == taps.wrows.len());
     debug_assert!(bias.is_none_or(|b| b.len() >= ldo));
-    lane_gemm_avx512(src, pos, taps, wt, ldo, bias, out)
-}
-
-#[target_feature(enable = "avx512f")]
-unsafe fn lane_gemm_avx512(
-    src: *const f32,
-    pos: &[usize],
-    taps: &Taps<'_>,
-    wt: *const f32,
-    ldo: usize,
-    bias: Option<&[f32]>,
-    out: *mut f32,
-) {
     let vecs = ldo / 16;
     let ns = taps.offs.len();
     let mut v0 = 0;
@@ -108,11 +91,7 @@ unsafe fn lane_gemm_avx512(
                 wrows: &taps.wrows[k0..k1],
                 wt: wt.add(16 * v0),
                 ldo,
-                start: if k0 > 0 {
-                    Start::Out
-                } else {
-                    bias.map_or(Start::Zero, |b| Start::Bias(b[16 * v0..].as_ptr()))
-                },
+                start: if k0 > 0 { Start::Out } else { bias.map_or(Start::Zero, |b| Start::Bias(&b[16 * v0..])) },
             };
             let out = out.add(16 * v0);
             match c {
@@ -130,25 +109,15 @@ unsafe fn lane_gemm_avx512(
     }
 }
 
-/// Where a register block's sums start.
-#[derive(Clone, Copy)]
-enum Start {
-    Zero,
-    /// `16 C` values from here
-    Bias(*const f32),
-    /// the partial sums already in `out` (a later pass over the taps)
-    Out,
-}
-
 /// One pass of taps for one group of channel vectors.
 struct Block<'a> {
     src: *const f32,
-    offs: &'a [isize],
+    offs: &'a [usize],
     wrows: &'a [usize],
     /// the group's first channel of weight row 0
     wt: *const f32,
     ldo: usize,
-    start: Start,
+    start: Start<'a>,
 }
 
 impl Block<'_> {
@@ -190,7 +159,7 @@ impl Block<'_> {
         match self.start {
             Start::Zero => {}
             Start::Bias(b) => {
-                let b: [__m512; C] = std::array::from_fn(|c| _mm512_loadu_ps(b.add(16 * c)));
+                let b: [__m512; C] = std::array::from_fn(|c| _mm512_loadu_ps(b[16 * c..].as_ptr()));
                 acc = [b; P];
             }
             Start::Out => {
@@ -201,12 +170,13 @@ impl Block<'_> {
                 }
             }
         }
-        let at: [*const f32; P] = std::array::from_fn(|p| self.src.add(pos[p]));
+        // wrapping: `src` may lie before the buffer, and so may a position's base
+        let at: [*const f32; P] = std::array::from_fn(|p| self.src.wrapping_add(pos[p]));
         for (&off, &wrow) in self.offs.iter().zip(self.wrows) {
             let w = self.wt.add(wrow * self.ldo);
             let wv: [__m512; C] = std::array::from_fn(|c| _mm512_loadu_ps(w.add(16 * c)));
             for p in 0..P {
-                let x = _mm512_set1_ps(*at[p].offset(off));
+                let x = _mm512_set1_ps(*at[p].wrapping_add(off));
                 for c in 0..C {
                     acc[p][c] = _mm512_fmadd_ps(wv[c], x, acc[p][c]);
                 }
@@ -225,7 +195,7 @@ impl Block<'_> {
 /// channel, 16 x 16 blocks transposed in registers.
 ///
 /// # Safety
-/// AVX-512 is available; `rows` holds `n` rows of `ldo >= padded(channels)` values, and
+/// AVX-512 is available; `rows` holds `n` rows of `ldo` (at least `channels`) values, and
 /// `dst` is valid for writes at every `c * pitch + i` above.
 #[target_feature(enable = "avx512f")]
 pub unsafe fn store_transposed(rows: *const f32, ldo: usize, n: usize, channels: usize, dst: *mut f32, pitch: usize) {
@@ -254,7 +224,7 @@ mod tests {
 
     /// Against a plain f64 sum, for channel counts across the register blocks' widths
     /// and beyond 64, position counts across every block tail, tap counts across passes,
-    /// signed offsets and repeated weight rows; with and without bias; then the
+    /// a base before the source and repeated weight rows; with and without bias; then the
     /// transposed store against the plain loop.
     #[test]
     fn matches_the_plain_sum() {
@@ -265,11 +235,13 @@ mod tests {
         for (ch, npos, ntaps) in
             [(16, 1, 1), (32, 13, 300), (48, 17, 5), (64, 23, 700), (80, 7, 40), (128, 6, 70), (20, 31, 9)]
         {
-            let ldo = padded(ch);
+            let ldo = super::super::outer_kernel::padded(ch);
             let src: Vec<f32> = (0..4000).map(val).collect();
             // anchors in the middle, taps before and after them
             let pos: Vec<usize> = (0..npos).map(|i| 1500 + (i * 37) % 900).collect();
-            let offs: Vec<isize> = (0..ntaps).map(|k| ((k * 53) % 2400) as isize - 1200).collect();
+            // taps up to 1200 before and after the positions, from a base 1200 before them
+            let offs: Vec<usize> = (0..ntaps).map(|k| (k * 53) % 2400).collect();
+            let base = src.as_ptr().wrapping_sub(1200);
             let nrows = ntaps / 2 + 1;
             let wrows: Vec<usize> = (0..ntaps).map(|k| (k * 7) % nrows).collect();
             let wt: Vec<f32> = (0..nrows * ldo).map(|i| val(i + 17)).collect();
@@ -277,14 +249,12 @@ mod tests {
             for b in [None, Some(bias.as_slice())] {
                 let mut out = vec![f32::NAN; npos * ldo];
                 let taps = Taps { offs: &offs, wrows: &wrows };
-                unsafe { lane_gemm(src.as_ptr(), &pos, &taps, wt.as_ptr(), ldo, b, out.as_mut_ptr()) };
+                unsafe { lane_gemm(base, &pos, &taps, wt.as_ptr(), ldo, b, out.as_mut_ptr()) };
                 for i in 0..npos {
                     for c in 0..ldo {
                         let want = b.map_or(0.0, |b| b[c] as f64)
                             + (0..ntaps)
-                                .map(|k| {
-                                    wt[wrows[k] * ldo + c] as f64 * src[(pos[i] as isize + offs[k]) as usize] as f64
-                                })
+                                .map(|k| wt[wrows[k] * ldo + c] as f64 * src[pos[i] + offs[k] - 1200] as f64)
                                 .sum::<f64>();
                         let got = out[i * ldo + c] as f64;
                         assert!(

@@ -27,7 +27,9 @@ use std::cell::Cell;
 
 use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
-use super::lane_kernel::{lane_gemm, padded, store_transposed, Taps};
+use super::lane_kernel::{lane_gemm, store_transposed, Taps};
+#[cfg(target_arch = "x86_64")]
+use super::outer_kernel::padded;
 #[cfg(target_arch = "x86_64")]
 use crate::parallel::{for_groups, SharedMut};
 
@@ -89,12 +91,11 @@ fn runs(n_in: usize, n_out: usize, k: usize, s: usize, p: usize, d: usize) -> Ve
 #[cfg(target_arch = "x86_64")]
 struct Region {
     r: [Run; 3],
-    offs: Vec<isize>,
-    wrows: Vec<usize>,
-    /// The lowest offset (0 without taps), and every offset from it, for the weight
-    /// gradient's kernel, which takes them unsigned from a base that far before the anchor.
+    /// Every tap's offset from a base `lowest` before the anchor (the lowest tap's own
+    /// offset, 0 without taps): both kernels take their offsets unsigned.
     lowest: isize,
-    from_lowest: Vec<usize>,
+    offs: Vec<usize>,
+    wrows: Vec<usize>,
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -121,8 +122,8 @@ fn regions(g: &Geom) -> Vec<Region> {
                 super::phase::finish_taps(&mut offs);
                 wrows.truncate(offs.len());
                 let lowest = offs.iter().copied().min().unwrap_or(0);
-                let from_lowest = offs.iter().map(|&o| (o - lowest) as usize).collect();
-                out.push(Region { r: [rd, rh, rw], offs, wrows, lowest, from_lowest });
+                let offs = offs.iter().map(|&o| (o - lowest) as usize).collect();
+                out.push(Region { r: [rd, rh, rw], lowest, offs, wrows });
             }
         }
     }
@@ -210,8 +211,10 @@ pub fn forward_planned(g: &Geom, batch: usize, plan: &Plan, x: &[f32], w: &[f32]
                     }
                     let taps = Taps { offs: &reg.offs, wrows: &reg.wrows };
                     // SAFETY: the kernel is available (`applies`); every tap of a region
-                    // lies inside the input for every position of it (see `runs`)
-                    lane_gemm(x.as_ptr(), &pos, &taps, wt.as_ptr(), cp, bias.as_deref(), rows.as_mut_ptr());
+                    // lies inside the input for every position of it (see `runs`), read from
+                    // the region's base `lowest` before the position (never read there)
+                    let base = x.as_ptr().wrapping_offset(reg.lowest);
+                    lane_gemm(base, &pos, &taps, wt.as_ptr(), cp, bias.as_deref(), rows.as_mut_ptr());
                     for (r, oh) in (c.oh0..c.oh0 + c.rows).enumerate() {
                         let dst = yp.get().add(c.b * g.cout * pout + (c.od * o1 + oh) * o2 + rw.o0);
                         store_transposed(rows[r * rw.n * cp..].as_ptr(), cp, rw.n, g.cout, dst, pout);
@@ -252,7 +255,7 @@ pub fn weight_grad_planned(g: &Geom, plan: &Plan, x: &[f32], dy: &[f32]) -> Vec<
                 a_lo.push((c.od * o1 + oh) * o2 + rw.o0);
                 b_lo.push((s[0] * c.od * n1 + s[1] * oh) * n2 + s[2] * rw.o0);
             }
-            let rows = BRows { offs: &reg.from_lowest, step: s[2], crows: Some(&reg.wrows) };
+            let rows = BRows { offs: &reg.offs, step: s[2], crows: Some(&reg.wrows) };
             // SAFETY: the kernel is available (`applies`); dy's rows of the call lie in
             // image b's block, every tap of the region inside image b's input for every
             // position of the call (see `runs`), read from a base `lowest` before the
