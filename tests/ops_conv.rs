@@ -813,3 +813,105 @@ fn a_dilated_transposed_convolution_with_output_padding() {
     };
     transpose_backward_matches_f64(&c).expect("f32 gradients match f64");
 }
+
+/// Cases for the stride-2 Winograd (`winograd_s2.rs`): 3x3x3 kernels of stride 2 and
+/// padding 1, 8-40 channels each way (the tile kernel's register blocks, partial ones),
+/// inputs odd and even on every axis (partial 4x4x4 tiles; `dy` one longer than half of
+/// an odd size), lines up to 70 wide (one to several tile rows per chunk, a partial last
+/// vector of 16 tiles), batch 1-2, output padding 0 or 1.
+fn s2_case() -> impl Strategy<Value = Case> {
+    (case(3), 8usize..=40, 8usize..=40, prop::collection::vec(1usize..=9, 2), 1usize..=70).prop_map(
+        |(mut c, cin, cout, dh, last)| {
+            (c.cin, c.cout) = (cin, cout);
+            c.size = vec![dh[0], dh[1], last];
+            c.k = vec![3; 3];
+            c.stride = vec![2; 3];
+            c.pad = vec![1; 3];
+            c.dil = vec![1; 3];
+            c.out_pad = c.out_pad.iter().map(|o| o % 2).collect();
+            c
+        },
+    )
+}
+
+/// The stride-2 Winograd (on, and off: the lane or phase kernels) against the direct f64
+/// convolution: the convolution's input gradient (and the rest of [`run_n`]), and the
+/// forward of the transposed convolution of the same sizes.
+fn s2_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
+    use autograd::{Float, Graph};
+    let set = |on: bool| {
+        ops::conv::winograd_s2::set_enabled(on);
+        ops::conv::winograd_s2::set_broken(broken);
+    };
+    let reset = || {
+        ops::conv::winograd_s2::set_enabled(true);
+        ops::conv::winograd_s2::set_broken(false);
+    };
+    f32_in_both_settings(c, set, reset, 2.0, "winograd_s2")?;
+    if !fits_transpose(c) {
+        return Ok(());
+    }
+    let inputs = conv_inputs(c, true);
+    fn forward<T: Float>(inputs: &[autograd::ndarray::ArrayD<f64>], c: &Case) -> autograd::ndarray::ArrayD<T> {
+        let g = Graph::<T>::inference();
+        let v: Vec<_> = inputs.iter().map(|a| g.constant(a.mapv(T::from_f64))).collect();
+        ops::conv_transpose3d(&v[0], &v[1], v.get(2), a3(&c.stride), a3(&c.pad), a3(&c.out_pad), a3(&c.dil))
+            .value()
+            .clone()
+    }
+    let want = forward::<f64>(&inputs, c);
+    let eps = 2.0 * 1e-6 * ((c.cin.max(c.cout) * 27) as f64 + 1.0);
+    for on in [true, false] {
+        set(on);
+        let got = forward::<f32>(&inputs, c);
+        reset();
+        prop_assert_eq!(got.shape(), want.shape());
+        for (a, b) in got.iter().zip(want.iter()) {
+            prop_assert!(
+                approx::abs_diff_eq!(*a as f64, *b, epsilon = eps),
+                "transposed forward {}: {} vs {}",
+                on,
+                a,
+                b
+            );
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    #[test]
+    fn conv3d_stride2_winograd_matches_f64(c in s2_case()) {
+        prop_assume!(fits(&c));
+        s2_matches_f64(&c, false)?;
+    }
+}
+
+/// The comparison above passes on the hourglasses' shape (odd and even sizes, 8 and 40
+/// channels) and catches a stride-2 Winograd with one sign of its output transform wrong.
+#[test]
+fn a_broken_stride2_winograd_fails_the_comparison() {
+    if !ops::conv::kernel::available() {
+        eprintln!("no AVX-512: the stride-2 Winograd does not run on this CPU, nothing to break");
+        return;
+    }
+    for (cin, cout, size) in [(8, 40, vec![5, 6, 19]), (40, 8, vec![4, 7, 8])] {
+        let c = Case {
+            batch: 2,
+            cin,
+            cout,
+            size,
+            k: vec![3; 3],
+            stride: vec![2; 3],
+            pad: vec![1; 3],
+            dil: vec![1; 3],
+            out_pad: vec![1; 3],
+            bias: true,
+            seed: 11,
+        };
+        assert!(s2_matches_f64(&c, false).is_ok(), "{cin} -> {cout}: the sound kernels pass");
+        assert!(s2_matches_f64(&c, true).is_err(), "{cin} -> {cout}: the broken kernels must fail");
+    }
+}

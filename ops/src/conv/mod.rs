@@ -20,6 +20,7 @@ pub mod lanes;
 mod outer_kernel;
 pub mod phase;
 pub mod winograd;
+pub mod winograd_s2;
 
 use std::cell::Cell;
 

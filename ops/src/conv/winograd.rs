@@ -84,11 +84,17 @@ pub fn set_broken(on: bool) {
     BROKEN.with(|e| e.set(on));
 }
 
+/// Whether Winograd is enabled on this thread (see [`set_enabled`]; the stride-2 path,
+/// `winograd_s2.rs`, follows the same switch).
+pub(super) fn enabled() -> bool {
+    ENABLED.with(|e| e.get())
+}
+
 /// Whether `g`, in f32, runs here: enabled, the tile kernel available (AVX-512, so
 /// x86-64 only), stride 1, dilation 1 and a kernel of 3x3x3 or 1x3x3.
 pub fn applies(g: &Geom) -> bool {
     cfg!(target_arch = "x86_64")
-        && ENABLED.with(|e| e.get())
+        && enabled()
         && super::kernel::enabled()
         && g.stride == [1; 3]
         && g.dil == [1; 3]
@@ -113,11 +119,11 @@ pub fn applies_forward(g: &Geom) -> bool {
 /// The tiles of a geometry: rows (image, tile depth, tile row) of `tw` tiles, grouped in
 /// chunks of `rows_per_chunk` rows.
 #[cfg(target_arch = "x86_64")]
-struct Tiling {
+pub(super) struct Tiling {
     /// Tile depths and rows per image, tiles per row.
     td: usize,
     th: usize,
-    tw: usize,
+    pub(super) tw: usize,
     /// Output depths per tile (2, or 1 for a kernel of depth 1).
     md: usize,
     rows: usize,
@@ -129,24 +135,27 @@ impl Tiling {
     /// The tiling of `g`'s output in chunks of about `chunk_tiles` tiles (whole rows, at
     /// least one).
     fn new(g: &Geom, batch: usize, chunk_tiles: usize) -> Tiling {
-        let [od, oh, ow] = g.out;
-        let (td, md) = if g.k[0] == 3 { (od.div_ceil(2), 2) } else { (od, 1) };
-        let (th, tw) = (oh.div_ceil(2), ow.div_ceil(2));
-        Tiling { td, th, tw, md, rows: batch * td * th, rows_per_chunk: (chunk_tiles / tw).max(1) }
+        Tiling::of(g.out, [if g.k[0] == 3 { 2 } else { 1 }, 2, 2], batch, chunk_tiles)
     }
-    fn chunks(&self) -> usize {
+    /// The tiling of `size` per image in tiles of `tile` (per axis) in chunks of about
+    /// `chunk_tiles` tiles (whole rows, at least one).
+    pub(super) fn of(size: [usize; 3], tile: [usize; 3], batch: usize, chunk_tiles: usize) -> Tiling {
+        let [td, th, tw] = std::array::from_fn(|a| size[a].div_ceil(tile[a]));
+        Tiling { td, th, tw, md: tile[0], rows: batch * td * th, rows_per_chunk: (chunk_tiles / tw).max(1) }
+    }
+    pub(super) fn chunks(&self) -> usize {
         self.rows.div_ceil(self.rows_per_chunk)
     }
     /// The rows of chunk `c`.
-    fn chunk(&self, c: usize) -> std::ops::Range<usize> {
+    pub(super) fn chunk(&self, c: usize) -> std::ops::Range<usize> {
         c * self.rows_per_chunk..((c + 1) * self.rows_per_chunk).min(self.rows)
     }
     /// (image, tile depth, tile row) of row `row`.
-    fn tile_row(&self, row: usize) -> (usize, usize, usize) {
+    pub(super) fn tile_row(&self, row: usize) -> (usize, usize, usize) {
         (row / (self.td * self.th), (row / self.th) % self.td, row % self.th)
     }
     /// Tiles per chunk at most.
-    fn chunk_tiles(&self) -> usize {
+    pub(super) fn chunk_tiles(&self) -> usize {
         self.rows_per_chunk * self.tw
     }
 }
@@ -593,7 +602,7 @@ unsafe fn at(m: [__m512; 4], s3: __m512) -> [__m512; 2] {
 /// `(v1, v3, ..., v31)`, one permute each.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn split_even_odd(lo: __m512, hi: __m512) -> (__m512, __m512) {
+pub(super) unsafe fn split_even_odd(lo: __m512, hi: __m512) -> (__m512, __m512) {
     let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
     let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
     (_mm512_permutex2var_ps(lo, even, hi), _mm512_permutex2var_ps(lo, odd, hi))
@@ -602,7 +611,7 @@ unsafe fn split_even_odd(lo: __m512, hi: __m512) -> (__m512, __m512) {
 /// The first `min(k, 16)` lanes.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn mask(k: usize) -> u16 {
+pub(super) fn mask(k: usize) -> u16 {
     let k = k.min(16) as u32;
     ((1u32 << k) - 1) as u16
 }
