@@ -20,7 +20,7 @@
 //!   convolution of `dy` with the flipped kernel, [`input_grad_fast`]) and the weight
 //!   gradient;
 //! - the input gradient of a stride-2 3x3x3 convolution of padding 1 (the forward of the
-//!   hourglasses' transposed convolutions) takes the stride-2 Winograd (`winograd_s2.rs`);
+//!   hourglasses' transposed convolutions) takes the stride-2 Winograd (`winograd_s2/`);
 //! - every other convolution takes the phase kernels (`phase.rs`): the forward reads the
 //!   input split into its stride phases, the input gradient of a strided convolution (the
 //!   forward of a strided transposed one) is one stride-1 convolution of `dy` per phase
@@ -273,7 +273,7 @@ fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Opti
 /// w[co, ci, t] dy[co, i + pad - t dil]`, that is `dy` convolved with the kernel flipped on
 /// every axis and its channel axes swapped, under padding `dil (k - 1) - pad` (`None` when
 /// that would be negative or [`forward_fast`] declines). Of a strided one by the stride-2
-/// Winograd where it applies (`winograd_s2.rs`), else by phases (`phase.rs`).
+/// Winograd where it applies (`winograd_s2/`), else by phases (`phase.rs`).
 #[cfg(target_arch = "x86_64")]
 fn input_grad_fast<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Option<Vec<T>> {
     if g.stride != [1, 1, 1] {

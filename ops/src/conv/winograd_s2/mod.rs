@@ -1,0 +1,313 @@
+//! Winograd for f32 3x3x3 convolutions of stride 2 and padding 1 (the hourglasses'
+//! downsampling convolutions): their input gradient (`input_grad.rs`), which is also the
+//! forward of the transposed convolutions that upsample.
+//!
+//! **Along one axis** a stride-2 3-tap convolution splits by parity into a one-tap and a
+//! two-tap part, and F(2, 2) computes two values of the two-tap part with three products
+//! instead of four: a tile's four inputs take five products where the direct sum takes
+//! six, with coefficients 0 and +-1 only (`input_grad.rs` gives the points, products and
+//! outputs). **In 3-D** the transforms are these on every axis: per tile and channel pair
+//! 125 products where the direct convolution takes 216 (1.73x fewer), from four weight
+//! points per axis (64 in all, each the sum of one or two taps per axis).
+//!
+//! The forward by the same transform (five input points per axis, 125 a tile, two
+//! outputs) was built and measured slower than the lane kernel (`lanes.rs`): 1.4x the
+//! time at 32 -> 64 channels (48x32x64), 1.42-1.81x at 64 and 128 channels, 0.77x only at
+//! 32 -> 32. Its per-product GEMMs sum over the input channels alone (32 to 128), where
+//! the direct kernel sums over 27 times as many taps, and the weights of every product
+//! stream past each chunk of tiles; so the forward keeps the lane kernel.
+//!
+//! Per chunk of tiles ([`run`]): the input transform `V[c_in, v, t]` of the source, one
+//! GEMM per product `M[c_out, p, t] = sum_{c_in} U[u(p), c_in, c_out] V[c_in, v(p), t]` on
+//! the tile kernel (`kernel.rs`, `V`'s rows its right operand as they lie), and the output
+//! transform of `M` into the result. The products run in the order of their weight
+//! points, so that each block of `U` is read once a chunk; `V` and `M` are laid out
+//! channel by channel, so that the transforms read and write one contiguous block per
+//! channel and row of tiles. The results differ from the direct convolution's by rounding
+//! only; every output value is written once, by the chunk that holds its tile, so the sums
+//! run in a fixed order whatever the threads.
+
+#[cfg(target_arch = "x86_64")]
+mod input_grad;
+
+use std::cell::Cell;
+
+use super::geometry::Geom;
+#[cfg(target_arch = "x86_64")]
+use super::winograd::Tiling;
+#[cfg(target_arch = "x86_64")]
+use crate::parallel::{for_groups, SharedMut};
+
+#[cfg(target_arch = "x86_64")]
+pub use input_grad::input_grad;
+
+thread_local! {
+    static ENABLED: Cell<bool> = const { Cell::new(true) };
+    static BROKEN: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Turns this path on (the default) or off for convolutions called from this thread;
+/// off, they take the lane or the phase kernels. For benchmarks and tests.
+pub fn set_enabled(on: bool) {
+    ENABLED.with(|e| e.set(on));
+}
+
+/// A deliberately wrong variant (one sign of the output transform flipped) for
+/// convolutions called from this thread: the tests use it to show that their comparison
+/// catches a broken kernel. Never set outside tests.
+#[doc(hidden)]
+pub fn set_broken(on: bool) {
+    BROKEN.with(|e| e.set(on));
+}
+
+/// Whether the broken variant is on (see [`set_broken`]).
+#[cfg(target_arch = "x86_64")]
+fn broken() -> bool {
+    BROKEN.with(|b| b.get())
+}
+
+/// Fewest channels on either side for which the transforms pay: they cost per channel,
+/// the products they save per channel pair.
+const MIN_CHANNELS: usize = 8;
+
+/// Whether the input gradient of `g`, in f32, runs here: enabled (and
+/// Winograd with it), the tile kernel available, a 3x3x3 kernel of stride 2, padding 1
+/// and dilation 1 on every axis, and [`MIN_CHANNELS`] each way.
+pub fn applies(g: &Geom) -> bool {
+    cfg!(target_arch = "x86_64")
+        && ENABLED.with(|e| e.get())
+        && super::winograd::enabled()
+        && super::kernel::enabled()
+        && g.k == [3; 3]
+        && g.stride == [2; 3]
+        && g.pad == [1; 3]
+        && g.dil == [1; 3]
+        && g.cin.min(g.cout) >= MIN_CHANNELS
+}
+
+/// Bytes of a chunk's `V` and `M` together, about: they should stay in L2 beside the
+/// weights streaming past. Tiles per chunk are this over a tile's bytes, between 16 and
+/// 32 (the tile kernel's register block is 32 positions). Measured on the transposed
+/// convolution's forward (64 -> 32 channels to 48x32x64, 32 KB a tile; same process,
+/// alternating, median of 20 against 32 tiles): 16 tiles 1.07x the time, 48 1.08x, 64
+/// 1.12x, 128 1.48x on two threads; 16 1.16x, 48 1.11x, 64 1.07x on one. With 32 tiles
+/// at 64 KB a tile (64 -> 128 channels at 24x16x32), the strided convolution's backward
+/// was 1.12x slower than on the phase kernels, with 16 0.91x the time.
+#[cfg(target_arch = "x86_64")]
+const CHUNK_BYTES: usize = 1 << 20;
+
+/// One side of the transform: its channels and points per tile (input side) or products
+/// per tile (output side).
+#[cfg(target_arch = "x86_64")]
+struct Side {
+    channels: usize,
+    per_tile: usize,
+}
+
+/// The chunk loop of the transform. `tl` tiles the result in
+/// chunks; `input(c, row, dst, t)` writes the input transform of source channel `c` and
+/// tile row `row` (point `v` of the row's tile `j` at `dst[v t + j]`, `t` the chunk's
+/// tiles); `products` are `(p, v(p), u(p))`; `u` holds `U[u, c_in, c_out]`;
+/// `output(c, row, src, t)` writes result channel `c` of tile row `row` from its products
+/// (product `p` of tile `j` at `src[p t + j]`).
+///
+/// # Safety
+/// `input` writes every point of every tile of its row and nothing else of `dst`;
+/// `output` writes only the result values of its channel and tile row (which no other
+/// row's call writes).
+#[cfg(target_arch = "x86_64")]
+unsafe fn run(
+    tl: &Tiling,
+    from: Side,
+    to: Side,
+    products: &[(usize, usize, usize)],
+    u: &[f32],
+    input: impl Fn(usize, usize, *mut f32, usize) + Sync,
+    output: impl Fn(usize, usize, *const f32, usize) + Sync,
+) {
+    let block = from.channels * to.channels;
+    for_groups(tl.chunks(), |_, range| {
+        // per channel, its points' (products') rows one after the other, a block a
+        // little longer than its rows, so that the channels' rows do not all start in one
+        // L1 set
+        let (vs, ms) = (from.per_tile * tl.chunk_tiles() + 16, to.per_tile * tl.chunk_tiles() + 16);
+        let mut v = vec![0f32; from.channels * vs];
+        let mut m = vec![0f32; to.channels * ms];
+        let offs = super::kernel::strided_rows(from.channels, vs);
+        for c in range {
+            let rows = tl.chunk(c);
+            let t = rows.len() * tl.tw;
+            // channel by channel, so that consecutive rows read overlapping source lines
+            for ch in 0..from.channels {
+                for row in rows.clone() {
+                    let dst = &mut v[ch * vs + (row - rows.start) * tl.tw..];
+                    assert!(dst.len() > (from.per_tile - 1) * t + tl.tw - 1);
+                    input(ch, row, dst.as_mut_ptr(), t);
+                }
+            }
+            for &(p, vp, up) in products {
+                // SAFETY: the kernel is available (`applies`); V's rows of point vp
+                // (`from.channels`, vs apart) hold t tiles each, U[up] is `from.channels x
+                // to.channels` weights, M's rows of product p (`to.channels`, ms apart) t
+                // each, all this group's own
+                super::kernel::tile_gemm(
+                    t,
+                    v[vp * t..].as_ptr(),
+                    &offs,
+                    to.channels,
+                    &u[up * block..(up + 1) * block],
+                    None,
+                    m[p * t..].as_mut_ptr(),
+                    ms,
+                );
+            }
+            for row in rows.clone() {
+                for ch in 0..to.channels {
+                    let src = &m[ch * ms + (row - rows.start) * tl.tw..];
+                    assert!(src.len() > (to.per_tile - 1) * t + tl.tw - 1);
+                    output(ch, row, src.as_ptr(), t);
+                }
+            }
+        }
+    });
+}
+
+/// Tiles per chunk for `from` and `to` (see [`CHUNK_BYTES`]).
+#[cfg(target_arch = "x86_64")]
+fn chunk_tiles(from: &Side, to: &Side) -> usize {
+    (CHUNK_BYTES / ((from.per_tile * from.channels + to.per_tile * to.channels) * 4)).clamp(16, 32)
+}
+
+/// Every product `(p, v(p), u(p))` of the 3-D transform whose per-axis product `q` reads
+/// point `point[q]` (of `points` per axis) and weight point `weight[q]` (of 4); indices
+/// `(d 5 + h) 5 + w` for the products, alike for the points and weight points; in the
+/// order of their weight points.
+#[cfg(target_arch = "x86_64")]
+fn products(point: &[usize; 5], points: usize, weight: &[usize; 5]) -> Vec<(usize, usize, usize)> {
+    let mut ps: Vec<(usize, usize, usize)> = (0..125)
+        .map(|p| {
+            let (d, h, w) = (p / 25, (p / 5) % 5, p % 5);
+            let at = |t: &[usize; 5], n: usize| (t[d] * n + t[h]) * n + t[w];
+            (p, at(point, points), at(weight, 4))
+        })
+        .collect();
+    ps.sort_by_key(|&(p, _, u)| (u, p));
+    ps
+}
+
+/// The weight points of one axis from its taps: `(w2, w0 + w2, w0, w1)`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn weight_points(w0: f32, w1: f32, w2: f32) -> [f32; 4] {
+    [w2, w0 + w2, w0, w1]
+}
+
+/// `U[u, co, ci]` for the GEMMs of [`run`] (which sum over the convolution's output
+/// channels `co`): the taps of `w [cout, cin, 3, 3, 3]` transformed by [`weight_points`]
+/// on each axis, for the 64 weight points `u = (d 4 + h) 4 + w`. In parallel over `co`;
+/// each first gathers its taps as `[tap][ci]`, so that every stage runs over contiguous
+/// channels and the last writes `U`'s rows directly.
+#[cfg(target_arch = "x86_64")]
+fn weight_transform(w: &[f32], cout: usize, cin: usize) -> Vec<f32> {
+    let (n_in, n_out) = (cout, cin);
+    let mut u = vec![0f32; 64 * n_in * n_out];
+    let up = SharedMut(u.as_mut_ptr());
+    for_groups(n_in, |_, cs| {
+        let mut taps = vec![0f32; 27 * n_out];
+        let mut cols = vec![0f32; 36 * n_out];
+        let mut rows = vec![0f32; 48 * n_out];
+        for c in cs {
+            for o in 0..n_out {
+                for (t, &v) in w[(c * cin + o) * 27..][..27].iter().enumerate() {
+                    taps[t * n_out + o] = v;
+                }
+            }
+            // along columns, rows, then depth: (kd, kh, kw) -> (kd, kh, q) -> (kd, r, q)
+            // -> (s, r, q), each line `n_out` values
+            for kdh in 0..9 {
+                axis(&taps[kdh * 3 * n_out..], 1, &mut cols[kdh * 4 * n_out..], 1, n_out);
+            }
+            for kd in 0..3 {
+                for q in 0..4 {
+                    axis(&cols[(kd * 12 + q) * n_out..], 4, &mut rows[(kd * 16 + q) * n_out..], 4, n_out);
+                }
+            }
+            for rq in 0..16 {
+                // SAFETY: the rows (s, rq, c) of U, inside it; channel c is this group's
+                let mut dst: [&mut [f32]; 4] = std::array::from_fn(|s| unsafe {
+                    std::slice::from_raw_parts_mut(up.get().add(((s * 16 + rq) * n_in + c) * n_out), n_out)
+                });
+                let l = |kd: usize| &rows[(kd * 16 + rq) * n_out..][..n_out];
+                for o in 0..n_out {
+                    for (d, v) in dst.iter_mut().zip(weight_points(l(0)[o], l(1)[o], l(2)[o])) {
+                        d[o] = v;
+                    }
+                }
+            }
+        }
+    });
+    u
+}
+
+/// [`weight_points`] along one axis over lines of `n` values: taps at lines `k step`
+/// (k < 3) of `src` to points at lines `q dstep` (q < 4) of `dst`.
+#[cfg(target_arch = "x86_64")]
+fn axis(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
+    let l = |k: usize| &src[k * step * n..][..n];
+    let (a, b, c) = (l(0), l(1), l(2));
+    for i in 0..n {
+        for (q, v) in weight_points(a[i], b[i], c[i]).into_iter().enumerate() {
+            dst[q * dstep * n + i] = v;
+        }
+    }
+}
+
+/// Interleaves `a` and `b` lane by lane: `(a0, b0, ..., a7, b7)` and `(a8, b8, ..., a15,
+/// b15)`, one permute each.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn zip(a: std::arch::x86_64::__m512, b: std::arch::x86_64::__m512) -> [std::arch::x86_64::__m512; 2] {
+    use std::arch::x86_64::*;
+    let lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    let hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    [_mm512_permutex2var_ps(a, lo, b), _mm512_permutex2var_ps(a, hi, b)]
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn products_cover_every_index_once_by_weight_point() {
+        let ps = products(&input_grad::POINT, 4, &input_grad::WEIGHT);
+        let mut seen: Vec<usize> = ps.iter().map(|p| p.0).collect();
+        seen.sort_unstable();
+        assert_eq!(seen, (0..125).collect::<Vec<_>>());
+        assert!(ps.windows(2).all(|w| w[0].2 <= w[1].2));
+        assert!(ps.iter().all(|&(_, v, u)| v < 64 && u < 64));
+    }
+
+    /// The weight transform against the per-axis formula written out, for a few weight
+    /// points and channel pairs.
+    #[test]
+    fn weight_points_of_3d_taps() {
+        let (cout, cin) = (3, 2);
+        let w: Vec<f32> = (0..cout * cin * 27).map(|i| ((i * 37) % 29) as f32 - 14.0).collect();
+        let u = weight_transform(&w, cout, cin);
+        for (co, ci, ud, uh, uw) in [(0, 0, 0, 0, 0), (2, 1, 1, 3, 2), (1, 0, 3, 1, 1)] {
+            let taps = &w[(co * cin + ci) * 27..][..27];
+            // per axis, the taps a weight point sums: (w2), (w0 + w2), (w0), (w1)
+            let sums: [&[usize]; 4] = [&[2], &[0, 2], &[0], &[1]];
+            let mut want = 0.0;
+            for &kd in sums[ud] {
+                for &kh in sums[uh] {
+                    for &kw in sums[uw] {
+                        want += taps[(kd * 3 + kh) * 3 + kw];
+                    }
+                }
+            }
+            let got = u[((((ud * 4 + uh) * 4 + uw) * cout) + co) * cin + ci];
+            assert_eq!(got, want, "({co}, {ci}) at ({ud}, {uh}, {uw})");
+        }
+    }
+}
