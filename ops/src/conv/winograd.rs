@@ -85,7 +85,7 @@ pub fn set_broken(on: bool) {
 }
 
 /// Whether Winograd is enabled on this thread (see [`set_enabled`]; the stride-2 path,
-/// `winograd_s2.rs`, follows the same switch).
+/// `winograd_s2/`, follows the same switch).
 pub(super) fn enabled() -> bool {
     ENABLED.with(|e| e.get())
 }

@@ -66,8 +66,10 @@ fn broken() -> bool {
     BROKEN.with(|b| b.get())
 }
 
-/// Fewest channels on either side for which the transforms pay: they cost per channel,
-/// the products they save per channel pair.
+/// Fewest channels on either side for this path: the transforms cost per channel, the
+/// products they save per channel pair. Against the phase kernels at 48x32x64 (`dy`
+/// channels -> `dx` channels, one thread, median of 10 paired runs): 8 -> 8 0.95x the
+/// time, 16 -> 16 0.71x, 32 -> 8 and 8 -> 32 0.79x.
 const MIN_CHANNELS: usize = 8;
 
 /// Whether the input gradient of `g`, in f32, runs here: enabled (and
