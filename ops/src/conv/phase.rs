@@ -405,8 +405,6 @@ unsafe fn interleave(to: *mut f32, lo: &[f32], hi: &[f32]) {
 #[target_feature(enable = "avx512f")]
 unsafe fn interleave_avx512(to: *mut f32, lo: &[f32], hi: &[f32]) {
     use std::arch::x86_64::*;
-    let first = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
-    let second = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
     let mask = |lanes: usize| ((1u32 << lanes.min(16)) - 1) as __mmask16;
     let total = lo.len() + hi.len();
     let mut j = 0;
@@ -415,8 +413,9 @@ unsafe fn interleave_avx512(to: *mut f32, lo: &[f32], hi: &[f32]) {
         let b = _mm512_maskz_loadu_ps(mask(hi.len().saturating_sub(j)), hi.as_ptr().add(j));
         // the values from column 2 j on: a prefix of the 32 (lo and hi alternate)
         let left = total - 2 * j;
-        _mm512_mask_storeu_ps(to.add(2 * j), mask(left), _mm512_permutex2var_ps(a, first, b));
-        _mm512_mask_storeu_ps(to.add(2 * j + 16), mask(left.saturating_sub(16)), _mm512_permutex2var_ps(a, second, b));
+        let [first, second] = super::winograd::zip(a, b);
+        _mm512_mask_storeu_ps(to.add(2 * j), mask(left), first);
+        _mm512_mask_storeu_ps(to.add(2 * j + 16), mask(left.saturating_sub(16)), second);
         j += 16;
     }
 }

@@ -608,6 +608,16 @@ pub(super) unsafe fn split_even_odd(lo: __m512, hi: __m512) -> (__m512, __m512) 
     (_mm512_permutex2var_ps(lo, even, hi), _mm512_permutex2var_ps(lo, odd, hi))
 }
 
+/// Interleaves `a` and `b` lane by lane, the inverse of [`split_even_odd`]: `(a0, b0, ...,
+/// a7, b7)` and `(a8, b8, ..., a15, b15)`, one permute each.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(super) unsafe fn zip(a: __m512, b: __m512) -> [__m512; 2] {
+    let lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    let hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    [_mm512_permutex2var_ps(a, lo, b), _mm512_permutex2var_ps(a, hi, b)]
+}
+
 /// The first `min(k, 16)` lanes.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
@@ -711,8 +721,6 @@ unsafe fn output_row<const AD: usize>(
     broken: bool,
     out: &[[*mut f32; 2]; 2],
 ) {
-    let lo_idx = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
-    let hi_idx = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
     let (b, s3) = (_mm512_set1_ps(bias), _mm512_set1_ps(if broken { -1.0 } else { 1.0 }));
     let zero = _mm512_setzero_ps();
     let md = if AD == 4 { 2 } else { 1 };
@@ -748,12 +756,9 @@ unsafe fn output_row<const AD: usize>(
                 let [v0, v1] = at(*h, s3);
                 let (v0, v1) = (_mm512_add_ps(v0, b), _mm512_add_ps(v1, b));
                 let left = ow_n - 2 * t;
-                _mm512_mask_storeu_ps(o.add(2 * t), mask(left), _mm512_permutex2var_ps(v0, lo_idx, v1));
-                _mm512_mask_storeu_ps(
-                    o.wrapping_add(2 * t + 16),
-                    mask(left.saturating_sub(16)),
-                    _mm512_permutex2var_ps(v0, hi_idx, v1),
-                );
+                let [lo, hi] = zip(v0, v1);
+                _mm512_mask_storeu_ps(o.add(2 * t), mask(left), lo);
+                _mm512_mask_storeu_ps(o.wrapping_add(2 * t + 16), mask(left.saturating_sub(16)), hi);
             }
         }
         t += 16;

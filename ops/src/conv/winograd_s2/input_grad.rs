@@ -20,8 +20,8 @@
 use std::arch::x86_64::*;
 
 use super::super::geometry::Geom;
-use super::super::winograd::{mask, split_even_odd, Tiling};
-use super::{run, zip, Side};
+use super::super::winograd::{mask, split_even_odd, zip, Tiling};
+use super::{run, Side};
 
 /// Per axis: the input point each product reads (A, B, C, D = 0..4) and the weight point
 /// it multiplies (`w2, w0 + w2, w0, w1` = 0..4).

@@ -211,36 +211,35 @@ fn weight_points(w0: f32, w1: f32, w2: f32) -> [f32; 4] {
 /// channels and the last writes `U`'s rows directly.
 #[cfg(target_arch = "x86_64")]
 fn weight_transform(w: &[f32], cout: usize, cin: usize) -> Vec<f32> {
-    let (n_in, n_out) = (cout, cin);
-    let mut u = vec![0f32; 64 * n_in * n_out];
+    let mut u = vec![0f32; 64 * cout * cin];
     let up = SharedMut(u.as_mut_ptr());
-    for_groups(n_in, |_, cs| {
-        let mut taps = vec![0f32; 27 * n_out];
-        let mut cols = vec![0f32; 36 * n_out];
-        let mut rows = vec![0f32; 48 * n_out];
+    for_groups(cout, |_, cs| {
+        let mut taps = vec![0f32; 27 * cin];
+        let mut cols = vec![0f32; 36 * cin];
+        let mut rows = vec![0f32; 48 * cin];
         for c in cs {
-            for o in 0..n_out {
+            for o in 0..cin {
                 for (t, &v) in w[(c * cin + o) * 27..][..27].iter().enumerate() {
-                    taps[t * n_out + o] = v;
+                    taps[t * cin + o] = v;
                 }
             }
             // along columns, rows, then depth: (kd, kh, kw) -> (kd, kh, q) -> (kd, r, q)
-            // -> (s, r, q), each line `n_out` values
+            // -> (s, r, q), each line `cin` values
             for kdh in 0..9 {
-                axis(&taps[kdh * 3 * n_out..], 1, &mut cols[kdh * 4 * n_out..], 1, n_out);
+                axis(&taps[kdh * 3 * cin..], 1, &mut cols[kdh * 4 * cin..], 1, cin);
             }
             for kd in 0..3 {
                 for q in 0..4 {
-                    axis(&cols[(kd * 12 + q) * n_out..], 4, &mut rows[(kd * 16 + q) * n_out..], 4, n_out);
+                    axis(&cols[(kd * 12 + q) * cin..], 4, &mut rows[(kd * 16 + q) * cin..], 4, cin);
                 }
             }
             for rq in 0..16 {
                 // SAFETY: the rows (s, rq, c) of U, inside it; channel c is this group's
                 let mut dst: [&mut [f32]; 4] = std::array::from_fn(|s| unsafe {
-                    std::slice::from_raw_parts_mut(up.get().add(((s * 16 + rq) * n_in + c) * n_out), n_out)
+                    std::slice::from_raw_parts_mut(up.get().add(((s * 16 + rq) * cout + c) * cin), cin)
                 });
-                let l = |kd: usize| &rows[(kd * 16 + rq) * n_out..][..n_out];
-                for o in 0..n_out {
+                let l = |kd: usize| &rows[(kd * 16 + rq) * cin..][..cin];
+                for o in 0..cin {
                     for (d, v) in dst.iter_mut().zip(weight_points(l(0)[o], l(1)[o], l(2)[o])) {
                         d[o] = v;
                     }
@@ -262,17 +261,6 @@ fn axis(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
             dst[q * dstep * n + i] = v;
         }
     }
-}
-
-/// Interleaves `a` and `b` lane by lane: `(a0, b0, ..., a7, b7)` and `(a8, b8, ..., a15,
-/// b15)`, one permute each.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn zip(a: std::arch::x86_64::__m512, b: std::arch::x86_64::__m512) -> [std::arch::x86_64::__m512; 2] {
-    use std::arch::x86_64::*;
-    let lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
-    let hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
-    [_mm512_permutex2var_ps(a, lo, b), _mm512_permutex2var_ps(a, hi, b)]
 }
 
 #[cfg(all(test, target_arch = "x86_64"))]
