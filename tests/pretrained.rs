@@ -27,10 +27,8 @@ fn the_shipped_model_reproduces_its_recorded_validation() {
     assert!(err.contains("using the shipped pretrained model"), "says which weights: {err}");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let (epe, want) = (v["epe"].as_f64().unwrap(), rec["epe"].as_f64().unwrap());
-    #[cfg(target_arch = "x86_64")]
-    let exact = std::arch::is_x86_feature_detected!("avx512f");
-    #[cfg(not(target_arch = "x86_64"))]
-    let exact = false;
+    // the vector kernels give the same bits on AVX-512 and AVX2 (`ops/src/conv/simd/`)
+    let exact = ops::conv::kernel::available();
     eprintln!("validation EPE {epe} (recorded {want}, {})", if exact { "bit for bit" } else { "within 1e-3" });
     if exact {
         assert_eq!(epe, want, "the recorded EPE, bit for bit at {threads} threads");

@@ -1,4 +1,4 @@
-//! The f32 weight-gradient kernel on AVX-512: `C[i, j] += sum_k A[i, k] B[j, k]`, both
+//! The f32 weight-gradient kernel on AVX-512 or AVX2 (`simd/`): `C[i, j] += sum_k A[i, k] B[j, k]`, both
 //! operands read in place as rows of runs ("lines") of `w` consecutive values:
 //! ```text
 //! C[i ldc + j] += sum_l sum_{x < w} a[i lda + a_lo[l] + x] * b[b_offs[j] + b_lo[l] + x]
@@ -12,12 +12,16 @@
 //! is copied.
 //!
 //! Register block: 4 rows of `A` by 4 of `B`, 16 accumulators of 16 lanes, 8 loads per 16
-//! multiply-adds. At the end of the lines the 16 accumulators are summed across their
-//! lanes in one transposing tree (45 instructions for the 16 sums). Every sum runs in a
+//! multiply-adds (on AVX2, 2 by 2). At the end of the lines the 16 accumulators are summed
+//! across their lanes in one transposing tree (45 instructions for the 16 sums; the same
+//! tree per vector on AVX2, so the same bits). Every sum runs in a
 //! fixed order (lanes, then the tree), so results do not depend on threads.
 
 #[cfg(target_arch = "x86_64")]
-use std::arch::x86_64::*;
+use std::arch::x86_64::{_mm_add_ps, _mm_loadu_ps, _mm_storeu_ps};
+
+#[cfg(target_arch = "x86_64")]
+use super::simd::{self, Isa, Kernel};
 
 /// Rows of `A` and of `B` per register block.
 const MB: usize = 4;
@@ -49,7 +53,7 @@ pub unsafe fn dot_gemm(
     if m == 0 || w == 0 || b_offs.is_empty() {
         return;
     }
-    dot_gemm_avx512(m, w, a, lda, a_lo, b, b_offs, b_lo, c, ldc)
+    simd::run(DotGemm { m, w, a, lda, a_lo, b, b_offs, b_lo, c, ldc })
 }
 
 /// The kernel's stand-in off x86-64, where no caller reaches it (see `kernel.rs`).
@@ -73,70 +77,94 @@ pub unsafe fn dot_gemm(
     unreachable!("the weight-gradient kernel runs on x86-64 only, and callers check `enabled` first")
 }
 
+/// [`dot_gemm`]'s arguments, for [`simd::run`].
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn dot_gemm_avx512(
+struct DotGemm<'a> {
     m: usize,
     w: usize,
     a: *const f32,
     lda: usize,
-    a_lo: &[usize],
+    a_lo: &'a [usize],
     b: *const f32,
-    b_offs: &[usize],
-    b_lo: &[usize],
+    b_offs: &'a [usize],
+    b_lo: &'a [usize],
     c: *mut f32,
     ldc: usize,
-) {
-    let n = b_offs.len();
-    // lane masks of the 16-wide steps along a line: all full but the last
-    let steps = w.div_ceil(16);
-    let last = (1u32 << (w - 16 * (steps - 1))) - 1;
-    // A's rows in groups of [`GROUP`]: a group's lines stay in L1 while every block of B
-    // passes, and each block of B, loaded once per group, serves the group's blocks
-    for ig in (0..m).step_by(GROUP) {
-        for j0 in (0..n).step_by(MB) {
-            // rows past the end repeat the last one (valid to read); their sums are dropped
-            let rb: [*const f32; MB] = std::array::from_fn(|j| b.add(b_offs[(j0 + j).min(n - 1)]));
-            for i0 in (ig..(ig + GROUP).min(m)).step_by(MB) {
-                let ra: [*const f32; MB] = std::array::from_fn(|i| a.add((i0 + i).min(m - 1) * lda));
-                let mut acc = [_mm512_setzero_ps(); MB * MB];
-                for (&la, &lb) in a_lo.iter().zip(b_lo) {
-                    for s in 0..steps {
-                        let k = 16 * s;
-                        let mask = if s + 1 == steps { last as __mmask16 } else { 0xffff };
-                        let bv: [__m512; MB] = std::array::from_fn(|j| _mm512_maskz_loadu_ps(mask, rb[j].add(lb + k)));
-                        for i in 0..MB {
-                            let av = _mm512_maskz_loadu_ps(mask, ra[i].add(la + k));
-                            for j in 0..MB {
-                                acc[i * MB + j] = _mm512_fmadd_ps(av, bv[j], acc[i * MB + j]);
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Kernel for DotGemm<'_> {
+    type Out = ();
+    /// Blocks of [`MB`] x [`MB`] on AVX-512, of 2 x 2 on AVX2 (16 registers of 8 lanes
+    /// hold a quarter of the accumulators).
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        if I::WIDE {
+            self.blocks::<I, MB>()
+        } else {
+            self.blocks::<I, 2>()
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl DotGemm<'_> {
+    #[inline(always)]
+    unsafe fn blocks<I: Isa, const B: usize>(&self) {
+        let DotGemm { m, w, a, lda, a_lo, b, b_offs, b_lo, c, ldc } = *self;
+        let n = b_offs.len();
+        // lane masks of the 16-wide steps along a line: all full but the last
+        let steps = w.div_ceil(16);
+        let last = I::mask(simd::first(w - 16 * (steps - 1)));
+        let full = I::mask(0xffff);
+        // A's rows in groups of [`GROUP`]: a group's lines stay in L1 while every block of B
+        // passes, and each block of B, loaded once per group, serves the group's blocks
+        for ig in (0..m).step_by(GROUP) {
+            for j0 in (0..n).step_by(B) {
+                // rows past the end repeat the last one (valid to read); their sums are dropped
+                let rb: [*const f32; B] = std::array::from_fn(|j| b.add(b_offs[(j0 + j).min(n - 1)]));
+                for i0 in (ig..(ig + GROUP).min(m)).step_by(B) {
+                    let ra: [*const f32; B] = std::array::from_fn(|i| a.add((i0 + i).min(m - 1) * lda));
+                    let mut acc = [[I::zero(); B]; B];
+                    for (&la, &lb) in a_lo.iter().zip(b_lo) {
+                        for s in 0..steps {
+                            let k = 16 * s;
+                            let mask = if s + 1 == steps { last } else { full };
+                            let mut bv = [I::zero(); B];
+                            for (j, v) in bv.iter_mut().enumerate() {
+                                *v = I::load_m(mask, rb[j].add(lb + k));
+                            }
+                            for i in 0..B {
+                                let av = I::load_m(mask, ra[i].add(la + k));
+                                for j in 0..B {
+                                    acc[i][j] = I::fmadd(av, bv[j], acc[i][j]);
+                                }
                             }
                         }
                     }
-                }
-                let sums = lane_sums(&acc);
-                // row i's four sums are the vector's 128-bit block i: added to C's row as one
-                // 4-wide vector where the block is whole (through memory, a 512-bit store
-                // read back in 128-bit parts stalls on store forwarding)
-                let (rows, cols) = (MB.min(m - i0), MB.min(n - j0));
-                if cols == MB {
-                    let block = [
-                        _mm512_extractf32x4_ps::<0>(sums),
-                        _mm512_extractf32x4_ps::<1>(sums),
-                        _mm512_extractf32x4_ps::<2>(sums),
-                        _mm512_extractf32x4_ps::<3>(sums),
-                    ];
-                    for (i, &b) in block.iter().enumerate().take(rows) {
-                        let row = c.add((i0 + i) * ldc + j0);
-                        _mm_storeu_ps(row, _mm_add_ps(_mm_loadu_ps(row), b));
-                    }
-                } else {
-                    let mut s = [0f32; 16];
-                    _mm512_storeu_ps(s.as_mut_ptr(), sums);
-                    for i in 0..rows {
-                        for j in 0..cols {
-                            *c.add((i0 + i) * ldc + j0 + j) += s[i * MB + j];
+                    let (rows, cols) = (B.min(m - i0), B.min(n - j0));
+                    let row = |i: usize| c.add((i0 + i) * ldc + j0);
+                    if B == 4 {
+                        // row i's four sums are block i: added to C's row as one 4-wide
+                        // vector where the block is whole (through memory, a 512-bit store
+                        // read back in 128-bit parts stalls on store forwarding)
+                        let sums = I::lane_sums16(&std::array::from_fn(|q| acc[q / 4][q % 4]));
+                        if cols == 4 {
+                            for (i, &s) in sums.iter().enumerate().take(rows) {
+                                _mm_storeu_ps(row(i), _mm_add_ps(_mm_loadu_ps(row(i)), s));
+                            }
+                            continue;
                         }
+                        let mut v = [0f32; 16];
+                        for (i, &s) in sums.iter().enumerate() {
+                            _mm_storeu_ps(v[4 * i..].as_mut_ptr(), s);
+                        }
+                        add_sums(&v, 4, rows, cols, row);
+                    } else {
+                        let mut v = [0f32; 4];
+                        let four: [I::V; 4] = std::array::from_fn(|q| acc[q / 2][q % 2]);
+                        _mm_storeu_ps(v.as_mut_ptr(), I::lane_sums4(&four));
+                        add_sums(&v, 2, rows, cols, row);
                     }
                 }
             }
@@ -144,28 +172,15 @@ unsafe fn dot_gemm_avx512(
     }
 }
 
-/// `r[q] = sum of the lanes of v[q]`, by a transposing tree: pairs within 128-bit blocks,
-/// then quadruples, then across blocks.
+/// `row(i)[j] += v[i per + j]` for `i < rows`, `j < cols`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-unsafe fn lane_sums(v: &[__m512; 16]) -> __m512 {
-    // t[p]: per 128-bit block [v0 a+c, v1 a+c, v0 b+d, v1 b+d] of the pair (v 2p, v 2p+1)
-    let t: [__m512; 8] = std::array::from_fn(|p| {
-        let (x, y) = (v[2 * p], v[2 * p + 1]);
-        _mm512_add_ps(_mm512_unpacklo_ps(x, y), _mm512_unpackhi_ps(x, y))
-    });
-    // u[g]: per block the block's sums of v 4g .. v 4g+3
-    let u: [__m512; 4] = std::array::from_fn(|g| {
-        let (x, y) = (t[2 * g], t[2 * g + 1]);
-        _mm512_add_ps(_mm512_shuffle_ps::<0x44>(x, y), _mm512_shuffle_ps::<0xEE>(x, y))
-    });
-    // blocks [u0 b0+b2, u0 b1+b3, u1 b0+b2, u1 b1+b3], and likewise of u2, u3
-    let x: [__m512; 2] = std::array::from_fn(|h| {
-        let (p, q) = (u[2 * h], u[2 * h + 1]);
-        _mm512_add_ps(_mm512_shuffle_f32x4::<0x44>(p, q), _mm512_shuffle_f32x4::<0xEE>(p, q))
-    });
-    _mm512_add_ps(_mm512_shuffle_f32x4::<0x88>(x[0], x[1]), _mm512_shuffle_f32x4::<0xDD>(x[0], x[1]))
+#[inline(always)]
+unsafe fn add_sums(v: &[f32], per: usize, rows: usize, cols: usize, row: impl Fn(usize) -> *mut f32) {
+    for i in 0..rows {
+        for j in 0..cols {
+            *row(i).add(j) += v[i * per + j];
+        }
+    }
 }
 
 #[cfg(all(test, target_arch = "x86_64"))]

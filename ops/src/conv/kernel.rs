@@ -1,4 +1,4 @@
-//! The f32 convolution kernel on AVX-512, a GEMM `out[o, p] = bias[o] + sum_s wt[s, o]
+//! The f32 convolution kernel on AVX-512 or AVX2 (`simd/`), a GEMM `out[o, p] = bias[o] + sum_s wt[s, o]
 //! src_s[p]` whose right operand is given as rows `src_s` with positions contiguous, each
 //! at its own offset. That covers, without a packing copy:
 //! - the forward of any convolution on its phase-split input (`src_s` = the line of the
@@ -15,6 +15,8 @@
 //!
 //! Register block: 32 positions (two 16-lane vectors) by up to [`NR`] outputs, 24
 //! accumulators; each step over `s` loads two source vectors and broadcasts `NR` weights.
+//! On AVX2 (16 registers of 8 lanes) 16 positions by up to 6 outputs, the same 24
+//! registers' worth; each output's sum runs in the same order, so the bits are the same.
 //! The outputs are split into blocks of near-equal size (64 as 11, 11, 11, 11, 10, 10).
 //! A tail of at most 16 positions takes a one-vector block.
 //!
@@ -30,8 +32,13 @@
 //! [`PREFETCH_TAPS`] taps ahead.
 
 #[cfg(target_arch = "x86_64")]
-use std::arch::x86_64::*;
+use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
 use std::cell::Cell;
+#[cfg(target_arch = "x86_64")]
+use std::marker::PhantomData;
+
+#[cfg(target_arch = "x86_64")]
+use super::simd::{self, Isa, Kernel};
 
 /// Output channels per register block.
 const NR: usize = 12;
@@ -69,16 +76,9 @@ pub fn enabled() -> bool {
     ENABLED.with(|e| e.get()) && available()
 }
 
-/// Whether this CPU runs the kernel (checked once by the standard library's cache).
+/// Whether this CPU runs the kernel: AVX-512, or AVX2 with FMA (see `simd/`).
 pub fn available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    super::simd::level().is_some()
 }
 
 /// `out[o * ldo + p] = bias[o] + sum_{s < offs.len()} wt[s * no + o] * src[offs[s] + p]`
@@ -101,7 +101,8 @@ pub unsafe fn tile_gemm(
     ldo: usize,
 ) {
     debug_assert!(wt.len() >= offs.len() * no && bias.is_none_or(|b| b.len() >= no));
-    tile_gemm_avx512(len, src, offs, no, wt.as_ptr(), bias, out, ldo, taps_per_pass(offs.len(), no))
+    let per_pass = taps_per_pass(offs.len(), no);
+    simd::run(TileGemm { len, src, offs, no, wt: wt.as_ptr(), bias, out, ldo, per_pass })
 }
 
 /// Taps per pass for `taps` taps of `no` outputs: all of them when their rows and
@@ -141,54 +142,64 @@ pub fn strided_rows(n: usize, ld: usize) -> Vec<usize> {
     (0..n).map(|s| s * ld).collect()
 }
 
+/// The kernel's arguments (see [`tile_gemm`]), for [`simd::run`].
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn tile_gemm_avx512(
+struct TileGemm<'a> {
     len: usize,
     src: *const f32,
-    offs: &[usize],
+    offs: &'a [usize],
     no: usize,
     wt: *const f32,
-    bias: Option<&[f32]>,
+    bias: Option<&'a [f32]>,
     out: *mut f32,
     ldo: usize,
     per_pass: usize,
-) {
-    // the outputs in blocks of as equal sizes as fit NR: a last block of a few outputs
-    // would run load-bound (its two source vectors serve only a few broadcasts)
-    let per_block = no.div_ceil(no.div_ceil(NR));
-    let ns = offs.len();
-    // one pass at least, so that a kernel without taps still writes its bias (or zeros)
-    let mut k0 = 0;
-    loop {
-        let k1 = (k0 + per_pass).min(ns);
-        let (offs, wt) = (&offs[k0..k1], wt.add(k0 * no));
-        let mut p = 0;
-        while p < len {
-            let n = (len - p).min(16 * V);
-            let mut o = 0;
-            while o < no {
-                let nr = (no - o).min(per_block);
-                let (src, wt, out) = (src.add(p), wt.add(o), out.add(o * ldo + p));
-                let start = if k0 > 0 { Start::Out } else { bias.map_or(Start::Zero, |b| Start::Bias(&b[o..o + nr])) };
-                // the first block of a pass reads its rows from L2 or further (the later
-                // blocks find them in L1): it asks for them some taps ahead
-                let ahead = if o == 0 { PREFETCH_TAPS } else { 0 };
-                // a tail of at most 16 positions takes one vector, not two with one masked
-                // off: half the loads and multiplies for the same results
-                if n <= 16 {
-                    Block::<1> { src, offs, no, wt, out, ldo, m: masks(n), ahead }.run_n(nr, start);
-                } else {
-                    Block::<V> { src, offs, no, wt, out, ldo, m: masks(n), ahead }.run_n(nr, start);
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Kernel for TileGemm<'_> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let TileGemm { len, src, offs, no, wt, bias, out, ldo, per_pass } = self;
+        // 32 positions by up to 12 outputs in AVX-512's 32 registers, 16 by 6 in AVX2's 16
+        let (nr_max, wide) = if I::WIDE { (NR, V) } else { (NR / 2, 1) };
+        // the outputs in blocks of as equal sizes as fit: a last block of a few outputs
+        // would run load-bound (its source vectors serve only a few broadcasts)
+        let per_block = no.div_ceil(no.div_ceil(nr_max));
+        let ns = offs.len();
+        // one pass at least, so that a kernel without taps still writes its bias (or zeros)
+        let mut k0 = 0;
+        loop {
+            let k1 = (k0 + per_pass).min(ns);
+            let (offs, wt) = (&offs[k0..k1], wt.add(k0 * no));
+            let mut p = 0;
+            while p < len {
+                let n = (len - p).min(16 * wide);
+                let mut o = 0;
+                while o < no {
+                    let nr = (no - o).min(per_block);
+                    let (src, wt, out) = (src.add(p), wt.add(o), out.add(o * ldo + p));
+                    let start =
+                        if k0 > 0 { Start::Out } else { bias.map_or(Start::Zero, |b| Start::Bias(&b[o..o + nr])) };
+                    // the first block of a pass reads its rows from L2 or further (the later
+                    // blocks find them in L1): it asks for them some taps ahead
+                    let ahead = if o == 0 { PREFETCH_TAPS } else { 0 };
+                    // a tail of at most 16 positions takes one vector, not two with one
+                    // masked off: half the loads and multiplies for the same results
+                    if n <= 16 || !I::WIDE {
+                        Block::<I, 1> { src, offs, no, wt, out, ldo, n, ahead, _isa: PhantomData }.run_n(nr, start);
+                    } else {
+                        Block::<I, V> { src, offs, no, wt, out, ldo, n, ahead, _isa: PhantomData }.run_n(nr, start);
+                    }
+                    o += nr;
                 }
-                o += nr;
+                p += n;
             }
-            p += n;
-        }
-        k0 = k1;
-        if k0 >= ns {
-            break;
+            k0 = k1;
+            if k0 >= ns {
+                break;
+            }
         }
     }
 }
@@ -203,66 +214,73 @@ pub(super) enum Start<'a> {
     Out,
 }
 
-/// The lane masks of `W` vectors holding the first `n` positions.
+/// One register block: `16 W` positions (the first `n` of them) from `src`, `N` outputs
+/// from `wt`, into `out`.
 #[cfg(target_arch = "x86_64")]
-fn masks<const W: usize>(n: usize) -> [__mmask16; W] {
-    std::array::from_fn(|v| {
-        let lanes = n.saturating_sub(16 * v).min(16);
-        ((1u32 << lanes) - 1) as u16
-    })
-}
-
-/// One register block: `16 W` positions from `src`, `N` outputs from `wt`, into `out`.
-#[cfg(target_arch = "x86_64")]
-struct Block<'a, const W: usize> {
+struct Block<'a, I, const W: usize> {
     src: *const f32,
     offs: &'a [usize],
     no: usize,
     wt: *const f32,
     out: *mut f32,
     ldo: usize,
-    m: [__mmask16; W],
+    n: usize,
     /// How many taps ahead the block prefetches its source rows (0: not at all).
     ahead: usize,
+    _isa: PhantomData<I>,
 }
 
 #[cfg(target_arch = "x86_64")]
-impl<const W: usize> Block<'_, W> {
-    /// [`Block::run`] for `nr` (at most [`NR`]) outputs.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
+impl<I: Isa, const W: usize> Block<'_, I, W> {
+    /// [`Block::run`] for `nr` (at most [`NR`], half that on AVX2) outputs, with plain
+    /// loads where all `16 W` positions are there.
+    #[inline(always)]
     unsafe fn run_n(&self, nr: usize, b: Start) {
-        match nr {
-            12 => self.run::<12>(b),
-            11 => self.run::<11>(b),
-            10 => self.run::<10>(b),
-            9 => self.run::<9>(b),
-            8 => self.run::<8>(b),
-            7 => self.run::<7>(b),
-            6 => self.run::<6>(b),
-            5 => self.run::<5>(b),
-            4 => self.run::<4>(b),
-            3 => self.run::<3>(b),
-            2 => self.run::<2>(b),
-            _ => self.run::<1>(b),
+        if self.n == 16 * W {
+            self.run_nr::<true>(nr, b)
+        } else {
+            self.run_nr::<false>(nr, b)
         }
     }
 
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn run<const N: usize>(&self, start: Start) {
-        let mut acc = [[_mm512_setzero_ps(); W]; N];
+    #[inline(always)]
+    unsafe fn run_nr<const FULL: bool>(&self, nr: usize, b: Start) {
+        match nr {
+            12 if I::WIDE => self.run::<12, FULL>(b),
+            11 if I::WIDE => self.run::<11, FULL>(b),
+            10 if I::WIDE => self.run::<10, FULL>(b),
+            9 if I::WIDE => self.run::<9, FULL>(b),
+            8 if I::WIDE => self.run::<8, FULL>(b),
+            7 if I::WIDE => self.run::<7, FULL>(b),
+            6 => self.run::<6, FULL>(b),
+            5 => self.run::<5, FULL>(b),
+            4 => self.run::<4, FULL>(b),
+            3 => self.run::<3, FULL>(b),
+            2 => self.run::<2, FULL>(b),
+            _ => self.run::<1, FULL>(b),
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn run<const N: usize, const FULL: bool>(&self, start: Start) {
+        // a loop, not `from_fn`: a closure is not always inlined, and then runs its
+        // intrinsics as calls
+        let mut m = [I::mask(0); W];
+        for (v, m) in m.iter_mut().enumerate() {
+            *m = I::mask(simd::first(self.n.saturating_sub(16 * v)));
+        }
+        let mut acc = [[I::zero(); W]; N];
         match start {
             Start::Zero => {}
             Start::Bias(b) => {
                 for j in 0..N {
-                    acc[j] = [_mm512_set1_ps(b[j]); W];
+                    acc[j] = [I::splat(b[j]); W];
                 }
             }
             Start::Out => {
                 for j in 0..N {
                     for v in 0..W {
-                        acc[j][v] = _mm512_maskz_loadu_ps(self.m[v], self.out.add(j * self.ldo + 16 * v));
+                        acc[j][v] = I::load_m(m[v], self.out.add(j * self.ldo + 16 * v));
                     }
                 }
             }
@@ -281,22 +299,26 @@ impl<const W: usize> Block<'_, W> {
                     _mm_prefetch::<_MM_HINT_T0>(r.wrapping_add(64 * W - 4));
                 }
             }
-            let mut a = [_mm512_setzero_ps(); W];
+            let mut a = [I::zero(); W];
             for v in 0..W {
-                a[v] = _mm512_maskz_loadu_ps(self.m[v], row.add(16 * v));
+                a[v] = if FULL { I::load(row.add(16 * v)) } else { I::load_m(m[v], row.add(16 * v)) };
             }
             let w = self.wt.add(k * self.no);
             for j in 0..N {
-                let b = _mm512_set1_ps(*w.add(j));
+                let b = I::splat(*w.add(j));
                 for v in 0..W {
-                    acc[j][v] = _mm512_fmadd_ps(a[v], b, acc[j][v]);
+                    acc[j][v] = I::fmadd(a[v], b, acc[j][v]);
                 }
             }
         }
         for (j, a) in acc.iter().enumerate() {
             let o = self.out.add(j * self.ldo);
             for v in 0..W {
-                _mm512_mask_storeu_ps(o.add(16 * v), self.m[v], a[v]);
+                if FULL {
+                    I::store(o.add(16 * v), a[v]);
+                } else {
+                    I::store_m(o.add(16 * v), m[v], a[v]);
+                }
             }
         }
     }
@@ -329,7 +351,8 @@ mod tests {
                     let mut out = vec![f32::NAN; no * len];
                     // SAFETY: the offsets and lengths lie inside `src`, `wt` and `out`
                     unsafe {
-                        tile_gemm_avx512(len, src.as_ptr(), &offs, no, wt.as_ptr(), b, out.as_mut_ptr(), len, per)
+                        let (src, wt, out) = (src.as_ptr(), wt.as_ptr(), out.as_mut_ptr());
+                        simd::run(TileGemm { len, src, offs: &offs, no, wt, bias: b, out, ldo: len, per_pass: per })
                     };
                     out
                 };

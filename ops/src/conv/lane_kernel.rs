@@ -1,4 +1,4 @@
-//! The f32 convolution kernel on AVX-512 with the lanes across output channels:
+//! The f32 convolution kernel on AVX-512 or AVX2 (`simd/`) with the lanes across output channels:
 //! `out[i, c] = bias[c] + sum_k wt[wrow_k, c] src[pos_i + off_k]`, every position `i` at
 //! its own offset `pos_i` and every tap `k` at its own offset `off_k` (signed: a tap may
 //! lie before the position's anchor). The source is read where it lies, one value at a
@@ -22,7 +22,7 @@
 //! row once for all its outputs. That case stays on the tile kernel.
 //!
 //! Register block: `16 C` channels by `P` positions, `C P <= 24` accumulators (6 positions
-//! at 64 channels, 12 at 32). The taps run in passes whose weights fit [`PASS_BYTES`] of
+//! at 64 channels, 12 at 32; on AVX2 `C P <= 6`, 32 channels by 3 positions at most). The taps run in passes whose weights fit [`PASS_BYTES`] of
 //! L1, each pass over every position block of the call, so the weights stay in L1 while
 //! the source values stream past; a later pass starts from the partial sums in `out`. A
 //! partial sum stored and loaded back is the same f32, so each output is summed in tap
@@ -31,9 +31,8 @@
 //! x86-64 only (the module is compiled there alone): elsewhere no caller reaches it, as
 //! [`super::kernel::enabled`] is false.
 
-use std::arch::x86_64::*;
-
 use super::kernel::Start;
+use super::simd::{self, Isa, Kernel};
 
 /// Channel vectors of the widest register block (64 channels).
 const CMAX: usize = 4;
@@ -60,10 +59,9 @@ pub struct Taps<'a> {
 /// every position's lowest tap, as `lanes.rs` gives it): only the sums are read.
 ///
 /// # Safety
-/// AVX-512 is available; `ldo` is a multiple of 16; every `src[pos[i] + offs[k]]` is valid
+/// The vector kernels are available; `ldo` is a multiple of 16; every `src[pos[i] + offs[k]]` is valid
 /// for reads, `wt` holds rows `wrows[k]` of `ldo` values, `bias` (if any) `ldo` values, and
 /// `out` is valid for writes of `pos.len() * ldo` values that no other thread touches.
-#[target_feature(enable = "avx512f")]
 pub unsafe fn lane_gemm(
     src: *const f32,
     pos: &[usize],
@@ -75,37 +73,61 @@ pub unsafe fn lane_gemm(
 ) {
     debug_assert!(ldo.is_multiple_of(16) && taps.offs.len() == taps.wrows.len());
     debug_assert!(bias.is_none_or(|b| b.len() >= ldo));
-    let vecs = ldo / 16;
-    let ns = taps.offs.len();
-    let mut v0 = 0;
-    while v0 < vecs {
-        let c = (vecs - v0).min(CMAX);
-        let per_pass = taps_per_pass(ns, c);
-        // one pass at least, so that a call without taps still writes its bias (or zeros)
-        let mut k0 = 0;
-        loop {
-            let k1 = (k0 + per_pass).min(ns);
-            let block = Block {
-                src,
-                offs: &taps.offs[k0..k1],
-                wrows: &taps.wrows[k0..k1],
-                wt: wt.add(16 * v0),
-                ldo,
-                start: if k0 > 0 { Start::Out } else { bias.map_or(Start::Zero, |b| Start::Bias(&b[16 * v0..])) },
-            };
-            let out = out.add(16 * v0);
-            match c {
-                4 => block.positions::<4, 6>(pos, out),
-                3 => block.positions::<3, 8>(pos, out),
-                2 => block.positions::<2, 12>(pos, out),
-                _ => block.positions::<1, 16>(pos, out),
+    simd::run(LaneGemm { src, pos, taps, wt, ldo, bias, out })
+}
+
+/// [`lane_gemm`]'s arguments, for [`simd::run`].
+struct LaneGemm<'a> {
+    src: *const f32,
+    pos: &'a [usize],
+    taps: &'a Taps<'a>,
+    wt: *const f32,
+    ldo: usize,
+    bias: Option<&'a [f32]>,
+    out: *mut f32,
+}
+
+impl Kernel for LaneGemm<'_> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let LaneGemm { src, pos, taps, wt, ldo, bias, out } = self;
+        let vecs = ldo / 16;
+        let ns = taps.offs.len();
+        // AVX2's 16 registers of 8 lanes hold half the accumulators
+        let cmax = if I::WIDE { CMAX } else { CMAX / 2 };
+        let mut v0 = 0;
+        while v0 < vecs {
+            let c = (vecs - v0).min(cmax);
+            let per_pass = taps_per_pass(ns, c);
+            // one pass at least, so that a call without taps still writes its bias (or zeros)
+            let mut k0 = 0;
+            loop {
+                let k1 = (k0 + per_pass).min(ns);
+                let block = Block {
+                    src,
+                    offs: &taps.offs[k0..k1],
+                    wrows: &taps.wrows[k0..k1],
+                    wt: wt.add(16 * v0),
+                    ldo,
+                    start: if k0 > 0 { Start::Out } else { bias.map_or(Start::Zero, |b| Start::Bias(&b[16 * v0..])) },
+                };
+                let out = out.add(16 * v0);
+                match c {
+                    4 if I::WIDE => block.positions::<I, 4, 6>(pos, out),
+                    3 if I::WIDE => block.positions::<I, 3, 8>(pos, out),
+                    2 if I::WIDE => block.positions::<I, 2, 12>(pos, out),
+                    _ if I::WIDE => block.positions::<I, 1, 16>(pos, out),
+                    2 => block.positions::<I, 2, 3>(pos, out),
+                    _ => block.positions::<I, 1, 6>(pos, out),
+                }
+                k0 = k1;
+                if k0 >= ns {
+                    break;
+                }
             }
-            k0 = k1;
-            if k0 >= ns {
-                break;
-            }
+            v0 += c;
         }
-        v0 += c;
     }
 }
 
@@ -122,50 +144,52 @@ struct Block<'a> {
 
 impl Block<'_> {
     /// Every position in blocks of `P`, the last block of its own count.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn positions<const C: usize, const P: usize>(&self, pos: &[usize], out: *mut f32) {
+    #[inline(always)]
+    unsafe fn positions<I: Isa, const C: usize, const P: usize>(&self, pos: &[usize], out: *mut f32) {
         let mut i = 0;
         while i + P <= pos.len() {
-            self.run::<C, P>(&pos[i..], out.add(i * self.ldo));
+            self.run::<I, C, P>(&pos[i..], out.add(i * self.ldo));
             i += P;
         }
         let (rest, out) = (&pos[i..], out.add(i * self.ldo));
         match rest.len() {
             0 => {}
-            1 => self.run::<C, 1>(rest, out),
-            2 => self.run::<C, 2>(rest, out),
-            3 => self.run::<C, 3>(rest, out),
-            4 => self.run::<C, 4>(rest, out),
-            5 => self.run::<C, 5>(rest, out),
-            6 => self.run::<C, 6>(rest, out),
-            7 => self.run::<C, 7>(rest, out),
-            8 => self.run::<C, 8>(rest, out),
-            9 => self.run::<C, 9>(rest, out),
-            10 => self.run::<C, 10>(rest, out),
-            11 => self.run::<C, 11>(rest, out),
-            12 => self.run::<C, 12>(rest, out),
-            13 => self.run::<C, 13>(rest, out),
-            14 => self.run::<C, 14>(rest, out),
-            _ => self.run::<C, 15>(rest, out),
+            1 => self.run::<I, C, 1>(rest, out),
+            2 => self.run::<I, C, 2>(rest, out),
+            3 if P > 3 => self.run::<I, C, 3>(rest, out),
+            4 if P > 4 => self.run::<I, C, 4>(rest, out),
+            5 if P > 5 => self.run::<I, C, 5>(rest, out),
+            6 if P > 6 => self.run::<I, C, 6>(rest, out),
+            7 if P > 7 => self.run::<I, C, 7>(rest, out),
+            8 if P > 8 => self.run::<I, C, 8>(rest, out),
+            9 if P > 9 => self.run::<I, C, 9>(rest, out),
+            10 if P > 10 => self.run::<I, C, 10>(rest, out),
+            11 if P > 11 => self.run::<I, C, 11>(rest, out),
+            12 if P > 12 => self.run::<I, C, 12>(rest, out),
+            13 if P > 13 => self.run::<I, C, 13>(rest, out),
+            14 if P > 14 => self.run::<I, C, 14>(rest, out),
+            15 if P > 15 => self.run::<I, C, 15>(rest, out),
+            r => unreachable!("{r} positions left of blocks of {P}"),
         }
     }
 
     /// Positions `pos[..P]` by channels `16 C`, into `out` (rows `ldo` apart).
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn run<const C: usize, const P: usize>(&self, pos: &[usize], out: *mut f32) {
-        let mut acc = [[_mm512_setzero_ps(); C]; P];
+    #[inline(always)]
+    unsafe fn run<I: Isa, const C: usize, const P: usize>(&self, pos: &[usize], out: *mut f32) {
+        let mut acc = [[I::zero(); C]; P];
         match self.start {
             Start::Zero => {}
             Start::Bias(b) => {
-                let b: [__m512; C] = std::array::from_fn(|c| _mm512_loadu_ps(b[16 * c..].as_ptr()));
-                acc = [b; P];
+                let mut bv = [I::zero(); C];
+                for (c, v) in bv.iter_mut().enumerate() {
+                    *v = I::load(b[16 * c..].as_ptr());
+                }
+                acc = [bv; P];
             }
             Start::Out => {
                 for (p, acc) in acc.iter_mut().enumerate() {
                     for (c, a) in acc.iter_mut().enumerate() {
-                        *a = _mm512_loadu_ps(out.add(p * self.ldo + 16 * c));
+                        *a = I::load(out.add(p * self.ldo + 16 * c));
                     }
                 }
             }
@@ -174,17 +198,20 @@ impl Block<'_> {
         let at: [*const f32; P] = std::array::from_fn(|p| self.src.wrapping_add(pos[p]));
         for (&off, &wrow) in self.offs.iter().zip(self.wrows) {
             let w = self.wt.add(wrow * self.ldo);
-            let wv: [__m512; C] = std::array::from_fn(|c| _mm512_loadu_ps(w.add(16 * c)));
+            let mut wv = [I::zero(); C];
+            for (c, v) in wv.iter_mut().enumerate() {
+                *v = I::load(w.add(16 * c));
+            }
             for p in 0..P {
-                let x = _mm512_set1_ps(*at[p].wrapping_add(off));
+                let x = I::splat(*at[p].wrapping_add(off));
                 for c in 0..C {
-                    acc[p][c] = _mm512_fmadd_ps(wv[c], x, acc[p][c]);
+                    acc[p][c] = I::fmadd(wv[c], x, acc[p][c]);
                 }
             }
         }
         for (p, acc) in acc.iter().enumerate() {
             for (c, a) in acc.iter().enumerate() {
-                _mm512_storeu_ps(out.add(p * self.ldo + 16 * c), *a);
+                I::store(out.add(p * self.ldo + 16 * c), *a);
             }
         }
     }
@@ -195,24 +222,38 @@ impl Block<'_> {
 /// channel, 16 x 16 blocks transposed in registers.
 ///
 /// # Safety
-/// AVX-512 is available; `rows` holds `n` rows of `ldo` (at least `channels`) values, and
-/// `dst` is valid for writes at every `c * pitch + i` above.
-#[target_feature(enable = "avx512f")]
+/// The vector kernels are available; `rows` holds `n` rows of `ldo` (at least `channels`)
+/// values, and `dst` is valid for writes at every `c * pitch + i` above.
 pub unsafe fn store_transposed(rows: *const f32, ldo: usize, n: usize, channels: usize, dst: *mut f32, pitch: usize) {
-    for i0 in (0..n).step_by(16) {
-        let cols = (n - i0).min(16);
-        let mask = ((1u32 << cols) - 1) as __mmask16;
-        for c0 in (0..channels).step_by(16) {
-            let r: [__m512; 16] = std::array::from_fn(|i| {
-                if i < cols {
-                    _mm512_loadu_ps(rows.add((i0 + i) * ldo + c0))
-                } else {
-                    _mm512_setzero_ps()
+    simd::run(StoreTransposed { rows, ldo, n, channels, dst, pitch })
+}
+
+struct StoreTransposed {
+    rows: *const f32,
+    ldo: usize,
+    n: usize,
+    channels: usize,
+    dst: *mut f32,
+    pitch: usize,
+}
+
+impl Kernel for StoreTransposed {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let StoreTransposed { rows, ldo, n, channels, dst, pitch } = self;
+        for i0 in (0..n).step_by(16) {
+            let cols = (n - i0).min(16);
+            let mask = I::mask(simd::first(cols));
+            for c0 in (0..channels).step_by(16) {
+                let mut r = [I::zero(); 16];
+                for (i, v) in r.iter_mut().enumerate().take(cols) {
+                    *v = I::load(rows.add((i0 + i) * ldo + c0));
                 }
-            });
-            let t = super::outer_kernel::transpose16(&r);
-            for (c, v) in t.iter().enumerate().take(channels - c0) {
-                _mm512_mask_storeu_ps(dst.add((c0 + c) * pitch + i0), mask, *v);
+                let t = I::transpose16(&r);
+                for (c, v) in t.iter().enumerate().take(channels - c0) {
+                    I::store_m(dst.add((c0 + c) * pitch + i0), mask, *v);
+                }
             }
         }
     }

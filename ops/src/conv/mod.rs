@@ -19,6 +19,7 @@ mod lane_kernel;
 pub mod lanes;
 mod outer_kernel;
 pub mod phase;
+pub mod simd;
 pub mod winograd;
 pub mod winograd_s2;
 

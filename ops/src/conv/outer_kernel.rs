@@ -18,7 +18,7 @@
 //! threads.
 
 #[cfg(target_arch = "x86_64")]
-use std::arch::x86_64::*;
+use super::simd::{self, Isa, Kernel};
 
 /// Output channels (lanes) of the widest register block: four vectors.
 const VMAX: usize = 4;
@@ -91,11 +91,10 @@ pub unsafe fn outer_gemm_rows(
     // A^T over the call's positions, channels padded with zeros to whole vectors
     let mp = padded(m);
     let mut at = Vec::with_capacity(a_lo.len() * w * mp);
-    transpose(at.as_mut_ptr(), mp, m, w, a, lda, a_lo);
+    simd::run(Transpose { at: at.as_mut_ptr(), mp, m, w, a, lda, a_lo });
     // SAFETY: `transpose` wrote every value
     at.set_len(a_lo.len() * w * mp);
-    let job = Job { w, at: at.as_ptr(), mp, b, rows, b_lo, ct, ldc };
-    job.run();
+    simd::run(Job { w, at: at.as_ptr(), mp, b, rows, b_lo, ct, ldc });
 }
 
 /// `at[(l w + x) mp + i] = a[i lda + a_lo[l] + x]` for every line `l`, position `x < w`
@@ -103,68 +102,40 @@ pub unsafe fn outer_gemm_rows(
 /// 16 vectors and transposed in registers (a scalar transpose took about a fifth of a 1x1
 /// convolution's weight gradient at 128 input channels: 0.34 against 0.28 ms).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn transpose(at: *mut f32, mp: usize, m: usize, w: usize, a: *const f32, lda: usize, a_lo: &[usize]) {
-    for (l, &lo) in a_lo.iter().enumerate() {
-        let block = at.add(l * w * mp);
-        for i0 in (0..mp).step_by(16) {
-            for x0 in (0..w).step_by(16) {
-                let cols = (w - x0).min(16);
-                let mask = ((1u32 << cols) - 1) as __mmask16;
-                let rows: [__m512; 16] = std::array::from_fn(|i| {
-                    if i0 + i < m {
-                        _mm512_maskz_loadu_ps(mask, a.add((i0 + i) * lda + lo + x0))
-                    } else {
-                        _mm512_setzero_ps()
+struct Transpose<'a> {
+    at: *mut f32,
+    mp: usize,
+    m: usize,
+    w: usize,
+    a: *const f32,
+    lda: usize,
+    a_lo: &'a [usize],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Kernel for Transpose<'_> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let Transpose { at, mp, m, w, a, lda, a_lo } = self;
+        for (l, &lo) in a_lo.iter().enumerate() {
+            let block = at.add(l * w * mp);
+            for i0 in (0..mp).step_by(16) {
+                for x0 in (0..w).step_by(16) {
+                    let cols = (w - x0).min(16);
+                    let mask = I::mask(simd::first(cols));
+                    let mut rows = [I::zero(); 16];
+                    for (i, r) in rows.iter_mut().enumerate().take(m.saturating_sub(i0)) {
+                        *r = I::load_m(mask, a.add((i0 + i) * lda + lo + x0));
                     }
-                });
-                let t = transpose16(&rows);
-                for (x, v) in t.iter().enumerate().take(cols) {
-                    _mm512_storeu_ps(block.add((x0 + x) * mp + i0), *v);
+                    let t = I::transpose16(&rows);
+                    for (x, v) in t.iter().enumerate().take(cols) {
+                        I::store(block.add((x0 + x) * mp + i0), *v);
+                    }
                 }
             }
         }
     }
-}
-
-/// The 16x16 transpose of `r` (row `i` in `r[i]`): `t[x]` lane `i` = `r[i]` lane `x`. By
-/// pairs within 128-bit blocks, then 4x4 blocks, then across blocks twice.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-pub(super) unsafe fn transpose16(r: &[__m512; 16]) -> [__m512; 16] {
-    // per 128-bit block b: t[2k] = [r2k b0, r2k+1 b0, r2k b1, r2k+1 b1], t[2k+1] lanes 2, 3
-    let t: [__m512; 16] = std::array::from_fn(|q| {
-        let (x, y) = (r[q & !1], r[q | 1]);
-        if q % 2 == 0 {
-            _mm512_unpacklo_ps(x, y)
-        } else {
-            _mm512_unpackhi_ps(x, y)
-        }
-    });
-    // u[4k + j]: per block b, lane 4b + j of rows 4k .. 4k + 3
-    let u: [__m512; 16] = std::array::from_fn(|q| {
-        let (k, j) = (q / 4, q % 4);
-        let (x, y) = (t[4 * k + j / 2], t[4 * k + 2 + j / 2]);
-        if j % 2 == 0 {
-            _mm512_shuffle_ps::<0x44>(x, y)
-        } else {
-            _mm512_shuffle_ps::<0xEE>(x, y)
-        }
-    });
-    // out[4 b + j] gathers block b of u[j], u[4 + j], u[8 + j], u[12 + j]
-    let mut out = [_mm512_setzero_ps(); 16];
-    for j in 0..4 {
-        let v0 = _mm512_shuffle_f32x4::<0x88>(u[j], u[4 + j]);
-        let v1 = _mm512_shuffle_f32x4::<0xDD>(u[j], u[4 + j]);
-        let w0 = _mm512_shuffle_f32x4::<0x88>(u[8 + j], u[12 + j]);
-        let w1 = _mm512_shuffle_f32x4::<0xDD>(u[8 + j], u[12 + j]);
-        out[j] = _mm512_shuffle_f32x4::<0x88>(v0, w0);
-        out[4 + j] = _mm512_shuffle_f32x4::<0x88>(v1, w1);
-        out[8 + j] = _mm512_shuffle_f32x4::<0xDD>(v0, w0);
-        out[12 + j] = _mm512_shuffle_f32x4::<0xDD>(v1, w1);
-    }
-    out
 }
 
 /// The kernel's stand-in off x86-64, where no caller reaches it (see `kernel.rs`).
@@ -203,86 +174,95 @@ struct Job<'a> {
 }
 
 #[cfg(target_arch = "x86_64")]
-impl Job<'_> {
-    /// Every register block: channel blocks of up to [`VMAX`] vectors, each across all of
-    /// `B`'s rows in blocks of as many as keep 24 accumulators.
-    #[target_feature(enable = "avx512f")]
-    unsafe fn run(&self) {
+impl Kernel for Job<'_> {
+    type Out = ();
+    /// Every register block: channel blocks of up to [`VMAX`] vectors (half that on
+    /// AVX2), each across all of `B`'s rows in blocks of as many as keep 24 accumulators
+    /// (12 on AVX2).
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
         let n = self.rows.offs.len();
         let vecs = self.mp / 16;
+        let vmax = if I::WIDE { VMAX } else { VMAX / 2 };
         let mut v0 = 0;
         while v0 < vecs {
-            let va = (vecs - v0).min(VMAX);
+            let va = (vecs - v0).min(vmax);
             let i0 = 16 * v0;
             match va {
-                4 => self.rows::<4, 6>(i0, n),
-                3 => self.rows::<3, 8>(i0, n),
-                2 => self.rows::<2, 12>(i0, n),
-                _ => self.rows::<1, 16>(i0, n),
+                4 if I::WIDE => self.rows::<I, 4, 6>(i0, n),
+                3 if I::WIDE => self.rows::<I, 3, 8>(i0, n),
+                2 if I::WIDE => self.rows::<I, 2, 12>(i0, n),
+                _ if I::WIDE => self.rows::<I, 1, 16>(i0, n),
+                2 => self.rows::<I, 2, 3>(i0, n),
+                _ => self.rows::<I, 1, 6>(i0, n),
             }
             v0 += va;
         }
     }
+}
 
+#[cfg(target_arch = "x86_64")]
+impl Job<'_> {
     /// Channels `i0 .. i0 + 16 VA` against every row of `B`, `NB` rows a block; at step 1
     /// by the blocks compiled for it (a step read from memory in the inner loop made the
     /// Winograd weight gradients' products 8% slower).
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn rows<const VA: usize, const NB: usize>(&self, i0: usize, n: usize) {
+    #[inline(always)]
+    unsafe fn rows<I: Isa, const VA: usize, const NB: usize>(&self, i0: usize, n: usize) {
         if self.rows.step == 1 {
-            self.rows_at::<VA, NB, true>(i0, n)
+            self.rows_at::<I, VA, NB, true>(i0, n)
         } else {
-            self.rows_at::<VA, NB, false>(i0, n)
+            self.rows_at::<I, VA, NB, false>(i0, n)
         }
     }
 
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn rows_at<const VA: usize, const NB: usize, const STEP1: bool>(&self, i0: usize, n: usize) {
+    #[inline(always)]
+    unsafe fn rows_at<I: Isa, const VA: usize, const NB: usize, const STEP1: bool>(&self, i0: usize, n: usize) {
         let mut j0 = 0;
         while j0 + NB <= n {
-            self.block::<VA, NB, STEP1>(i0, j0);
+            self.block::<I, VA, NB, STEP1>(i0, j0);
             j0 += NB;
         }
-        // the last rows: a block of their own count
+        // the last rows: a block of their own count (fewer than NB)
         match n - j0 {
             0 => {}
-            1 => self.block::<VA, 1, STEP1>(i0, j0),
-            2 => self.block::<VA, 2, STEP1>(i0, j0),
-            3 => self.block::<VA, 3, STEP1>(i0, j0),
-            4 => self.block::<VA, 4, STEP1>(i0, j0),
-            5 => self.block::<VA, 5, STEP1>(i0, j0),
-            6 => self.block::<VA, 6, STEP1>(i0, j0),
-            7 => self.block::<VA, 7, STEP1>(i0, j0),
-            8 => self.block::<VA, 8, STEP1>(i0, j0),
-            9 => self.block::<VA, 9, STEP1>(i0, j0),
-            10 => self.block::<VA, 10, STEP1>(i0, j0),
-            11 => self.block::<VA, 11, STEP1>(i0, j0),
-            12 => self.block::<VA, 12, STEP1>(i0, j0),
-            13 => self.block::<VA, 13, STEP1>(i0, j0),
-            14 => self.block::<VA, 14, STEP1>(i0, j0),
-            _ => self.block::<VA, 15, STEP1>(i0, j0),
+            1 => self.block::<I, VA, 1, STEP1>(i0, j0),
+            2 => self.block::<I, VA, 2, STEP1>(i0, j0),
+            3 if NB > 3 => self.block::<I, VA, 3, STEP1>(i0, j0),
+            4 if NB > 4 => self.block::<I, VA, 4, STEP1>(i0, j0),
+            5 if NB > 5 => self.block::<I, VA, 5, STEP1>(i0, j0),
+            6 if NB > 6 => self.block::<I, VA, 6, STEP1>(i0, j0),
+            7 if NB > 7 => self.block::<I, VA, 7, STEP1>(i0, j0),
+            8 if NB > 8 => self.block::<I, VA, 8, STEP1>(i0, j0),
+            9 if NB > 9 => self.block::<I, VA, 9, STEP1>(i0, j0),
+            10 if NB > 10 => self.block::<I, VA, 10, STEP1>(i0, j0),
+            11 if NB > 11 => self.block::<I, VA, 11, STEP1>(i0, j0),
+            12 if NB > 12 => self.block::<I, VA, 12, STEP1>(i0, j0),
+            13 if NB > 13 => self.block::<I, VA, 13, STEP1>(i0, j0),
+            14 if NB > 14 => self.block::<I, VA, 14, STEP1>(i0, j0),
+            15 if NB > 15 => self.block::<I, VA, 15, STEP1>(i0, j0),
+            r => unreachable!("{r} rows left of blocks of {NB}"),
         }
     }
 
     /// One register block: channels `i0 .. i0 + 16 VA` by rows `j0 .. j0 + N` of `B`,
     /// summed over every position of every line, then added to `C`.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn block<const VA: usize, const N: usize, const STEP1: bool>(&self, i0: usize, j0: usize) {
-        let mut acc = [[_mm512_setzero_ps(); VA]; N];
+    #[inline(always)]
+    unsafe fn block<I: Isa, const VA: usize, const N: usize, const STEP1: bool>(&self, i0: usize, j0: usize) {
+        let mut acc = [[I::zero(); VA]; N];
         let mut ap = self.at.add(i0);
         for &lb in self.b_lo {
             // wrapping: a caller's `b` may lie before its buffer (`lanes.rs`), the rows never
             let rows: [*const f32; N] = std::array::from_fn(|j| self.b.wrapping_add(self.rows.offs[j0 + j] + lb));
             let step = if STEP1 { 1 } else { self.rows.step };
             for x in 0..self.w {
-                let a: [__m512; VA] = std::array::from_fn(|v| _mm512_loadu_ps(ap.add(16 * v)));
+                let mut a = [I::zero(); VA];
+                for (v, a) in a.iter_mut().enumerate() {
+                    *a = I::load(ap.add(16 * v));
+                }
                 for (j, row) in rows.iter().enumerate() {
-                    let bj = _mm512_set1_ps(*row.add(step * x));
+                    let bj = I::splat(*row.add(step * x));
                     for v in 0..VA {
-                        acc[j][v] = _mm512_fmadd_ps(a[v], bj, acc[j][v]);
+                        acc[j][v] = I::fmadd(a[v], bj, acc[j][v]);
                     }
                 }
                 ap = ap.add(self.mp);
@@ -293,7 +273,7 @@ impl Job<'_> {
             let c = self.ct.add(crow * self.ldc + i0);
             for (v, &s) in acc.iter().enumerate() {
                 let c = c.add(16 * v);
-                _mm512_storeu_ps(c, _mm512_add_ps(_mm512_loadu_ps(c), s));
+                I::store(c, I::add(I::load(c), s));
             }
         }
     }
@@ -302,23 +282,6 @@ impl Job<'_> {
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
-
-    #[test]
-    fn transpose16_transposes() {
-        if !super::super::kernel::available() {
-            return;
-        }
-        let vals: Vec<f32> = (0..256).map(|v| v as f32).collect();
-        unsafe {
-            let rows: [__m512; 16] = std::array::from_fn(|i| _mm512_loadu_ps(vals[16 * i..].as_ptr()));
-            let t = transpose16(&rows);
-            for (x, v) in t.iter().enumerate() {
-                let mut lanes = [0f32; 16];
-                _mm512_storeu_ps(lanes.as_mut_ptr(), *v);
-                assert!((0..16).all(|i| lanes[i] == vals[16 * i + x]), "column {x}: {lanes:?}");
-            }
-        }
-    }
 
     /// Against a plain sum, over channel counts that leave partial vectors and blocks,
     /// row counts that leave partial row blocks, and lines of several lengths.

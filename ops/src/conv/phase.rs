@@ -183,15 +183,15 @@ fn fill_row(row: &mut [std::mem::MaybeUninit<f32>], line: &[f32], s: usize, r: u
 }
 
 /// `dst[j] = src[2 j]` for every `j` of `dst` (not empty): [`copy_every`], 16 values at a
-/// time by a two-register permute where the CPU has AVX-512 (the compiler leaves the
-/// stride-2 gather scalar: a fifth of a strided 3-D convolution's backward).
+/// time by a two-register permute where the CPU has the vector kernels (the compiler
+/// leaves the stride-2 gather scalar: a fifth of a strided 3-D convolution's backward).
 #[inline(always)]
 fn copy_evens(dst: &mut [std::mem::MaybeUninit<f32>], src: &[f32]) {
     let src = &src[..2 * (dst.len() - 1) + 1];
     #[cfg(target_arch = "x86_64")]
     if super::kernel::available() {
-        // SAFETY: AVX-512 is available; `src` holds the 2 n - 1 values read
-        unsafe { evens_avx512(dst.as_mut_ptr() as *mut f32, dst.len(), src.as_ptr()) };
+        // SAFETY: the vector kernels are available; `src` holds the 2 n - 1 values read
+        unsafe { super::simd::run(Evens { dst: dst.as_mut_ptr() as *mut f32, n: dst.len(), src: src.as_ptr() }) };
         return;
     }
     copy_every::<2>(dst, src)
@@ -200,26 +200,35 @@ fn copy_evens(dst: &mut [std::mem::MaybeUninit<f32>], src: &[f32]) {
 /// [`copy_evens`] of `n` values from the `2 n - 1` at `src`, the last block's loads and
 /// store masked to what it holds.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn evens_avx512(dst: *mut f32, n: usize, src: *const f32) {
-    use std::arch::x86_64::*;
-    let idx = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-    let mut j = 0;
-    while j < n {
-        let (a, b) = if j + 16 < n {
-            (_mm512_loadu_ps(src.add(2 * j)), _mm512_loadu_ps(src.add(2 * j + 16)))
-        } else {
-            // the last r values need the 2 r - 1 from src[2 j]
-            let need = 2 * (n - j) - 1;
-            let mask = |lanes: usize| ((1u32 << lanes.min(16)) - 1) as __mmask16;
-            (
-                _mm512_maskz_loadu_ps(mask(need), src.add(2 * j)),
-                _mm512_maskz_loadu_ps(mask(need.saturating_sub(16)), src.add(2 * j + 16)),
-            )
-        };
-        let out = _mm512_permutex2var_ps(a, idx, b);
-        _mm512_mask_storeu_ps(dst.add(j), ((1u32 << (n - j).min(16)) - 1) as __mmask16, out);
-        j += 16;
+struct Evens {
+    dst: *mut f32,
+    n: usize,
+    src: *const f32,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl super::simd::Kernel for Evens {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: super::simd::Isa>(self) {
+        use super::simd::first;
+        let Evens { dst, n, src } = self;
+        let mut j = 0;
+        while j < n {
+            let (a, b) = if j + 16 < n {
+                (I::load(src.add(2 * j)), I::load(src.add(2 * j + 16)))
+            } else {
+                // the last r values need the 2 r - 1 from src[2 j]
+                let need = 2 * (n - j) - 1;
+                (
+                    I::load_m(I::mask(first(need)), src.add(2 * j)),
+                    I::load_m(I::mask(first(need.saturating_sub(16))), src.wrapping_add(2 * j + 16)),
+                )
+            };
+            let (even, _) = I::split_even_odd(a, b);
+            I::store_m(dst.add(j), I::mask(first(n - j)), even);
+            j += 16;
+        }
     }
 }
 
@@ -386,12 +395,12 @@ fn run(
 /// step 2 (`lo` as long as `hi` or one longer), 16 pairs at a time by two permutes.
 ///
 /// # Safety
-/// `to` is valid for `lo.len() + hi.len()` writes, and AVX-512 is available.
+/// `to` is valid for `lo.len() + hi.len()` writes, and the vector kernels are available.
 #[inline(always)]
 unsafe fn interleave(to: *mut f32, lo: &[f32], hi: &[f32]) {
     debug_assert!(lo.len() == hi.len() || lo.len() == hi.len() + 1);
     #[cfg(target_arch = "x86_64")]
-    interleave_avx512(to, lo, hi);
+    super::simd::run(Interleave { to, lo, hi });
     #[cfg(not(target_arch = "x86_64"))]
     for (j, &v) in lo.iter().enumerate() {
         *to.add(2 * j) = v;
@@ -402,21 +411,31 @@ unsafe fn interleave(to: *mut f32, lo: &[f32], hi: &[f32]) {
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn interleave_avx512(to: *mut f32, lo: &[f32], hi: &[f32]) {
-    use std::arch::x86_64::*;
-    let mask = |lanes: usize| ((1u32 << lanes.min(16)) - 1) as __mmask16;
-    let total = lo.len() + hi.len();
-    let mut j = 0;
-    while j < lo.len() {
-        let a = _mm512_maskz_loadu_ps(mask(lo.len() - j), lo.as_ptr().add(j));
-        let b = _mm512_maskz_loadu_ps(mask(hi.len().saturating_sub(j)), hi.as_ptr().add(j));
-        // the values from column 2 j on: a prefix of the 32 (lo and hi alternate)
-        let left = total - 2 * j;
-        let [first, second] = super::winograd::zip(a, b);
-        _mm512_mask_storeu_ps(to.add(2 * j), mask(left), first);
-        _mm512_mask_storeu_ps(to.add(2 * j + 16), mask(left.saturating_sub(16)), second);
-        j += 16;
+struct Interleave<'a> {
+    to: *mut f32,
+    lo: &'a [f32],
+    hi: &'a [f32],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl super::simd::Kernel for Interleave<'_> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: super::simd::Isa>(self) {
+        use super::simd::first;
+        let Interleave { to, lo, hi } = self;
+        let total = lo.len() + hi.len();
+        let mut j = 0;
+        while j < lo.len() {
+            let a = I::load_m(I::mask(first(lo.len() - j)), lo.as_ptr().add(j));
+            let b = I::load_m(I::mask(first(hi.len().saturating_sub(j))), hi.as_ptr().wrapping_add(j));
+            // the values from column 2 j on: a prefix of the 32 (lo and hi alternate)
+            let left = total - 2 * j;
+            let [first_half, second] = I::zip(a, b);
+            I::store_m(to.add(2 * j), I::mask(first(left)), first_half);
+            I::store_m(to.wrapping_add(2 * j + 16), I::mask(first(left.saturating_sub(16))), second);
+            j += 16;
+        }
     }
 }
 

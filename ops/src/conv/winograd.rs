@@ -25,7 +25,7 @@
 //! (`engine.rs`), so the forward.
 //!
 //! Tiles are grouped by rows (image, tile depth, tile row) of whole tile lines. The
-//! transforms take 16 tiles of a row at once, one AVX-512 lane each, with the whole
+//! transforms take 16 tiles of a row at once, one vector lane each (`simd/`), with the whole
 //! 4x4x4 patch in registers: the input is read where it lies (masked loads supply the
 //! zero padding, one permute splits a line's even and odd columns), and the outputs are
 //! written straight into `y`. Each row belongs to one chunk, so every output is written
@@ -33,11 +33,11 @@
 //! so its parity stays exact; f32 differs from it by rounding only (the transforms'
 //! coefficients are 0, +-1/2 and +-1).
 
-#[cfg(target_arch = "x86_64")]
-use std::arch::x86_64::*;
 use std::cell::Cell;
 
 use super::geometry::Geom;
+#[cfg(target_arch = "x86_64")]
+use super::simd::{self, Isa, Kernel};
 #[cfg(target_arch = "x86_64")]
 use crate::parallel::{for_groups, SharedMut};
 
@@ -90,8 +90,8 @@ pub(super) fn enabled() -> bool {
     ENABLED.with(|e| e.get())
 }
 
-/// Whether `g`, in f32, runs here: enabled, the tile kernel available (AVX-512, so
-/// x86-64 only), stride 1, dilation 1 and a kernel of 3x3x3 or 1x3x3.
+/// Whether `g`, in f32, runs here: enabled, the tile kernel available (AVX-512 or AVX2,
+/// so x86-64 only), stride 1, dilation 1 and a kernel of 3x3x3 or 1x3x3.
 pub fn applies(g: &Geom) -> bool {
     cfg!(target_arch = "x86_64")
         && enabled()
@@ -223,9 +223,17 @@ fn input_chunk<const AD: usize>(
             }
             let dst = &mut v[ci * t_n + (row - rows.start) * tl.tw..];
             assert!(dst.len() > (np - 1) * vs + tl.tw - 1);
-            // SAFETY: AVX-512F is available (`applies`); point p's tw values go to
+            // SAFETY: AVX-512 or AVX2 is available (`applies`); point p's tw values go to
             // dst[p vs..], inside dst (asserted)
-            unsafe { input_row::<AD>(&lines, g.pad[2], tl.tw, dst.as_mut_ptr(), vs) };
+            unsafe {
+                simd::run(InputRow::<AD> {
+                    lines: &lines,
+                    pad: g.pad[2],
+                    tw_n: tl.tw,
+                    dst: dst.as_mut_ptr(),
+                    stride: vs,
+                })
+            };
         }
     }
 }
@@ -303,10 +311,21 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
                     let src = &m[co * t + (row - rows.start) * tl.tw..];
                     assert!(src.len() > (np - 1) * ms + tl.tw - 1);
                     let bv = bias.map_or(0.0, |b| b[co]);
-                    // SAFETY: AVX-512F is available; reads inside src (asserted); the
+                    // SAFETY: AVX-512 or AVX2 is available; reads inside src (asserted); the
                     // output lines lie inside y in tile row (b, td, th), which only this
                     // chunk holds, and W' <= 2 tw
-                    unsafe { output_row::<AD>(src.as_ptr(), ms, tl.tw, g.out[2], bv, broken, &out) };
+                    unsafe {
+                        let (tw_n, ow_n) = (tl.tw, g.out[2]);
+                        simd::run(OutputRow::<AD> {
+                            src: src.as_ptr(),
+                            stride: ms,
+                            tw_n,
+                            ow_n,
+                            bias: bv,
+                            broken,
+                            out: &out,
+                        })
+                    };
                 }
             }
         }
@@ -341,9 +360,12 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
                     let lines = out_lines(g, &tl, dy.as_ptr() as *mut f32, cout, tl.tile_row(row), co);
                     let dst = &mut d[co * t + (row - rows.start) * tl.tw..];
                     assert!(dst.len() > (np - 1) * ds + tl.tw - 1);
-                    // SAFETY: AVX-512F is available; the non-null lines are lines of dy
+                    // SAFETY: AVX-512 or AVX2 is available; the non-null lines are lines of dy
                     // (W' values each), only read; point p's tw values go to dst[p ds..]
-                    unsafe { grad_row::<AD>(&lines, tl.tw, g.out[2], broken, dst.as_mut_ptr(), ds) };
+                    unsafe {
+                        let (tw, ow_n) = (tl.tw, g.out[2]);
+                        simd::run(GradRow::<AD> { lines: &lines, tw, ow_n, broken, dst: dst.as_mut_ptr(), stride: ds })
+                    };
                 }
             }
             // dU[p][ci, co] += sum over the chunk's tiles of V[p][ci, t] D[p][co, t]: on the
@@ -521,8 +543,8 @@ fn gt_rows(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
 /// broken variant).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn a4(y0: __m512, y1: __m512, s3: __m512) -> [__m512; 4] {
-    [y0, _mm512_add_ps(y0, y1), _mm512_sub_ps(y0, y1), _mm512_mul_ps(_mm512_sub_ps(_mm512_setzero_ps(), s3), y1)]
+unsafe fn a4<I: Isa>(y0: I::V, y1: I::V, s3: I::V) -> [I::V; 4] {
+    [y0, I::add(y0, y1), I::sub(y0, y1), I::mul(I::sub(I::zero(), s3), y1)]
 }
 
 /// The output gradient's transform of one row of `tw` tiles of one channel: `A` along
@@ -530,100 +552,90 @@ unsafe fn a4(y0: __m512, y1: __m512, s3: __m512) -> [__m512; 4] {
 /// `dst[p stride + t]`. `lines[a][c]` is the gradient's line (depth a, row c) of the row,
 /// `ow_n` values (null outside the output: zeros).
 ///
-/// # Safety
-/// AVX-512F is available; non-null lines are valid for `ow_n` reads; `dst` is valid for
+/// Safety ([`simd::run`]): non-null lines are valid for `ow_n` reads; `dst` is valid for
 /// writes at `p stride + t`, `p < 16 AD`, `t < tw`; `ow_n <= 2 tw`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn grad_row<const AD: usize>(
-    lines: &[[*mut f32; 2]; 2],
+struct GradRow<'a, const AD: usize> {
+    lines: &'a [[*mut f32; 2]; 2],
     tw: usize,
     ow_n: usize,
     broken: bool,
     dst: *mut f32,
     stride: usize,
-) {
-    let s3 = _mm512_set1_ps(if broken { -1.0 } else { 1.0 });
-    let zero = _mm512_setzero_ps();
-    let md = if AD == 4 { 2 } else { 1 };
-    let mut t = 0;
-    while t < tw {
-        let left = ow_n - 2 * t;
-        // cols[a][c][q]: A along columns of line (a, c)
-        let mut cols = [[[zero; 4]; 2]; 2];
-        for a in 0..md {
-            for c in 0..2 {
-                let l = lines[a][c] as *const f32;
-                if !l.is_null() {
-                    let lo = _mm512_maskz_loadu_ps(mask(left), l.add(2 * t));
-                    let hi = _mm512_maskz_loadu_ps(mask(left.saturating_sub(16)), l.wrapping_add(2 * t + 16));
-                    let (e, o) = split_even_odd(lo, hi);
-                    cols[a][c] = a4(e, o, s3);
-                }
-            }
-        }
-        let m = mask(tw - t);
-        for q in 0..4 {
-            // rows: (a, c, q) -> (a, r, q)
-            let r0 = a4(cols[0][0][q], cols[0][1][q], s3);
-            let r1 = if AD == 4 { a4(cols[1][0][q], cols[1][1][q], s3) } else { [zero; 4] };
-            for r in 0..4 {
-                let rq = r * 4 + q;
-                if AD == 1 {
-                    _mm512_mask_storeu_ps(dst.add(rq * stride + t), m, r0[r]);
-                } else {
-                    // depth: (a, r, q) -> (s, r, q)
-                    for (si, v) in a4(r0[r], r1[r], s3).into_iter().enumerate() {
-                        _mm512_mask_storeu_ps(dst.add((si * 16 + rq) * stride + t), m, v);
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const AD: usize> Kernel for GradRow<'_, AD> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let GradRow { lines, tw, ow_n, broken, dst, stride } = self;
+        let s3 = I::splat(if broken { -1.0 } else { 1.0 });
+        let zero = I::zero();
+        let md = if AD == 4 { 2 } else { 1 };
+        let mut t = 0;
+        while t < tw {
+            let left = ow_n - 2 * t;
+            let (m_lo, m_hi) = (I::mask(simd::first(left)), I::mask(simd::first(left.saturating_sub(16))));
+            // cols[a][c][q]: A along columns of line (a, c)
+            let mut cols = [[[zero; 4]; 2]; 2];
+            for a in 0..md {
+                for c in 0..2 {
+                    let l = lines[a][c] as *const f32;
+                    if !l.is_null() {
+                        let lo = I::load_m(m_lo, l.add(2 * t));
+                        let hi = I::load_m(m_hi, l.wrapping_add(2 * t + 16));
+                        let (e, o) = I::split_even_odd(lo, hi);
+                        cols[a][c] = a4::<I>(e, o, s3);
                     }
                 }
             }
+            let m = I::mask(simd::first(tw - t));
+            for q in 0..4 {
+                // rows: (a, c, q) -> (a, r, q)
+                let r0 = a4::<I>(cols[0][0][q], cols[0][1][q], s3);
+                let r1 = if AD == 4 { a4::<I>(cols[1][0][q], cols[1][1][q], s3) } else { [zero; 4] };
+                for r in 0..4 {
+                    let rq = r * 4 + q;
+                    if AD == 1 {
+                        I::store_m(dst.add(rq * stride + t), m, r0[r]);
+                    } else {
+                        // depth: (a, r, q) -> (s, r, q)
+                        for (si, v) in a4::<I>(r0[r], r1[r], s3).into_iter().enumerate() {
+                            I::store_m(dst.add((si * 16 + rq) * stride + t), m, v);
+                        }
+                    }
+                }
+            }
+            t += 16;
         }
-        t += 16;
     }
 }
 
 /// `B^T` of four vectors: `(d0 - d2, d1 + d2, d2 - d1, d1 - d3)`.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn bt(d: [__m512; 4]) -> [__m512; 4] {
-    [_mm512_sub_ps(d[0], d[2]), _mm512_add_ps(d[1], d[2]), _mm512_sub_ps(d[2], d[1]), _mm512_sub_ps(d[1], d[3])]
+unsafe fn bt<I: Isa>(d: [I::V; 4]) -> [I::V; 4] {
+    [I::sub(d[0], d[2]), I::add(d[1], d[2]), I::sub(d[2], d[1]), I::sub(d[1], d[3])]
 }
 
 /// `A^T` of four vectors: `(m0 + m1 + m2, m1 - m2 - s3 m3)`; `s3` is 1 (-1 in the broken
 /// variant).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn at(m: [__m512; 4], s3: __m512) -> [__m512; 2] {
-    [_mm512_add_ps(_mm512_add_ps(m[0], m[1]), m[2]), _mm512_fnmadd_ps(s3, m[3], _mm512_sub_ps(m[1], m[2]))]
+unsafe fn at<I: Isa>(m: [I::V; 4], s3: I::V) -> [I::V; 2] {
+    [I::add(I::add(m[0], m[1]), m[2]), I::fnmadd(s3, m[3], I::sub(m[1], m[2]))]
 }
 
-/// The even and odd positions of the 32 values `lo, hi`: `(v0, v2, ..., v30)` and
-/// `(v1, v3, ..., v31)`, one permute each.
-#[cfg(target_arch = "x86_64")]
+/// The lanes of 16 values from column `c` of a line of `width` that lie inside it.
 #[inline(always)]
-pub(super) unsafe fn split_even_odd(lo: __m512, hi: __m512) -> (__m512, __m512) {
-    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
-    (_mm512_permutex2var_ps(lo, even, hi), _mm512_permutex2var_ps(lo, odd, hi))
-}
-
-/// Interleaves `a` and `b` lane by lane, the inverse of [`split_even_odd`]: `(a0, b0, ...,
-/// a7, b7)` and `(a8, b8, ..., a15, b15)`, one permute each.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-pub(super) unsafe fn zip(a: __m512, b: __m512) -> [__m512; 2] {
-    let lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
-    let hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
-    [_mm512_permutex2var_ps(a, lo, b), _mm512_permutex2var_ps(a, hi, b)]
-}
-
-/// The first `min(k, 16)` lanes.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-pub(super) fn mask(k: usize) -> u16 {
-    let k = k.min(16) as u32;
-    ((1u32 << k) - 1) as u16
+pub(super) fn inside(c: isize, width: isize) -> u16 {
+    let (lo, hi) = ((-c).clamp(0, 16), (width - c).clamp(0, 16));
+    if hi > lo {
+        (((1u32 << hi) - 1) & !((1u32 << lo) - 1)) as u16
+    } else {
+        0
+    }
 }
 
 /// The input transform of one row of `tw_n` tiles of one channel: point `p` of tile t to
@@ -633,69 +645,72 @@ pub(super) fn mask(k: usize) -> u16 {
 /// and odd columns `e`, `o` (tile t's window is `e[t], o[t], e[t+1], o[t+1]`), `B^T` along
 /// columns, rows and depth in registers, 64 (16) stores.
 ///
-/// # Safety
-/// AVX-512F is available; `dst` is valid for writes at `p stride + t`, `p < 16 AD`,
+/// Safety ([`simd::run`]): `dst` is valid for writes at `p stride + t`, `p < 16 AD`,
 /// `t < tw_n`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn input_row<const AD: usize>(
-    lines: &[[Option<&[f32]>; 4]; 4],
+struct InputRow<'a, const AD: usize> {
+    lines: &'a [[Option<&'a [f32]>; 4]; 4],
     pad: usize,
     tw_n: usize,
     dst: *mut f32,
     stride: usize,
-) {
-    // every line has the input's width: the lanes of 16 values from column c that lie
-    // inside it, the same for all lines of a group
-    let width = lines.iter().flatten().flatten().next().map_or(0, |l| l.len()) as isize;
-    let lanes = |c: isize| {
-        let (lo, hi) = ((-c).clamp(0, 16), (width - c).clamp(0, 16));
-        if hi > lo {
-            (((1u32 << hi) - 1) & !((1u32 << lo) - 1)) as u16
-        } else {
-            0
-        }
-    };
-    let zero = _mm512_setzero_ps();
-    let mut t = 0;
-    while t < tw_n {
-        let c = 2 * t as isize - pad as isize;
-        let offs = [c, c + 16, c + 2, c + 18];
-        let masks = offs.map(lanes);
-        // h[i][r][q]: B^T along columns (q) and rows (r) of patch depth i
-        let mut h = [[[zero; 4]; 4]; 4];
-        for i in 0..AD {
-            let mut col = [[zero; 4]; 4];
-            for j in 0..4 {
-                if let Some(l) = lines[i][j] {
-                    let [a_lo, a_hi, b_lo, b_hi] =
-                        [0, 1, 2, 3].map(|k| _mm512_maskz_loadu_ps(masks[k], l.as_ptr().wrapping_offset(offs[k])));
-                    let ((e0, o0), (e1, o1)) = (split_even_odd(a_lo, a_hi), split_even_odd(b_lo, b_hi));
-                    col[j] = bt([e0, o0, e1, o1]);
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const AD: usize> Kernel for InputRow<'_, AD> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let InputRow { lines, pad, tw_n, dst, stride } = self;
+        // every line has the input's width: the lanes of 16 values from column c that lie
+        // inside it, the same for all lines of a group
+        let width = lines.iter().flatten().flatten().next().map_or(0, |l| l.len()) as isize;
+        let zero = I::zero();
+        let mut t = 0;
+        while t < tw_n {
+            let c = 2 * t as isize - pad as isize;
+            let offs = [c, c + 16, c + 2, c + 18];
+            let masks = [
+                I::mask(inside(offs[0], width)),
+                I::mask(inside(offs[1], width)),
+                I::mask(inside(offs[2], width)),
+                I::mask(inside(offs[3], width)),
+            ];
+            // h[i][r][q]: B^T along columns (q) and rows (r) of patch depth i
+            let mut h = [[[zero; 4]; 4]; 4];
+            for i in 0..AD {
+                let mut col = [[zero; 4]; 4];
+                for j in 0..4 {
+                    if let Some(l) = lines[i][j] {
+                        let load = |k: usize| I::load_m(masks[k], l.as_ptr().wrapping_offset(offs[k]));
+                        let (a_lo, a_hi, b_lo, b_hi) = (load(0), load(1), load(2), load(3));
+                        let ((e0, o0), (e1, o1)) = (I::split_even_odd(a_lo, a_hi), I::split_even_odd(b_lo, b_hi));
+                        col[j] = bt::<I>([e0, o0, e1, o1]);
+                    }
                 }
-            }
-            for q in 0..4 {
-                let r = bt([col[0][q], col[1][q], col[2][q], col[3][q]]);
-                for (rr, v) in r.into_iter().enumerate() {
-                    h[i][rr][q] = v;
-                }
-            }
-        }
-        let m = mask(tw_n - t);
-        for r in 0..4 {
-            for q in 0..4 {
-                let rq = r * 4 + q;
-                if AD == 1 {
-                    _mm512_mask_storeu_ps(dst.add(rq * stride + t), m, h[0][r][q]);
-                } else {
-                    let s = bt([h[0][r][q], h[1][r][q], h[2][r][q], h[3][r][q]]);
-                    for (si, v) in s.into_iter().enumerate() {
-                        _mm512_mask_storeu_ps(dst.add((si * 16 + rq) * stride + t), m, v);
+                for q in 0..4 {
+                    let r = bt::<I>([col[0][q], col[1][q], col[2][q], col[3][q]]);
+                    for (rr, v) in r.into_iter().enumerate() {
+                        h[i][rr][q] = v;
                     }
                 }
             }
+            let m = I::mask(simd::first(tw_n - t));
+            for r in 0..4 {
+                for q in 0..4 {
+                    let rq = r * 4 + q;
+                    if AD == 1 {
+                        I::store_m(dst.add(rq * stride + t), m, h[0][r][q]);
+                    } else {
+                        let s = bt::<I>([h[0][r][q], h[1][r][q], h[2][r][q], h[3][r][q]]);
+                        for (si, v) in s.into_iter().enumerate() {
+                            I::store_m(dst.add((si * 16 + rq) * stride + t), m, v);
+                        }
+                    }
+                }
+            }
+            t += 16;
         }
-        t += 16;
     }
 }
 
@@ -705,62 +720,68 @@ unsafe fn input_row<const AD: usize>(
 /// tiles: `A^T` along depth, rows and columns in registers, each tile's two column
 /// outputs interleaved by one permute per 16.
 ///
-/// # Safety
-/// AVX-512F is available; `src` is valid for reads at `p stride + t`, `p < 16 AD`,
+/// Safety ([`simd::run`]): `src` is valid for reads at `p stride + t`, `p < 16 AD`,
 /// `t < tw_n`; every non-null `out[a][c]` is valid for `ow_n` writes that no other thread
 /// makes; `ow_n <= 2 tw_n`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn output_row<const AD: usize>(
+struct OutputRow<'a, const AD: usize> {
     src: *const f32,
     stride: usize,
     tw_n: usize,
     ow_n: usize,
     bias: f32,
     broken: bool,
-    out: &[[*mut f32; 2]; 2],
-) {
-    let (b, s3) = (_mm512_set1_ps(bias), _mm512_set1_ps(if broken { -1.0 } else { 1.0 }));
-    let zero = _mm512_setzero_ps();
-    let md = if AD == 4 { 2 } else { 1 };
-    let mut t = 0;
-    while t < tw_n {
-        let m = mask(tw_n - t);
-        let load = |p: usize| _mm512_maskz_loadu_ps(m, src.add(p * stride + t));
-        // z[a][r][q]: A^T along depth
-        let mut z = [[[zero; 4]; 4]; 2];
-        for r in 0..4 {
-            for q in 0..4 {
-                let rq = r * 4 + q;
-                if AD == 1 {
-                    z[0][r][q] = load(rq);
-                } else {
-                    let [a0, a1] = at([load(rq), load(16 + rq), load(32 + rq), load(48 + rq)], s3);
-                    (z[0][r][q], z[1][r][q]) = (a0, a1);
+    out: &'a [[*mut f32; 2]; 2],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const AD: usize> Kernel for OutputRow<'_, AD> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let OutputRow { src, stride, tw_n, ow_n, bias, broken, out } = self;
+        let (b, s3) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
+        let zero = I::zero();
+        let md = if AD == 4 { 2 } else { 1 };
+        let mut t = 0;
+        while t < tw_n {
+            let m = I::mask(simd::first(tw_n - t));
+            let load = |p: usize| I::load_m(m, src.add(p * stride + t));
+            // z[a][r][q]: A^T along depth
+            let mut z = [[[zero; 4]; 4]; 2];
+            for r in 0..4 {
+                for q in 0..4 {
+                    let rq = r * 4 + q;
+                    if AD == 1 {
+                        z[0][r][q] = load(rq);
+                    } else {
+                        let [a0, a1] = at::<I>([load(rq), load(16 + rq), load(32 + rq), load(48 + rq)], s3);
+                        (z[0][r][q], z[1][r][q]) = (a0, a1);
+                    }
                 }
             }
-        }
-        for (a, za) in z.iter().enumerate().take(md) {
-            // A^T along rows, then columns
-            let mut hc = [[zero; 4]; 2];
-            for q in 0..4 {
-                let [c0, c1] = at([za[0][q], za[1][q], za[2][q], za[3][q]], s3);
-                (hc[0][q], hc[1][q]) = (c0, c1);
-            }
-            for (c, h) in hc.iter().enumerate() {
-                let o = out[a][c];
-                if o.is_null() {
-                    continue;
+            let left = ow_n - 2 * t;
+            let (m_lo, m_hi) = (I::mask(simd::first(left)), I::mask(simd::first(left.saturating_sub(16))));
+            for (a, za) in z.iter().enumerate().take(md) {
+                // A^T along rows, then columns
+                let mut hc = [[zero; 4]; 2];
+                for q in 0..4 {
+                    let [c0, c1] = at::<I>([za[0][q], za[1][q], za[2][q], za[3][q]], s3);
+                    (hc[0][q], hc[1][q]) = (c0, c1);
                 }
-                let [v0, v1] = at(*h, s3);
-                let (v0, v1) = (_mm512_add_ps(v0, b), _mm512_add_ps(v1, b));
-                let left = ow_n - 2 * t;
-                let [lo, hi] = zip(v0, v1);
-                _mm512_mask_storeu_ps(o.add(2 * t), mask(left), lo);
-                _mm512_mask_storeu_ps(o.wrapping_add(2 * t + 16), mask(left.saturating_sub(16)), hi);
+                for (c, h) in hc.iter().enumerate() {
+                    let o = out[a][c];
+                    if o.is_null() {
+                        continue;
+                    }
+                    let [v0, v1] = at::<I>(*h, s3);
+                    let (v0, v1) = (I::add(v0, b), I::add(v1, b));
+                    let [lo, hi] = I::zip(v0, v1);
+                    I::store_m(o.add(2 * t), m_lo, lo);
+                    I::store_m(o.wrapping_add(2 * t + 16), m_hi, hi);
+                }
             }
+            t += 16;
         }
-        t += 16;
     }
 }

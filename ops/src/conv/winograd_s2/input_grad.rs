@@ -17,10 +17,9 @@
 //! In 3-D, per 4x4x4 tile of `dx`: 64 input points of `dy`'s 3x3x3 patch (each of
 //! `dy`'s values read by up to eight tiles' patches), 125 products, 64 outputs.
 
-use std::arch::x86_64::*;
-
 use super::super::geometry::Geom;
-use super::super::winograd::{mask, split_even_odd, zip, Tiling};
+use super::super::simd::{self, first, Isa, Kernel};
+use super::super::winograd::Tiling;
 use super::{run, Side};
 
 /// Per axis: the input point each product reads (A, B, C, D = 0..4) and the weight point
@@ -60,9 +59,9 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
                         }
                     }
                 }
-                // SAFETY: AVX-512F is available (`applies`); point v of tile j goes to
-                // dst[v t + j], which `run` gives this call
-                input_row(&lines, tl.tw, dst, t)
+                // SAFETY: the vector kernels are available (`applies`); point v of tile j
+                // goes to dst[v t + j], which `run` gives this call
+                simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: t })
             };
             let output = |ci: usize, row: usize, src: *const f32, t: usize| {
                 let (b, td, th) = tl.tile_row(row);
@@ -75,10 +74,10 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
                         }
                     }
                 }
-                // SAFETY: AVX-512F is available; `run` gives this call the products of
-                // its tile row; the output lines lie inside dx in tile row (b, td, th),
-                // which only this call writes for channel ci, and iw_n <= 4 tw
-                output_row(src, t, tl.tw, iw_n, broken, &out)
+                // SAFETY: the vector kernels are available; `run` gives this call the
+                // products of its tile row; the output lines lie inside dx in tile row
+                // (b, td, th), which only this call writes for channel ci, and iw_n <= 4 tw
+                simd::run(OutputRow { src, stride: t, tw_n: tl.tw, iw_n, broken, out: &out })
             };
             run(&tl, from, to, &products, &u, input, output);
         })
@@ -88,8 +87,8 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
 /// The input points of one axis from `dy` values `(d0, d1, d2)` of 16 tiles:
 /// `(d0 - d1, d1, d2 - d1, d0)`.
 #[inline(always)]
-unsafe fn points(d0: __m512, d1: __m512, d2: __m512) -> [__m512; 4] {
-    [_mm512_sub_ps(d0, d1), d1, _mm512_sub_ps(d2, d1), d0]
+unsafe fn points<I: Isa>(d0: I::V, d1: I::V, d2: I::V) -> [I::V; 4] {
+    [I::sub(d0, d1), d1, I::sub(d2, d1), d0]
 }
 
 /// The input transform of one row of `tw_n` tiles of one channel of `dy`: point `v` of
@@ -98,56 +97,69 @@ unsafe fn points(d0: __m512, d1: __m512, d2: __m512) -> [__m512; 4] {
 /// values from column `2t` split into even and odd columns (tile t reads columns `2t,
 /// 2t + 1, 2t + 2`), the points along columns, rows and depth in registers, 64 stores.
 ///
-/// # Safety
-/// AVX-512F is available; `dst` is valid for writes at `v stride + t`, `v < 64`,
+/// Safety ([`simd::run`]): `dst` is valid for writes at `v stride + t`, `v < 64`,
 /// `t < tw_n`.
-#[target_feature(enable = "avx512f")]
-unsafe fn input_row(lines: &[[Option<&[f32]>; 3]; 3], tw_n: usize, dst: *mut f32, stride: usize) {
-    let width = lines.iter().flatten().flatten().next().map_or(0, |l| l.len());
-    let zero = _mm512_setzero_ps();
-    let mut t = 0;
-    while t < tw_n {
-        let c = 2 * t;
-        let offs = [c, c + 16, c + 2, c + 18];
-        // the lanes of 16 values from each offset that lie inside the line
-        let masks = offs.map(|o| mask(width.saturating_sub(o)));
-        // h[i][r][q]: the points along columns (q) and rows (r) of patch depth i
-        let mut h = [[[zero; 4]; 4]; 3];
-        for i in 0..3 {
-            let mut col = [[zero; 4]; 3];
-            for j in 0..3 {
-                if let Some(l) = lines[i][j] {
-                    let [a_lo, a_hi, b_lo, b_hi] =
-                        [0, 1, 2, 3].map(|k| _mm512_maskz_loadu_ps(masks[k], l.as_ptr().wrapping_add(offs[k])));
-                    let ((d0, d1), (d2, _)) = (split_even_odd(a_lo, a_hi), split_even_odd(b_lo, b_hi));
-                    col[j] = points(d0, d1, d2);
+struct InputRow<'a> {
+    lines: &'a [[Option<&'a [f32]>; 3]; 3],
+    tw_n: usize,
+    dst: *mut f32,
+    stride: usize,
+}
+
+impl Kernel for InputRow<'_> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let InputRow { lines, tw_n, dst, stride } = self;
+        let width = lines.iter().flatten().flatten().next().map_or(0, |l| l.len());
+        let zero = I::zero();
+        let mut t = 0;
+        while t < tw_n {
+            let c = 2 * t;
+            let offs = [c, c + 16, c + 2, c + 18];
+            // the lanes of 16 values from each offset that lie inside the line
+            let mut masks = [I::mask(0); 4];
+            for (m, &o) in masks.iter_mut().zip(&offs) {
+                *m = I::mask(first(width.saturating_sub(o)));
+            }
+            // h[i][r][q]: the points along columns (q) and rows (r) of patch depth i
+            let mut h = [[[zero; 4]; 4]; 3];
+            for i in 0..3 {
+                let mut col = [[zero; 4]; 3];
+                for j in 0..3 {
+                    if let Some(l) = lines[i][j] {
+                        let load = |k: usize| I::load_m(masks[k], l.as_ptr().wrapping_add(offs[k]));
+                        let (a_lo, a_hi, b_lo, b_hi) = (load(0), load(1), load(2), load(3));
+                        let ((d0, d1), (d2, _)) = (I::split_even_odd(a_lo, a_hi), I::split_even_odd(b_lo, b_hi));
+                        col[j] = points::<I>(d0, d1, d2);
+                    }
+                }
+                for q in 0..4 {
+                    let r = points::<I>(col[0][q], col[1][q], col[2][q]);
+                    for (rr, v) in r.into_iter().enumerate() {
+                        h[i][rr][q] = v;
+                    }
                 }
             }
-            for q in 0..4 {
-                let r = points(col[0][q], col[1][q], col[2][q]);
-                for (rr, v) in r.into_iter().enumerate() {
-                    h[i][rr][q] = v;
+            let m = I::mask(first(tw_n - t));
+            for r in 0..4 {
+                for q in 0..4 {
+                    for (s, v) in points::<I>(h[0][r][q], h[1][r][q], h[2][r][q]).into_iter().enumerate() {
+                        I::store_m(dst.add(((s * 4 + r) * 4 + q) * stride + t), m, v);
+                    }
                 }
             }
+            t += 16;
         }
-        let m = mask(tw_n - t);
-        for r in 0..4 {
-            for q in 0..4 {
-                for (s, v) in points(h[0][r][q], h[1][r][q], h[2][r][q]).into_iter().enumerate() {
-                    _mm512_mask_storeu_ps(dst.add(((s * 4 + r) * 4 + q) * stride + t), m, v);
-                }
-            }
-        }
-        t += 16;
     }
 }
 
 /// A tile's four outputs along one axis from its five products: `(P3, P0 + P1, P4, P1 +
 /// P2)`, or `P1 - P2` last in the broken variant.
 #[inline(always)]
-unsafe fn outputs(p: [__m512; 5], broken: bool) -> [__m512; 4] {
-    let last = if broken { _mm512_sub_ps(p[1], p[2]) } else { _mm512_add_ps(p[1], p[2]) };
-    [p[3], _mm512_add_ps(p[0], p[1]), p[4], last]
+unsafe fn outputs<I: Isa>(p: [I::V; 5], broken: bool) -> [I::V; 4] {
+    let last = if broken { I::sub(p[1], p[2]) } else { I::add(p[1], p[2]) };
+    [p[3], I::add(p[0], p[1]), p[4], last]
 }
 
 /// The output transform of one row of `tw_n` tiles of one channel of `dx`: product `p` of
@@ -158,51 +170,64 @@ unsafe fn outputs(p: [__m512; 5], broken: bool) -> [__m512; 4] {
 /// line, the four outputs of each tile interleaved into 64 consecutive values by two
 /// rounds of permutes.
 ///
-/// # Safety
-/// AVX-512F is available; `src` is valid for reads at `p stride + t`, `p < 125`,
+/// Safety ([`simd::run`]): `src` is valid for reads at `p stride + t`, `p < 125`,
 /// `t < tw_n`; every non-null `out[a][c]` is valid for `iw_n` writes that no other thread
 /// makes; `iw_n <= 4 tw_n`.
-#[target_feature(enable = "avx512f")]
-unsafe fn output_row(src: *const f32, stride: usize, tw_n: usize, iw_n: usize, broken: bool, out: &[[*mut f32; 4]; 4]) {
-    let zero = _mm512_setzero_ps();
-    let mut t = 0;
-    while t < tw_n {
-        let m = mask(tw_n - t);
-        // cols[a][c][pw]: line (a, c)'s value of column product pw
-        let mut cols = [[[zero; 5]; 4]; 4];
-        for pw in 0..5 {
-            // z[a][ph]: along depth
-            let mut z = [[zero; 5]; 4];
-            for ph in 0..5 {
-                let p: [__m512; 5] =
-                    std::array::from_fn(|pd| _mm512_maskz_loadu_ps(m, src.add(((pd * 5 + ph) * 5 + pw) * stride + t)));
-                for (a, v) in outputs(p, broken).into_iter().enumerate() {
-                    z[a][ph] = v;
+struct OutputRow<'a> {
+    src: *const f32,
+    stride: usize,
+    tw_n: usize,
+    iw_n: usize,
+    broken: bool,
+    out: &'a [[*mut f32; 4]; 4],
+}
+
+impl Kernel for OutputRow<'_> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let OutputRow { src, stride, tw_n, iw_n, broken, out } = self;
+        let zero = I::zero();
+        let mut t = 0;
+        while t < tw_n {
+            let m = I::mask(first(tw_n - t));
+            // cols[a][c][pw]: line (a, c)'s value of column product pw
+            let mut cols = [[[zero; 5]; 4]; 4];
+            for pw in 0..5 {
+                // z[a][ph]: along depth
+                let mut z = [[zero; 5]; 4];
+                for ph in 0..5 {
+                    let mut p = [zero; 5];
+                    for (pd, v) in p.iter_mut().enumerate() {
+                        *v = I::load_m(m, src.add(((pd * 5 + ph) * 5 + pw) * stride + t));
+                    }
+                    for (a, v) in outputs::<I>(p, broken).into_iter().enumerate() {
+                        z[a][ph] = v;
+                    }
+                }
+                for a in 0..4 {
+                    for (c, v) in outputs::<I>(z[a], broken).into_iter().enumerate() {
+                        cols[a][c][pw] = v;
+                    }
                 }
             }
-            for a in 0..4 {
-                for (c, v) in outputs(z[a], broken).into_iter().enumerate() {
-                    cols[a][c][pw] = v;
+            for (a, oa) in out.iter().enumerate() {
+                for (c, &o) in oa.iter().enumerate() {
+                    if o.is_null() {
+                        continue;
+                    }
+                    let y = outputs::<I>(cols[a][c], broken);
+                    // columns 4l, 4l + 2 (even) and 4l + 1, 4l + 3 (odd), then all 64 in order
+                    let ([e_lo, e_hi], [o_lo, o_hi]) = (I::zip(y[0], y[2]), I::zip(y[1], y[3]));
+                    let ([v0, v1], [v2, v3]) = (I::zip(e_lo, o_lo), I::zip(e_hi, o_hi));
+                    let left = iw_n - 4 * t;
+                    for (k, v) in [v0, v1, v2, v3].into_iter().enumerate() {
+                        I::store_m(o.wrapping_add(4 * t + 16 * k), I::mask(first(left.saturating_sub(16 * k))), v);
+                    }
                 }
             }
+            t += 16;
         }
-        for (a, oa) in out.iter().enumerate() {
-            for (c, &o) in oa.iter().enumerate() {
-                if o.is_null() {
-                    continue;
-                }
-                let y = outputs(cols[a][c], broken);
-                // columns 4l, 4l + 2 (even) and 4l + 1, 4l + 3 (odd), then all 64 in order
-                let ([e_lo, e_hi], [o_lo, o_hi]) = (zip(y[0], y[2]), zip(y[1], y[3]));
-                let ([v0, v1], [v2, v3]) = (zip(e_lo, o_lo), zip(e_hi, o_hi));
-                let vals = [v0, v1, v2, v3];
-                let left = iw_n - 4 * t;
-                for (k, v) in vals.into_iter().enumerate() {
-                    _mm512_mask_storeu_ps(o.wrapping_add(4 * t + 16 * k), mask(left.saturating_sub(16 * k)), v);
-                }
-            }
-        }
-        t += 16;
     }
 }
 

@@ -1,0 +1,262 @@
+//! The 16-lane f32 vectors the convolution kernels are written in, on two instruction
+//! sets: AVX-512 (one register a vector, [`Avx512`]) and AVX2 with FMA (two, [`Avx2`]).
+//!
+//! Every kernel is one generic body over [`Isa`], compiled once per instruction set by
+//! [`run`]: the body and everything it calls are `#[inline(always)]`, so they are inlined
+//! into a function compiled for that set, and the intrinsics with them. The two sets run
+//! the same IEEE operations on the same lanes in the same order (an AVX2 vector is the
+//! AVX-512 one's two halves, fused multiply-adds on both, the lane-sum and transpose trees
+//! the same), so **results are bit-identical on both**; only the register blocks differ
+//! ([`Isa::WIDE`]: 32 registers of 16 lanes against 16 of 8). CPUs with neither take the
+//! general GEMM (`engine.rs`).
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
+use std::sync::atomic::{AtomicU8, Ordering};
+
+#[cfg(target_arch = "x86_64")]
+pub use avx2::Avx2;
+#[cfg(target_arch = "x86_64")]
+pub use avx512::Avx512;
+
+/// The instruction set the kernels run on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Level {
+    Avx512,
+    Avx2,
+}
+
+/// 0: the widest the CPU has; 1: AVX2 even where AVX-512 is there (see [`set_avx2_only`]).
+static NARROW: AtomicU8 = AtomicU8::new(0);
+
+/// Makes every thread's kernels run on AVX2 although the CPU has AVX-512 (`on`), or on
+/// the widest set again. Process-wide, as the kernels run on rayon's threads; since both
+/// sets give the same bits, other work running meanwhile only changes speed. For tests
+/// (the two sets against each other) and benchmarks.
+pub fn set_avx2_only(on: bool) {
+    NARROW.store(on as u8, Ordering::Relaxed);
+}
+
+/// The set the kernels run on now: AVX-512 (F) where the CPU has it and
+/// [`set_avx2_only`] is off, else AVX2 with FMA where it has those, else none.
+pub fn level() -> Option<Level> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if NARROW.load(Ordering::Relaxed) == 0 && std::arch::is_x86_feature_detected!("avx512f") {
+            return Some(Level::Avx512);
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            return Some(Level::Avx2);
+        }
+    }
+    None
+}
+
+/// 16 f32 lanes and the operations the kernels use on them.
+///
+/// # Safety
+/// Implementors' methods may only be called where their instruction set is available
+/// (inside [`run`]); `load`/`store` read and write 16 values, the masked ones only the
+/// lanes of their mask (never faulting on the others).
+#[cfg(target_arch = "x86_64")]
+pub unsafe trait Isa: Copy + 'static {
+    /// 16 lanes.
+    type V: Copy;
+    /// A subset of the 16 lanes.
+    type M: Copy;
+    /// 32 vector registers of 16 lanes (AVX-512), or 16 of 8 (AVX2): the register blocks
+    /// of the wide set hold twice the vectors.
+    const WIDE: bool;
+    unsafe fn zero() -> Self::V;
+    unsafe fn splat(x: f32) -> Self::V;
+    unsafe fn load(p: *const f32) -> Self::V;
+    unsafe fn store(p: *mut f32, v: Self::V);
+    /// The lanes whose bits are set (lane `i` is bit `i`).
+    unsafe fn mask(bits: u16) -> Self::M;
+    /// The masked lanes from `p`, zeros elsewhere.
+    unsafe fn load_m(m: Self::M, p: *const f32) -> Self::V;
+    /// The masked lanes to `p`.
+    unsafe fn store_m(p: *mut f32, m: Self::M, v: Self::V);
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn sub(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
+    /// `a b + c`, one rounding.
+    unsafe fn fmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// `c - a b`, one rounding.
+    unsafe fn fnmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// The even and odd lanes of the 32 values `lo, hi`: `(v0, v2, ..., v30)` and `(v1,
+    /// v3, ..., v31)`.
+    unsafe fn split_even_odd(lo: Self::V, hi: Self::V) -> (Self::V, Self::V);
+    /// `a` and `b` interleaved lane by lane, the inverse of [`Isa::split_even_odd`]:
+    /// `(a0, b0, ..., a7, b7)` and `(a8, b8, ..., a15, b15)`.
+    unsafe fn zip(a: Self::V, b: Self::V) -> [Self::V; 2];
+    /// The 16x16 transpose: lane `i` of `t[x]` is lane `x` of `r[i]`.
+    unsafe fn transpose16(r: &[Self::V; 16]) -> [Self::V; 16];
+    /// The lane sums of 16 vectors, four to a result: lane `j` of `s[i]` is the sum of
+    /// `v[4 i + j]`'s lanes, each as `((l0 + l2) + (l1 + l3))` within a 128-bit block and
+    /// `(b0 + b2) + (b1 + b3)` across the blocks.
+    unsafe fn lane_sums16(v: &[Self::V; 16]) -> [std::arch::x86_64::__m128; 4];
+    /// The same sums of 4 vectors, lane `j` the sum of `v[j]`.
+    unsafe fn lane_sums4(v: &[Self::V; 4]) -> std::arch::x86_64::__m128;
+}
+
+/// The first `min(n, 16)` lanes.
+#[inline(always)]
+pub fn first(n: usize) -> u16 {
+    ((1u32 << n.min(16)) - 1) as u16
+}
+
+/// A kernel body for any [`Isa`]: its arguments are the implementor's fields.
+#[cfg(target_arch = "x86_64")]
+pub trait Kernel {
+    type Out;
+    /// The body on `I`. Implement it `#[inline(always)]`, and everything generic it calls
+    /// too, so that all of it is compiled for `I` (see the module docs).
+    ///
+    /// # Safety
+    /// `I`'s instruction set is available, and the kernel's own contract holds.
+    unsafe fn run<I: Isa>(self) -> Self::Out;
+}
+
+/// `k` run on [`level`]'s instruction set.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA at least ([`level`] is some), and `k`'s contract holds.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub unsafe fn run<K: Kernel>(k: K) -> K::Out {
+    match level() {
+        Some(Level::Avx512) => on_avx512(k),
+        Some(Level::Avx2) => on_avx2(k),
+        None => unreachable!("a vector kernel called without AVX2: callers check `kernel::enabled` first"),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn on_avx512<K: Kernel>(k: K) -> K::Out {
+    k.run::<Avx512>()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn on_avx2<K: Kernel>(k: K) -> K::Out {
+    k.run::<Avx2>()
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+    use std::arch::x86_64::_mm_storeu_ps;
+
+    /// Every operation of [`Isa`] on fixed values, as one list: each mask's load and
+    /// store, the arithmetic, both permutes, the transpose and both lane-sum trees.
+    struct Probe<'a>(&'a [f32]);
+
+    /// The masks the probe tries: none, all, prefixes and inner ranges, each half alone.
+    const MASKS: [u16; 8] = [0, 0xffff, 0x0001, 0x00ff, 0x01ff, 0x7ffe, 0xff00, 0x0ff0];
+
+    impl Kernel for Probe<'_> {
+        type Out = Vec<f32>;
+        #[inline(always)]
+        unsafe fn run<I: Isa>(self) -> Vec<f32> {
+            let x = self.0.as_ptr();
+            let mut out = vec![0f32; 16];
+            let mut put = |out: &mut Vec<f32>, v: I::V| {
+                let n = out.len();
+                out.resize(n + 16, 0.0);
+                I::store(out[n..].as_mut_ptr(), v);
+            };
+            let (a, b, c) = (I::load(x), I::load(x.add(16)), I::load(x.add(32)));
+            for bits in MASKS {
+                let m = I::mask(bits);
+                put(&mut out, I::load_m(m, x.add(48)));
+                let mut dst = [-9f32; 16];
+                I::store_m(dst.as_mut_ptr(), m, a);
+                out.extend(dst);
+            }
+            for v in [I::add(a, b), I::sub(a, b), I::mul(a, b), I::fmadd(a, b, c), I::fnmadd(a, b, c), I::splat(0.25)] {
+                put(&mut out, v);
+            }
+            let (e, o) = I::split_even_odd(a, b);
+            let [z0, z1] = I::zip(a, b);
+            for v in [e, o, z0, z1] {
+                put(&mut out, v);
+            }
+            let mut r = [I::zero(); 16];
+            for (i, v) in r.iter_mut().enumerate() {
+                *v = I::load(x.add(16 * i));
+            }
+            for v in I::transpose16(&r) {
+                put(&mut out, v);
+            }
+            let mut s = [0f32; 4];
+            for q in I::lane_sums16(&r) {
+                _mm_storeu_ps(s.as_mut_ptr(), q);
+                out.extend(s);
+            }
+            _mm_storeu_ps(s.as_mut_ptr(), I::lane_sums4(&[r[3], r[7], r[8], r[15]]));
+            out.extend(s);
+            out
+        }
+    }
+
+    /// The probe's list computed lane by lane.
+    fn expected(x: &[f32]) -> Vec<f32> {
+        let v = |i: usize| &x[16 * i..16 * i + 16];
+        let (a, b, c) = (v(0), v(1), v(2));
+        let mut out = vec![0f32; 16];
+        for bits in MASKS {
+            let on = |l: usize| bits >> l & 1 == 1;
+            out.extend((0..16).map(|l| if on(l) { x[48 + l] } else { 0.0 }));
+            out.extend((0..16).map(|l| if on(l) { a[l] } else { -9.0 }));
+        }
+        out.extend((0..16).map(|l| a[l] + b[l]));
+        out.extend((0..16).map(|l| a[l] - b[l]));
+        out.extend((0..16).map(|l| a[l] * b[l]));
+        out.extend((0..16).map(|l| a[l].mul_add(b[l], c[l])));
+        out.extend((0..16).map(|l| (-a[l]).mul_add(b[l], c[l])));
+        out.extend([0.25; 16]);
+        let ab: Vec<f32> = a.iter().chain(b).copied().collect();
+        out.extend((0..16).map(|l| ab[2 * l]));
+        out.extend((0..16).map(|l| ab[2 * l + 1]));
+        out.extend((0..32).map(|l| if l % 2 == 0 { a[l / 2] } else { b[l / 2] }));
+        out.extend((0..256).map(|q| v(q % 16)[q / 16]));
+        let tree = |w: &[f32]| {
+            let block = |k: usize| (w[4 * k] + w[4 * k + 2]) + (w[4 * k + 1] + w[4 * k + 3]);
+            (block(0) + block(2)) + (block(1) + block(3))
+        };
+        out.extend((0..16).map(|i| tree(v(i))));
+        out.extend([3, 7, 8, 15].map(|i| tree(v(i))));
+        out
+    }
+
+    /// On every instruction set this CPU has, bit for bit the lane-by-lane values (the
+    /// lane sums in the tree's order, which rounds differently from other orders).
+    #[test]
+    fn every_operation_on_every_set_this_cpu_has() {
+        let x: Vec<f32> = (0..256).map(|i| ((i * 7919) % 211) as f32 / 13.0 - 8.0 + 1e-3 * i as f32).collect();
+        let want = expected(&x);
+        let mut sets = 0;
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: detected; the probe reads 256 values of x
+            let got = unsafe { on_avx2(Probe(&x)) };
+            assert!(got.iter().zip(&want).all(|(g, w)| g.to_bits() == w.to_bits()), "AVX2: {got:?}");
+            assert_eq!(got.len(), want.len());
+            sets += 1;
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: as above
+            let got = unsafe { on_avx512(Probe(&x)) };
+            assert!(got.iter().zip(&want).all(|(g, w)| g.to_bits() == w.to_bits()), "AVX-512: {got:?}");
+            assert_eq!(got.len(), want.len());
+            sets += 1;
+        }
+        if sets < 2 {
+            eprintln!("notice: {sets} of the 2 instruction sets on this CPU; the others untested here");
+        }
+    }
+}
