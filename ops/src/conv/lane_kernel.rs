@@ -22,7 +22,7 @@
 //! row once for all its outputs. That case stays on the tile kernel.
 //!
 //! Register block: `16 C` channels by `P` positions, `C P <= 24` accumulators (6 positions
-//! at 64 channels, 12 at 32; on AVX2 `C P <= 6`, 32 channels by 3 positions at most). The taps run in passes whose weights fit [`PASS_BYTES`] of
+//! at 64 channels, 12 at 32; on AVX2 16 channels by 6 positions). The taps run in passes whose weights fit [`PASS_BYTES`] of
 //! L1, each pass over every position block of the call, so the weights stay in L1 while
 //! the source values stream past; a later pass starts from the partial sums in `out`. A
 //! partial sum stored and loaded back is the same f32, so each output is summed in tap
@@ -94,8 +94,11 @@ impl Kernel for LaneGemm<'_> {
         let LaneGemm { src, pos, taps, wt, ldo, bias, out } = self;
         let vecs = ldo / 16;
         let ns = taps.offs.len();
-        // AVX2's 16 registers of 8 lanes hold half the accumulators
-        let cmax = if I::WIDE { CMAX } else { CMAX / 2 };
+        // AVX2's 16 registers of 8 lanes hold a quarter of the accumulators: one channel
+        // vector by 6 positions (on the strided convolution of `conv_transpose3d_fwd_bwd`,
+        // 32 -> 64 channels at 48x32x64, min of 20 alternating: 16.9 ms at 2 threads, 23.5
+        // at 1, against 22.7 and 40.0 by blocks of two vectors by 3 positions)
+        let cmax = if I::WIDE { CMAX } else { 1 };
         let mut v0 = 0;
         while v0 < vecs {
             let c = (vecs - v0).min(cmax);
@@ -118,7 +121,6 @@ impl Kernel for LaneGemm<'_> {
                     3 if I::WIDE => block.positions::<I, 3, 8>(pos, out),
                     2 if I::WIDE => block.positions::<I, 2, 12>(pos, out),
                     _ if I::WIDE => block.positions::<I, 1, 16>(pos, out),
-                    2 => block.positions::<I, 2, 3>(pos, out),
                     _ => block.positions::<I, 1, 6>(pos, out),
                 }
                 k0 = k1;

@@ -176,14 +176,17 @@ struct Job<'a> {
 #[cfg(target_arch = "x86_64")]
 impl Kernel for Job<'_> {
     type Out = ();
-    /// Every register block: channel blocks of up to [`VMAX`] vectors (half that on
-    /// AVX2), each across all of `B`'s rows in blocks of as many as keep 24 accumulators
-    /// (12 on AVX2).
+    /// Every register block: channel blocks of up to [`VMAX`] vectors (one on AVX2), each
+    /// across all of `B`'s rows in blocks of as many as keep 24 accumulators (6 vectors,
+    /// 12 registers, on AVX2).
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
         let n = self.rows.offs.len();
         let vecs = self.mp / 16;
-        let vmax = if I::WIDE { VMAX } else { VMAX / 2 };
+        // on AVX2 one vector by 6 rows (the weight gradient of `conv_transpose3d_fwd_bwd`'s
+        // strided convolution, min of 20 alternating: 13.3 ms at 2 threads, 22.5 at 1,
+        // against 22.9 and 43.7 by blocks of two vectors by 3 rows)
+        let vmax = if I::WIDE { VMAX } else { 1 };
         let mut v0 = 0;
         while v0 < vecs {
             let va = (vecs - v0).min(vmax);
@@ -193,7 +196,6 @@ impl Kernel for Job<'_> {
                 3 if I::WIDE => self.rows::<I, 3, 8>(i0, n),
                 2 if I::WIDE => self.rows::<I, 2, 12>(i0, n),
                 _ if I::WIDE => self.rows::<I, 1, 16>(i0, n),
-                2 => self.rows::<I, 2, 3>(i0, n),
                 _ => self.rows::<I, 1, 6>(i0, n),
             }
             v0 += va;

@@ -34,6 +34,8 @@
 //! coefficients are 0, +-1/2 and +-1).
 
 use std::cell::Cell;
+#[cfg(target_arch = "x86_64")]
+use std::mem::MaybeUninit;
 
 use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
@@ -676,8 +678,10 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
                 I::mask(inside(offs[2], width)),
                 I::mask(inside(offs[3], width)),
             ];
-            // h[i][r][q]: B^T along columns (q) and rows (r) of patch depth i
-            let mut h = [[[zero; 4]; 4]; 4];
+            // h[16 i + 4 r + q]: B^T along columns (q) and rows (r) of patch depth i, each
+            // written before it is read (zeroing 64 vectors cost a memset a call: 13% of
+            // the 2-D convolutions' time on AVX2)
+            let mut h = [const { MaybeUninit::<I::V>::uninit() }; 64];
             for i in 0..AD {
                 let mut col = [[zero; 4]; 4];
                 for j in 0..4 {
@@ -691,7 +695,7 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
                 for q in 0..4 {
                     let r = bt::<I>([col[0][q], col[1][q], col[2][q], col[3][q]]);
                     for (rr, v) in r.into_iter().enumerate() {
-                        h[i][rr][q] = v;
+                        h[16 * i + 4 * rr + q].write(v);
                     }
                 }
             }
@@ -700,9 +704,15 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
                 for q in 0..4 {
                     let rq = r * 4 + q;
                     if AD == 1 {
-                        I::store_m(dst.add(rq * stride + t), m, h[0][r][q]);
+                        I::store_m(dst.add(rq * stride + t), m, h[rq].assume_init());
                     } else {
-                        let s = bt::<I>([h[0][r][q], h[1][r][q], h[2][r][q], h[3][r][q]]);
+                        let d = [
+                            h[rq].assume_init(),
+                            h[16 + rq].assume_init(),
+                            h[32 + rq].assume_init(),
+                            h[48 + rq].assume_init(),
+                        ];
+                        let s = bt::<I>(d);
                         for (si, v) in s.into_iter().enumerate() {
                             I::store_m(dst.add((si * 16 + rq) * stride + t), m, v);
                         }
@@ -747,26 +757,25 @@ impl<const AD: usize> Kernel for OutputRow<'_, AD> {
         while t < tw_n {
             let m = I::mask(simd::first(tw_n - t));
             let load = |p: usize| I::load_m(m, src.add(p * stride + t));
-            // z[a][r][q]: A^T along depth
-            let mut z = [[[zero; 4]; 4]; 2];
-            for r in 0..4 {
-                for q in 0..4 {
-                    let rq = r * 4 + q;
-                    if AD == 1 {
-                        z[0][r][q] = load(rq);
-                    } else {
-                        let [a0, a1] = at::<I>([load(rq), load(16 + rq), load(32 + rq), load(48 + rq)], s3);
-                        (z[0][r][q], z[1][r][q]) = (a0, a1);
-                    }
+            // z[16 a + 4 r + q]: A^T along depth (depths a < md written, and only they read)
+            let mut z = [const { MaybeUninit::<I::V>::uninit() }; 32];
+            for rq in 0..16 {
+                if AD == 1 {
+                    z[rq].write(load(rq));
+                } else {
+                    let [a0, a1] = at::<I>([load(rq), load(16 + rq), load(32 + rq), load(48 + rq)], s3);
+                    z[rq].write(a0);
+                    z[16 + rq].write(a1);
                 }
             }
             let left = ow_n - 2 * t;
             let (m_lo, m_hi) = (I::mask(simd::first(left)), I::mask(simd::first(left.saturating_sub(16))));
-            for (a, za) in z.iter().enumerate().take(md) {
+            for a in 0..md {
                 // A^T along rows, then columns
+                let za = |r: usize, q: usize| z[16 * a + 4 * r + q].assume_init();
                 let mut hc = [[zero; 4]; 2];
                 for q in 0..4 {
-                    let [c0, c1] = at::<I>([za[0][q], za[1][q], za[2][q], za[3][q]], s3);
+                    let [c0, c1] = at::<I>([za(0, q), za(1, q), za(2, q), za(3, q)], s3);
                     (hc[0][q], hc[1][q]) = (c0, c1);
                 }
                 for (c, h) in hc.iter().enumerate() {

@@ -17,6 +17,8 @@
 //! In 3-D, per 4x4x4 tile of `dx`: 64 input points of `dy`'s 3x3x3 patch (each of
 //! `dy`'s values read by up to eight tiles' patches), 125 products, 64 outputs.
 
+use std::mem::MaybeUninit;
+
 use super::super::geometry::Geom;
 use super::super::simd::{self, first, Isa, Kernel};
 use super::super::winograd::Tiling;
@@ -122,8 +124,9 @@ impl Kernel for InputRow<'_> {
             for (m, &o) in masks.iter_mut().zip(&offs) {
                 *m = I::mask(first(width.saturating_sub(o)));
             }
-            // h[i][r][q]: the points along columns (q) and rows (r) of patch depth i
-            let mut h = [[[zero; 4]; 4]; 3];
+            // h[16 i + 4 r + q]: the points along columns (q) and rows (r) of patch depth i,
+            // each written before it is read (zeroing them costs a memset a call)
+            let mut h = [const { MaybeUninit::<I::V>::uninit() }; 48];
             for i in 0..3 {
                 let mut col = [[zero; 4]; 3];
                 for j in 0..3 {
@@ -137,14 +140,21 @@ impl Kernel for InputRow<'_> {
                 for q in 0..4 {
                     let r = points::<I>(col[0][q], col[1][q], col[2][q]);
                     for (rr, v) in r.into_iter().enumerate() {
-                        h[i][rr][q] = v;
+                        h[16 * i + 4 * rr + q].write(v);
                     }
                 }
             }
             let m = I::mask(first(tw_n - t));
             for r in 0..4 {
                 for q in 0..4 {
-                    for (s, v) in points::<I>(h[0][r][q], h[1][r][q], h[2][r][q]).into_iter().enumerate() {
+                    for (s, v) in points::<I>(
+                        h[4 * r + q].assume_init(),
+                        h[16 + 4 * r + q].assume_init(),
+                        h[32 + 4 * r + q].assume_init(),
+                    )
+                    .into_iter()
+                    .enumerate()
+                    {
                         I::store_m(dst.add(((s * 4 + r) * 4 + q) * stride + t), m, v);
                     }
                 }
@@ -191,8 +201,9 @@ impl Kernel for OutputRow<'_> {
         let mut t = 0;
         while t < tw_n {
             let m = I::mask(first(tw_n - t));
-            // cols[a][c][pw]: line (a, c)'s value of column product pw
-            let mut cols = [[[zero; 5]; 4]; 4];
+            // cols[a][c][pw]: line (a, c)'s value of column product pw (all written before
+            // they are read: zeroing them costs a memset a call)
+            let mut cols = [const { [[MaybeUninit::<I::V>::uninit(); 5]; 4] }; 4];
             for pw in 0..5 {
                 // z[a][ph]: along depth
                 let mut z = [[zero; 5]; 4];
@@ -207,7 +218,7 @@ impl Kernel for OutputRow<'_> {
                 }
                 for a in 0..4 {
                     for (c, v) in outputs::<I>(z[a], broken).into_iter().enumerate() {
-                        cols[a][c][pw] = v;
+                        cols[a][c][pw].write(v);
                     }
                 }
             }
@@ -216,7 +227,7 @@ impl Kernel for OutputRow<'_> {
                     if o.is_null() {
                         continue;
                     }
-                    let y = outputs::<I>(cols[a][c], broken);
+                    let y = outputs::<I>(cols[a][c].map(|v| v.assume_init()), broken);
                     // columns 4l, 4l + 2 (even) and 4l + 1, 4l + 3 (odd), then all 64 in order
                     let ([e_lo, e_hi], [o_lo, o_hi]) = (I::zip(y[0], y[2]), I::zip(y[1], y[3]));
                     let ([v0, v1], [v2, v3]) = (I::zip(e_lo, o_lo), I::zip(e_hi, o_hi));
