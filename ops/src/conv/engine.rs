@@ -12,9 +12,9 @@
 //! A transposed convolution is the adjoint of a convolution: its forward is this input
 //! gradient and its input gradient is this forward (see `conv/mod.rs`).
 //!
-//! That general path is f64's (so f64 parity stays exact) and f32's without AVX-512. In
-//! f32 on AVX-512 all three skip im2col and col2im, on the tile kernel (`kernel.rs`) that
-//! reads its right operand in place:
+//! That general path is f64's (so f64 parity stays exact) and f32's without AVX2. In
+//! f32 on AVX-512 or AVX2 (`simd/`) all three skip im2col and col2im, on the tile kernel
+//! (`kernel.rs`) that reads its right operand in place:
 //! - stride-1 3x3x3 and 3x3 convolutions take Winograd (`winograd.rs`), dilated ones
 //!   through their phases (`dilated.rs`): the forward, the input gradient (a stride-1
 //!   convolution of `dy` with the flipped kernel, [`input_grad_fast`]) and the weight
@@ -62,7 +62,7 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
     let items = tiles(g, batch, tile);
     let yp = SharedMut(y.as_mut_ptr());
     let wt = ArrayView2::from_shape((ck, g.cout).strides((1, ck)), w).expect("w^T view");
-    // f32 on AVX-512: the tile kernel, on the weight transposed once to [ck, cout]
+    // f32 on AVX-512 or AVX2: the tile kernel, on the weight transposed once to [ck, cout]
     let fast = as_f32(w).filter(|_| super::kernel::enabled());
     let wt32: Option<Vec<f32>> = fast.map(|w| transposed(w, g.cout, ck));
     let bias32 = bias.and_then(as_f32);

@@ -1,4 +1,4 @@
-//! The f32 weight-gradient kernel on AVX-512 for 16 or more output channels: the same
+//! The f32 weight-gradient kernel on AVX-512 or AVX2 (`simd/`) for 16 or more output channels: the same
 //! product as `dot_kernel.rs`, `C[i, j] += sum_k A[i, k] B[j, k]` over lines of `w`
 //! positions, computed as a sum of outer products with the lanes across `A`'s rows (the
 //! output channels) instead of along the sum.
