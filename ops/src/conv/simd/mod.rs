@@ -165,7 +165,7 @@ mod tests {
         unsafe fn run<I: Isa>(self) -> Vec<f32> {
             let x = self.0.as_ptr();
             let mut out = vec![0f32; 16];
-            let mut put = |out: &mut Vec<f32>, v: I::V| {
+            let put = |out: &mut Vec<f32>, v: I::V| {
                 let n = out.len();
                 out.resize(n + 16, 0.0);
                 I::store(out[n..].as_mut_ptr(), v);
