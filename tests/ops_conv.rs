@@ -159,7 +159,7 @@ fn itertools(k: isize) -> Vec<(isize, isize, isize)> {
     v
 }
 
-/// f32 (the AVX-512 tile kernels where the CPU has them) equals f64 to f32 rounding, over
+/// f32 (the AVX-512 or AVX2 tile kernels where the CPU has them) equals f64 to f32 rounding, over
 /// random shapes: channel counts that leave a partial register block (1 to 29), position
 /// counts that leave a partial vector, strides, padding, dilation, bias. Checked: the
 /// convolution's forward, its input gradient (the second kernel use), and the transposed
@@ -365,7 +365,7 @@ proptest! {
 #[test]
 fn a_broken_winograd_fails_the_comparison() {
     if !ops::conv::kernel::available() {
-        eprintln!("no AVX-512: Winograd does not run on this CPU, nothing to break");
+        eprintln!("no AVX2 or AVX-512: Winograd does not run on this CPU, nothing to break");
         return;
     }
     // 5 output channels: the weight gradient on the dot kernel; 32: on the outer product
@@ -475,7 +475,7 @@ proptest! {
 #[test]
 fn broken_phase_and_dilated_kernels_fail_the_comparison() {
     if !ops::conv::kernel::available() {
-        eprintln!("no AVX-512: the phase kernels do not run on this CPU, nothing to break");
+        eprintln!("no AVX2 or AVX-512: the phase kernels do not run on this CPU, nothing to break");
         return;
     }
     for n in [2, 3] {
@@ -525,7 +525,7 @@ fn broken_phase_and_dilated_kernels_fail_the_comparison() {
 #[test]
 fn a_strided_convolution_of_several_passes_matches_f64() {
     if !ops::conv::kernel::available() {
-        eprintln!("no AVX-512: the phase kernels do not run on this CPU");
+        eprintln!("no AVX2 or AVX-512: the phase kernels do not run on this CPU");
         return;
     }
     let c = Case {
@@ -651,7 +651,7 @@ proptest! {
 #[test]
 fn a_broken_lane_path_fails_the_comparison() {
     if !ops::conv::kernel::available() {
-        eprintln!("no AVX-512: the lane kernel does not run on this CPU, nothing to break");
+        eprintln!("no AVX2 or AVX-512: the lane kernel does not run on this CPU, nothing to break");
         return;
     }
     for n in [2, 3] {
@@ -766,7 +766,7 @@ proptest! {
 #[test]
 fn a_broken_transposed_backward_fails_the_comparison() {
     if !ops::conv::kernel::available() {
-        eprintln!("no AVX-512: the phase kernels do not run on this CPU, nothing to break");
+        eprintln!("no AVX2 or AVX-512: the phase kernels do not run on this CPU, nothing to break");
         return;
     }
     // 6 and 20 input channels: the weight gradient (a convolution's to 6 or 20 output
@@ -894,7 +894,7 @@ proptest! {
 #[test]
 fn a_broken_stride2_winograd_fails_the_comparison() {
     if !ops::conv::kernel::available() {
-        eprintln!("no AVX-512: the stride-2 Winograd does not run on this CPU, nothing to break");
+        eprintln!("no AVX2 or AVX-512: the stride-2 Winograd does not run on this CPU, nothing to break");
         return;
     }
     for (cin, cout, size) in [(8, 40, vec![5, 6, 19]), (40, 8, vec![4, 7, 8])] {

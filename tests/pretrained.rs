@@ -1,8 +1,8 @@
 //! The shipped pretrained model (`weights/scve-pretrain.safetensors`): it loads, the
 //! commands use it when no `--weights` is given and say so, and it reproduces the
 //! synthetic validation EPE recorded beside it (`weights/scve-pretrain.json`): exactly on
-//! a CPU with AVX-512 at the recorded thread count, within 1e-3 elsewhere (another GEMM
-//! path rounds differently).
+//! a CPU with AVX-512 or AVX2 at the recorded thread count, within 1e-3 elsewhere (another
+//! GEMM path rounds differently).
 
 use std::process::Command;
 

@@ -629,6 +629,24 @@ unsafe fn at<I: Isa>(m: [I::V; 4], s3: I::V) -> [I::V; 2] {
     [I::add(I::add(m[0], m[1]), m[2]), I::fnmadd(s3, m[3], I::sub(m[1], m[2]))]
 }
 
+/// A line's values split by column parity, `(e0, o0, e1, o1)`: the even and odd columns of
+/// the 32 values from offset `offs[0]` (`offs[1] = offs[0] + 16`) and of the 32 from
+/// `offs[2]` (`offs[3] = offs[2] + 16`), each load masked to the lanes inside the line.
+/// Both Winograd input transforms read their lines so.
+///
+/// # Safety
+/// The vector kernels are available, and every masked lane lies inside the line.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(super) unsafe fn line_phases<I: Isa>(l: *const f32, offs: [isize; 4], masks: &[I::M; 4]) -> [I::V; 4] {
+    let (a_lo, a_hi) =
+        (I::load_m(masks[0], l.wrapping_offset(offs[0])), I::load_m(masks[1], l.wrapping_offset(offs[1])));
+    let (b_lo, b_hi) =
+        (I::load_m(masks[2], l.wrapping_offset(offs[2])), I::load_m(masks[3], l.wrapping_offset(offs[3])));
+    let ((e0, o0), (e1, o1)) = (I::split_even_odd(a_lo, a_hi), I::split_even_odd(b_lo, b_hi));
+    [e0, o0, e1, o1]
+}
+
 /// The lanes of 16 values from column `c` of a line of `width` that lie inside it.
 #[inline(always)]
 pub(super) fn inside(c: isize, width: isize) -> u16 {
@@ -686,10 +704,7 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
                 let mut col = [[zero; 4]; 4];
                 for j in 0..4 {
                     if let Some(l) = lines[i][j] {
-                        let load = |k: usize| I::load_m(masks[k], l.as_ptr().wrapping_offset(offs[k]));
-                        let (a_lo, a_hi, b_lo, b_hi) = (load(0), load(1), load(2), load(3));
-                        let ((e0, o0), (e1, o1)) = (I::split_even_odd(a_lo, a_hi), I::split_even_odd(b_lo, b_hi));
-                        col[j] = bt::<I>([e0, o0, e1, o1]);
+                        col[j] = bt::<I>(line_phases::<I>(l.as_ptr(), offs, &masks));
                     }
                 }
                 for q in 0..4 {

@@ -21,7 +21,7 @@ use std::mem::MaybeUninit;
 
 use super::super::geometry::Geom;
 use super::super::simd::{self, first, Isa, Kernel};
-use super::super::winograd::Tiling;
+use super::super::winograd::{line_phases, Tiling};
 use super::{run, Side};
 
 /// Per axis: the input point each product reads (A, B, C, D = 0..4) and the weight point
@@ -124,6 +124,7 @@ impl Kernel for InputRow<'_> {
             for (m, &o) in masks.iter_mut().zip(&offs) {
                 *m = I::mask(first(width.saturating_sub(o)));
             }
+            let offs_i = [c as isize, c as isize + 16, c as isize + 2, c as isize + 18];
             // h[16 i + 4 r + q]: the points along columns (q) and rows (r) of patch depth i,
             // each written before it is read (zeroing them costs a memset a call)
             let mut h = [const { MaybeUninit::<I::V>::uninit() }; 48];
@@ -131,9 +132,8 @@ impl Kernel for InputRow<'_> {
                 let mut col = [[zero; 4]; 3];
                 for j in 0..3 {
                     if let Some(l) = lines[i][j] {
-                        let load = |k: usize| I::load_m(masks[k], l.as_ptr().wrapping_add(offs[k]));
-                        let (a_lo, a_hi, b_lo, b_hi) = (load(0), load(1), load(2), load(3));
-                        let ((d0, d1), (d2, _)) = (I::split_even_odd(a_lo, a_hi), I::split_even_odd(b_lo, b_hi));
+                        // columns 2t, 2t + 1, 2t + 2 of the tiles: even, odd, and the next even
+                        let [d0, d1, d2, _] = line_phases::<I>(l.as_ptr(), offs_i, &masks);
                         col[j] = points::<I>(d0, d1, d2);
                     }
                 }
