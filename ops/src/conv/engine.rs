@@ -233,10 +233,8 @@ pub fn forward_and_weight_grad<T: Float>(
     if need_y && need_dw && !super::winograd::applies(g) && !super::dilated::applies(g) && super::phase::enabled() {
         if let (Some(x32), Some(w32), Some(dy32)) = (as_f32(x), as_f32(w), as_f32(dy)) {
             if super::lanes::applies(g) {
-                // both read x where it lies, by the same calls
-                let plan = super::lanes::plan(g, batch);
-                let y = super::lanes::forward_planned(g, batch, &plan, x32, w32, None);
-                let dw = super::lanes::weight_grad_planned(g, &plan, x32, dy32);
+                // both read x where it lies, by the same calls, each call's two together
+                let (y, dw) = super::lanes::forward_and_weight_grad(g, batch, x32, w32, dy32);
                 return (Some(into_t(y)), Some(into_t(dw)));
             }
             let split = super::phase::split_input(g, batch, x32);

@@ -22,9 +22,11 @@
 //! row once for all its outputs. That case stays on the tile kernel.
 //!
 //! Register block: `16 C` channels by `P` positions, `C P <= 24` accumulators (6 positions
-//! at 64 channels, 12 at 32; on AVX2 16 channels by 6 positions). The taps run in passes whose weights fit [`PASS_BYTES`] of
-//! L1, each pass over every position block of the call, so the weights stay in L1 while
-//! the source values stream past; a later pass starts from the partial sums in `out`. A
+//! at 64 channels, 12 at 32; on AVX2 16 channels by 6 positions). The taps run in passes
+//! whose weights for one group of `C` channel vectors fit [`PASS_BYTES`] of L1, each pass
+//! over every channel group and, per group, every position block of the call, so the
+//! weights stay in L1 while the source values stream past (and stay near for the next
+//! group); a later pass starts from the partial sums in `out`. A
 //! partial sum stored and loaded back is the same f32, so each output is summed in tap
 //! order whatever the passes, and the results do not depend on threads.
 //!
@@ -99,14 +101,17 @@ impl Kernel for LaneGemm<'_> {
         // 32 -> 64 channels at 48x32x64, min of 20 alternating: 16.9 ms at 2 threads, 23.5
         // at 1, against 22.7 and 40.0 by blocks of two vectors by 3 positions)
         let cmax = if I::WIDE { CMAX } else { 1 };
-        let mut v0 = 0;
-        while v0 < vecs {
-            let c = (vecs - v0).min(cmax);
-            let per_pass = taps_per_pass(ns, c);
-            // one pass at least, so that a call without taps still writes its bias (or zeros)
-            let mut k0 = 0;
-            loop {
-                let k1 = (k0 + per_pass).min(ns);
+        // passes outside the channel groups: a pass's source values, read once per group,
+        // stay in cache for the next group (on the strided convolution above, min of 20
+        // alternating at 2 threads: 15.2 against 16.6 ms with the groups outside)
+        let per_pass = taps_per_pass(ns, vecs.min(cmax));
+        // one pass at least, so that a call without taps still writes its bias (or zeros)
+        let mut k0 = 0;
+        loop {
+            let k1 = (k0 + per_pass).min(ns);
+            let mut v0 = 0;
+            while v0 < vecs {
+                let c = (vecs - v0).min(cmax);
                 let block = Block {
                     src,
                     offs: &taps.offs[k0..k1],
@@ -123,12 +128,12 @@ impl Kernel for LaneGemm<'_> {
                     _ if I::WIDE => block.positions::<I, 1, 16>(pos, out),
                     _ => block.positions::<I, 1, 6>(pos, out),
                 }
-                k0 = k1;
-                if k0 >= ns {
-                    break;
-                }
+                v0 += c;
             }
-            v0 += c;
+            k0 = k1;
+            if k0 >= ns {
+                break;
+            }
         }
     }
 }

@@ -145,7 +145,7 @@ struct Call {
 /// A convolution's regions and kernel calls, shared by its forward and weight gradient
 /// (a transposed convolution's backward runs both on its `dy`).
 #[cfg(target_arch = "x86_64")]
-pub struct Plan {
+struct Plan {
     regions: Vec<Region>,
     calls: Vec<Call>,
 }
@@ -153,7 +153,7 @@ pub struct Plan {
 /// The plan of convolution `g` over `batch` images: calls in the order of the output rows
 /// (each depth's regions together), so that consecutive calls read neighbouring input.
 #[cfg(target_arch = "x86_64")]
-pub fn plan(g: &Geom, batch: usize) -> Plan {
+fn plan(g: &Geom, batch: usize) -> Plan {
     let regions = regions(g);
     let mut calls = Vec::new();
     for b in 0..batch {
@@ -176,49 +176,16 @@ pub fn plan(g: &Geom, batch: usize) -> Plan {
 /// `y [B, cout, out] = conv(x, w) + bias` of a convolution that [`applies`].
 #[cfg(target_arch = "x86_64")]
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
-    forward_planned(g, batch, &plan(g, batch), x, w, bias)
-}
-
-/// [`forward`] by the calls of `plan` (made by [`plan`] for `g` and `batch`).
-#[cfg(target_arch = "x86_64")]
-pub fn forward_planned(g: &Geom, batch: usize, plan: &Plan, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
-    let (cp, ck, pin, pout) = (padded(g.cout), g.ck(), g.pin(), g.pout());
-    // the weight as rows `[ci kvol + t]` of `cp` channels, zeros past `cout`
-    let mut wt = vec![0f32; ck * cp];
-    for co in 0..g.cout {
-        for (t, &v) in w[co * ck..(co + 1) * ck].iter().enumerate() {
-            wt[t * cp + co] = v;
-        }
-    }
-    let bias: Option<Vec<f32>> = bias.map(|b| (0..cp).map(|c| b.get(c).copied().unwrap_or(0.0)).collect());
-    let Plan { regions, calls } = plan;
-    let max_pos = calls.iter().map(|c| c.rows * regions[c.region].r[2].n).max().unwrap_or(0);
-    let [s, [_, n1, n2], [_, o1, o2]] = [g.stride, g.inp, g.out];
+    let plan = plan(g, batch);
+    let fw = Forward::new(g, &plan, w, bias);
     // SAFETY: the regions partition the outputs, the calls each region's rows, so every
     // value of y is written once, by the group that owns its call
     unsafe {
-        crate::parallel::written(batch * g.cout * pout, |yp: SharedMut<f32>| {
-            for_groups(calls.len(), |_, range| {
-                let mut rows = vec![0f32; max_pos * cp];
-                let mut pos = Vec::with_capacity(max_pos);
-                for c in &calls[range] {
-                    let reg = &regions[c.region];
-                    let rw = reg.r[2];
-                    pos.clear();
-                    for oh in c.oh0..c.oh0 + c.rows {
-                        let row = c.b * g.cin * pin + (s[0] * c.od * n1 + s[1] * oh) * n2;
-                        pos.extend((rw.o0..rw.o0 + rw.n).map(|ow| row + s[2] * ow));
-                    }
-                    let taps = Taps { offs: &reg.offs, wrows: &reg.wrows };
-                    // SAFETY: the kernel is available (`applies`); every tap of a region
-                    // lies inside the input for every position of it (see `runs`), read from
-                    // the region's base `lowest` before the position (never read there)
-                    let base = x.as_ptr().wrapping_offset(reg.lowest);
-                    lane_gemm(base, &pos, &taps, wt.as_ptr(), cp, bias.as_deref(), rows.as_mut_ptr());
-                    for (r, oh) in (c.oh0..c.oh0 + c.rows).enumerate() {
-                        let dst = yp.get().add(c.b * g.cout * pout + (c.od * o1 + oh) * o2 + rw.o0);
-                        store_transposed(rows[r * rw.n * cp..].as_ptr(), cp, rw.n, g.cout, dst, pout);
-                    }
+        crate::parallel::written(batch * g.cout * g.pout(), |yp: SharedMut<f32>| {
+            for_groups(plan.calls.len(), |_, range| {
+                let mut scratch = fw.scratch();
+                for c in &plan.calls[range] {
+                    fw.call(g, &plan.regions[c.region], c, x, &mut scratch, yp);
                 }
             });
         })
@@ -232,57 +199,196 @@ pub fn forward_planned(g: &Geom, batch: usize, plan: &Plan, x: &[f32], w: &[f32]
 /// threads' partial sums add up in group order.
 #[cfg(target_arch = "x86_64")]
 pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
-    weight_grad_planned(g, &plan(g, batch), x, dy)
+    let plan = plan(g, batch);
+    let parts = for_groups(plan.calls.len(), |_, range| {
+        let mut part = WeightPart::new(g);
+        for c in &plan.calls[range] {
+            part.call(g, &plan.regions[c.region], c, x, dy);
+        }
+        part.dwt
+    });
+    finish_weight_grad(g, parts)
 }
 
-/// [`weight_grad`] by the calls of `plan` (made by [`plan`] for `g` and `batch`).
+/// [`forward`] (without bias) and [`weight_grad`] in one pass over the calls: each call's
+/// weight gradient runs right after its forward, while the input under the call's taps,
+/// which both read, is still in cache. The same calls in the same groups: the same bits
+/// as the two apart. On `conv_transpose3d_fwd_bwd`'s backward (the forward and weight
+/// gradient of a stride-2 convolution from 32 to 64 channels at 48x32x64) at 2 threads:
+/// see the README's speed section.
 #[cfg(target_arch = "x86_64")]
-pub fn weight_grad_planned(g: &Geom, plan: &Plan, x: &[f32], dy: &[f32]) -> Vec<f32> {
-    use super::outer_kernel::{outer_gemm_rows, BRows};
-    let (ldc, ck, pin, pout) = (padded(g.cout), g.ck(), g.pin(), g.pout());
-    let Plan { regions, calls } = plan;
-    let [s, [_, n1, n2], [_, o1, o2]] = [g.stride, g.inp, g.out];
-    let parts = for_groups(calls.len(), |_, range| {
-        // dw transposed, `[ci kvol + t, ldc]`
-        let mut part = vec![0f32; ck * ldc];
-        let (mut a_lo, mut b_lo) = (Vec::new(), Vec::new());
-        for c in &calls[range] {
-            let reg = &regions[c.region];
-            let rw = reg.r[2];
-            a_lo.clear();
-            b_lo.clear();
-            for oh in c.oh0..c.oh0 + c.rows {
-                a_lo.push((c.od * o1 + oh) * o2 + rw.o0);
-                b_lo.push((s[0] * c.od * n1 + s[1] * oh) * n2 + s[2] * rw.o0);
+pub fn forward_and_weight_grad(g: &Geom, batch: usize, x: &[f32], w: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let plan = plan(g, batch);
+    let fw = Forward::new(g, &plan, w, None);
+    let mut parts = Vec::new();
+    // SAFETY: as in `forward`
+    let y = unsafe {
+        crate::parallel::written(batch * g.cout * g.pout(), |yp: SharedMut<f32>| {
+            parts = for_groups(plan.calls.len(), |_, range| {
+                let (mut scratch, mut part) = (fw.scratch(), WeightPart::new(g));
+                for c in &plan.calls[range] {
+                    let reg = &plan.regions[c.region];
+                    fw.call(g, reg, c, x, &mut scratch, yp);
+                    part.call(g, reg, c, x, dy);
+                }
+                part.dwt
+            });
+        })
+    };
+    (y, finish_weight_grad(g, parts))
+}
+
+/// The forward's operands shared by every call: the weight as rows `[ci kvol + t]` of
+/// `cp` channels (zeros past `cout`), the bias padded alike, and the most positions a
+/// call has.
+#[cfg(target_arch = "x86_64")]
+struct Forward {
+    cp: usize,
+    wt: Vec<f32>,
+    bias: Option<Vec<f32>>,
+    max_pos: usize,
+}
+
+/// One group's buffers for [`Forward::call`]: the call's outputs as rows of `cp`
+/// channels, and its positions.
+#[cfg(target_arch = "x86_64")]
+struct Scratch {
+    rows: Vec<f32>,
+    pos: Vec<usize>,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Forward {
+    fn new(g: &Geom, plan: &Plan, w: &[f32], bias: Option<&[f32]>) -> Self {
+        let (cp, ck) = (padded(g.cout), g.ck());
+        let mut wt = vec![0f32; ck * cp];
+        for co in 0..g.cout {
+            for (t, &v) in w[co * ck..(co + 1) * ck].iter().enumerate() {
+                wt[t * cp + co] = v;
             }
-            let rows = BRows { offs: &reg.offs, step: s[2], crows: Some(&reg.wrows) };
-            // SAFETY: the kernel is available (`applies`); dy's rows of the call lie in
-            // image b's block, every tap of the region inside image b's input for every
-            // position of the call (see `runs`), read from a base `lowest` before the
-            // image (never read there itself); `part` is this group's own
-            unsafe {
-                outer_gemm_rows(
-                    g.cout,
-                    rw.n,
-                    dy[c.b * g.cout * pout..].as_ptr(),
-                    pout,
-                    &a_lo,
-                    x[c.b * g.cin * pin..].as_ptr().wrapping_offset(reg.lowest),
-                    &rows,
-                    &b_lo,
-                    part.as_mut_ptr(),
-                    ldc,
-                )
-            };
         }
-        part
-    });
-    super::phase::from_transposed(&super::phase::add_parts(parts), ldc, g.cout, ck)
+        let bias = bias.map(|b| (0..cp).map(|c| b.get(c).copied().unwrap_or(0.0)).collect());
+        let max_pos = plan.calls.iter().map(|c| c.rows * plan.regions[c.region].r[2].n).max().unwrap_or(0);
+        Forward { cp, wt, bias, max_pos }
+    }
+
+    fn scratch(&self) -> Scratch {
+        Scratch { rows: vec![0f32; self.max_pos * self.cp], pos: Vec::with_capacity(self.max_pos) }
+    }
+
+    /// Call `c` (of region `reg`): its outputs into `y`.
+    ///
+    /// # Safety
+    /// `y` holds the convolution's output, whose values of this call no other thread
+    /// touches; the kernel is available (`applies`).
+    #[inline(always)]
+    unsafe fn call(&self, g: &Geom, reg: &Region, c: &Call, x: &[f32], sc: &mut Scratch, y: SharedMut<f32>) {
+        let [s, [_, n1, n2], [_, o1, o2]] = [g.stride, g.inp, g.out];
+        let (cp, pin, pout, rw) = (self.cp, g.pin(), g.pout(), reg.r[2]);
+        sc.pos.clear();
+        for oh in c.oh0..c.oh0 + c.rows {
+            let row = c.b * g.cin * pin + (s[0] * c.od * n1 + s[1] * oh) * n2;
+            sc.pos.extend((rw.o0..rw.o0 + rw.n).map(|ow| row + s[2] * ow));
+        }
+        let taps = Taps { offs: &reg.offs, wrows: &reg.wrows };
+        // every tap of a region lies inside the input for every position of it (see
+        // `runs`), read from the region's base `lowest` before the position (never read there)
+        let base = x.as_ptr().wrapping_offset(reg.lowest);
+        lane_gemm(base, &sc.pos, &taps, self.wt.as_ptr(), cp, self.bias.as_deref(), sc.rows.as_mut_ptr());
+        for (r, oh) in (c.oh0..c.oh0 + c.rows).enumerate() {
+            let dst = y.get().add(c.b * g.cout * pout + (c.od * o1 + oh) * o2 + rw.o0);
+            store_transposed(sc.rows[r * rw.n * cp..].as_ptr(), cp, rw.n, g.cout, dst, pout);
+        }
+    }
+}
+
+/// One group's partial weight gradient, transposed (`[ci kvol + t, ldc]`), and its
+/// buffers.
+#[cfg(target_arch = "x86_64")]
+struct WeightPart {
+    dwt: Vec<f32>,
+    a_lo: Vec<usize>,
+    b_lo: Vec<usize>,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl WeightPart {
+    fn new(g: &Geom) -> Self {
+        WeightPart { dwt: vec![0f32; g.ck() * padded(g.cout)], a_lo: Vec::new(), b_lo: Vec::new() }
+    }
+
+    /// Adds call `c`'s (of region `reg`) share of the weight gradient.
+    #[inline(always)]
+    fn call(&mut self, g: &Geom, reg: &Region, c: &Call, x: &[f32], dy: &[f32]) {
+        use super::outer_kernel::{outer_gemm_rows, BRows};
+        let [s, [_, n1, n2], [_, o1, o2]] = [g.stride, g.inp, g.out];
+        let (pin, pout, rw) = (g.pin(), g.pout(), reg.r[2]);
+        self.a_lo.clear();
+        self.b_lo.clear();
+        for oh in c.oh0..c.oh0 + c.rows {
+            self.a_lo.push((c.od * o1 + oh) * o2 + rw.o0);
+            self.b_lo.push((s[0] * c.od * n1 + s[1] * oh) * n2 + s[2] * rw.o0);
+        }
+        let rows = BRows { offs: &reg.offs, step: s[2], crows: Some(&reg.wrows) };
+        // SAFETY: the kernel is available (`applies`); dy's rows of the call lie in image
+        // b's block, every tap of the region inside image b's input for every position of
+        // the call (see `runs`), read from a base `lowest` before the image (never read
+        // there itself); `dwt` is this group's own
+        unsafe {
+            outer_gemm_rows(
+                g.cout,
+                rw.n,
+                dy[c.b * g.cout * pout..].as_ptr(),
+                pout,
+                &self.a_lo,
+                x[c.b * g.cin * pin..].as_ptr().wrapping_offset(reg.lowest),
+                &rows,
+                &self.b_lo,
+                self.dwt.as_mut_ptr(),
+                padded(g.cout),
+            )
+        };
+    }
+}
+
+/// The groups' partial weight gradients summed in group order, as `[cout, cin, k]`.
+#[cfg(target_arch = "x86_64")]
+fn finish_weight_grad(g: &Geom, parts: Vec<Vec<f32>>) -> Vec<f32> {
+    super::phase::from_transposed(&super::phase::add_parts(parts), padded(g.cout), g.cout, g.ck())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The forward and weight gradient in one pass give the bits of the two apart (the
+    /// same calls in the same groups), for geometries with border regions on every side,
+    /// two images and channel counts off the vector width.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn fused_pass_is_the_two_apart_bit_for_bit() {
+        if !super::super::kernel::available() {
+            return;
+        }
+        let val = |i: usize, m: usize| ((i * m) % 211) as f32 / 211.0 - 0.5;
+        for (cin, cout, inp, k, stride, pad) in [
+            (5, 32, [7, 9, 11], [3, 3, 3], [2, 2, 2], [1, 1, 1]),
+            (8, 40, [1, 12, 13], [1, 3, 3], [1, 2, 3], [0, 2, 1]),
+        ] {
+            let out: [usize; 3] =
+                std::array::from_fn(|a| super::super::geometry::conv_out(inp[a], k[a], stride[a], pad[a], 1).unwrap());
+            let g = Geom { cin, cout, inp, out, k, stride, pad, dil: [1; 3] };
+            assert!(applies(&g), "{g:?}");
+            let batch = 2;
+            let x: Vec<f32> = (0..batch * cin * g.pin()).map(|i| val(i, 7919)).collect();
+            let w: Vec<f32> = (0..cout * g.ck()).map(|i| val(i, 31)).collect();
+            let dy: Vec<f32> = (0..batch * cout * g.pout()).map(|i| val(i, 104729)).collect();
+            let (y, dw) = forward_and_weight_grad(&g, batch, &x, &w, &dy);
+            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&y), bits(&forward(&g, batch, &x, &w, None)), "forward of {g:?}");
+            assert_eq!(bits(&dw), bits(&weight_grad(&g, batch, &x, &dy)), "weight gradient of {g:?}");
+        }
+    }
 
     /// Every output in one run, and each run's taps exactly those inside the input.
     #[test]
