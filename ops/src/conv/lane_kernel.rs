@@ -34,7 +34,7 @@
 //! [`super::kernel::enabled`] is false.
 
 use super::kernel::Start;
-use super::simd::{self, Isa, Kernel};
+use super::simd::{self, block_tail, register_block, Isa, Kernel};
 
 /// Channel vectors of the widest register block (64 channels).
 const CMAX: usize = 4;
@@ -97,9 +97,7 @@ impl Kernel for LaneGemm<'_> {
         let vecs = ldo / 16;
         let ns = taps.offs.len();
         // AVX2's 16 registers of 8 lanes hold a quarter of the accumulators: one channel
-        // vector by 6 positions (on the strided convolution of `conv_transpose3d_fwd_bwd`,
-        // 32 -> 64 channels at 48x32x64, min of 20 alternating: 16.9 ms at 2 threads, 23.5
-        // at 1, against 22.7 and 40.0 by blocks of two vectors by 3 positions)
+        // vector at a time (`register_block`)
         let cmax = if I::WIDE { CMAX } else { 1 };
         // passes outside the channel groups: a pass's source values, read once per group,
         // stay in cache for the next group (on the strided convolution above, min of 20
@@ -121,13 +119,7 @@ impl Kernel for LaneGemm<'_> {
                     start: if k0 > 0 { Start::Out } else { bias.map_or(Start::Zero, |b| Start::Bias(&b[16 * v0..])) },
                 };
                 let out = out.add(16 * v0);
-                match c {
-                    4 if I::WIDE => block.positions::<I, 4, 6>(pos, out),
-                    3 if I::WIDE => block.positions::<I, 3, 8>(pos, out),
-                    2 if I::WIDE => block.positions::<I, 2, 12>(pos, out),
-                    _ if I::WIDE => block.positions::<I, 1, 16>(pos, out),
-                    _ => block.positions::<I, 1, 6>(pos, out),
-                }
+                register_block!(I::WIDE, c, |C, P| block.positions::<I, C, P>(pos, out));
                 v0 += c;
             }
             k0 = k1;
@@ -159,25 +151,7 @@ impl Block<'_> {
             i += P;
         }
         let (rest, out) = (&pos[i..], out.add(i * self.ldo));
-        match rest.len() {
-            0 => {}
-            1 => self.run::<I, C, 1>(rest, out),
-            2 => self.run::<I, C, 2>(rest, out),
-            3 if P > 3 => self.run::<I, C, 3>(rest, out),
-            4 if P > 4 => self.run::<I, C, 4>(rest, out),
-            5 if P > 5 => self.run::<I, C, 5>(rest, out),
-            6 if P > 6 => self.run::<I, C, 6>(rest, out),
-            7 if P > 7 => self.run::<I, C, 7>(rest, out),
-            8 if P > 8 => self.run::<I, C, 8>(rest, out),
-            9 if P > 9 => self.run::<I, C, 9>(rest, out),
-            10 if P > 10 => self.run::<I, C, 10>(rest, out),
-            11 if P > 11 => self.run::<I, C, 11>(rest, out),
-            12 if P > 12 => self.run::<I, C, 12>(rest, out),
-            13 if P > 13 => self.run::<I, C, 13>(rest, out),
-            14 if P > 14 => self.run::<I, C, 14>(rest, out),
-            15 if P > 15 => self.run::<I, C, 15>(rest, out),
-            r => unreachable!("{r} positions left of blocks of {P}"),
-        }
+        block_tail!(rest.len(), P, |R| self.run::<I, C, R>(rest, out));
     }
 
     /// Positions `pos[..P]` by channels `16 C`, into `out` (rows `ldo` apart).

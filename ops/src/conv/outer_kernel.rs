@@ -18,7 +18,7 @@
 //! threads.
 
 #[cfg(target_arch = "x86_64")]
-use super::simd::{self, Isa, Kernel};
+use super::simd::{self, block_tail, register_block, Isa, Kernel};
 
 /// Output channels (lanes) of the widest register block: four vectors.
 const VMAX: usize = 4;
@@ -183,21 +183,13 @@ impl Kernel for Job<'_> {
     unsafe fn run<I: Isa>(self) {
         let n = self.rows.offs.len();
         let vecs = self.mp / 16;
-        // on AVX2 one vector by 6 rows (the weight gradient of `conv_transpose3d_fwd_bwd`'s
-        // strided convolution, min of 20 alternating: 13.3 ms at 2 threads, 22.5 at 1,
-        // against 22.9 and 43.7 by blocks of two vectors by 3 rows)
+        // on AVX2 one vector at a time (`register_block`)
         let vmax = if I::WIDE { VMAX } else { 1 };
         let mut v0 = 0;
         while v0 < vecs {
             let va = (vecs - v0).min(vmax);
             let i0 = 16 * v0;
-            match va {
-                4 if I::WIDE => self.rows::<I, 4, 6>(i0, n),
-                3 if I::WIDE => self.rows::<I, 3, 8>(i0, n),
-                2 if I::WIDE => self.rows::<I, 2, 12>(i0, n),
-                _ if I::WIDE => self.rows::<I, 1, 16>(i0, n),
-                _ => self.rows::<I, 1, 6>(i0, n),
-            }
+            register_block!(I::WIDE, va, |VA, NB| self.rows::<I, VA, NB>(i0, n));
             v0 += va;
         }
     }
@@ -225,25 +217,7 @@ impl Job<'_> {
             j0 += NB;
         }
         // the last rows: a block of their own count (fewer than NB)
-        match n - j0 {
-            0 => {}
-            1 => self.block::<I, VA, 1, STEP1>(i0, j0),
-            2 => self.block::<I, VA, 2, STEP1>(i0, j0),
-            3 if NB > 3 => self.block::<I, VA, 3, STEP1>(i0, j0),
-            4 if NB > 4 => self.block::<I, VA, 4, STEP1>(i0, j0),
-            5 if NB > 5 => self.block::<I, VA, 5, STEP1>(i0, j0),
-            6 if NB > 6 => self.block::<I, VA, 6, STEP1>(i0, j0),
-            7 if NB > 7 => self.block::<I, VA, 7, STEP1>(i0, j0),
-            8 if NB > 8 => self.block::<I, VA, 8, STEP1>(i0, j0),
-            9 if NB > 9 => self.block::<I, VA, 9, STEP1>(i0, j0),
-            10 if NB > 10 => self.block::<I, VA, 10, STEP1>(i0, j0),
-            11 if NB > 11 => self.block::<I, VA, 11, STEP1>(i0, j0),
-            12 if NB > 12 => self.block::<I, VA, 12, STEP1>(i0, j0),
-            13 if NB > 13 => self.block::<I, VA, 13, STEP1>(i0, j0),
-            14 if NB > 14 => self.block::<I, VA, 14, STEP1>(i0, j0),
-            15 if NB > 15 => self.block::<I, VA, 15, STEP1>(i0, j0),
-            r => unreachable!("{r} rows left of blocks of {NB}"),
-        }
+        block_tail!(n - j0, NB, |R| self.block::<I, VA, R, STEP1>(i0, j0));
     }
 
     /// One register block: channels `i0 .. i0 + 16 VA` by rows `j0 .. j0 + N` of `B`,

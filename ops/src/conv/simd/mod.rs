@@ -109,6 +109,120 @@ pub fn first(n: usize) -> u16 {
     ((1u32 << n.min(16)) - 1) as u16
 }
 
+/// The register block of the lane and outer-product kernels for `$vecs` channel vectors:
+/// `$body` with the consts `$C` (vectors) and `$N` (positions or rows) set, keeping 24
+/// accumulators on AVX-512 (4 by 6, 3 by 8, 2 by 12, 1 by 16) and one vector by 6 (12 of
+/// AVX2's 16 registers) where `$wide` is false. On AVX2, on the strided convolution of
+/// `conv_transpose3d_fwd_bwd` (32 -> 64 channels at 48x32x64, min of 20 alternating), one
+/// vector by 6 took 16.9 ms (forward) and 13.3 ms (weight gradient) at 2 threads, against
+/// 22.7 and 22.9 by two vectors by 3.
+macro_rules! register_block {
+    ($wide:expr, $vecs:expr, |$C:ident, $N:ident| $body:expr) => {
+        match $vecs {
+            4 if $wide => {
+                const $C: usize = 4;
+                const $N: usize = 6;
+                $body
+            }
+            3 if $wide => {
+                const $C: usize = 3;
+                const $N: usize = 8;
+                $body
+            }
+            2 if $wide => {
+                const $C: usize = 2;
+                const $N: usize = 12;
+                $body
+            }
+            _ if $wide => {
+                const $C: usize = 1;
+                const $N: usize = 16;
+                $body
+            }
+            _ => {
+                const $C: usize = 1;
+                const $N: usize = 6;
+                $body
+            }
+        }
+    };
+}
+#[cfg(target_arch = "x86_64")]
+pub(crate) use register_block;
+
+/// `$body` with the const `$R` set to `$left` (below 16 and below `$block`; nothing for
+/// 0): the last register block of a row of blocks, of its own count.
+macro_rules! block_tail {
+    ($left:expr, $block:expr, |$R:ident| $body:expr) => {
+        match $left {
+            0 => {}
+            1 => {
+                const $R: usize = 1;
+                $body
+            }
+            2 => {
+                const $R: usize = 2;
+                $body
+            }
+            3 if $block > 3 => {
+                const $R: usize = 3;
+                $body
+            }
+            4 if $block > 4 => {
+                const $R: usize = 4;
+                $body
+            }
+            5 if $block > 5 => {
+                const $R: usize = 5;
+                $body
+            }
+            6 if $block > 6 => {
+                const $R: usize = 6;
+                $body
+            }
+            7 if $block > 7 => {
+                const $R: usize = 7;
+                $body
+            }
+            8 if $block > 8 => {
+                const $R: usize = 8;
+                $body
+            }
+            9 if $block > 9 => {
+                const $R: usize = 9;
+                $body
+            }
+            10 if $block > 10 => {
+                const $R: usize = 10;
+                $body
+            }
+            11 if $block > 11 => {
+                const $R: usize = 11;
+                $body
+            }
+            12 if $block > 12 => {
+                const $R: usize = 12;
+                $body
+            }
+            13 if $block > 13 => {
+                const $R: usize = 13;
+                $body
+            }
+            14 if $block > 14 => {
+                const $R: usize = 14;
+                $body
+            }
+            15 if $block > 15 => {
+                const $R: usize = 15;
+                $body
+            }
+            r => unreachable!("{r} left of blocks of {}", $block),
+        }
+    };
+}
+#[cfg(target_arch = "x86_64")]
+pub(crate) use block_tail;
+
 /// A kernel body for any [`Isa`]: its arguments are the implementor's fields.
 #[cfg(target_arch = "x86_64")]
 pub trait Kernel {
