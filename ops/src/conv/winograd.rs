@@ -413,8 +413,9 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
 
 /// `U[p, ci, co]`: `w[co, ci]` (3x3x3, or 1x3x3 when `AD` is 1) transformed by `G` on
 /// each axis of kernel 3, one axis at a time. In parallel over input channels; each
-/// first gathers its taps as `[tap][co]`, so that every stage runs over contiguous output
-/// channels and the last writes `U`'s rows directly.
+/// first gathers its taps as `[tap][co]` (a block of [`BLOCK_CHANNELS`] channels at a
+/// time), so that every stage runs over contiguous output channels and the last writes
+/// `U`'s rows directly.
 #[cfg(target_arch = "x86_64")]
 fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
     let kd_n = if AD == 4 { 3 } else { 1 };
@@ -422,14 +423,22 @@ fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usize) -> Vec<
     let mut u = vec![0f32; AD * 16 * cin * cout];
     let up = SharedMut(u.as_mut_ptr());
     for_groups(cin, |_, cis| {
+        let mut block = vec![0f32; BLOCK_CHANNELS * kvol * block_ld(cout)];
         let mut taps = vec![0f32; kvol * cout];
         let mut cols = vec![0f32; kd_n * 12 * cout];
         let mut rows = vec![0f32; kd_n * 16 * cout];
-        for ci in cis {
-            for co in 0..cout {
-                for t in 0..kvol {
-                    taps[t * cout + co] = w[(co * cin + ci) * kvol + t];
+        for ci in cis.clone() {
+            let (c0, ld) = (ci - (ci - cis.start) % BLOCK_CHANNELS, block_ld(cout));
+            if ci == c0 {
+                let n = BLOCK_CHANNELS.min(cis.end - c0);
+                for co in 0..cout {
+                    for (j, &v) in w[(co * cin + c0) * kvol..][..n * kvol].iter().enumerate() {
+                        block[j * ld + co] = v;
+                    }
                 }
+            }
+            for t in 0..kvol {
+                taps[t * cout..][..cout].copy_from_slice(&block[((ci - c0) * kvol + t) * ld..][..cout]);
             }
             // columns: (kd, kh, kw) -> (kd, kh, q); rows: (kd, kh, q) -> (kd, r, q)
             for kdh in 0..kd_n * 3 {
@@ -462,6 +471,24 @@ fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usize) -> Vec<
     u
 }
 
+/// Input channels whose taps the weight transforms move between `w`'s layout
+/// `[cout, cin, k]` and their per-channel `[tap][co]` lines at once. One channel's taps lie
+/// `cin kvol` values apart across `co`; gathered alone, 128 channels' 128 output channels
+/// at 4.5 KB apart fall into 8 of L1's 64 sets and miss on every channel. A block reads
+/// `BLOCK_CHANNELS kvol` contiguous values per output channel. Measured (2-D forward at
+/// 32x64, 2 threads, alternating in one process, median of 30): 128 channels 3.82 -> 3.64
+/// ms, with dilation 2 4.18 -> 4.01, 320 -> 128 channels 7.26 -> 7.20. The same values
+/// in the same order, so the same bits.
+#[cfg(target_arch = "x86_64")]
+const BLOCK_CHANNELS: usize = 8;
+
+/// The line stride of a block's `[channel, tap][co]` lines: a cache line longer than
+/// `cout`, so that lines of a power-of-two length do not share L1 sets.
+#[cfg(target_arch = "x86_64")]
+const fn block_ld(cout: usize) -> usize {
+    cout + 16
+}
+
 /// `G` of F(2, 3): four points from three taps.
 #[cfg(target_arch = "x86_64")]
 const G: [[f32; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
@@ -482,7 +509,7 @@ fn g_rows(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
 
 /// `dw [cout, cin, k]` from `dU[p, ci, co]`: `G^T` on each axis of kernel 3 (points to
 /// taps), the adjoint of [`weight_transform`]; in parallel over input channels, each over
-/// contiguous output channels.
+/// contiguous output channels, written to `dw` a block of [`BLOCK_CHANNELS`] at a time.
 #[cfg(target_arch = "x86_64")]
 fn weight_untransform<const AD: usize>(du: &[f32], cin: usize, cout: usize) -> Vec<f32> {
     let kd_n = if AD == 4 { 3 } else { 1 };
@@ -496,7 +523,9 @@ fn weight_untransform<const AD: usize>(du: &[f32], cin: usize, cout: usize) -> V
         let mut e = vec![0f32; kd_n * 16 * cout];
         let mut f = vec![0f32; kd_n * 12 * cout];
         let mut taps = vec![0f32; kvol * cout];
-        for ci in cis {
+        let ld = block_ld(cout);
+        let mut block = vec![0f32; BLOCK_CHANNELS * kvol * ld];
+        for ci in cis.clone() {
             for p in 0..AD * 16 {
                 pts[p * cout..][..cout].copy_from_slice(&du[(p * cin + ci) * cout..][..cout]);
             }
@@ -515,10 +544,19 @@ fn weight_untransform<const AD: usize>(du: &[f32], cin: usize, cout: usize) -> V
             for kdh in 0..kd_n * 3 {
                 gt_rows(&f[kdh * 4 * cout..], 1, &mut taps[kdh * 3 * cout..], 1, cout);
             }
-            for co in 0..cout {
-                for t in 0..kvol {
-                    // SAFETY: inside dw; input channel ci is this group's alone
-                    unsafe { *dwp.get().add((co * cin + ci) * kvol + t) = taps[t * cout + co] };
+            let c0 = ci - (ci - cis.start) % BLOCK_CHANNELS;
+            for t in 0..kvol {
+                block[((ci - c0) * kvol + t) * ld..][..cout].copy_from_slice(&taps[t * cout..][..cout]);
+            }
+            if ci + 1 == cis.end || ci + 1 - c0 == BLOCK_CHANNELS {
+                let n = ci + 1 - c0;
+                for co in 0..cout {
+                    // SAFETY: inside dw; input channels c0..=ci are this group's alone
+                    let dst =
+                        unsafe { std::slice::from_raw_parts_mut(dwp.get().add((co * cin + c0) * kvol), n * kvol) };
+                    for (j, d) in dst.iter_mut().enumerate() {
+                        *d = block[j * ld + co];
+                    }
                 }
             }
         }
