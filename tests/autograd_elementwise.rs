@@ -84,6 +84,41 @@ proptest! {
         assert_grad(|_, v| v[0].div(&v[1]), &[a, b]);
     }
 
+    /// `into_add` is `add` bit for bit: in place (the buffer reused) on a graph that records
+    /// nothing when the value is its own; a new array, the holder's value untouched, when
+    /// something else holds it or it is strided; the recorded sum, gradients and all, on a
+    /// recording graph.
+    /// Sizes on both sides of the parallel split, strided operands on either side.
+    #[test]
+    fn into_add_is_add(r in 1usize..4, c in 1usize..40_000, seed in any::<u64>(), sa in any::<bool>(), sb in any::<bool>()) {
+        let s = [r, c];
+        let (a, b) = (rand_arr(seed, &s), rand_arr(seed ^ 1, &s));
+        let want = &a + &b;
+        let g = autograd::Graph::<f64>::inference();
+        let operand = |x: &autograd::ndarray::ArrayD<f64>, strided: bool| logical(&g.constant(storage(x, strided)), strided);
+        // an intermediate only the sum consumes
+        let x = operand(&a, sa).mul_scalar(1.0);
+        let (at, standard, y) = (x.value().as_ptr(), x.value().is_standard_layout(), operand(&b, sb));
+        let z = x.into_add(&y);
+        prop_assert_eq!(z.value(), &want);
+        // (a strided intermediate is summed into a new array of standard layout)
+        prop_assert_eq!(z.value().as_ptr() == at, standard, "summed in place");
+        // held elsewhere too
+        let x = operand(&a, sa);
+        let keep = x.clone();
+        let z = x.into_add(&y);
+        prop_assert_eq!(z.value(), &want);
+        prop_assert_eq!(keep.value(), &a);
+        // recorded
+        let rec = autograd::Graph::<f64>::new();
+        let (xp, yp) = (rec.param(a.clone()), rec.param(b.clone()));
+        let z = xp.clone().into_add(&yp);
+        prop_assert_eq!(z.value(), &want);
+        let grads = z.sum_all().backward();
+        prop_assert!(grads.get(&xp).is_some_and(|d| d.iter().all(|&v| v == 1.0)));
+        prop_assert!(grads.get(&yp).is_some_and(|d| d.iter().all(|&v| v == 1.0)));
+    }
+
     /// A value used several times accumulates its gradient contributions.
     #[test]
     fn reuse_accumulates(s in shape(3, 4), seed in any::<u64>()) {

@@ -7,7 +7,10 @@ use crate::broadcast::{broadcast_shape, sum_to_shape};
 use crate::{Float, Var};
 
 /// `f(a, b)` over the broadcast shape of `a` and `b`.
-fn zip_broadcast<T: Float>(op: &str, a: &ArrayD<T>, b: &ArrayD<T>, f: impl Fn(T, T) -> T) -> ArrayD<T> {
+fn zip_broadcast<T: Float>(op: &str, a: &ArrayD<T>, b: &ArrayD<T>, f: impl Fn(T, T) -> T + Sync) -> ArrayD<T> {
+    if a.shape() == b.shape() {
+        return crate::par::zip_map(a, b, f);
+    }
     let shape = broadcast_shape(op, a.shape(), b.shape());
     let av = a.broadcast(IxDyn(&shape)).expect("broadcastable");
     let bv = b.broadcast(IxDyn(&shape)).expect("broadcastable");
@@ -24,6 +27,23 @@ impl<T: Float> Var<T> {
             let gb = need[1].then(|| sum_to_shape(g, &sb));
             vec![ga, gb]
         })
+    }
+
+    /// [`Var::add`] taking `self`: on a graph that records nothing, with `other` of the
+    /// same shape, `self`'s value is overwritten in place when nothing else holds it (an
+    /// intermediate result only this sum consumes: no new array, one pass over memory
+    /// fewer); the same values either way. The networks' inference paths sum their
+    /// residuals so.
+    pub fn into_add(mut self, other: &Var<T>) -> Var<T> {
+        if self.shape() != other.shape() {
+            return self.add(other);
+        }
+        match self.unique_value_mut() {
+            Some(a) => crate::par::zip_in_place(a, other.value(), |x, y| x + y),
+            None => return self.add(other),
+        }
+        crate::profile::forward_done("add");
+        self.into_constant()
     }
 
     /// `a - b`, broadcasting.

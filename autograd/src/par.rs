@@ -63,3 +63,30 @@ pub fn zip_in_place<T: Float>(g: &mut ArrayD<T>, s: &ArrayD<T>, f: impl Fn(T, T)
         _ => ndarray::Zip::from(g).and(s).for_each(|a, &b| *a = f(*a, b)),
     }
 }
+
+/// `f(a[i], b[i])` for arrays of one shape, into a new array of that shape (standard
+/// layout): the binary ops' common case, in parallel like [`map`].
+pub fn zip_map<T: Float>(a: &ArrayD<T>, b: &ArrayD<T>, f: impl Fn(T, T) -> T + Sync) -> ArrayD<T> {
+    assert_eq!(a.shape(), b.shape(), "zip_map: shapes differ");
+    let (av, bv) = (a.as_standard_layout(), b.as_standard_layout());
+    let (sa, sb) = (av.as_slice().expect("standard layout"), bv.as_slice().expect("standard layout"));
+    if sa.len() < MIN_PARALLEL {
+        return ndarray::Zip::from(a).and(b).map_collect(|&x, &y| f(x, y));
+    }
+    let mut out: Vec<T> = Vec::with_capacity(sa.len());
+    let dst = &mut out.spare_capacity_mut()[..sa.len()];
+    let len = chunk(sa.len());
+    dst.par_chunks_mut(len).zip(sa.par_chunks(len).zip(sb.par_chunks(len))).for_each(|(d, (x, y))| {
+        crate::simd::vectorised(
+            #[inline(always)]
+            || {
+                for (o, (&x, &y)) in d.iter_mut().zip(x.iter().zip(y)) {
+                    o.write(f(x, y));
+                }
+            },
+        )
+    });
+    // SAFETY: the chunks above wrote every one of the sa.len() values
+    unsafe { out.set_len(sa.len()) };
+    ArrayD::from_shape_vec(a.raw_dim(), out).expect("a's shape")
+}

@@ -273,6 +273,21 @@ impl<T: Float> Var<T> {
         &self.value
     }
 
+    /// The value to overwrite in place, when no gradient will be asked through it (its
+    /// graph records nothing, or it needs none) and nothing else holds it: the in-place
+    /// variant of the sum ([`Var::into_add`]) reuses such a buffer.
+    pub(crate) fn unique_value_mut(&mut self) -> Option<&mut ArrayD<T>> {
+        if self.graph.needs_grad(&[self]) || !self.value.is_standard_layout() {
+            return None;
+        }
+        Rc::get_mut(&mut self.value)
+    }
+
+    /// This value as a new constant of its graph (the output of an op computed in place).
+    pub(crate) fn into_constant(self) -> Var<T> {
+        self.graph.constant_shared(self.value)
+    }
+
     /// The value as a shared handle, for backward closures that must keep it.
     pub fn shared(&self) -> Rc<ArrayD<T>> {
         Rc::clone(&self.value)
