@@ -64,12 +64,15 @@ pub fn zip_in_place<T: Float>(g: &mut ArrayD<T>, s: &ArrayD<T>, f: impl Fn(T, T)
     }
 }
 
-/// `f(a[i], b[i])` for arrays of one shape, into a new array of that shape (standard
-/// layout): the binary ops' common case, in parallel like [`map`].
+/// `f(a[i], b[i])` for arrays of one shape, into a new array of that shape: the binary
+/// ops' common case, in parallel like [`map`] when both are in standard layout.
 pub fn zip_map<T: Float>(a: &ArrayD<T>, b: &ArrayD<T>, f: impl Fn(T, T) -> T + Sync) -> ArrayD<T> {
     assert_eq!(a.shape(), b.shape(), "zip_map: shapes differ");
-    let (av, bv) = (a.as_standard_layout(), b.as_standard_layout());
-    let (sa, sb) = (av.as_slice().expect("standard layout"), bv.as_slice().expect("standard layout"));
+    // strided operands go through ndarray's zip as they lie (a standard-layout copy of each
+    // would cost memory for the time of the op)
+    let (Some(sa), Some(sb)) = (a.as_slice(), b.as_slice()) else {
+        return ndarray::Zip::from(a).and(b).map_collect(|&x, &y| f(x, y));
+    };
     if sa.len() < MIN_PARALLEL {
         return ndarray::Zip::from(a).and(b).map_collect(|&x, &y| f(x, y));
     }

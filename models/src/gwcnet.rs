@@ -157,8 +157,8 @@ impl Hourglass {
         let c2 = self.conv[1].forward_relu(c, &c1);
         let c3 = self.conv[2].forward_relu(c, &c2);
         let c4 = self.conv[3].forward_relu(c, &c3);
-        let c5 = self.conv5.forward(c, &c4).into_add(&self.redir2.forward(c, &c2)).relu();
-        self.conv6.forward(c, &c5).into_add(&self.redir1.forward(c, x)).relu()
+        let c5 = self.conv5.forward(c, &c4).add(&self.redir2.forward(c, &c2)).relu();
+        self.conv6.forward(c, &c5).add(&self.redir1.forward(c, x)).relu()
     }
 }
 
@@ -182,7 +182,7 @@ impl Dres {
         let h = self.dres0[0].forward_relu(c, vol);
         let cost0 = self.dres0[1].forward_relu(c, &h);
         let h = self.dres1[0].forward_relu(c, &cost0);
-        self.dres1[1].forward(c, &h).into_add(&cost0)
+        self.dres1[1].forward(c, &h).add(&cost0)
     }
 }
 

@@ -57,13 +57,13 @@ impl Hourglass {
         let h = self.conv1.forward_relu(c, x);
         let pre = self.conv2.forward(c, &h);
         let pre = match postsqu {
-            Some(p) => pre.into_add(p),
+            Some(p) => pre.add(p),
             None => pre,
         }
         .relu();
         let h = self.conv3.forward_relu(c, &pre);
         let out = self.conv4.forward_relu(c, &h);
-        let post = self.conv5.forward(c, &out).into_add(presqu.unwrap_or(&pre)).relu();
+        let post = self.conv5.forward(c, &out).add(presqu.unwrap_or(&pre)).relu();
         (self.conv6.forward(c, &post), pre, post)
     }
 }
@@ -200,11 +200,11 @@ impl CostNet for PsmNet {
         let cost0 = self.dres.forward(c, &ops::concat_volume(&fl, &fr, self.maxdisp / 4));
         let [hg1, hg2, hg3] = &self.hourglass;
         let (out1, pre1, post1) = hg1.forward(c, &cost0, None, None);
-        let out1 = out1.into_add(&cost0);
+        let out1 = out1.add(&cost0);
         let (out2, _, post2) = hg2.forward(c, &out1, Some(&pre1), Some(&post1));
-        let out2 = out2.into_add(&cost0);
+        let out2 = out2.add(&cost0);
         let (out3, _, _) = hg3.forward(c, &out2, Some(&pre1), Some(&post2));
-        let out3 = out3.into_add(&cost0);
+        let out3 = out3.add(&cost0);
         let mut costs: Vec<Var<T>> = Vec::with_capacity(3);
         for (i, out) in [out1, out2, out3].iter().enumerate() {
             let stage = match excite {
