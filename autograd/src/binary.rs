@@ -32,8 +32,8 @@ impl<T: Float> Var<T> {
     /// [`Var::add`] taking `self`: on a graph that records nothing, with `other` of the
     /// same shape, `self`'s value is overwritten in place when nothing else holds it (an
     /// intermediate result only this sum consumes: no new array, one pass over memory
-    /// fewer); the same values either way. The networks' inference paths sum their
-    /// residuals so.
+    /// fewer); the same values either way, and elsewhere it is [`Var::add`]. GwcNet's
+    /// basic blocks sum their residuals so.
     pub fn into_add(mut self, other: &Var<T>) -> Var<T> {
         if self.shape() != other.shape() {
             return self.add(other);
