@@ -27,6 +27,61 @@ impl<T> SharedMut<T> {
     }
 }
 
+thread_local! {
+    /// This thread's kernel scratch (see [`Scratch`]).
+    static SCRATCH: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
+/// `n` f32s of this thread's kernel scratch, given back when dropped: kept between calls,
+/// so a kernel's working buffers (the Winograd paths' transformed tiles and products, some
+/// hundred KB per call and thread) are neither allocated nor zeroed every time. The
+/// values are whatever an earlier call left (zeros at first), so the user must write each
+/// value before reading it; they never depend on anything but that. A second scratch
+/// taken while one is out gets a buffer of its own, and the larger of the two is kept.
+///
+/// Measured against zeroed buffers of their own (alternating in one process, 2 threads,
+/// median of 25, AVX2): `conv3d_fwd_bwd`'s shape 41.3 -> 37.7 and 38.6 -> 36.7 ms,
+/// `conv_transpose3d_fwd_bwd`'s 40.4 -> 38.2 and 55.2 -> 52.7 ms (the stride-2
+/// Winograd forward), the 2-D forward at 128 channels 3.99 -> 3.89 and 3.67 -> 3.54 ms.
+pub struct Scratch {
+    buf: Vec<f32>,
+    n: usize,
+}
+
+impl Scratch {
+    /// `n` values of this thread's scratch (zeros past what earlier calls used).
+    pub fn take(n: usize) -> Scratch {
+        let mut buf = SCRATCH.with(|s| s.take());
+        if buf.len() < n {
+            buf.resize(n, 0.0);
+        }
+        Scratch { buf, n }
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.buf[..self.n]
+    }
+}
+
+impl std::ops::DerefMut for Scratch {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        &mut self.buf[..self.n]
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let buf = std::mem::take(&mut self.buf);
+        SCRATCH.with(|s| {
+            let other = s.take();
+            s.set(if other.len() > buf.len() { other } else { buf });
+        });
+    }
+}
+
 /// A vector of `n` elements that `fill` writes in full through the pointer it is given
 /// (in parallel, disjoint parts per thread): an output about to be overwritten is not
 /// zeroed first, which would be one more pass over memory.
@@ -91,4 +146,31 @@ pub fn map_indices<R: Send>(n: usize, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
     .into_iter()
     .flatten()
     .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Scratch;
+
+    /// A scratch is the length asked for, its buffer comes back for the next one on the
+    /// thread (with what was written), a second one taken meanwhile is a buffer of its
+    /// own, and the larger of the two is kept.
+    #[test]
+    fn scratch_is_reused_and_nested_ones_are_apart() {
+        let at = {
+            let mut a = Scratch::take(1000);
+            assert_eq!(a.len(), 1000);
+            a.fill(7.0);
+            a.as_ptr()
+        };
+        {
+            let b = Scratch::take(10);
+            assert_eq!((b.len(), b.as_ptr(), b[9]), (10, at, 7.0));
+            let mut c = Scratch::take(5000);
+            assert_ne!(c.as_ptr(), at);
+            c.fill(1.0);
+        }
+        let d = Scratch::take(4000);
+        assert_eq!((d.len(), d[3999]), (4000, 1.0), "the larger buffer is the one kept");
+    }
 }

@@ -41,7 +41,7 @@ use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
 use super::simd::{self, Isa, Kernel};
 #[cfg(target_arch = "x86_64")]
-use crate::parallel::{for_groups, SharedMut};
+use crate::parallel::{for_groups, Scratch, SharedMut};
 
 /// Tiles per chunk of the weight gradient, about: its dot kernel sums each chunk across
 /// its lanes at the end (the longer the chunk, the less that costs), and a chunk's `V`
@@ -280,13 +280,14 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
         // a point's block of V or M a little longer than its rows: blocks of a power of
         // two bytes would put all 64 points' lines of a tile row in one L1 set
         let (vs, ms) = (cin * tl.chunk_tiles() + 16, cout * tl.chunk_tiles() + 16);
-        let mut v = vec![0f32; np * vs];
-        let mut m = vec![0f32; np * ms];
+        // every value of V and M that is read is written first in its chunk
+        let mut scratch = Scratch::take(np * (vs + ms));
+        let (v, m) = scratch.split_at_mut(np * vs);
         let (mut offs, mut offs_t) = (Vec::new(), 0);
         for c in range {
             let rows = tl.chunk(c);
             let t = rows.len() * tl.tw;
-            input_chunk::<AD>(g, &tl, x, rows.clone(), &mut v, vs);
+            input_chunk::<AD>(g, &tl, x, rows.clone(), v, vs);
             if offs_t != t {
                 (offs, offs_t) = (super::kernel::strided_rows(cin, t), t);
             }
@@ -350,13 +351,14 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
     let outer = cout >= 32 && cout % 16 == 0 && cin >= 32;
     let parts = for_groups(tl.chunks(), |_, range| {
         let (vs, ds) = (cin * tl.chunk_tiles() + 16, cout * tl.chunk_tiles() + 16);
-        let mut v = vec![0f32; np * vs];
-        let mut d = vec![0f32; np * ds];
+        // every value of V and D that is read is written first in its chunk
+        let mut scratch = Scratch::take(np * (vs + ds));
+        let (v, d) = scratch.split_at_mut(np * vs);
         let mut du = vec![0f32; np * cin * cout];
         for c in range {
             let rows = tl.chunk(c);
             let t = rows.len() * tl.tw;
-            input_chunk::<AD>(g, &tl, x, rows.clone(), &mut v, vs);
+            input_chunk::<AD>(g, &tl, x, rows.clone(), v, vs);
             for row in rows.clone() {
                 for co in 0..cout {
                     let lines = out_lines(g, &tl, dy.as_ptr() as *mut f32, cout, tl.tile_row(row), co);
@@ -376,10 +378,10 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
             // else on the dot kernel (V as A, D's rows as B)
             let ((kernel, m), (a, a_pitch), (b, b_pitch, b_rows)) = if outer {
                 let k = super::outer_kernel::outer_gemm as super::GradKernel;
-                ((k, cout), (&d, ds), (&v, vs, super::kernel::strided_rows(cin, t)))
+                ((k, cout), (&*d, ds), (&*v, vs, super::kernel::strided_rows(cin, t)))
             } else {
                 let k = super::dot_kernel::dot_gemm as super::GradKernel;
-                ((k, cin), (&v, vs), (&d, ds, super::kernel::strided_rows(cout, t)))
+                ((k, cin), (&*v, vs), (&*d, ds, super::kernel::strided_rows(cout, t)))
             };
             for p in 0..np {
                 // SAFETY: the kernel is available (`applies`); V[p] holds cin rows of t

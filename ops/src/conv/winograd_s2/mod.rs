@@ -36,7 +36,7 @@ use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
 use super::winograd::Tiling;
 #[cfg(target_arch = "x86_64")]
-use crate::parallel::{for_groups, SharedMut};
+use crate::parallel::{for_groups, Scratch, SharedMut};
 
 #[cfg(target_arch = "x86_64")]
 pub use input_grad::input_grad;
@@ -133,8 +133,10 @@ unsafe fn run(
         // little longer than its rows, so that the channels' rows do not all start in one
         // L1 set
         let (vs, ms) = (from.per_tile * tl.chunk_tiles() + 16, to.per_tile * tl.chunk_tiles() + 16);
-        let mut v = vec![0f32; from.channels * vs];
-        let mut m = vec![0f32; to.channels * ms];
+        // every value of V and M that is read is written first in its chunk (`input`
+        // writes every point of its tiles, the tile kernel every product)
+        let mut scratch = Scratch::take(from.channels * vs + to.channels * ms);
+        let (v, m) = scratch.split_at_mut(from.channels * vs);
         let offs = super::kernel::strided_rows(from.channels, vs);
         for c in range {
             let rows = tl.chunk(c);
