@@ -3,6 +3,8 @@
 //! ([`crate::simd::vectorised`]). Every value is computed by the same function whatever
 //! the split, so results do not depend on the thread count.
 
+use std::mem::MaybeUninit;
+
 use ndarray::ArrayD;
 use rayon::prelude::*;
 
@@ -17,6 +19,25 @@ fn chunk(n: usize) -> usize {
     n.div_ceil(rayon::current_num_threads().max(1)).max(1)
 }
 
+/// A new vector of `n` values in parallel chunks, each chunk in the vectorised frame:
+/// `fill(start, chunk)` writes every value of the chunk that begins at index `start`.
+/// `fill` is inlined into that frame, so it should be a plain loop over slices (which the
+/// compiler vectorises; indexing by position would check bounds and not be).
+#[inline(always)]
+fn collect_parallel<T: Float>(n: usize, fill: impl Fn(usize, &mut [MaybeUninit<T>]) + Sync) -> Vec<T> {
+    let mut out: Vec<T> = Vec::with_capacity(n);
+    let len = chunk(n);
+    out.spare_capacity_mut()[..n].par_chunks_mut(len).enumerate().for_each(|(c, d)| {
+        crate::simd::vectorised(
+            #[inline(always)]
+            || fill(c * len, d),
+        )
+    });
+    // SAFETY: `fill` wrote every value of every chunk
+    unsafe { out.set_len(n) };
+    out
+}
+
 /// `f` of every value of `x`, into a new array of `x`'s shape (standard layout).
 pub fn map<T: Float>(x: &ArrayD<T>, f: impl Fn(T) -> T + Sync) -> ArrayD<T> {
     let xs = x.as_standard_layout();
@@ -24,21 +45,15 @@ pub fn map<T: Float>(x: &ArrayD<T>, f: impl Fn(T) -> T + Sync) -> ArrayD<T> {
     if src.len() < MIN_PARALLEL {
         return x.mapv(f);
     }
-    let mut out: Vec<T> = Vec::with_capacity(src.len());
-    let dst = &mut out.spare_capacity_mut()[..src.len()];
-    let len = chunk(src.len());
-    dst.par_chunks_mut(len).zip(src.par_chunks(len)).for_each(|(d, s)| {
-        crate::simd::vectorised(
-            #[inline(always)]
-            || {
-                for (o, &v) in d.iter_mut().zip(s) {
-                    o.write(f(v));
-                }
-            },
-        )
-    });
-    // SAFETY: the chunks above wrote every one of the src.len() values
-    unsafe { out.set_len(src.len()) };
+    let out = collect_parallel(
+        src.len(),
+        #[inline(always)]
+        |start, d| {
+            for (o, &v) in d.iter_mut().zip(&src[start..]) {
+                o.write(f(v));
+            }
+        },
+    );
     ArrayD::from_shape_vec(x.raw_dim(), out).expect("x's shape")
 }
 
@@ -69,27 +84,20 @@ pub fn zip_in_place<T: Float>(g: &mut ArrayD<T>, s: &ArrayD<T>, f: impl Fn(T, T)
 pub fn zip_map<T: Float>(a: &ArrayD<T>, b: &ArrayD<T>, f: impl Fn(T, T) -> T + Sync) -> ArrayD<T> {
     assert_eq!(a.shape(), b.shape(), "zip_map: shapes differ");
     // strided operands go through ndarray's zip as they lie (a standard-layout copy of each
-    // would cost memory for the time of the op)
-    let (Some(sa), Some(sb)) = (a.as_slice(), b.as_slice()) else {
-        return ndarray::Zip::from(a).and(b).map_collect(|&x, &y| f(x, y));
-    };
-    if sa.len() < MIN_PARALLEL {
-        return ndarray::Zip::from(a).and(b).map_collect(|&x, &y| f(x, y));
+    // would cost memory for the time of the op), and so do small ones
+    match (a.as_slice(), b.as_slice()) {
+        (Some(sa), Some(sb)) if sa.len() >= MIN_PARALLEL => {
+            let out = collect_parallel(
+                sa.len(),
+                #[inline(always)]
+                |start, d| {
+                    for (o, (&x, &y)) in d.iter_mut().zip(sa[start..].iter().zip(&sb[start..])) {
+                        o.write(f(x, y));
+                    }
+                },
+            );
+            ArrayD::from_shape_vec(a.raw_dim(), out).expect("a's shape")
+        }
+        _ => ndarray::Zip::from(a).and(b).map_collect(|&x, &y| f(x, y)),
     }
-    let mut out: Vec<T> = Vec::with_capacity(sa.len());
-    let dst = &mut out.spare_capacity_mut()[..sa.len()];
-    let len = chunk(sa.len());
-    dst.par_chunks_mut(len).zip(sa.par_chunks(len).zip(sb.par_chunks(len))).for_each(|(d, (x, y))| {
-        crate::simd::vectorised(
-            #[inline(always)]
-            || {
-                for (o, (&x, &y)) in d.iter_mut().zip(x.iter().zip(y)) {
-                    o.write(f(x, y));
-                }
-            },
-        )
-    });
-    // SAFETY: the chunks above wrote every one of the sa.len() values
-    unsafe { out.set_len(sa.len()) };
-    ArrayD::from_shape_vec(a.raw_dim(), out).expect("a's shape")
 }

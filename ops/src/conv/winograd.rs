@@ -425,12 +425,13 @@ fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usize) -> Vec<
     let mut u = vec![0f32; AD * 16 * cin * cout];
     let up = SharedMut(u.as_mut_ptr());
     for_groups(cin, |_, cis| {
-        let mut block = vec![0f32; BLOCK_CHANNELS * kvol * block_ld(cout)];
+        let ld = block_ld(cout);
+        let mut block = vec![0f32; BLOCK_CHANNELS * kvol * ld];
         let mut taps = vec![0f32; kvol * cout];
         let mut cols = vec![0f32; kd_n * 12 * cout];
         let mut rows = vec![0f32; kd_n * 16 * cout];
         for ci in cis.clone() {
-            let (c0, ld) = (ci - (ci - cis.start) % BLOCK_CHANNELS, block_ld(cout));
+            let c0 = ci - (ci - cis.start) % BLOCK_CHANNELS;
             if ci == c0 {
                 let n = BLOCK_CHANNELS.min(cis.end - c0);
                 for co in 0..cout {
