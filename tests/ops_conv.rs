@@ -224,9 +224,11 @@ fn run_n<T: autograd::Float>(
     vec![y.value().clone(), dx, t.value().clone(), dw]
 }
 
-/// The outputs of [`run_n`] in f32 against f64. A forward or input-gradient value sums at
-/// most `ck` products of values below 1 in magnitude, hence the bound; a weight-gradient
-/// value sums over every position, so its bound is relative to the largest.
+/// The outputs of [`run_n`] in f32 against f64. A forward value sums at most `ck`
+/// products of values below 1 in magnitude, hence the bound; the input gradient and the
+/// transposed forward sum products of weights (below 1) and values of `y`, so their bound
+/// scales with the largest `|y|` (where above 1); a weight-gradient value sums over every
+/// position, so its bound is relative to the largest.
 fn outputs_close(
     got: &[autograd::ndarray::ArrayD<f32>],
     want: &[autograd::ndarray::ArrayD<f64>],
@@ -235,12 +237,14 @@ fn outputs_close(
     label: &str,
 ) -> Result<(), TestCaseError> {
     let names = ["forward", "input gradient", "transposed forward", "weight gradient"];
+    let largest = |a: &autograd::ndarray::ArrayD<f64>| a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let y_scale = largest(&want[0]).max(1.0);
     for (what, (a, b)) in names.iter().zip(got.iter().zip(want)) {
         prop_assert_eq!(a.shape(), b.shape());
-        let eps = if *what == "weight gradient" {
-            factor * 1e-6 * (1.0 + b.iter().fold(0.0f64, |m, v| m.max(v.abs())))
-        } else {
-            factor * 1e-6 * (ck + 1.0)
+        let eps = match *what {
+            "weight gradient" => factor * 1e-6 * (1.0 + largest(b)),
+            "forward" => factor * 1e-6 * (ck + 1.0),
+            _ => factor * 1e-6 * (ck + 1.0) * y_scale,
         };
         for (x, y) in a.iter().zip(b.iter()) {
             prop_assert!(approx::abs_diff_eq!(*x as f64, *y, epsilon = eps), "{}: {} {} vs {}", label, what, x, y);
@@ -307,12 +311,16 @@ proptest! {
 /// odd and even (partial tiles), lines up to 140 wide (one to several tile rows per
 /// chunk, and chunks of one row), up to 29 output channels (partial register blocks), and
 /// in a quarter of the cases 32, 48 or 64 output and 32-40 input channels (the weight
-/// gradient's outer-product kernel, lines up to 40 wide).
+/// gradient's outer-product kernel, lines up to 40 wide). In 3-D a quarter of the kernels
+/// are 1x3x3 (F(4x4, 3x3) plane by plane, `winograd_f43.rs`).
 fn winograd_case(n: usize) -> impl Strategy<Value = Case> {
     let wide = prop_oneof![3 => Just(None), 1 => (prop_oneof![Just(32usize), Just(48), Just(64)], 32usize..=40).prop_map(Some)];
-    (wide_case(n), prop::collection::vec(0usize..=2, n), 1usize..=140, wide).prop_map(
-        move |(mut c, pad, last, wide)| {
+    (wide_case(n), prop::collection::vec(0usize..=2, n), 1usize..=140, wide, prop::bool::weighted(0.25)).prop_map(
+        move |(mut c, pad, last, wide, flat)| {
             c.k = vec![3; n];
+            if n == 3 && flat {
+                c.k[0] = 1;
+            }
             c.stride = vec![1; n];
             c.dil = vec![1; n];
             c.pad = pad;

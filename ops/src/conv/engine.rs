@@ -15,7 +15,8 @@
 //! That general path is f64's (so f64 parity stays exact) and f32's without AVX2. In
 //! f32 on AVX-512 or AVX2 (`simd/`) all three skip im2col and col2im, on the tile kernel
 //! (`kernel.rs`) that reads its right operand in place:
-//! - stride-1 3x3x3 and 3x3 convolutions take Winograd (`winograd.rs`), dilated ones
+//! - stride-1 3x3x3 and 3x3 convolutions take Winograd (`winograd.rs`; 3x3 forwards on
+//!   F(4x4, 3x3), `winograd_f43.rs`), dilated ones
 //!   through their phases (`dilated.rs`): the forward, the input gradient (a stride-1
 //!   convolution of `dy` with the flipped kernel, [`input_grad_fast`]) and the weight
 //!   gradient;

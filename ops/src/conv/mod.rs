@@ -21,6 +21,8 @@ mod outer_kernel;
 pub mod phase;
 pub mod simd;
 pub mod winograd;
+#[cfg(target_arch = "x86_64")]
+mod winograd_f43;
 pub mod winograd_s2;
 
 use std::cell::Cell;

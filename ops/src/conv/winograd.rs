@@ -1,5 +1,7 @@
 //! Winograd convolution for f32: F(2x2x2, 3x3x3) for a stride-1 3x3x3 kernel and
-//! F(2x2, 3x3) for a 2-D 3x3 one (a 1x3x3 kernel, see `geometry.rs`).
+//! F(2x2, 3x3) for a 2-D 3x3 one (a 1x3x3 kernel, see `geometry.rs`). The 2-D forward
+//! (and so the input gradient) takes F(4x4, 3x3) instead (`winograd_f43.rs`, through the
+//! same chunked driver, [`Scheme`]); the 2-D weight gradient stays on F(2x2, 3x3).
 //!
 //! Along an axis of kernel 3, F(2, 3) computes two outputs of a 4-long input tile `d` as
 //! `A^T [(G g) .* (B^T d)]` with
@@ -51,21 +53,14 @@ use crate::parallel::{for_groups, Scratch, SharedMut};
 #[cfg(target_arch = "x86_64")]
 const GRAD_CHUNK_TILES: usize = 128;
 
-/// Tiles per chunk of the forward (and so of the input gradient): no sum crosses tiles,
-/// so any size gives the same bits, and smaller chunks keep `V` and `M` nearer the
+/// Tiles per chunk of the 3-D forward (and so of the input gradient): no sum crosses
+/// tiles, so any size gives the same bits, and smaller chunks keep `V` and `M` nearer the
 /// core. Measured (min of 20, same process) on 3-D 3x3x3 maps against 128 tiles: 32
 /// channels at 48x32x64 11.6 against 13.1 ms, 64 at 24x16x32 5.0 against 6.0 ms, 128 at
 /// 12x8x16 3.75 against 4.4 ms (16 tiles: slower again, the tile kernel's blocks go
-/// half empty). In 2-D (16 points, a quarter of the bytes) 64 tiles: 64 channels at
-/// 32x64 0.36 against 0.43 ms, 128 channels alike from 32 to 256 tiles.
+/// half empty).
 #[cfg(target_arch = "x86_64")]
-const fn forward_chunk_tiles(ad: usize) -> usize {
-    if ad == 4 {
-        32
-    } else {
-        64
-    }
-}
+const F23_CHUNK_TILES: usize = 32;
 
 thread_local! {
     static ENABLED: Cell<bool> = const { Cell::new(true) };
@@ -169,9 +164,9 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
     assert!(applies(g), "winograd::forward on {g:?}");
     assert!(x.len() == batch * g.cin * g.pin() && w.len() == g.cout * g.ck() && bias.is_none_or(|b| b.len() == g.cout));
     if g.k[0] == 3 {
-        run::<4>(g, batch, x, w, bias)
+        run::<F23>(g, batch, x, w, bias)
     } else {
-        run::<1>(g, batch, x, w, bias)
+        run::<super::winograd_f43::F43>(g, batch, x, w, bias)
     }
 }
 
@@ -264,13 +259,81 @@ fn out_lines<T>(
     out
 }
 
-/// The forward with `AD` input points along depth (4 for F(2, 3), 1 for a kernel of 1).
+/// A forward's Winograd algorithm: its points and tiles, the weight transform, and the
+/// transforms of a chunk's input and of one output channel's row of tiles. [`F23`] for
+/// 3x3x3 kernels, `winograd_f43::F43` for 3x3 ones.
 #[cfg(target_arch = "x86_64")]
-fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
-    let np = AD * 16;
+pub(super) trait Scheme {
+    /// Transformed points per tile.
+    const NP: usize;
+    /// Outputs per tile along depth, rows and columns.
+    const TILE: [usize; 3];
+    /// Tiles per chunk, about (whole rows of tiles, at least one).
+    const CHUNK_TILES: usize;
+    /// `U[p, ci, co]` of `w [cout, cin, k]`.
+    fn weights(w: &[f32], cin: usize, cout: usize) -> Vec<f32>;
+    /// The input transform of a chunk's rows into `v` (point p, channel ci, tile t at
+    /// `v[p vs + ci t_n + t]`, `t_n` the chunk's tiles).
+    fn input(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize);
+    /// The output transform of tile row `row` of output channel `co`, its point p of tile t
+    /// at `src[p ms + t]`, into `y [B, cout, out]` with `bias` added (`broken`: the test
+    /// variant with one sign flipped).
+    ///
+    /// # Safety
+    /// The vector kernels are available; `src` holds the row's points as above; `y` is
+    /// valid for writes of the row's outputs, which no other thread makes.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn output(
+        g: &Geom,
+        tl: &Tiling,
+        y: *mut f32,
+        row: usize,
+        co: usize,
+        src: *const f32,
+        ms: usize,
+        bias: f32,
+        broken: bool,
+    );
+}
+
+/// F(2x2x2, 3x3x3): 64 points per tile of 2x2x2 outputs.
+#[cfg(target_arch = "x86_64")]
+struct F23;
+
+#[cfg(target_arch = "x86_64")]
+impl Scheme for F23 {
+    const NP: usize = 64;
+    const TILE: [usize; 3] = [2, 2, 2];
+    const CHUNK_TILES: usize = F23_CHUNK_TILES;
+    fn weights(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+        weight_transform::<4>(w, cin, cout, &G)
+    }
+    fn input(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize) {
+        input_chunk::<4>(g, tl, x, rows, v, vs)
+    }
+    unsafe fn output(
+        g: &Geom,
+        tl: &Tiling,
+        y: *mut f32,
+        row: usize,
+        co: usize,
+        src: *const f32,
+        ms: usize,
+        bias: f32,
+        broken: bool,
+    ) {
+        let out = out_lines(g, tl, y, g.cout, tl.tile_row(row), co);
+        simd::run(OutputRow { src, stride: ms, tw_n: tl.tw, ow_n: g.out[2], bias, broken, out: &out })
+    }
+}
+
+/// The forward by scheme `S`.
+#[cfg(target_arch = "x86_64")]
+fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    let np = S::NP;
     let (cin, cout) = (g.cin, g.cout);
-    let tl = Tiling::new(g, batch, forward_chunk_tiles(AD));
-    let u = weight_transform::<AD>(w, cin, cout);
+    let tl = Tiling::of(g.out, S::TILE, batch, S::CHUNK_TILES);
+    let u = S::weights(w, cin, cout);
     let n = batch * cout * g.pout();
     // uninitialised: the output transform writes every element
     let mut y: Vec<f32> = Vec::with_capacity(n);
@@ -278,7 +341,7 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
     let broken = BROKEN.with(|b| b.get());
     for_groups(tl.chunks(), |_, range| {
         // a point's block of V or M a little longer than its rows: blocks of a power of
-        // two bytes would put all 64 points' lines of a tile row in one L1 set
+        // two bytes would put all the points' lines of a tile row in one L1 set
         let (vs, ms) = (cin * tl.chunk_tiles() + 16, cout * tl.chunk_tiles() + 16);
         // every value of V and M that is read is written first in its chunk
         let mut scratch = Scratch::take(np * (vs + ms));
@@ -287,7 +350,7 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
         for c in range {
             let rows = tl.chunk(c);
             let t = rows.len() * tl.tw;
-            input_chunk::<AD>(g, &tl, x, rows.clone(), v, vs);
+            S::input(g, &tl, x, rows.clone(), v, vs);
             if offs_t != t {
                 (offs, offs_t) = (super::kernel::strided_rows(cin, t), t);
             }
@@ -310,25 +373,13 @@ fn run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Opti
             }
             for row in rows.clone() {
                 for co in 0..cout {
-                    let out = out_lines(g, &tl, yp.get(), cout, tl.tile_row(row), co);
                     let src = &m[co * t + (row - rows.start) * tl.tw..];
                     assert!(src.len() > (np - 1) * ms + tl.tw - 1);
                     let bv = bias.map_or(0.0, |b| b[co]);
-                    // SAFETY: AVX-512 or AVX2 is available; reads inside src (asserted); the
-                    // output lines lie inside y in tile row (b, td, th), which only this
-                    // chunk holds, and W' <= 2 tw
-                    unsafe {
-                        let (tw_n, ow_n) = (tl.tw, g.out[2]);
-                        simd::run(OutputRow::<AD> {
-                            src: src.as_ptr(),
-                            stride: ms,
-                            tw_n,
-                            ow_n,
-                            bias: bv,
-                            broken,
-                            out: &out,
-                        })
-                    };
+                    // SAFETY: AVX-512 or AVX2 is available; the row's points lie inside src
+                    // (asserted); its outputs lie inside y in tile row `row`, which only
+                    // this chunk holds
+                    unsafe { S::output(g, &tl, yp.get(), row, co, src.as_ptr(), ms, bv, broken) };
                 }
             }
         }
@@ -417,60 +468,81 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
 /// each axis of kernel 3, one axis at a time. In parallel over input channels; each
 /// first gathers its taps as `[tap][co]` (a block of [`BLOCK_CHANNELS`] channels at a
 /// time), so that every stage runs over contiguous output channels and the last writes
-/// `U`'s rows directly.
+/// `U`'s rows directly. `gm` is the transform along rows and columns (`R` points from three
+/// taps: [`G`] of F(2, 3), or F(4, 3)'s in `winograd_f43.rs`); depth takes [`G`]. `U` has
+/// `AD R^2` points, `(s, r, q)` at `(s R + r) R + q`.
 #[cfg(target_arch = "x86_64")]
-fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+pub(super) fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usize, gm: &[[f32; 3]]) -> Vec<f32> {
     let kd_n = if AD == 4 { 3 } else { 1 };
     let kvol = kd_n * 9;
-    let mut u = vec![0f32; AD * 16 * cin * cout];
+    let (r_n, plane) = (gm.len(), gm.len() * gm.len());
+    // uninitialised: every (point, input channel) row is written below (zeroing the 2.4
+    // MB of 128 -> 128 channels in 2-D took 5% of that forward)
+    let n = AD * plane * cin * cout;
+    let mut u: Vec<f32> = Vec::with_capacity(n);
     let up = SharedMut(u.as_mut_ptr());
-    for_groups(cin, |_, cis| {
-        let ld = block_ld(cout);
-        let mut block = vec![0f32; BLOCK_CHANNELS * kvol * ld];
-        let mut taps = vec![0f32; kvol * cout];
-        let mut cols = vec![0f32; kd_n * 12 * cout];
-        let mut rows = vec![0f32; kd_n * 16 * cout];
-        for ci in cis.clone() {
-            let c0 = ci - (ci - cis.start) % BLOCK_CHANNELS;
-            if ci == c0 {
-                let n = BLOCK_CHANNELS.min(cis.end - c0);
-                for co in 0..cout {
-                    for (j, &v) in w[(co * cin + c0) * kvol..][..n * kvol].iter().enumerate() {
-                        block[j * ld + co] = v;
+    // inlined into `for_groups`' vectorised frame, so that the loops over output channels
+    // run on the CPU's vector unit (the same IEEE products and sums, so the same bits)
+    for_groups(
+        cin,
+        #[inline(always)]
+        |_, cis| {
+            let ld = block_ld(cout);
+            let mut block = vec![0f32; BLOCK_CHANNELS * kvol * ld];
+            let mut taps = vec![0f32; kvol * cout];
+            let mut cols = vec![0f32; kd_n * 3 * r_n * cout];
+            let mut rows = vec![0f32; kd_n * plane * cout];
+            for ci in cis.clone() {
+                let c0 = ci - (ci - cis.start) % BLOCK_CHANNELS;
+                if ci == c0 {
+                    let n = BLOCK_CHANNELS.min(cis.end - c0);
+                    for co in 0..cout {
+                        let src = &w[(co * cin + c0) * kvol..][..n * kvol];
+                        for (b, &v) in block[co..].iter_mut().step_by(ld).zip(src) {
+                            *b = v;
+                        }
                     }
                 }
-            }
-            for t in 0..kvol {
-                taps[t * cout..][..cout].copy_from_slice(&block[((ci - c0) * kvol + t) * ld..][..cout]);
-            }
-            // columns: (kd, kh, kw) -> (kd, kh, q); rows: (kd, kh, q) -> (kd, r, q)
-            for kdh in 0..kd_n * 3 {
-                g_rows(&taps[kdh * 3 * cout..][..3 * cout], 1, &mut cols[kdh * 4 * cout..][..4 * cout], 1, cout);
-            }
-            for kd in 0..kd_n {
-                for q in 0..4 {
-                    g_rows(&cols[(kd * 12 + q) * cout..], 4, &mut rows[(kd * 16 + q) * cout..], 4, cout);
+                for t in 0..kvol {
+                    taps[t * cout..][..cout].copy_from_slice(&block[((ci - c0) * kvol + t) * ld..][..cout]);
                 }
-            }
-            for rq in 0..16 {
-                for s in 0..AD {
-                    // SAFETY: row (p, ci) of U, inside it; input channel ci is this group's
-                    let dst = unsafe {
-                        std::slice::from_raw_parts_mut(up.get().add(((s * 16 + rq) * cin + ci) * cout), cout)
-                    };
-                    if AD == 1 {
-                        dst.copy_from_slice(&rows[rq * cout..][..cout]);
-                    } else {
-                        let l = |kd: usize| &rows[(kd * 16 + rq) * cout..][..cout];
-                        let g = G[s];
-                        for (o, ((a, b), c)) in dst.iter_mut().zip(l(0).iter().zip(l(1)).zip(l(2))) {
-                            *o = g[0] * a + g[1] * b + g[2] * c;
+                // columns: (kd, kh, kw) -> (kd, kh, q); rows: (kd, kh, q) -> (kd, r, q)
+                for kdh in 0..kd_n * 3 {
+                    let cols = &mut cols[kdh * r_n * cout..][..r_n * cout];
+                    g_rows(&taps[kdh * 3 * cout..][..3 * cout], 1, cols, 1, cout, gm);
+                }
+                for kd in 0..kd_n {
+                    for q in 0..r_n {
+                        let (src, dst) = (&cols[(kd * 3 * r_n + q) * cout..], &mut rows[(kd * plane + q) * cout..]);
+                        g_rows(src, r_n, dst, r_n, cout, gm);
+                    }
+                }
+                for rq in 0..plane {
+                    for s in 0..AD {
+                        // SAFETY: row (p, ci) of U, inside it (uninitialised: a MaybeUninit
+                        // slice); input channel ci is this group's
+                        let dst = unsafe {
+                            let at = up.get().add(((s * plane + rq) * cin + ci) * cout);
+                            std::slice::from_raw_parts_mut(at.cast::<std::mem::MaybeUninit<f32>>(), cout)
+                        };
+                        let l = |kd: usize| &rows[(kd * plane + rq) * cout..][..cout];
+                        if AD == 1 {
+                            for (o, &v) in dst.iter_mut().zip(l(0)) {
+                                o.write(v);
+                            }
+                        } else {
+                            let g = G[s];
+                            for (o, ((a, b), c)) in dst.iter_mut().zip(l(0).iter().zip(l(1)).zip(l(2))) {
+                                o.write(g[0] * a + g[1] * b + g[2] * c);
+                            }
                         }
                     }
                 }
             }
-        }
-    });
+        },
+    );
+    // SAFETY: written above, every point of every input channel
+    unsafe { u.set_len(n) };
     u
 }
 
@@ -494,18 +566,19 @@ const fn block_ld(cout: usize) -> usize {
 
 /// `G` of F(2, 3): four points from three taps.
 #[cfg(target_arch = "x86_64")]
-const G: [[f32; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
+pub(super) const G: [[f32; 3]; 4] = [[1.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.0, 0.0, 1.0]];
 
-/// `G` along one axis over lines of `n` output channels: input lines `k step` (k < 3) of
-/// `src` to output lines `r step` (r < 4) of `dst`.
+/// `gm` along one axis over lines of `n` output channels: input lines `k step` (k < 3) of
+/// `src` to output lines `r dstep` (r < `gm.len()`) of `dst`.
 #[cfg(target_arch = "x86_64")]
-fn g_rows(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
+#[inline(always)]
+fn g_rows(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize, gm: &[[f32; 3]]) {
     let l = |k: usize| &src[k * step * n..][..n];
     let (a, b, c) = (l(0), l(1), l(2));
-    for (r, g) in G.iter().enumerate() {
-        let o = &mut dst[r * dstep * n..][..n];
-        for i in 0..n {
-            o[i] = g[0] * a[i] + g[1] * b[i] + g[2] * c[i];
+    for (r, g) in gm.iter().enumerate() {
+        // zipped, so that no bounds check keeps the loop from vectorising
+        for (o, ((a, b), c)) in dst[r * dstep * n..][..n].iter_mut().zip(a.iter().zip(b).zip(c)) {
+            *o = g[0] * a + g[1] * b + g[2] * c;
         }
     }
 }
@@ -519,57 +592,64 @@ fn weight_untransform<const AD: usize>(du: &[f32], cin: usize, cout: usize) -> V
     let kvol = kd_n * 9;
     let mut dw = vec![0f32; cout * cin * kvol];
     let dwp = SharedMut(dw.as_mut_ptr());
-    for_groups(cin, |_, cis| {
-        // per channel: points [s][r][q][co], then depth -> [kd][r][q], rows -> [kd][kh][q],
-        // columns -> [kd][kh][kw]
-        let mut pts = vec![0f32; AD * 16 * cout];
-        let mut e = vec![0f32; kd_n * 16 * cout];
-        let mut f = vec![0f32; kd_n * 12 * cout];
-        let mut taps = vec![0f32; kvol * cout];
-        let ld = block_ld(cout);
-        let mut block = vec![0f32; BLOCK_CHANNELS * kvol * ld];
-        for ci in cis.clone() {
-            for p in 0..AD * 16 {
-                pts[p * cout..][..cout].copy_from_slice(&du[(p * cin + ci) * cout..][..cout]);
-            }
-            if AD == 4 {
-                for rq in 0..16 {
-                    gt_rows(&pts[rq * cout..], 16, &mut e[rq * cout..], 16, cout);
+    // inlined into `for_groups`' vectorised frame, so that the loops over output channels
+    // run on the CPU's vector unit (the same IEEE products and sums, so the same bits)
+    for_groups(
+        cin,
+        #[inline(always)]
+        |_, cis| {
+            // per channel: points [s][r][q][co], then depth -> [kd][r][q], rows -> [kd][kh][q],
+            // columns -> [kd][kh][kw]
+            let mut pts = vec![0f32; AD * 16 * cout];
+            let mut e = vec![0f32; kd_n * 16 * cout];
+            let mut f = vec![0f32; kd_n * 12 * cout];
+            let mut taps = vec![0f32; kvol * cout];
+            let ld = block_ld(cout);
+            let mut block = vec![0f32; BLOCK_CHANNELS * kvol * ld];
+            for ci in cis.clone() {
+                for p in 0..AD * 16 {
+                    pts[p * cout..][..cout].copy_from_slice(&du[(p * cin + ci) * cout..][..cout]);
                 }
-            } else {
-                e.copy_from_slice(&pts);
-            }
-            for kd in 0..kd_n {
-                for q in 0..4 {
-                    gt_rows(&e[(kd * 16 + q) * cout..], 4, &mut f[(kd * 12 + q) * cout..], 4, cout);
+                if AD == 4 {
+                    for rq in 0..16 {
+                        gt_rows(&pts[rq * cout..], 16, &mut e[rq * cout..], 16, cout);
+                    }
+                } else {
+                    e.copy_from_slice(&pts);
                 }
-            }
-            for kdh in 0..kd_n * 3 {
-                gt_rows(&f[kdh * 4 * cout..], 1, &mut taps[kdh * 3 * cout..], 1, cout);
-            }
-            let c0 = ci - (ci - cis.start) % BLOCK_CHANNELS;
-            for t in 0..kvol {
-                block[((ci - c0) * kvol + t) * ld..][..cout].copy_from_slice(&taps[t * cout..][..cout]);
-            }
-            if ci + 1 == cis.end || ci + 1 - c0 == BLOCK_CHANNELS {
-                let n = ci + 1 - c0;
-                for co in 0..cout {
-                    // SAFETY: inside dw; input channels c0..=ci are this group's alone
-                    let dst =
-                        unsafe { std::slice::from_raw_parts_mut(dwp.get().add((co * cin + c0) * kvol), n * kvol) };
-                    for (j, d) in dst.iter_mut().enumerate() {
-                        *d = block[j * ld + co];
+                for kd in 0..kd_n {
+                    for q in 0..4 {
+                        gt_rows(&e[(kd * 16 + q) * cout..], 4, &mut f[(kd * 12 + q) * cout..], 4, cout);
+                    }
+                }
+                for kdh in 0..kd_n * 3 {
+                    gt_rows(&f[kdh * 4 * cout..], 1, &mut taps[kdh * 3 * cout..], 1, cout);
+                }
+                let c0 = ci - (ci - cis.start) % BLOCK_CHANNELS;
+                for t in 0..kvol {
+                    block[((ci - c0) * kvol + t) * ld..][..cout].copy_from_slice(&taps[t * cout..][..cout]);
+                }
+                if ci + 1 == cis.end || ci + 1 - c0 == BLOCK_CHANNELS {
+                    let n = ci + 1 - c0;
+                    for co in 0..cout {
+                        // SAFETY: inside dw; input channels c0..=ci are this group's alone
+                        let dst =
+                            unsafe { std::slice::from_raw_parts_mut(dwp.get().add((co * cin + c0) * kvol), n * kvol) };
+                        for (j, d) in dst.iter_mut().enumerate() {
+                            *d = block[j * ld + co];
+                        }
                     }
                 }
             }
-        }
-    });
+        },
+    );
     dw
 }
 
 /// `G^T` along one axis over lines of `n` output channels: input lines `p step` (p < 4) of
 /// `src` to output lines `k dstep` (k < 3) of `dst`.
 #[cfg(target_arch = "x86_64")]
+#[inline(always)]
 fn gt_rows(src: &[f32], step: usize, dst: &mut [f32], dstep: usize, n: usize) {
     let l = |p: usize| &src[p * step * n..][..n];
     let pts = [l(0), l(1), l(2), l(3)];
@@ -780,17 +860,17 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
     }
 }
 
-/// The output transform of one row of `tw_n` tiles of one output channel: point `p` of
-/// tile t at `src[p stride + t]`; output line (depth a, row c) of the row to `out[a][c]`
-/// (null where it falls outside the output), `ow_n` values with `bias` added. Per 16
-/// tiles: `A^T` along depth, rows and columns in registers, each tile's two column
-/// outputs interleaved by one permute per 16.
+/// The output transform of F(2x2x2, 3x3x3) for one row of `tw_n` tiles of one output
+/// channel: point `p` of tile t at `src[p stride + t]`; output line (depth a, row c) of
+/// the row to `out[a][c]` (null where it falls outside the output), `ow_n` values with
+/// `bias` added. Per 16 tiles: `A^T` along depth, rows and columns in registers, each
+/// tile's two column outputs interleaved by one permute per 16.
 ///
-/// Safety ([`simd::run`]): `src` is valid for reads at `p stride + t`, `p < 16 AD`,
+/// Safety ([`simd::run`]): `src` is valid for reads at `p stride + t`, `p < 64`,
 /// `t < tw_n`; every non-null `out[a][c]` is valid for `ow_n` writes that no other thread
 /// makes; `ow_n <= 2 tw_n`.
 #[cfg(target_arch = "x86_64")]
-struct OutputRow<'a, const AD: usize> {
+struct OutputRow<'a> {
     src: *const f32,
     stride: usize,
     tw_n: usize,
@@ -801,32 +881,27 @@ struct OutputRow<'a, const AD: usize> {
 }
 
 #[cfg(target_arch = "x86_64")]
-impl<const AD: usize> Kernel for OutputRow<'_, AD> {
+impl Kernel for OutputRow<'_> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
         let OutputRow { src, stride, tw_n, ow_n, bias, broken, out } = self;
         let (b, s3) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
         let zero = I::zero();
-        let md = if AD == 4 { 2 } else { 1 };
         let mut t = 0;
         while t < tw_n {
             let m = I::mask(simd::first(tw_n - t));
             let load = |p: usize| I::load_m(m, src.add(p * stride + t));
-            // z[16 a + 4 r + q]: A^T along depth (depths a < md written, and only they read)
+            // z[16 a + 4 r + q]: A^T along depth, each written before it is read
             let mut z = [const { MaybeUninit::<I::V>::uninit() }; 32];
             for rq in 0..16 {
-                if AD == 1 {
-                    z[rq].write(load(rq));
-                } else {
-                    let [a0, a1] = at::<I>([load(rq), load(16 + rq), load(32 + rq), load(48 + rq)], s3);
-                    z[rq].write(a0);
-                    z[16 + rq].write(a1);
-                }
+                let [a0, a1] = at::<I>([load(rq), load(16 + rq), load(32 + rq), load(48 + rq)], s3);
+                z[rq].write(a0);
+                z[16 + rq].write(a1);
             }
             let left = ow_n - 2 * t;
             let (m_lo, m_hi) = (I::mask(simd::first(left)), I::mask(simd::first(left.saturating_sub(16))));
-            for a in 0..md {
+            for a in 0..2 {
                 // A^T along rows, then columns
                 let za = |r: usize, q: usize| z[16 * a + 4 * r + q].assume_init();
                 let mut hc = [[zero; 4]; 2];

@@ -1,0 +1,276 @@
+//! Winograd F(4x4, 3x3) for the forward of a stride-1 1x3x3 convolution in f32 (a 2-D 3x3
+//! one, see `geometry.rs`, or a 3-D one of kernel depth 1: each output depth a plane of its
+//! own), and so for its input gradient, a forward too.
+//!
+//! Along an axis, F(4, 3) computes four outputs of a 6-long input tile `d` as
+//! `A^T [(G g) .* (B^T d)]` at the points 0, 1, -1, 2, -2 and infinity:
+//! ```text
+//! B^T = [4  0 -5  0  1  0]   G = [ 1/4     0     0 ]   A^T = [1 1  1 1  1 0]
+//!       [0 -4 -4  1  1  0]       [-1/6  -1/6  -1/6 ]         [0 1 -1 2 -2 0]
+//!       [0  4 -4 -1  1  0]       [-1/6   1/6  -1/6 ]         [0 1  1 4  4 0]
+//!       [0 -2 -1  2  1  0]       [1/24  1/12   1/6 ]         [0 1 -1 8 -8 1]
+//!       [0  2 -1 -2  1  0]       [1/24 -1/12   1/6 ]
+//!       [0  4  0 -5  0  1]       [ 0     0      1  ]
+//! ```
+//! (Lavin and Gray, "Fast Algorithms for Convolutional Neural Networks", 2016). Per 4x4
+//! output tile and channel pair it takes 36 multiplies where the direct convolution takes
+//! 144 (4x fewer) and F(2x2, 3x3) 64 (the 16 per 2x2 tile, four times): the per-point
+//! GEMMs, the bulk of the work, shrink 1.78x, and the transformed input and products
+//! per output shrink alike (36 values per 16 outputs against 16 per 4).
+//!
+//! The rounding is larger than F(2, 3)'s (coefficients up to 5 in `B^T` and 8 in `A^T`
+//! against 1), still within the f32 checks against the direct f64 convolution (`tests/`).
+//! The weight gradient keeps F(2x2, 3x3) (`winograd.rs`): its transforms are per channel
+//! pair, where F(4, 3)'s larger ones would cost more than its GEMMs save.
+//!
+//! Tiles are grouped by rows of whole tile lines as in `winograd.rs`; the transforms take
+//! 16 tiles of a row at once, one vector lane each: the six input columns of every tile
+//! come from two runs of 64 values of a line split four ways (two levels of even and odd
+//! splits), and the four outputs of every tile are interleaved back by two levels of
+//! zips, so the input is read and the output written where they lie.
+
+use super::geometry::Geom;
+use super::simd::{self, Isa, Kernel};
+use super::winograd::{inside, weight_transform, Scheme, Tiling};
+
+/// `G` of F(4, 3): six points from three taps.
+const G43: [[f32; 3]; 6] = [
+    [0.25, 0.0, 0.0],
+    [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+    [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+    [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+    [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+    [0.0, 0.0, 1.0],
+];
+
+/// Tiles per chunk, about: no sum crosses tiles, so any size gives the same bits. A
+/// chunk's `V` and `M` hold 36 points per tile and channel (against F(2x2, 3x3)'s 16, whose
+/// chunks took 64 tiles); measured (2-D forward at 32x64, 2 threads, in one process) 32
+/// tiles against 16 and 64: see `winograd_f43`'s entry in the README's speed section.
+const CHUNK_TILES: usize = 32;
+
+/// F(4x4, 3x3): 36 points per tile of 4x4 outputs.
+pub(super) struct F43;
+
+impl Scheme for F43 {
+    const NP: usize = 36;
+    const TILE: [usize; 3] = [1, 4, 4];
+    const CHUNK_TILES: usize = CHUNK_TILES;
+    fn weights(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
+        weight_transform::<1>(w, cin, cout, &G43)
+    }
+    fn input(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize) {
+        let [dn, hn, wn] = g.inp;
+        let plane = dn * hn * wn;
+        let t_n = rows.len() * tl.tw;
+        // channel by channel, so that consecutive rows read overlapping input lines
+        for ci in 0..g.cin {
+            for row in rows.clone() {
+                // a tile row lies at one output depth td, whose one tap (a kernel of depth
+                // 1) reads input depth td shifted by the padding
+                let (b, td, th) = tl.tile_row(row);
+                let xc = &x[(b * g.cin + ci) * plane..][..plane];
+                let d = td.checked_sub(g.pad[0]).filter(|&d| d < dn);
+                // input line j of the tile row: row 4 th + j shifted by the padding; None in it
+                let lines: [Option<&[f32]>; 6] = std::array::from_fn(|j| {
+                    let h = (th * 4 + j).checked_sub(g.pad[1]).filter(|&h| h < hn);
+                    d.zip(h).map(|(d, h)| &xc[(d * hn + h) * wn..][..wn])
+                });
+                let dst = &mut v[ci * t_n + (row - rows.start) * tl.tw..];
+                assert!(dst.len() > 35 * vs + tl.tw - 1);
+                // SAFETY: AVX-512 or AVX2 is available (`applies`); point p's tw values go
+                // to dst[p vs..], inside dst (asserted)
+                unsafe {
+                    simd::run(InputRow { lines: &lines, pad: g.pad[2], tw_n: tl.tw, dst: dst.as_mut_ptr(), stride: vs })
+                };
+            }
+        }
+    }
+    unsafe fn output(
+        g: &Geom,
+        tl: &Tiling,
+        y: *mut f32,
+        row: usize,
+        co: usize,
+        src: *const f32,
+        ms: usize,
+        bias: f32,
+        broken: bool,
+    ) {
+        let [od_n, oh_n, ow_n] = g.out;
+        let (b, td, th) = tl.tile_row(row);
+        // output line r of the tile row, null below the output
+        let out: [*mut f32; 4] = std::array::from_fn(|r| {
+            let oh = th * 4 + r;
+            if oh < oh_n {
+                y.wrapping_add((((b * g.cout + co) * od_n + td) * oh_n + oh) * ow_n)
+            } else {
+                std::ptr::null_mut()
+            }
+        });
+        simd::run(OutputRow { src, stride: ms, tw_n: tl.tw, ow_n, bias, broken, out: &out })
+    }
+}
+
+/// `B^T` of six vectors.
+#[inline(always)]
+unsafe fn bt6<I: Isa>(d: [I::V; 6]) -> [I::V; 6] {
+    let (two, four, five) = (I::splat(2.0), I::splat(4.0), I::splat(5.0));
+    // rows 1 and 2 are (d4 - 4 d2) +- (d3 - 4 d1), rows 3 and 4 (d4 - d2) +- 2 (d3 - d1)
+    let (a, b) = (I::fnmadd(four, d[2], d[4]), I::fnmadd(four, d[1], d[3]));
+    let (c, e) = (I::sub(d[4], d[2]), I::mul(two, I::sub(d[3], d[1])));
+    [
+        I::fmadd(four, d[0], I::fnmadd(five, d[2], d[4])),
+        I::add(a, b),
+        I::sub(a, b),
+        I::add(c, e),
+        I::sub(c, e),
+        I::fmadd(four, d[1], I::fnmadd(five, d[3], d[5])),
+    ]
+}
+
+/// `A^T` of six vectors: with `a, b = m1 +- m2` and `c, d = m3 +- m4`, `(m0 + a + c, b + 2 d,
+/// a + 4 c, b + 8 d + s5 m5)`; `s5` is 1 (-1 in the broken variant).
+#[inline(always)]
+unsafe fn at6<I: Isa>(m: [I::V; 6], s5: I::V) -> [I::V; 4] {
+    let (a, b) = (I::add(m[1], m[2]), I::sub(m[1], m[2]));
+    let (c, d) = (I::add(m[3], m[4]), I::sub(m[3], m[4]));
+    [
+        I::add(I::add(m[0], a), c),
+        I::fmadd(I::splat(2.0), d, b),
+        I::fmadd(I::splat(4.0), c, a),
+        I::fmadd(s5, m[5], I::fmadd(I::splat(8.0), d, b)),
+    ]
+}
+
+/// Columns `4 i + j` (`j < 6`) of 16 tiles `i` of a line: the 64 values from offset
+/// `offs[0]` (`offs[1..4]` 16, 32 and 48 further) split into their four residues mod 4
+/// give `j < 4`, and the 64 from `offs[4] = offs[0] + 4` (and 16, 32, 48 further) give
+/// `j = 4, 5`; each load masked to the lanes inside the line.
+///
+/// # Safety
+/// The vector kernels are available, and every masked lane lies inside the line.
+#[inline(always)]
+unsafe fn line_columns<I: Isa>(l: *const f32, offs: &[isize; 8], masks: &[I::M; 8]) -> [I::V; 6] {
+    let ld = |i: usize| I::load_m(masks[i], l.wrapping_offset(offs[i]));
+    let (e0, o0) = I::split_even_odd(ld(0), ld(1));
+    let (e1, o1) = I::split_even_odd(ld(2), ld(3));
+    let ((d0, d2), (d1, d3)) = (I::split_even_odd(e0, e1), I::split_even_odd(o0, o1));
+    let (e0, o0) = I::split_even_odd(ld(4), ld(5));
+    let (e1, o1) = I::split_even_odd(ld(6), ld(7));
+    let ((d4, _), (d5, _)) = (I::split_even_odd(e0, e1), I::split_even_odd(o0, o1));
+    [d0, d1, d2, d3, d4, d5]
+}
+
+/// The input transform of one row of `tw_n` tiles of one channel: point `6 r + q` of tile
+/// t to `dst[(6 r + q) stride + t]`. `lines[j]` is the input line under patch row j (None
+/// in the padding); tile t's window starts at column `4t - pad` of it, and columns
+/// outside the line are padding too. Per 16 tiles: each line's six columns per tile
+/// ([`line_columns`]), `B^T` along columns and rows in registers, 36 stores.
+///
+/// Safety ([`simd::run`]): `dst` is valid for writes at `p stride + t`, `p < 36`,
+/// `t < tw_n`.
+struct InputRow<'a> {
+    lines: &'a [Option<&'a [f32]>; 6],
+    pad: usize,
+    tw_n: usize,
+    dst: *mut f32,
+    stride: usize,
+}
+
+impl Kernel for InputRow<'_> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let InputRow { lines, pad, tw_n, dst, stride } = self;
+        let width = lines.iter().flatten().next().map_or(0, |l| l.len()) as isize;
+        let zero = I::zero();
+        let mut t = 0;
+        while t < tw_n {
+            let c = 4 * t as isize - pad as isize;
+            let offs = [c, c + 16, c + 32, c + 48, c + 4, c + 20, c + 36, c + 52];
+            // plain loops, no closures through `std::array`: those are compiled without
+            // the vector instruction set, and the intrinsics in them become calls
+            let mut masks = [I::mask(0); 8];
+            for (m, &o) in masks.iter_mut().zip(&offs) {
+                *m = I::mask(inside(o, width));
+            }
+            // col[j][q]: B^T along the columns of line j
+            let mut col = [[zero; 6]; 6];
+            for (col, line) in col.iter_mut().zip(lines) {
+                if let Some(l) = line {
+                    *col = bt6::<I>(line_columns::<I>(l.as_ptr(), &offs, &masks));
+                }
+            }
+            let m = I::mask(simd::first(tw_n - t));
+            for q in 0..6 {
+                let r = bt6::<I>([col[0][q], col[1][q], col[2][q], col[3][q], col[4][q], col[5][q]]);
+                for (rr, v) in r.into_iter().enumerate() {
+                    I::store_m(dst.add((6 * rr + q) * stride + t), m, v);
+                }
+            }
+            t += 16;
+        }
+    }
+}
+
+/// The output transform of one row of `tw_n` tiles of one output channel: point `6 r + q`
+/// of tile t at `src[(6 r + q) stride + t]`; output line r of the row to `out[r]` (null
+/// where it falls outside the output), `ow_n` values with `bias` added. Per 16 tiles:
+/// `A^T` along rows and columns in registers, each tile's four column outputs interleaved
+/// by two levels of zips.
+///
+/// Safety ([`simd::run`]): `src` is valid for reads at `p stride + t`, `p < 36`,
+/// `t < tw_n`; every non-null `out[r]` is valid for `ow_n` writes that no other thread
+/// makes; `ow_n <= 4 tw_n`.
+struct OutputRow<'a> {
+    src: *const f32,
+    stride: usize,
+    tw_n: usize,
+    ow_n: usize,
+    bias: f32,
+    broken: bool,
+    out: &'a [*mut f32; 4],
+}
+
+impl Kernel for OutputRow<'_> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let OutputRow { src, stride, tw_n, ow_n, bias, broken, out } = self;
+        let (b, s5) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
+        let zero = I::zero();
+        let mut t = 0;
+        while t < tw_n {
+            let m = I::mask(simd::first(tw_n - t));
+            let load = |p: usize| I::load_m(m, src.add(p * stride + t));
+            // z[q][r]: A^T along rows (a plain array: see `InputRow`)
+            let mut z = [[zero; 4]; 6];
+            for (q, z) in z.iter_mut().enumerate() {
+                *z = at6::<I>([load(q), load(6 + q), load(12 + q), load(18 + q), load(24 + q), load(30 + q)], s5);
+            }
+            let left = ow_n - 4 * t;
+            let mut masks = [I::mask(0); 4];
+            for (i, m) in masks.iter_mut().enumerate() {
+                *m = I::mask(simd::first(left.saturating_sub(16 * i)));
+            }
+            for (r, &o) in out.iter().enumerate() {
+                if o.is_null() {
+                    continue;
+                }
+                // A^T along columns: the four outputs of each tile, then (y0, y1, y2, y3)
+                // of tile 0, of tile 1, ... by zipping y0 with y2 and y1 with y3, then those
+                let mut y = at6::<I>([z[0][r], z[1][r], z[2][r], z[3][r], z[4][r], z[5][r]], s5);
+                for v in y.iter_mut() {
+                    *v = I::add(*v, b);
+                }
+                let ([p0, p1], [q0, q1]) = (I::zip(y[0], y[2]), I::zip(y[1], y[3]));
+                let (lo, hi) = (I::zip(p0, q0), I::zip(p1, q1));
+                for (i, v) in [lo[0], lo[1], hi[0], hi[1]].into_iter().enumerate() {
+                    I::store_m(o.wrapping_add(4 * t + 16 * i), masks[i], v);
+                }
+            }
+            t += 16;
+        }
+    }
+}
