@@ -343,13 +343,21 @@ fn winograd_case(n: usize) -> impl Strategy<Value = Case> {
 /// gradient. The bounds are the direct f32 check's, twice over: the transforms add a few
 /// roundings per value.
 fn winograd_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
+    winograd_matches_f64_as(c, broken, false)
+}
+
+/// [`winograd_matches_f64`], with every 3x3x3 forward on F(2x4x4, 3x3x3) if `f244` (the
+/// test shapes are too small for it to be chosen by itself).
+fn winograd_matches_f64_as(c: &Case, broken: bool, f244: bool) -> Result<(), TestCaseError> {
     let set = |on: bool| {
         ops::conv::winograd::set_enabled(on);
         ops::conv::winograd::set_broken(broken);
+        ops::conv::winograd::set_f244_forced(f244);
     };
     let reset = || {
         ops::conv::winograd::set_enabled(true);
         ops::conv::winograd::set_broken(false);
+        ops::conv::winograd::set_f244_forced(false);
     };
     f32_in_both_settings(c, set, reset, 2.0, "winograd")
 }
@@ -365,6 +373,11 @@ proptest! {
     #[test]
     fn conv3d_winograd_matches_f64(c in winograd_case(3)) {
         winograd_matches_f64(&c, false)?;
+    }
+
+    #[test]
+    fn conv3d_f244_winograd_matches_f64(c in winograd_case(3)) {
+        winograd_matches_f64_as(&c, false, true)?;
     }
 }
 
@@ -393,6 +406,16 @@ fn a_broken_winograd_fails_the_comparison() {
         };
         assert!(winograd_matches_f64(&c, false).is_ok(), "{n}-D {cin}->{cout}: the sound kernel passes");
         assert!(winograd_matches_f64(&c, true).is_err(), "{n}-D {cin}->{cout}: the broken kernel must fail");
+        if n == 3 {
+            assert!(
+                winograd_matches_f64_as(&c, false, true).is_ok(),
+                "F(2x4x4) {cin}->{cout}: the sound kernel passes"
+            );
+            assert!(
+                winograd_matches_f64_as(&c, true, true).is_err(),
+                "F(2x4x4) {cin}->{cout}: the broken kernel must fail"
+            );
+        }
     }
 }
 

@@ -1,6 +1,6 @@
 //! The convolution kernels on AVX2 against the same kernels on AVX-512, bit for bit
 //! (`ops/src/conv/simd/`): forwards, both gradients and transposed convolutions, over the
-//! paths (Winograd in 2-D and 3-D, the stride-2 Winograd, the lane, phase, dilated, dot
+//! paths (Winograd in 2-D and 3-D, F(2x2x2) and F(2x4x4), the stride-2 Winograd, the lane, phase, dilated, dot
 //! and outer-product kernels). It needs a CPU with AVX-512 (where AVX2 can be forced);
 //! elsewhere it says so and checks nothing.
 
@@ -115,6 +115,8 @@ fn every_path_gives_the_same_bits_on_avx2_and_avx512() {
         conv(32, 32, &[6, 9, 21], 3, 1, 1, 1, false),
         conv(8, 20, &[5, 7, 33], 3, 1, 1, 1, false),
         conv(32, 48, &[18, 37], 3, 1, 1, 1, false),
+        // F(2x4x4, 3x3x3): lines of 64 and 512 tiles
+        conv(16, 24, &[16, 16, 64], 3, 1, 1, 1, false),
         // the stride-2 Winograd (a strided convolution's input gradient) and the lane path
         conv(32, 64, &[10, 8, 34], 3, 2, 1, 1, false),
         conv(64, 32, &[5, 4, 17], 3, 2, 1, 1, true),

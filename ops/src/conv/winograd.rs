@@ -63,6 +63,7 @@ const GRAD_CHUNK_TILES: usize = 128;
 const F23_CHUNK_TILES: usize = 32;
 
 thread_local! {
+    static F244_FORCED: Cell<bool> = const { Cell::new(false) };
     static ENABLED: Cell<bool> = const { Cell::new(true) };
     static BROKEN: Cell<bool> = const { Cell::new(false) };
 }
@@ -79,6 +80,19 @@ pub fn set_enabled(on: bool) {
 #[doc(hidden)]
 pub fn set_broken(on: bool) {
     BROKEN.with(|e| e.set(on));
+}
+
+/// Makes every f32 3x3x3 Winograd forward called from this thread take F(2x4x4, 3x3x3)
+/// (`winograd_f43.rs`) whatever its shape (`on`), or only those where it pays (the
+/// default; the others take F(2x2x2, 3x3x3)). For tests and benchmarks.
+pub fn set_f244_forced(on: bool) {
+    F244_FORCED.with(|f| f.set(on));
+}
+
+/// Whether [`set_f244_forced`] is on for this thread.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(super) fn f244_forced() -> bool {
+    F244_FORCED.with(|f| f.get())
 }
 
 /// Whether Winograd is enabled on this thread (see [`set_enabled`]; the stride-2 path,
@@ -164,9 +178,13 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
     assert!(applies(g), "winograd::forward on {g:?}");
     assert!(x.len() == batch * g.cin * g.pin() && w.len() == g.cout * g.ck() && bias.is_none_or(|b| b.len() == g.cout));
     if g.k[0] == 3 {
-        run::<F23>(g, batch, x, w, bias)
+        if super::winograd_f43::f244_pays(g, batch) {
+            run::<super::winograd_f43::F43<4>>(g, batch, x, w, bias)
+        } else {
+            run::<F23>(g, batch, x, w, bias)
+        }
     } else {
-        run::<super::winograd_f43::F43>(g, batch, x, w, bias)
+        run::<super::winograd_f43::F43<1>>(g, batch, x, w, bias)
     }
 }
 
@@ -275,25 +293,26 @@ pub(super) trait Scheme {
     /// The input transform of a chunk's rows into `v` (point p, channel ci, tile t at
     /// `v[p vs + ci t_n + t]`, `t_n` the chunk's tiles).
     fn input(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize);
-    /// The output transform of tile row `row` of output channel `co`, its point p of tile t
-    /// at `src[p ms + t]`, into `y [B, cout, out]` with `bias` added (`broken`: the test
-    /// variant with one sign flipped).
+    /// The output transform of one row of tiles of one output channel (`r`) into
+    /// `y [B, cout, out]`.
     ///
     /// # Safety
-    /// The vector kernels are available; `src` holds the row's points as above; `y` is
-    /// valid for writes of the row's outputs, which no other thread makes.
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn output(
-        g: &Geom,
-        tl: &Tiling,
-        y: *mut f32,
-        row: usize,
-        co: usize,
-        src: *const f32,
-        ms: usize,
-        bias: f32,
-        broken: bool,
-    );
+    /// The vector kernels are available; `r.src` holds the row's points; `y` is valid for
+    /// writes of the row's outputs, which no other thread makes.
+    unsafe fn output(g: &Geom, tl: &Tiling, y: *mut f32, r: &RowPoints);
+}
+
+/// One output channel's row of tiles for [`Scheme::output`]: tile row `row` of channel
+/// `co`, its point p of tile t at `src[p ms + t]`, with `bias` to add (`broken`: the test
+/// variant with one sign flipped).
+#[cfg(target_arch = "x86_64")]
+pub(super) struct RowPoints {
+    pub row: usize,
+    pub co: usize,
+    pub src: *const f32,
+    pub ms: usize,
+    pub bias: f32,
+    pub broken: bool,
 }
 
 /// F(2x2x2, 3x3x3): 64 points per tile of 2x2x2 outputs.
@@ -311,19 +330,10 @@ impl Scheme for F23 {
     fn input(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize) {
         input_chunk::<4>(g, tl, x, rows, v, vs)
     }
-    unsafe fn output(
-        g: &Geom,
-        tl: &Tiling,
-        y: *mut f32,
-        row: usize,
-        co: usize,
-        src: *const f32,
-        ms: usize,
-        bias: f32,
-        broken: bool,
-    ) {
-        let out = out_lines(g, tl, y, g.cout, tl.tile_row(row), co);
-        simd::run(OutputRow { src, stride: ms, tw_n: tl.tw, ow_n: g.out[2], bias, broken, out: &out })
+    unsafe fn output(g: &Geom, tl: &Tiling, y: *mut f32, r: &RowPoints) {
+        let out = out_lines(g, tl, y, g.cout, tl.tile_row(r.row), r.co);
+        let (src, stride, bias, broken) = (r.src, r.ms, r.bias, r.broken);
+        simd::run(OutputRow { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, out: &out })
     }
 }
 
@@ -379,7 +389,8 @@ fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f
                     // SAFETY: AVX-512 or AVX2 is available; the row's points lie inside src
                     // (asserted); its outputs lie inside y in tile row `row`, which only
                     // this chunk holds
-                    unsafe { S::output(g, &tl, yp.get(), row, co, src.as_ptr(), ms, bv, broken) };
+                    let r = RowPoints { row, co, src: src.as_ptr(), ms, bias: bv, broken };
+                    unsafe { S::output(g, &tl, yp.get(), &r) };
                 }
             }
         }
@@ -738,7 +749,7 @@ impl<const AD: usize> Kernel for GradRow<'_, AD> {
 /// `B^T` of four vectors: `(d0 - d2, d1 + d2, d2 - d1, d1 - d3)`.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn bt<I: Isa>(d: [I::V; 4]) -> [I::V; 4] {
+pub(super) unsafe fn bt<I: Isa>(d: [I::V; 4]) -> [I::V; 4] {
     [I::sub(d[0], d[2]), I::add(d[1], d[2]), I::sub(d[2], d[1]), I::sub(d[1], d[3])]
 }
 
@@ -746,7 +757,7 @@ unsafe fn bt<I: Isa>(d: [I::V; 4]) -> [I::V; 4] {
 /// variant).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn at<I: Isa>(m: [I::V; 4], s3: I::V) -> [I::V; 2] {
+pub(super) unsafe fn at<I: Isa>(m: [I::V; 4], s3: I::V) -> [I::V; 2] {
     [I::add(I::add(m[0], m[1]), m[2]), I::fnmadd(s3, m[3], I::sub(m[1], m[2]))]
 }
 

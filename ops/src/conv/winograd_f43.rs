@@ -1,6 +1,7 @@
-//! Winograd F(4x4, 3x3) for the forward of a stride-1 1x3x3 convolution in f32 (a 2-D 3x3
-//! one, see `geometry.rs`, or a 3-D one of kernel depth 1: each output depth a plane of its
-//! own), and so for its input gradient, a forward too.
+//! Winograd F(4x4, 3x3) in the plane for the forward of a stride-1 f32 convolution
+//! (and so for its input gradient, a forward too): a 1x3x3 kernel (a 2-D 3x3 one, see
+//! `geometry.rs`, or a 3-D one of depth 1, each output depth a plane of its own) takes
+//! F(4x4, 3x3), a 3x3x3 one F(2, 3) along depth by F(4x4, 3x3): F(2x4x4, 3x3x3).
 //!
 //! Along an axis, F(4, 3) computes four outputs of a 6-long input tile `d` as
 //! `A^T [(G g) .* (B^T d)]` at the points 0, 1, -1, 2, -2 and infinity:
@@ -12,16 +13,17 @@
 //!       [0  2 -1 -2  1  0]       [1/24 -1/12   1/6 ]
 //!       [0  4  0 -5  0  1]       [ 0     0      1  ]
 //! ```
-//! (Lavin and Gray, "Fast Algorithms for Convolutional Neural Networks", 2016). Per 4x4
-//! output tile and channel pair it takes 36 multiplies where the direct convolution takes
-//! 144 (4x fewer) and F(2x2, 3x3) 64 (the 16 per 2x2 tile, four times): the per-point
-//! GEMMs, the bulk of the work, shrink 1.78x, and the transformed input and products
-//! per output shrink alike (36 values per 16 outputs against 16 per 4).
+//! (Lavin and Gray, "Fast Algorithms for Convolutional Neural Networks", 2016); depth
+//! takes F(2, 3) of `winograd.rs`. Per 4x4 output tile and channel pair the plane takes 36
+//! multiplies where the direct convolution takes 144 (4x fewer) and F(2x2, 3x3) 64; per
+//! 2x4x4 tile F(2x4x4, 3x3x3) takes 144 where the direct one takes 864 and F(2x2x2,
+//! 3x3x3) 256. The per-point GEMMs, the bulk of the work, shrink 1.78x against F(2, 3) on
+//! every axis, and the transformed input and products per output shrink alike.
 //!
 //! The rounding is larger than F(2, 3)'s (coefficients up to 5 in `B^T` and 8 in `A^T`
 //! against 1), still within the f32 checks against the direct f64 convolution (`tests/`).
-//! The weight gradient keeps F(2x2, 3x3) (`winograd.rs`): its transforms are per channel
-//! pair, where F(4, 3)'s larger ones would cost more than its GEMMs save.
+//! The weight gradients keep F(2, 3) on every axis (`winograd.rs`): their transforms are
+//! per channel pair, where F(4, 3)'s larger ones would cost more than its GEMMs save.
 //!
 //! Tiles are grouped by rows of whole tile lines as in `winograd.rs`; the transforms take
 //! 16 tiles of a row at once, one vector lane each: the six input columns of every tile
@@ -29,9 +31,11 @@
 //! splits), and the four outputs of every tile are interleaved back by two levels of
 //! zips, so the input is read and the output written where they lie.
 
+use std::mem::MaybeUninit;
+
 use super::geometry::Geom;
 use super::simd::{self, Isa, Kernel};
-use super::winograd::{inside, weight_transform, Scheme, Tiling};
+use super::winograd::{at, bt, inside, weight_transform, RowPoints, Scheme, Tiling};
 
 /// `G` of F(4, 3): six points from three taps.
 const G43: [[f32; 3]; 6] = [
@@ -43,21 +47,38 @@ const G43: [[f32; 3]; 6] = [
     [0.0, 0.0, 1.0],
 ];
 
-/// Tiles per chunk, about: no sum crosses tiles, so any size gives the same bits. A
-/// chunk's `V` and `M` hold 36 points per tile and channel (against F(2x2, 3x3)'s 16, whose
-/// chunks took 64 tiles); measured (2-D forward at 32x64, 2 threads, in one process) 32
-/// tiles against 16 and 64: see `winograd_f43`'s entry in the README's speed section.
+/// Tiles per chunk, about: no sum crosses tiles, so any size gives the same bits. Measured
+/// on the 2-D forward (2 threads, alternating in one process, median of 25; 32 to 320
+/// channels at 32x64 and 64x128): 16, 32 and 64 tiles within 5% of each other, 8 slower
+/// with dilation 2 (its phases' short rows).
 const CHUNK_TILES: usize = 32;
 
-/// F(4x4, 3x3): 36 points per tile of 4x4 outputs.
-pub(super) struct F43;
+/// Whether a 3x3x3 forward takes F(2x4x4, 3x3x3) rather than F(2x2x2, 3x3x3): output lines
+/// of 64 or more (16 tiles a row, every lane of the transforms busy) and 512 tiles or more
+/// (to pay for its weight transform, 2.25x F(2x2x2)'s). Measured (2 threads, alternating
+/// in one process, median of 15; time of F(2x2x2) / time of F(2x4x4)): 32 -> 32 channels
+/// at 48x32x64 1.55x, 64 -> 32 1.40x, 64 -> 64 1.41x, 32 -> 1 1.31x, 64 -> 64 at 24x16x64
+/// 1.23x; with lines of 32, 64 channels at 24x16x32 1.00x; 128 at 12x8x16 0.73x.
+pub(super) fn f244_pays(g: &Geom, batch: usize) -> bool {
+    let tiles = batch * g.out[0].div_ceil(2) * g.out[1].div_ceil(4) * g.out[2].div_ceil(4);
+    super::winograd::f244_forced() || (g.out[2] >= 64 && tiles >= 512)
+}
 
-impl Scheme for F43 {
-    const NP: usize = 36;
-    const TILE: [usize; 3] = [1, 4, 4];
+/// F(4x4, 3x3) in the plane with `AD` points along depth: 1 for a kernel of depth 1, 4 for
+/// F(2, 3) along a depth of 3. `AD 36` points per tile of `md x 4 x 4` outputs (`md` 1 or 2).
+pub(super) struct F43<const AD: usize>;
+
+impl<const AD: usize> F43<AD> {
+    /// Output depths per tile.
+    const MD: usize = if AD == 4 { 2 } else { 1 };
+}
+
+impl<const AD: usize> Scheme for F43<AD> {
+    const NP: usize = AD * 36;
+    const TILE: [usize; 3] = [Self::MD, 4, 4];
     const CHUNK_TILES: usize = CHUNK_TILES;
     fn weights(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
-        weight_transform::<1>(w, cin, cout, &G43)
+        weight_transform::<AD>(w, cin, cout, &G43)
     }
     fn input(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize) {
         let [dn, hn, wn] = g.inp;
@@ -66,49 +87,50 @@ impl Scheme for F43 {
         // channel by channel, so that consecutive rows read overlapping input lines
         for ci in 0..g.cin {
             for row in rows.clone() {
-                // a tile row lies at one output depth td, whose one tap (a kernel of depth
-                // 1) reads input depth td shifted by the padding
                 let (b, td, th) = tl.tile_row(row);
                 let xc = &x[(b * g.cin + ci) * plane..][..plane];
-                let d = td.checked_sub(g.pad[0]).filter(|&d| d < dn);
-                // input line j of the tile row: row 4 th + j shifted by the padding; None in it
-                let lines: [Option<&[f32]>; 6] = std::array::from_fn(|j| {
-                    let h = (th * 4 + j).checked_sub(g.pad[1]).filter(|&h| h < hn);
-                    d.zip(h).map(|(d, h)| &xc[(d * hn + h) * wn..][..wn])
-                });
+                // input line (i, j) of the tile row: depth md td + i, row 4 th + j, both
+                // shifted by the padding; None in it
+                let mut lines = [[None; 6]; AD];
+                for (i, li) in lines.iter_mut().enumerate() {
+                    let d = (td * Self::MD + i).checked_sub(g.pad[0]).filter(|&d| d < dn);
+                    for (j, l) in li.iter_mut().enumerate() {
+                        let h = (th * 4 + j).checked_sub(g.pad[1]).filter(|&h| h < hn);
+                        *l = d.zip(h).map(|(d, h)| &xc[(d * hn + h) * wn..][..wn]);
+                    }
+                }
                 let dst = &mut v[ci * t_n + (row - rows.start) * tl.tw..];
-                assert!(dst.len() > 35 * vs + tl.tw - 1);
+                assert!(dst.len() > (Self::NP - 1) * vs + tl.tw - 1);
                 // SAFETY: AVX-512 or AVX2 is available (`applies`); point p's tw values go
                 // to dst[p vs..], inside dst (asserted)
                 unsafe {
-                    simd::run(InputRow { lines: &lines, pad: g.pad[2], tw_n: tl.tw, dst: dst.as_mut_ptr(), stride: vs })
+                    simd::run(InputRow::<AD> {
+                        lines: &lines,
+                        pad: g.pad[2],
+                        tw_n: tl.tw,
+                        dst: dst.as_mut_ptr(),
+                        stride: vs,
+                    })
                 };
             }
         }
     }
-    unsafe fn output(
-        g: &Geom,
-        tl: &Tiling,
-        y: *mut f32,
-        row: usize,
-        co: usize,
-        src: *const f32,
-        ms: usize,
-        bias: f32,
-        broken: bool,
-    ) {
+    unsafe fn output(g: &Geom, tl: &Tiling, y: *mut f32, rp: &RowPoints) {
         let [od_n, oh_n, ow_n] = g.out;
-        let (b, td, th) = tl.tile_row(row);
-        // output line r of the tile row, null below the output
-        let out: [*mut f32; 4] = std::array::from_fn(|r| {
-            let oh = th * 4 + r;
-            if oh < oh_n {
-                y.wrapping_add((((b * g.cout + co) * od_n + td) * oh_n + oh) * ow_n)
-            } else {
-                std::ptr::null_mut()
+        let (b, td, th) = tl.tile_row(rp.row);
+        let co = rp.co;
+        // output line (a, r) of the tile row, null outside the output
+        let mut out = [[std::ptr::null_mut(); 4]; 2];
+        for (a, oa) in out.iter_mut().enumerate().take(Self::MD) {
+            for (r, o) in oa.iter_mut().enumerate() {
+                let (od, oh) = (td * Self::MD + a, th * 4 + r);
+                if od < od_n && oh < oh_n {
+                    *o = y.wrapping_add((((b * g.cout + co) * od_n + od) * oh_n + oh) * ow_n);
+                }
             }
-        });
-        simd::run(OutputRow { src, stride: ms, tw_n: tl.tw, ow_n, bias, broken, out: &out })
+        }
+        let (src, stride, bias, broken) = (rp.src, rp.ms, rp.bias, rp.broken);
+        simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n, bias, broken, out: &out })
     }
 }
 
@@ -162,28 +184,29 @@ unsafe fn line_columns<I: Isa>(l: *const f32, offs: &[isize; 8], masks: &[I::M; 
     [d0, d1, d2, d3, d4, d5]
 }
 
-/// The input transform of one row of `tw_n` tiles of one channel: point `6 r + q` of tile
-/// t to `dst[(6 r + q) stride + t]`. `lines[j]` is the input line under patch row j (None
-/// in the padding); tile t's window starts at column `4t - pad` of it, and columns
-/// outside the line are padding too. Per 16 tiles: each line's six columns per tile
-/// ([`line_columns`]), `B^T` along columns and rows in registers, 36 stores.
+/// The input transform of one row of `tw_n` tiles of one channel: point `(s 6 + r) 6 + q`
+/// of tile t to `dst[((s 6 + r) 6 + q) stride + t]`. `lines[i][j]` is the input line under
+/// patch depth i and row j (None in the padding); tile t's window starts at column
+/// `4t - pad` of it, and columns outside the line are padding too. Per 16 tiles: each
+/// line's six columns per tile ([`line_columns`]), `B^T` along columns, rows and depth in
+/// registers, `36 AD` stores.
 ///
-/// Safety ([`simd::run`]): `dst` is valid for writes at `p stride + t`, `p < 36`,
+/// Safety ([`simd::run`]): `dst` is valid for writes at `p stride + t`, `p < 36 AD`,
 /// `t < tw_n`.
-struct InputRow<'a> {
-    lines: &'a [Option<&'a [f32]>; 6],
+struct InputRow<'a, const AD: usize> {
+    lines: &'a [[Option<&'a [f32]>; 6]; AD],
     pad: usize,
     tw_n: usize,
     dst: *mut f32,
     stride: usize,
 }
 
-impl Kernel for InputRow<'_> {
+impl<const AD: usize> Kernel for InputRow<'_, AD> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
         let InputRow { lines, pad, tw_n, dst, stride } = self;
-        let width = lines.iter().flatten().next().map_or(0, |l| l.len()) as isize;
+        let width = lines.iter().flatten().flatten().next().map_or(0, |l| l.len()) as isize;
         let zero = I::zero();
         let mut t = 0;
         while t < tw_n {
@@ -195,18 +218,41 @@ impl Kernel for InputRow<'_> {
             for (m, &o) in masks.iter_mut().zip(&offs) {
                 *m = I::mask(inside(o, width));
             }
-            // col[j][q]: B^T along the columns of line j
-            let mut col = [[zero; 6]; 6];
-            for (col, line) in col.iter_mut().zip(lines) {
-                if let Some(l) = line {
-                    *col = bt6::<I>(line_columns::<I>(l.as_ptr(), &offs, &masks));
+            let m = I::mask(simd::first(tw_n - t));
+            // h[36 i + 6 r + q]: B^T along columns (q) and rows (r) of patch depth i, each
+            // written before it is read (a zeroed array would cost a memset per call)
+            let mut h = [const { MaybeUninit::<I::V>::uninit() }; 144];
+            for (i, li) in lines.iter().enumerate() {
+                // col[j][q]: B^T along the columns of line j
+                let mut col = [[zero; 6]; 6];
+                for (col, line) in col.iter_mut().zip(li) {
+                    if let Some(l) = line {
+                        *col = bt6::<I>(line_columns::<I>(l.as_ptr(), &offs, &masks));
+                    }
+                }
+                for q in 0..6 {
+                    let r = bt6::<I>([col[0][q], col[1][q], col[2][q], col[3][q], col[4][q], col[5][q]]);
+                    for (rr, v) in r.into_iter().enumerate() {
+                        if AD == 1 {
+                            I::store_m(dst.add((6 * rr + q) * stride + t), m, v);
+                        } else {
+                            h[36 * i + 6 * rr + q].write(v);
+                        }
+                    }
                 }
             }
-            let m = I::mask(simd::first(tw_n - t));
-            for q in 0..6 {
-                let r = bt6::<I>([col[0][q], col[1][q], col[2][q], col[3][q], col[4][q], col[5][q]]);
-                for (rr, v) in r.into_iter().enumerate() {
-                    I::store_m(dst.add((6 * rr + q) * stride + t), m, v);
+            if AD == 4 {
+                // depth: (i, r, q) -> (s, r, q)
+                for rq in 0..36 {
+                    let d = [
+                        h[rq].assume_init(),
+                        h[36 + rq].assume_init(),
+                        h[72 + rq].assume_init(),
+                        h[108 + rq].assume_init(),
+                    ];
+                    for (si, v) in bt::<I>(d).into_iter().enumerate() {
+                        I::store_m(dst.add((36 * si + rq) * stride + t), m, v);
+                    }
                 }
             }
             t += 16;
@@ -214,60 +260,77 @@ impl Kernel for InputRow<'_> {
     }
 }
 
-/// The output transform of one row of `tw_n` tiles of one output channel: point `6 r + q`
-/// of tile t at `src[(6 r + q) stride + t]`; output line r of the row to `out[r]` (null
-/// where it falls outside the output), `ow_n` values with `bias` added. Per 16 tiles:
-/// `A^T` along rows and columns in registers, each tile's four column outputs interleaved
-/// by two levels of zips.
+/// The output transform of one row of `tw_n` tiles of one output channel: point
+/// `(s 6 + r) 6 + q` of tile t at `src[((s 6 + r) 6 + q) stride + t]`; output line
+/// (depth a, row r) of the row to `out[a][r]` (null where it falls outside the output),
+/// `ow_n` values with `bias` added. Per 16 tiles: `A^T` along depth, rows and columns in
+/// registers, each tile's four column outputs interleaved by two levels of zips.
 ///
-/// Safety ([`simd::run`]): `src` is valid for reads at `p stride + t`, `p < 36`,
-/// `t < tw_n`; every non-null `out[r]` is valid for `ow_n` writes that no other thread
+/// Safety ([`simd::run`]): `src` is valid for reads at `p stride + t`, `p < 36 AD`,
+/// `t < tw_n`; every non-null `out[a][r]` is valid for `ow_n` writes that no other thread
 /// makes; `ow_n <= 4 tw_n`.
-struct OutputRow<'a> {
+struct OutputRow<'a, const AD: usize> {
     src: *const f32,
     stride: usize,
     tw_n: usize,
     ow_n: usize,
     bias: f32,
     broken: bool,
-    out: &'a [*mut f32; 4],
+    out: &'a [[*mut f32; 4]; 2],
 }
 
-impl Kernel for OutputRow<'_> {
+impl<const AD: usize> Kernel for OutputRow<'_, AD> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
         let OutputRow { src, stride, tw_n, ow_n, bias, broken, out } = self;
         let (b, s5) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
         let zero = I::zero();
+        let md = if AD == 4 { 2 } else { 1 };
         let mut t = 0;
         while t < tw_n {
             let m = I::mask(simd::first(tw_n - t));
             let load = |p: usize| I::load_m(m, src.add(p * stride + t));
-            // z[q][r]: A^T along rows (a plain array: see `InputRow`)
-            let mut z = [[zero; 4]; 6];
-            for (q, z) in z.iter_mut().enumerate() {
-                *z = at6::<I>([load(q), load(6 + q), load(12 + q), load(18 + q), load(24 + q), load(30 + q)], s5);
+            // e[36 a + 6 r + q]: A^T along depth (F(2, 3), its sign flipped with the rest in
+            // the broken variant), each written before it is read
+            let mut e = [const { MaybeUninit::<I::V>::uninit() }; 72];
+            for rq in 0..36 {
+                if AD == 1 {
+                    e[rq].write(load(rq));
+                } else {
+                    let [a0, a1] = at::<I>([load(rq), load(36 + rq), load(72 + rq), load(108 + rq)], s5);
+                    e[rq].write(a0);
+                    e[36 + rq].write(a1);
+                }
             }
             let left = ow_n - 4 * t;
             let mut masks = [I::mask(0); 4];
             for (i, m) in masks.iter_mut().enumerate() {
                 *m = I::mask(simd::first(left.saturating_sub(16 * i)));
             }
-            for (r, &o) in out.iter().enumerate() {
-                if o.is_null() {
-                    continue;
+            for (a, oa) in out.iter().enumerate().take(md) {
+                // z[q][r]: A^T along rows (a plain array: see `InputRow`)
+                let ea = |r: usize, q: usize| e[36 * a + 6 * r + q].assume_init();
+                let mut z = [[zero; 4]; 6];
+                for (q, z) in z.iter_mut().enumerate() {
+                    *z = at6::<I>([ea(0, q), ea(1, q), ea(2, q), ea(3, q), ea(4, q), ea(5, q)], s5);
                 }
-                // A^T along columns: the four outputs of each tile, then (y0, y1, y2, y3)
-                // of tile 0, of tile 1, ... by zipping y0 with y2 and y1 with y3, then those
-                let mut y = at6::<I>([z[0][r], z[1][r], z[2][r], z[3][r], z[4][r], z[5][r]], s5);
-                for v in y.iter_mut() {
-                    *v = I::add(*v, b);
-                }
-                let ([p0, p1], [q0, q1]) = (I::zip(y[0], y[2]), I::zip(y[1], y[3]));
-                let (lo, hi) = (I::zip(p0, q0), I::zip(p1, q1));
-                for (i, v) in [lo[0], lo[1], hi[0], hi[1]].into_iter().enumerate() {
-                    I::store_m(o.wrapping_add(4 * t + 16 * i), masks[i], v);
+                for (r, &o) in oa.iter().enumerate() {
+                    if o.is_null() {
+                        continue;
+                    }
+                    // A^T along columns: the four outputs of each tile, then (y0, y1, y2,
+                    // y3) of tile 0, of tile 1, ... by zipping y0 with y2 and y1 with y3,
+                    // then those
+                    let mut y = at6::<I>([z[0][r], z[1][r], z[2][r], z[3][r], z[4][r], z[5][r]], s5);
+                    for v in y.iter_mut() {
+                        *v = I::add(*v, b);
+                    }
+                    let ([p0, p1], [q0, q1]) = (I::zip(y[0], y[2]), I::zip(y[1], y[3]));
+                    let (lo, hi) = (I::zip(p0, q0), I::zip(p1, q1));
+                    for (i, v) in [lo[0], lo[1], hi[0], hi[1]].into_iter().enumerate() {
+                        I::store_m(o.wrapping_add(4 * t + 16 * i), masks[i], v);
+                    }
                 }
             }
             t += 16;
