@@ -340,8 +340,10 @@ fn winograd_case(n: usize) -> impl Strategy<Value = Case> {
 
 /// Winograd (on and off) against the direct f64 convolution: forward, input gradient
 /// (a stride-1 convolution of `dy`, so Winograd too), transposed forward and weight
-/// gradient. The bounds are the direct f32 check's, twice over: the transforms add a few
-/// roundings per value.
+/// gradient. The bounds are the direct f32 check's, twice over for F(2, 3) (its transforms
+/// add a few roundings per value), 8 times in 2-D and 16 times with F(2x4x4, 3x3x3)
+/// forced: F(4, 3)'s coefficients (up to 5 and 8) round more, and the forward's error
+/// reaches the weight gradient too, whose `dy` is `y`.
 fn winograd_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
     winograd_matches_f64_as(c, broken, false)
 }
@@ -359,7 +361,14 @@ fn winograd_matches_f64_as(c: &Case, broken: bool, f244: bool) -> Result<(), Tes
         ops::conv::winograd::set_broken(false);
         ops::conv::winograd::set_f244_forced(false);
     };
-    f32_in_both_settings(c, set, reset, 2.0, "winograd")
+    let factor = if f244 {
+        16.0
+    } else if c.size.len() == 2 {
+        8.0
+    } else {
+        2.0
+    };
+    f32_in_both_settings(c, set, reset, factor, "winograd")
 }
 
 proptest! {

@@ -200,7 +200,9 @@ impl Block<'_> {
 
 /// `dst[c * pitch + i] = rows[i * ldo + c]` for `i < n`, `c < channels`: a call's outputs
 /// (positions outer, `n` of them consecutive in the destination) written channel by
-/// channel, 16 x 16 blocks transposed in registers.
+/// channel, 16 x 16 blocks transposed in registers; also the Winograd weight transforms'
+/// moves between `[cout, cin, k]` and their `[tap][co]` blocks (`winograd.rs`). Only the
+/// values named are read: a block's columns past `channels` are masked out.
 ///
 /// # Safety
 /// The vector kernels are available; `rows` holds `n` rows of `ldo` (at least `channels`)
@@ -227,9 +229,10 @@ impl Kernel for StoreTransposed {
             let cols = (n - i0).min(16);
             let mask = I::mask(simd::first(cols));
             for c0 in (0..channels).step_by(16) {
+                let inside = I::mask(simd::first(channels - c0));
                 let mut r = [I::zero(); 16];
                 for (i, v) in r.iter_mut().enumerate().take(cols) {
-                    *v = I::load(rows.add((i0 + i) * ldo + c0));
+                    *v = I::load_m(inside, rows.add((i0 + i) * ldo + c0));
                 }
                 let t = I::transpose16(&r);
                 for (c, v) in t.iter().enumerate().take(channels - c0) {

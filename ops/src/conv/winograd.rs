@@ -41,6 +41,8 @@ use std::mem::MaybeUninit;
 
 use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
+use super::lane_kernel::store_transposed;
+#[cfg(target_arch = "x86_64")]
 use super::simd::{self, Isa, Kernel};
 #[cfg(target_arch = "x86_64")]
 use crate::parallel::{for_groups, Scratch, SharedMut};
@@ -506,13 +508,15 @@ pub(super) fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usi
             for ci in cis.clone() {
                 let c0 = ci - (ci - cis.start) % BLOCK_CHANNELS;
                 if ci == c0 {
+                    // block[j ld + co] = w[(co cin + c0) kvol + j], transposed in registers
                     let n = BLOCK_CHANNELS.min(cis.end - c0);
-                    for co in 0..cout {
-                        let src = &w[(co * cin + c0) * kvol..][..n * kvol];
-                        for (b, &v) in block[co..].iter_mut().step_by(ld).zip(src) {
-                            *b = v;
-                        }
-                    }
+                    // SAFETY: the vector kernels are available (`applies`); w holds cout
+                    // rows of cin kvol values, of which these read n kvol from c0 kvol on;
+                    // block holds n kvol lines of ld >= cout values
+                    unsafe {
+                        let src = w.as_ptr().add(c0 * kvol);
+                        store_transposed(src, cin * kvol, cout, n * kvol, block.as_mut_ptr(), ld)
+                    };
                 }
                 for t in 0..kvol {
                     taps[t * cout..][..cout].copy_from_slice(&block[((ci - c0) * kvol + t) * ld..][..cout]);
@@ -564,7 +568,10 @@ pub(super) fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usi
 /// `BLOCK_CHANNELS kvol` contiguous values per output channel. Measured (2-D forward at
 /// 32x64, 2 threads, alternating in one process, median of 30): 128 channels 3.82 -> 3.64
 /// ms, with dilation 2 4.18 -> 4.01, 320 -> 128 channels 7.26 -> 7.20. The same values
-/// in the same order, so the same bits.
+/// in the same order, so the same bits. A block moves by 16x16 transposes in registers
+/// (`lane_kernel::store_transposed`) rather than one value at a time: the forward (same
+/// process, alternating, median of 21) at 128 channels in 2-D 2.13 -> 2.07 ms, 320 -> 128
+/// 6.57 -> 6.27, 3-D 128 channels at 12x8x16 6.22 -> 5.96.
 #[cfg(target_arch = "x86_64")]
 const BLOCK_CHANNELS: usize = 8;
 
@@ -641,15 +648,15 @@ fn weight_untransform<const AD: usize>(du: &[f32], cin: usize, cout: usize) -> V
                     block[((ci - c0) * kvol + t) * ld..][..cout].copy_from_slice(&taps[t * cout..][..cout]);
                 }
                 if ci + 1 == cis.end || ci + 1 - c0 == BLOCK_CHANNELS {
+                    // dw[(co cin + c0) kvol + j] = block[j ld + co], transposed in registers
                     let n = ci + 1 - c0;
-                    for co in 0..cout {
-                        // SAFETY: inside dw; input channels c0..=ci are this group's alone
-                        let dst =
-                            unsafe { std::slice::from_raw_parts_mut(dwp.get().add((co * cin + c0) * kvol), n * kvol) };
-                        for (j, d) in dst.iter_mut().enumerate() {
-                            *d = block[j * ld + co];
-                        }
-                    }
+                    // SAFETY: the vector kernels are available (`applies`); block holds n
+                    // kvol lines of ld >= cout values; the writes lie inside dw, in input
+                    // channels c0..=ci, this group's alone
+                    unsafe {
+                        let dst = dwp.get().add(c0 * kvol);
+                        store_transposed(block.as_ptr(), ld, n * kvol, cout, dst, cin * kvol)
+                    };
                 }
             }
         },
