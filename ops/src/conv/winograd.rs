@@ -786,9 +786,26 @@ pub(super) unsafe fn line_phases<I: Isa>(l: *const f32, offs: [isize; 4], masks:
     [e0, o0, e1, o1]
 }
 
+/// The masks of the 16 values from each column of `offs` in lines of `width` (the lanes
+/// that lie inside them), for the input transforms' masked loads. A plain loop: a closure
+/// through `std::array` would be compiled without the vector instruction set, and the
+/// intrinsics in it would become calls.
+///
+/// # Safety
+/// The vector kernels are available.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(super) unsafe fn line_masks<I: Isa, const N: usize>(offs: &[isize; N], width: isize) -> [I::M; N] {
+    let mut masks = [I::mask(0); N];
+    for (m, &o) in masks.iter_mut().zip(offs) {
+        *m = I::mask(inside(o, width));
+    }
+    masks
+}
+
 /// The lanes of 16 values from column `c` of a line of `width` that lie inside it.
 #[inline(always)]
-pub(super) fn inside(c: isize, width: isize) -> u16 {
+fn inside(c: isize, width: isize) -> u16 {
     let (lo, hi) = ((-c).clamp(0, 16), (width - c).clamp(0, 16));
     if hi > lo {
         (((1u32 << hi) - 1) & !((1u32 << lo) - 1)) as u16
@@ -829,12 +846,7 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
         while t < tw_n {
             let c = 2 * t as isize - pad as isize;
             let offs = [c, c + 16, c + 2, c + 18];
-            let masks = [
-                I::mask(inside(offs[0], width)),
-                I::mask(inside(offs[1], width)),
-                I::mask(inside(offs[2], width)),
-                I::mask(inside(offs[3], width)),
-            ];
+            let masks = line_masks::<I, 4>(&offs, width);
             // h[16 i + 4 r + q]: B^T along columns (q) and rows (r) of patch depth i, each
             // written before it is read (zeroing 64 vectors cost a memset a call: 13% of
             // the 2-D convolutions' time on AVX2)

@@ -22,8 +22,8 @@
 //!
 //! The rounding is larger than F(2, 3)'s (coefficients up to 5 in `B^T` and 8 in `A^T`
 //! against 1), still within the f32 checks against the direct f64 convolution (`tests/`).
-//! The weight gradients keep F(2, 3) on every axis (`winograd.rs`): their transforms are
-//! per channel pair, where F(4, 3)'s larger ones would cost more than its GEMMs save.
+//! The weight gradients keep F(2, 3) on every axis (`winograd.rs`): F(4, 3) for them is
+//! not built, so whether it would pay there is not measured.
 //!
 //! Tiles are grouped by rows of whole tile lines as in `winograd.rs`; the transforms take
 //! 16 tiles of a row at once, one vector lane each: the six input columns of every tile
@@ -35,7 +35,7 @@ use std::mem::MaybeUninit;
 
 use super::geometry::Geom;
 use super::simd::{self, Isa, Kernel};
-use super::winograd::{at, bt, inside, weight_transform, RowPoints, Scheme, Tiling};
+use super::winograd::{at, bt, line_masks, weight_transform, RowPoints, Scheme, Tiling};
 
 /// `G` of F(4, 3): six points from three taps.
 const G43: [[f32; 3]; 6] = [
@@ -55,7 +55,9 @@ const CHUNK_TILES: usize = 32;
 
 /// Whether a 3x3x3 forward takes F(2x4x4, 3x3x3) rather than F(2x2x2, 3x3x3): output lines
 /// of 64 or more (16 tiles a row, every lane of the transforms busy) and 512 tiles or more
-/// (to pay for its weight transform, 2.25x F(2x2x2)'s). Measured (2 threads, alternating
+/// (a guard for its weight transform, 2.25x F(2x2x2)'s, to be spread over enough tiles:
+/// every shape measured with lines of 64 had 768 or more and paid; the bound itself was not
+/// measured finer). Measured (2 threads, alternating
 /// in one process, median of 15; time of F(2x2x2) / time of F(2x4x4)): 32 -> 32 channels
 /// at 48x32x64 1.55x, 64 -> 32 1.40x, 64 -> 64 1.41x, 32 -> 1 1.31x, 64 -> 64 at 24x16x64
 /// 1.23x; with lines of 32, 64 channels at 24x16x32 1.00x; 128 at 12x8x16 0.73x.
@@ -212,12 +214,7 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
         while t < tw_n {
             let c = 4 * t as isize - pad as isize;
             let offs = [c, c + 16, c + 32, c + 48, c + 4, c + 20, c + 36, c + 52];
-            // plain loops, no closures through `std::array`: those are compiled without
-            // the vector instruction set, and the intrinsics in them become calls
-            let mut masks = [I::mask(0); 8];
-            for (m, &o) in masks.iter_mut().zip(&offs) {
-                *m = I::mask(inside(o, width));
-            }
+            let masks = line_masks::<I, 8>(&offs, width);
             let m = I::mask(simd::first(tw_n - t));
             // h[36 i + 6 r + q]: B^T along columns (q) and rows (r) of patch depth i, each
             // written before it is read (a zeroed array would cost a memset per call)
