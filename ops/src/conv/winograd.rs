@@ -315,6 +315,8 @@ pub(super) struct RowPoints {
     pub ms: usize,
     pub bias: f32,
     pub broken: bool,
+    /// whether whole aligned vectors go past the caches (`simd::store_out`)
+    pub stream: simd::Stream,
 }
 
 /// F(2x2x2, 3x3x3): 64 points per tile of 2x2x2 outputs.
@@ -334,8 +336,8 @@ impl Scheme for F23 {
     }
     unsafe fn output(g: &Geom, tl: &Tiling, y: *mut f32, r: &RowPoints) {
         let out = out_lines(g, tl, y, g.cout, tl.tile_row(r.row), r.co);
-        let (src, stride, bias, broken) = (r.src, r.ms, r.bias, r.broken);
-        simd::run(OutputRow { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, out: &out })
+        let (src, stride, bias, broken, stream) = (r.src, r.ms, r.bias, r.broken, r.stream);
+        simd::run(OutputRow { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, stream, out: &out })
     }
 }
 
@@ -351,6 +353,7 @@ fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f
     let mut y: Vec<f32> = Vec::with_capacity(n);
     let yp = SharedMut(y.as_mut_ptr());
     let broken = BROKEN.with(|b| b.get());
+    let stream = simd::streams(n * 4);
     for_groups(tl.chunks(), |_, range| {
         // a point's block of V or M a little longer than its rows: blocks of a power of
         // two bytes would put all the points' lines of a tile row in one L1 set
@@ -391,11 +394,13 @@ fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f
                     // SAFETY: AVX-512 or AVX2 is available; the row's points lie inside src
                     // (asserted); its outputs lie inside y in tile row `row`, which only
                     // this chunk holds
-                    let r = RowPoints { row, co, src: src.as_ptr(), ms, bias: bv, broken };
+                    let r = RowPoints { row, co, src: src.as_ptr(), ms, bias: bv, broken, stream };
                     unsafe { S::output(g, &tl, yp.get(), &r) };
                 }
             }
         }
+        // the output transforms may have streamed their stores
+        simd::fence();
     });
     // SAFETY: the tiles cover every (image, channel, position) of the output
     unsafe { y.set_len(n) };
@@ -907,6 +912,7 @@ struct OutputRow<'a> {
     ow_n: usize,
     bias: f32,
     broken: bool,
+    stream: simd::Stream,
     out: &'a [[*mut f32; 2]; 2],
 }
 
@@ -915,7 +921,7 @@ impl Kernel for OutputRow<'_> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
-        let OutputRow { src, stride, tw_n, ow_n, bias, broken, out } = self;
+        let OutputRow { src, stride, tw_n, ow_n, bias, broken, stream, out } = self;
         let (b, s3) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
         let zero = I::zero();
         let mut t = 0;
@@ -947,8 +953,8 @@ impl Kernel for OutputRow<'_> {
                     let [v0, v1] = at::<I>(*h, s3);
                     let (v0, v1) = (I::add(v0, b), I::add(v1, b));
                     let [lo, hi] = I::zip(v0, v1);
-                    I::store_m(o.add(2 * t), m_lo, lo);
-                    I::store_m(o.wrapping_add(2 * t + 16), m_hi, hi);
+                    simd::store_out::<I>(o.add(2 * t), m_lo, left >= 16, lo, stream);
+                    simd::store_out::<I>(o.wrapping_add(2 * t + 16), m_hi, left >= 32, hi, stream);
                 }
             }
             t += 16;

@@ -131,8 +131,8 @@ impl<const AD: usize> Scheme for F43<AD> {
                 }
             }
         }
-        let (src, stride, bias, broken) = (rp.src, rp.ms, rp.bias, rp.broken);
-        simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n, bias, broken, out: &out })
+        let (src, stride, bias, broken, stream) = (rp.src, rp.ms, rp.bias, rp.broken, rp.stream);
+        simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n, bias, broken, stream, out: &out })
     }
 }
 
@@ -273,6 +273,8 @@ struct OutputRow<'a, const AD: usize> {
     ow_n: usize,
     bias: f32,
     broken: bool,
+    /// whether whole aligned vectors go past the caches (`simd::store_out`)
+    stream: simd::Stream,
     out: &'a [[*mut f32; 4]; 2],
 }
 
@@ -280,7 +282,7 @@ impl<const AD: usize> Kernel for OutputRow<'_, AD> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
-        let OutputRow { src, stride, tw_n, ow_n, bias, broken, out } = self;
+        let OutputRow { src, stride, tw_n, ow_n, bias, broken, stream, out } = self;
         let (b, s5) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
         let zero = I::zero();
         let md = if AD == 4 { 2 } else { 1 };
@@ -326,7 +328,8 @@ impl<const AD: usize> Kernel for OutputRow<'_, AD> {
                     let ([p0, p1], [q0, q1]) = (I::zip(y[0], y[2]), I::zip(y[1], y[3]));
                     let (lo, hi) = (I::zip(p0, q0), I::zip(p1, q1));
                     for (i, v) in [lo[0], lo[1], hi[0], hi[1]].into_iter().enumerate() {
-                        I::store_m(o.wrapping_add(4 * t + 16 * i), masks[i], v);
+                        let full = left >= 16 * (i + 1);
+                        simd::store_out::<I>(o.wrapping_add(4 * t + 16 * i), masks[i], full, v, stream);
                     }
                 }
             }

@@ -136,6 +136,11 @@ unsafe impl Isa for Avx2 {
         }
     }
     #[inline(always)]
+    unsafe fn stream(p: *mut f32, v: [__m256; 2]) {
+        _mm256_stream_ps(p, v[0]);
+        _mm256_stream_ps(p.add(8), v[1]);
+    }
+    #[inline(always)]
     unsafe fn add(a: [__m256; 2], b: [__m256; 2]) -> [__m256; 2] {
         [_mm256_add_ps(a[0], b[0]), _mm256_add_ps(a[1], b[1])]
     }

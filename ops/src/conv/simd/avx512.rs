@@ -40,6 +40,10 @@ unsafe impl Isa for Avx512 {
         _mm512_mask_storeu_ps(p, m, v)
     }
     #[inline(always)]
+    unsafe fn stream(p: *mut f32, v: __m512) {
+        _mm512_stream_ps(p, v)
+    }
+    #[inline(always)]
     unsafe fn add(a: __m512, b: __m512) -> __m512 {
         _mm512_add_ps(a, b)
     }

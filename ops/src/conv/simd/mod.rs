@@ -15,7 +15,7 @@ mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicUsize, Ordering};
 
 #[cfg(target_arch = "x86_64")]
 pub use avx2::Avx2;
@@ -55,6 +55,85 @@ pub fn level() -> Option<Level> {
     None
 }
 
+/// Outputs of at least this many bytes are written past the caches where a kernel writes
+/// whole aligned vectors ([`store_out`]): an output this large does not stay in cache for
+/// its reader anyway, and a plain store first reads each line it writes. Measured on the
+/// transposed convolution's forward (64 -> 32 channels to 48x32x64, 12.6 MB) and the 3-D
+/// Winograd forward (32 -> 32 at 48x32x64), alternating in one process, median of 30:
+/// 2-4% faster, the same bits.
+pub const STREAM_BYTES: usize = 8 << 20;
+
+/// Whether large outputs are streamed ([`set_streaming`]), from how many bytes, and
+/// whether the streamed stores are the test's broken variant.
+static STREAMING: AtomicBool = AtomicBool::new(true);
+static STREAM_MIN: AtomicUsize = AtomicUsize::new(STREAM_BYTES);
+static STREAM_BROKEN: AtomicBool = AtomicBool::new(false);
+
+/// How a kernel writes its output ([`streams`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stream {
+    /// Plain stores.
+    Off,
+    /// Whole aligned vectors past the caches.
+    On,
+    /// As `On`, every streamed vector negated: the tests' deliberately wrong variant.
+    Broken,
+}
+
+/// Turns streaming stores of large outputs on (the default) or off, process-wide (the
+/// kernels run on rayon's threads). The same values either way; for benchmarks and tests.
+pub fn set_streaming(on: bool) {
+    STREAMING.store(on, Ordering::Relaxed);
+}
+
+/// Streams outputs from `min_bytes` on (instead of [`STREAM_BYTES`]), the streamed
+/// vectors negated where `broken`: so that a test reaches the streaming stores with small
+/// outputs and shows that its comparison catches a wrong one. Process-wide: only for a
+/// test binary of its own.
+#[doc(hidden)]
+pub fn set_stream_test(min_bytes: usize, broken: bool) {
+    STREAM_MIN.store(min_bytes, Ordering::Relaxed);
+    STREAM_BROKEN.store(broken, Ordering::Relaxed);
+}
+
+/// How a kernel writing an output of `bytes` stores it: streamed where streaming is on
+/// and the output is at least [`STREAM_BYTES`].
+pub fn streams(bytes: usize) -> Stream {
+    if !STREAMING.load(Ordering::Relaxed) || bytes < STREAM_MIN.load(Ordering::Relaxed) {
+        Stream::Off
+    } else if STREAM_BROKEN.load(Ordering::Relaxed) {
+        Stream::Broken
+    } else {
+        Stream::On
+    }
+}
+
+/// The lanes of mask `m` (all 16 where `full`) of `v` to `p`: past the caches where
+/// `stream` says so, every lane is written and `p` is 64-byte aligned, else a plain
+/// (masked) store. A caller that streams calls [`fence`] before its values are read on
+/// another thread.
+///
+/// # Safety
+/// `I`'s instruction set is available; `p` is valid for writes of the lanes of `m`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub unsafe fn store_out<I: Isa>(p: *mut f32, m: I::M, full: bool, v: I::V, stream: Stream) {
+    if stream != Stream::Off && full && (p as usize).is_multiple_of(64) {
+        I::stream(p, if stream == Stream::Broken { I::sub(I::zero(), v) } else { v })
+    } else {
+        I::store_m(p, m, v)
+    }
+}
+
+/// Orders this thread's streaming stores before its later stores (the end of a group of
+/// work, whose completion other threads then see).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub fn fence() {
+    // SAFETY: SSE is part of x86-64
+    unsafe { std::arch::x86_64::_mm_sfence() }
+}
+
 /// 16 f32 lanes and the operations the kernels use on them.
 ///
 /// # Safety
@@ -80,6 +159,9 @@ pub unsafe trait Isa: Copy + 'static {
     unsafe fn load_m(m: Self::M, p: *const f32) -> Self::V;
     /// The masked lanes to `p`.
     unsafe fn store_m(p: *mut f32, m: Self::M, v: Self::V);
+    /// All lanes to `p`, 64-byte aligned, past the caches (a non-temporal store; see
+    /// [`store_out`]).
+    unsafe fn stream(p: *mut f32, v: Self::V);
     unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
     unsafe fn sub(a: Self::V, b: Self::V) -> Self::V;
     unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;

@@ -46,6 +46,7 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
     let u = super::weight_transform(w, cout, cin);
     let products = super::products(&POINT, 4, &WEIGHT);
     let broken = super::broken();
+    let stream = simd::streams(batch * cin * pin * 4);
     // SAFETY: every value of dx is written below, by the output transform of its tile row
     unsafe {
         crate::parallel::written(batch * cin * pin, |dxp: crate::parallel::SharedMut<f32>| {
@@ -79,7 +80,7 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
                 // SAFETY: the vector kernels are available; `run` gives this call the
                 // products of its tile row; the output lines lie inside dx in tile row
                 // (b, td, th), which only this call writes for channel ci, and iw_n <= 4 tw
-                simd::run(OutputRow { src, stride: t, tw_n: tl.tw, iw_n, broken, out: &out })
+                simd::run(OutputRow { src, stride: t, tw_n: tl.tw, iw_n, broken, stream, out: &out })
             };
             run(&tl, from, to, &products, &u, input, output);
         })
@@ -189,6 +190,8 @@ struct OutputRow<'a> {
     tw_n: usize,
     iw_n: usize,
     broken: bool,
+    /// whether whole aligned vectors go past the caches (`simd::store_out`)
+    stream: simd::Stream,
     out: &'a [[*mut f32; 4]; 4],
 }
 
@@ -196,7 +199,7 @@ impl Kernel for OutputRow<'_> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
-        let OutputRow { src, stride, tw_n, iw_n, broken, out } = self;
+        let OutputRow { src, stride, tw_n, iw_n, broken, stream, out } = self;
         let zero = I::zero();
         let mut t = 0;
         while t < tw_n {
@@ -233,7 +236,8 @@ impl Kernel for OutputRow<'_> {
                     let ([v0, v1], [v2, v3]) = (I::zip(e_lo, o_lo), I::zip(e_hi, o_hi));
                     let left = iw_n - 4 * t;
                     for (k, v) in [v0, v1, v2, v3].into_iter().enumerate() {
-                        I::store_m(o.wrapping_add(4 * t + 16 * k), I::mask(first(left.saturating_sub(16 * k))), v);
+                        let n = left.saturating_sub(16 * k);
+                        simd::store_out::<I>(o.wrapping_add(4 * t + 16 * k), I::mask(first(n)), n >= 16, v, stream);
                     }
                 }
             }

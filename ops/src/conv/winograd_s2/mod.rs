@@ -16,6 +16,10 @@
 //! 32 -> 32. Its per-product GEMMs sum over the input channels alone (32 to 128), where
 //! the direct kernel sums over 27 times as many taps, and the weights of every product
 //! stream past each chunk of tiles; so the forward keeps the lane kernel.
+//! So did F(4x4x4, 2x2x2) on the input's eight parity phases (a stride-1 2x2x2
+//! convolution over `8 cin` phase channels, each per-point GEMM summing over all of them):
+//! 24-31 ms against 18-23 at 32 -> 64 channels, its 8 MB of transformed weights read from
+//! beyond the cache for every chunk of tiles (see the README's speed section).
 //!
 //! Per chunk of tiles ([`run`]): the input transform `V[c_in, v, t]` of the source, one
 //! GEMM per product `M[c_out, p, t] = sum_{c_in} U[u(p), c_in, c_out] V[c_in, v(p), t]` on
@@ -173,6 +177,8 @@ unsafe fn run(
                 }
             }
         }
+        // the output transforms may have streamed their stores
+        super::simd::fence();
     });
 }
 
