@@ -230,11 +230,12 @@ impl Kernel for StoreTransposed {
             let mask = I::mask(simd::first(cols));
             for c0 in (0..channels).step_by(16) {
                 let inside = I::mask(simd::first(channels - c0));
-                let mut r = [I::zero(); 16];
-                for (i, v) in r.iter_mut().enumerate().take(cols) {
-                    *v = I::load_m(inside, rows.add((i0 + i) * ldo + c0));
+                let mut r = [const { std::mem::MaybeUninit::<I::V>::uninit() }; 16];
+                for (i, v) in r.iter_mut().enumerate() {
+                    v.write(if i < cols { I::load_m(inside, rows.add((i0 + i) * ldo + c0)) } else { I::zero() });
                 }
-                let t = I::transpose16(&r);
+                // SAFETY: all 16 written above
+                let t = I::transpose16(&simd::assume_init(r));
                 for (c, v) in t.iter().enumerate().take(channels - c0) {
                     I::store_m(dst.add((c0 + c) * pitch + i0), mask, *v);
                 }

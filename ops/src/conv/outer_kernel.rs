@@ -124,11 +124,13 @@ impl Kernel for Transpose<'_> {
                 for x0 in (0..w).step_by(16) {
                     let cols = (w - x0).min(16);
                     let mask = I::mask(simd::first(cols));
-                    let mut rows = [I::zero(); 16];
-                    for (i, r) in rows.iter_mut().enumerate().take(m.saturating_sub(i0)) {
-                        *r = I::load_m(mask, a.add((i0 + i) * lda + lo + x0));
+                    let mut rows = [const { std::mem::MaybeUninit::<I::V>::uninit() }; 16];
+                    let live = m.saturating_sub(i0);
+                    for (i, r) in rows.iter_mut().enumerate() {
+                        r.write(if i < live { I::load_m(mask, a.add((i0 + i) * lda + lo + x0)) } else { I::zero() });
                     }
-                    let t = I::transpose16(&rows);
+                    // SAFETY: all 16 written above
+                    let t = I::transpose16(&simd::assume_init(rows));
                     for (x, v) in t.iter().enumerate().take(cols) {
                         I::store(block.add((x0 + x) * mp + i0), *v);
                     }

@@ -723,24 +723,28 @@ impl<const AD: usize> Kernel for GradRow<'_, AD> {
         while t < tw {
             let left = ow_n - 2 * t;
             let (m_lo, m_hi) = (I::mask(simd::first(left)), I::mask(simd::first(left.saturating_sub(16))));
-            // cols[a][c][q]: A along columns of line (a, c)
-            let mut cols = [[[zero; 4]; 2]; 2];
-            for a in 0..md {
-                for c in 0..2 {
-                    let l = lines[a][c] as *const f32;
-                    if !l.is_null() {
-                        let lo = I::load_m(m_lo, l.add(2 * t));
-                        let hi = I::load_m(m_hi, l.wrapping_add(2 * t + 16));
-                        let (e, o) = I::split_even_odd(lo, hi);
-                        cols[a][c] = a4::<I>(e, o, s3);
-                    }
-                }
+            // cols[2 a + c][q]: A along columns of line (a, c) (zeros outside the output,
+            // and for a = 1 with a kernel of depth 1)
+            let mut cols = [const { MaybeUninit::<[I::V; 4]>::uninit() }; 4];
+            for (ac, col) in cols.iter_mut().enumerate() {
+                let (a, c) = (ac / 2, ac % 2);
+                let l = lines[a][c] as *const f32;
+                col.write(if a < md && !l.is_null() {
+                    let lo = I::load_m(m_lo, l.add(2 * t));
+                    let hi = I::load_m(m_hi, l.wrapping_add(2 * t + 16));
+                    let (e, o) = I::split_even_odd(lo, hi);
+                    a4::<I>(e, o, s3)
+                } else {
+                    [zero; 4]
+                });
             }
+            // SAFETY: all four written above
+            let cols = simd::assume_init(cols);
             let m = I::mask(simd::first(tw - t));
             for q in 0..4 {
                 // rows: (a, c, q) -> (a, r, q)
-                let r0 = a4::<I>(cols[0][0][q], cols[0][1][q], s3);
-                let r1 = if AD == 4 { a4::<I>(cols[1][0][q], cols[1][1][q], s3) } else { [zero; 4] };
+                let r0 = a4::<I>(cols[0][q], cols[1][q], s3);
+                let r1 = if AD == 4 { a4::<I>(cols[2][q], cols[3][q], s3) } else { [zero; 4] };
                 for r in 0..4 {
                     let rq = r * 4 + q;
                     if AD == 1 {
@@ -801,11 +805,12 @@ pub(super) unsafe fn line_phases<I: Isa>(l: *const f32, offs: [isize; 4], masks:
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 pub(super) unsafe fn line_masks<I: Isa, const N: usize>(offs: &[isize; N], width: isize) -> [I::M; N] {
-    let mut masks = [I::mask(0); N];
+    let mut masks = [const { MaybeUninit::<I::M>::uninit() }; N];
     for (m, &o) in masks.iter_mut().zip(offs) {
-        *m = I::mask(inside(o, width));
+        m.write(I::mask(inside(o, width)));
     }
-    masks
+    // SAFETY: one mask for each of the N offsets, all written above
+    simd::assume_init(masks)
 }
 
 /// The lanes of 16 values from column `c` of a line of `width` that lie inside it.
@@ -857,12 +862,15 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
             // the 2-D convolutions' time on AVX2)
             let mut h = [const { MaybeUninit::<I::V>::uninit() }; 64];
             for i in 0..AD {
-                let mut col = [[zero; 4]; 4];
-                for j in 0..4 {
-                    if let Some(l) = lines[i][j] {
-                        col[j] = bt::<I>(line_phases::<I>(l.as_ptr(), offs, &masks));
-                    }
+                let mut col = [const { MaybeUninit::<[I::V; 4]>::uninit() }; 4];
+                for (j, col) in col.iter_mut().enumerate() {
+                    col.write(match lines[i][j] {
+                        Some(l) => bt::<I>(line_phases::<I>(l.as_ptr(), offs, &masks)),
+                        None => [zero; 4],
+                    });
                 }
+                // SAFETY: all four written above
+                let col = simd::assume_init(col);
                 for q in 0..4 {
                     let r = bt::<I>([col[0][q], col[1][q], col[2][q], col[3][q]]);
                     for (rr, v) in r.into_iter().enumerate() {

@@ -220,13 +220,16 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
             // written before it is read (a zeroed array would cost a memset per call)
             let mut h = [const { MaybeUninit::<I::V>::uninit() }; 144];
             for (i, li) in lines.iter().enumerate() {
-                // col[j][q]: B^T along the columns of line j
-                let mut col = [[zero; 6]; 6];
+                // col[j][q]: B^T along the columns of line j (zeros in the padding)
+                let mut col = [const { MaybeUninit::<[I::V; 6]>::uninit() }; 6];
                 for (col, line) in col.iter_mut().zip(li) {
-                    if let Some(l) = line {
-                        *col = bt6::<I>(line_columns::<I>(l.as_ptr(), &offs, &masks));
-                    }
+                    col.write(match line {
+                        Some(l) => bt6::<I>(line_columns::<I>(l.as_ptr(), &offs, &masks)),
+                        None => [zero; 6],
+                    });
                 }
+                // SAFETY: one line under each of the six (`li`), every one written above
+                let col = simd::assume_init(col);
                 for q in 0..6 {
                     let r = bt6::<I>([col[0][q], col[1][q], col[2][q], col[3][q], col[4][q], col[5][q]]);
                     for (rr, v) in r.into_iter().enumerate() {

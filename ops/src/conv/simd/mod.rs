@@ -185,6 +185,19 @@ pub unsafe trait Isa: Copy + 'static {
     unsafe fn lane_sums4(v: &[Self::V; 4]) -> std::arch::x86_64::__m128;
 }
 
+/// `a` with every element written: arrays of vectors (or masks) are built so, not zeroed
+/// first and then written, as a zeroed array of a kilobyte or more compiles to a call of
+/// the C library's `memset` (and on AVX2 a `vzeroupper` before it) every time: once a
+/// line or a block in the transforms and transposes, 2-9% of their time.
+///
+/// # Safety
+/// Every element of `a` is written.
+#[inline(always)]
+pub unsafe fn assume_init<T, const N: usize>(a: [std::mem::MaybeUninit<T>; N]) -> [T; N] {
+    // SAFETY: MaybeUninit<T> has T's layout, and the caller wrote every element
+    unsafe { std::ptr::read(a.as_ptr().cast()) }
+}
+
 /// The first `min(n, 16)` lanes.
 #[inline(always)]
 pub fn first(n: usize) -> u16 {

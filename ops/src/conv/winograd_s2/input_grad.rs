@@ -208,19 +208,20 @@ impl Kernel for OutputRow<'_> {
             // they are read: zeroing them costs a memset a call)
             let mut cols = [const { [[MaybeUninit::<I::V>::uninit(); 5]; 4] }; 4];
             for pw in 0..5 {
-                // z[a][ph]: along depth
-                let mut z = [[zero; 5]; 4];
+                // z[a][ph]: along depth, each written before it is read
+                let mut z = [const { [MaybeUninit::<I::V>::uninit(); 5] }; 4];
                 for ph in 0..5 {
                     let mut p = [zero; 5];
                     for (pd, v) in p.iter_mut().enumerate() {
                         *v = I::load_m(m, src.add(((pd * 5 + ph) * 5 + pw) * stride + t));
                     }
                     for (a, v) in outputs::<I>(p, broken).into_iter().enumerate() {
-                        z[a][ph] = v;
+                        z[a][ph].write(v);
                     }
                 }
-                for a in 0..4 {
-                    for (c, v) in outputs::<I>(z[a], broken).into_iter().enumerate() {
+                for (a, za) in z.into_iter().enumerate() {
+                    // SAFETY: all five written above
+                    for (c, v) in outputs::<I>(simd::assume_init(za), broken).into_iter().enumerate() {
                         cols[a][c][pw].write(v);
                     }
                 }
