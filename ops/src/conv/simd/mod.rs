@@ -188,7 +188,9 @@ pub unsafe trait Isa: Copy + 'static {
 /// `a` with every element written: arrays of vectors (or masks) are built so, not zeroed
 /// first and then written, as a zeroed array of a kilobyte or more compiles to a call of
 /// the C library's `memset` (and on AVX2 a `vzeroupper` before it) every time: once a
-/// line or a block in the transforms and transposes, 2-9% of their time.
+/// line or a block in the transforms and transposes (in the profile of the 3-D Winograd
+/// weight gradient at 32 channels, 48x32x64, the outer kernel's transposes' memset alone
+/// took 4.4% of the samples).
 ///
 /// # Safety
 /// Every element of `a` is written.
