@@ -219,7 +219,10 @@ fn weight_points(w0: f32, w1: f32, w2: f32) -> [f32; 4] {
 /// channels and the last writes `U`'s rows directly.
 #[cfg(target_arch = "x86_64")]
 fn weight_transform(w: &[f32], cout: usize, cin: usize) -> Vec<f32> {
-    let mut u = vec![0f32; 64 * cout * cin];
+    // uninitialised: every (weight point, co, ci) value is written below, by co's group
+    // (zeroing the 0.5 MB of 64 -> 32 channels first took 1.5% of that transposed
+    // convolution's forward)
+    let mut u: Vec<f32> = Vec::with_capacity(64 * cout * cin);
     let up = SharedMut(u.as_mut_ptr());
     for_groups(cout, |_, cs| {
         let mut taps = vec![0f32; 27 * cin];
@@ -243,18 +246,20 @@ fn weight_transform(w: &[f32], cout: usize, cin: usize) -> Vec<f32> {
             }
             for rq in 0..16 {
                 // SAFETY: the rows (s, rq, c) of U, inside it; channel c is this group's
-                let mut dst: [&mut [f32]; 4] = std::array::from_fn(|s| unsafe {
-                    std::slice::from_raw_parts_mut(up.get().add(((s * 16 + rq) * cout + c) * cin), cin)
+                let mut dst: [&mut [std::mem::MaybeUninit<f32>]; 4] = std::array::from_fn(|s| unsafe {
+                    std::slice::from_raw_parts_mut(up.get().add(((s * 16 + rq) * cout + c) * cin).cast(), cin)
                 });
                 let l = |kd: usize| &rows[(kd * 16 + rq) * cin..][..cin];
                 for o in 0..cin {
                     for (d, v) in dst.iter_mut().zip(weight_points(l(0)[o], l(1)[o], l(2)[o])) {
-                        d[o] = v;
+                        d[o].write(v);
                     }
                 }
             }
         }
     });
+    // SAFETY: the groups wrote rows (s, rq, c) for every s, rq and c, cin values each
+    unsafe { u.set_len(64 * cout * cin) };
     u
 }
 
