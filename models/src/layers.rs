@@ -95,6 +95,17 @@ impl Conv {
             (n, _) => panic!("{}: {n} spatial axes (2 or 3)", self.name),
         }
     }
+
+    /// `relu(apply(x, w, b))`, one fused op where nothing records ([`ops::conv3d_relu`];
+    /// a transposed convolution takes the two ops).
+    pub fn apply_relu<T: Float>(&self, x: &Var<T>, w: &Var<T>, b: Option<&Var<T>>) -> Var<T> {
+        let (s, p, d) = (self.stride, self.pad, self.dil);
+        match (self.dims, self.transpose) {
+            (2, None) => ops::conv2d_relu(x, w, b, [s; 2], [p; 2], [d; 2]),
+            (3, None) => ops::conv3d_relu(x, w, b, [s; 3], [p; 3], [d; 3]),
+            _ => self.apply(x, w, b).relu(),
+        }
+    }
 }
 
 /// Batch norm over `c` channels: `{name}.weight`, `.bias`, `.running_mean`, `.running_var`,
@@ -179,21 +190,23 @@ impl ConvBn {
             let y = self.conv.forward(c, x);
             return self.bn.forward(c, &y);
         }
-        self.folded(c, x)
+        self.folded(c, x, false)
     }
 
     /// `relu(forward(x))`: batch norm and ReLU as one op when they are two
-    /// ([`BatchNorm::forward_relu`]), the ReLU after the folded convolution in inference.
+    /// ([`BatchNorm::forward_relu`]); in inference the ReLU fused into the folded
+    /// convolution ([`Conv::apply_relu`]), the same values.
     pub fn forward_relu<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
         if c.train || x.graph().is_recording() {
             let y = self.conv.forward(c, x);
             return self.bn.forward_relu(c, &y);
         }
-        self.folded(c, x).relu()
+        self.folded(c, x, true)
     }
 
-    /// The convolution with the batch norm folded in (eval mode, nothing recorded).
-    fn folded<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
+    /// The convolution with the batch norm folded in (eval mode, nothing recorded), through
+    /// `relu` where set.
+    fn folded<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>, relu: bool) -> Var<T> {
         let (bn, conv) = (&self.bn.name, &self.conv.name);
         let f64s = |a: &ArrayD<T>| a.iter().map(|v| v.as_f64()).collect::<Vec<f64>>();
         let (gamma, beta) = (f64s(c.store.param(&join(bn, "weight"))), f64s(c.store.param(&join(bn, "bias"))));
@@ -213,6 +226,9 @@ impl ConvBn {
         }
         let g = x.graph();
         let shift = g.constant(ArrayD::from_shape_vec(IxDyn(&[n]), shift).expect("[cout]"));
+        if relu {
+            return self.conv.apply_relu(x, &g.constant(w), Some(&shift));
+        }
         self.conv.apply(x, &g.constant(w), Some(&shift))
     }
 }

@@ -17,7 +17,7 @@ pub mod superpixel;
 
 pub use autograd;
 pub use batch_norm::{batch_norm, batch_norm_relu};
-pub use conv::{conv2d, conv3d, conv_transpose2d, conv_transpose3d, count_macs};
+pub use conv::{conv2d, conv2d_relu, conv3d, conv3d_relu, conv_transpose2d, conv_transpose3d, count_macs};
 pub use cost_volume::{concat_volume, gwc_volume};
 pub use interpolate::{interpolate_bilinear, interpolate_nearest, interpolate_trilinear};
 pub use kernels::Kernels;

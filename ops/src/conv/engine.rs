@@ -104,6 +104,34 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
     y
 }
 
+/// [`forward`] through `relu`, every output as the tape's `relu` gives it (`y` where `y >
+/// 0`, else `+0`): inside the Winograd output transforms where they run (f32 stride-1
+/// 3x3(x3) kernels), so no pass over the output is added; else one pass after the forward.
+pub fn forward_relu<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
+    #[cfg(target_arch = "x86_64")]
+    if super::winograd::applies_forward(g) {
+        if let (Some(x32), Some(w32)) = (as_f32(x), as_f32(w)) {
+            let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
+            return into_t(super::winograd::forward_relu(g, batch, x32, w32, bias32, true));
+        }
+    }
+    let mut y = forward(g, batch, x, w, bias);
+    let (n, yp) = (y.len(), SharedMut(y.as_mut_ptr()));
+    const BLOCK: usize = 1 << 16;
+    for_groups(n.div_ceil(BLOCK), |_, blocks| {
+        for k in blocks {
+            // SAFETY: block k of y, which no other group touches
+            let block = unsafe { std::slice::from_raw_parts_mut(yp.get().add(k * BLOCK), BLOCK.min(n - k * BLOCK)) };
+            block.iter_mut().for_each(|v| {
+                if !(*v > T::zero()) {
+                    *v = T::zero()
+                }
+            });
+        }
+    });
+    y
+}
+
 /// The forward without im2col where one applies: Winograd (`winograd.rs`) for f32 3x3(x3)
 /// stride-1 kernels (dilated ones through their phases, `dilated.rs`), the lane kernel
 /// (`lanes.rs`) for strided ones with enough channels and taps, else the phase kernel

@@ -83,7 +83,9 @@ fn check_ranks<T: Float>(op: &str, n: usize, x: &Var<T>, w: &Var<T>, b: Option<&
     x.shape()[0]
 }
 
-/// Convolution over `n` spatial axes (2 or 3).
+/// Convolution over `n` spatial axes (2 or 3); through `relu` where that names the fused
+/// op (on a graph that records, the convolution and then `relu`, two ops as before).
+#[allow(clippy::too_many_arguments)]
 fn conv_nd<T: Float>(
     op: &'static str,
     x: &Var<T>,
@@ -92,7 +94,11 @@ fn conv_nd<T: Float>(
     stride: &[usize],
     padding: &[usize],
     dilation: &[usize],
+    relu: Option<&'static str>,
 ) -> Var<T> {
+    if relu.is_some() && x.graph().is_recording() {
+        return conv_nd(op, x, w, b, stride, padding, dilation, None).relu();
+    }
     let n = stride.len();
     let batch = check_ranks(op, n, x, w, b, w.shape().first().copied().unwrap_or(0));
     let (xs, ws) = (x.shape(), w.shape());
@@ -120,8 +126,20 @@ fn conv_nd<T: Float>(
     let y = if counted(macs) {
         vec![T::zero(); batch * g.cout * g.pout()]
     } else {
-        engine::forward(&g, batch, &standard_slice(x.value()), &standard_slice(w.value()), bias.as_deref())
+        let (xs, ws) = (standard_slice(x.value()), standard_slice(w.value()));
+        let forward = if relu.is_some() { engine::forward_relu } else { engine::forward };
+        forward(&g, batch, &xs, &ws, bias.as_deref())
     };
+    if let Some(name) = relu {
+        // the regions the tape's `relu` would note from its input, read off its output
+        // (`y > 0` exactly where the input is); nothing is recorded, so no backward exists
+        x.graph().note_kink("relu", || y.iter().map(|&v| u32::from(v > T::zero())));
+        let never = move |_: ArrayD<T>, _: &[bool]| -> Vec<Option<ArrayD<T>>> {
+            unreachable!("{name}: fused only on a graph that records nothing")
+        };
+        let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
+        return x.graph().op(name, array(&out_shape, y), &inputs, never);
+    }
     let (xv, wv) = (x.shared(), w.shared());
     let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
     x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
@@ -227,7 +245,22 @@ pub fn conv2d<T: Float>(
     padding: [usize; 2],
     dilation: [usize; 2],
 ) -> Var<T> {
-    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation)
+    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation, None)
+}
+
+/// `relu(conv2d(x, w, b, ..))`: on a graph that records nothing (inference), one op whose
+/// ReLU runs inside the convolution's output transform where Winograd computes it (else
+/// one pass over the output), the values the two ops give bit for bit; on a recording
+/// graph, the two ops.
+pub fn conv2d_relu<T: Float>(
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: [usize; 2],
+    padding: [usize; 2],
+    dilation: [usize; 2],
+) -> Var<T> {
+    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation, Some("conv2d_relu"))
 }
 
 /// 3-D convolution: `x [B, cin, D, H, W]`, `w [cout, cin, kd, kh, kw]`, `b [cout]` ->
@@ -240,7 +273,19 @@ pub fn conv3d<T: Float>(
     padding: [usize; 3],
     dilation: [usize; 3],
 ) -> Var<T> {
-    conv_nd("conv3d", x, w, b, &stride, &padding, &dilation)
+    conv_nd("conv3d", x, w, b, &stride, &padding, &dilation, None)
+}
+
+/// `relu(conv3d(x, w, b, ..))`, fused where nothing records (see [`conv2d_relu`]).
+pub fn conv3d_relu<T: Float>(
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: [usize; 3],
+    padding: [usize; 3],
+    dilation: [usize; 3],
+) -> Var<T> {
+    conv_nd("conv3d", x, w, b, &stride, &padding, &dilation, Some("conv3d_relu"))
 }
 
 /// 2-D transposed convolution: `x [B, cin, H, W]`, `w [cin, cout, kh, kw]`, `b [cout]` ->

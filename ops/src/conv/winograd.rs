@@ -177,16 +177,23 @@ impl Tiling {
 /// that [`applies`].
 #[cfg(target_arch = "x86_64")]
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    forward_relu(g, batch, x, w, bias, false)
+}
+
+/// [`forward`], then `relu` of every output where `relu` is set, in the output transform
+/// (the value it would store, or `+0`: the tape's `relu` bit for bit).
+#[cfg(target_arch = "x86_64")]
+pub fn forward_relu(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>, relu: bool) -> Vec<f32> {
     assert!(applies(g), "winograd::forward on {g:?}");
     assert!(x.len() == batch * g.cin * g.pin() && w.len() == g.cout * g.ck() && bias.is_none_or(|b| b.len() == g.cout));
     if g.k[0] == 3 {
         if super::winograd_f43::f244_pays(g, batch) {
-            run::<super::winograd_f43::F43<4>>(g, batch, x, w, bias)
+            run::<super::winograd_f43::F43<4>>(g, batch, x, w, bias, relu)
         } else {
-            run::<F23>(g, batch, x, w, bias)
+            run::<F23>(g, batch, x, w, bias, relu)
         }
     } else {
-        run::<super::winograd_f43::F43<1>>(g, batch, x, w, bias)
+        run::<super::winograd_f43::F43<1>>(g, batch, x, w, bias, relu)
     }
 }
 
@@ -317,6 +324,8 @@ pub(super) struct RowPoints {
     pub broken: bool,
     /// whether whole aligned vectors go past the caches (`simd::store_out`)
     pub stream: simd::Stream,
+    /// whether the outputs are stored through `relu` (`forward_relu`)
+    pub relu: bool,
 }
 
 /// F(2x2x2, 3x3x3): 64 points per tile of 2x2x2 outputs.
@@ -336,14 +345,14 @@ impl Scheme for F23 {
     }
     unsafe fn output(g: &Geom, tl: &Tiling, y: *mut f32, r: &RowPoints) {
         let out = out_lines(g, tl, y, g.cout, tl.tile_row(r.row), r.co);
-        let (src, stride, bias, broken, stream) = (r.src, r.ms, r.bias, r.broken, r.stream);
-        simd::run(OutputRow { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, stream, out: &out })
+        let (src, stride, bias, broken, stream, relu) = (r.src, r.ms, r.bias, r.broken, r.stream, r.relu);
+        simd::run(OutputRow { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, stream, relu, out: &out })
     }
 }
 
-/// The forward by scheme `S`.
+/// The forward by scheme `S` (through `relu` where set).
 #[cfg(target_arch = "x86_64")]
-fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>, relu: bool) -> Vec<f32> {
     let np = S::NP;
     let (cin, cout) = (g.cin, g.cout);
     let tl = Tiling::of(g.out, S::TILE, batch, S::CHUNK_TILES);
@@ -394,7 +403,7 @@ fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f
                     // SAFETY: AVX-512 or AVX2 is available; the row's points lie inside src
                     // (asserted); its outputs lie inside y in tile row `row`, which only
                     // this chunk holds
-                    let r = RowPoints { row, co, src: src.as_ptr(), ms, bias: bv, broken, stream };
+                    let r = RowPoints { row, co, src: src.as_ptr(), ms, bias: bv, broken, stream, relu };
                     unsafe { S::output(g, &tl, yp.get(), &r) };
                 }
             }
@@ -921,6 +930,7 @@ struct OutputRow<'a> {
     bias: f32,
     broken: bool,
     stream: simd::Stream,
+    relu: bool,
     out: &'a [[*mut f32; 2]; 2],
 }
 
@@ -929,7 +939,7 @@ impl Kernel for OutputRow<'_> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
-        let OutputRow { src, stride, tw_n, ow_n, bias, broken, stream, out } = self;
+        let OutputRow { src, stride, tw_n, ow_n, bias, broken, stream, relu, out } = self;
         let (b, s3) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
         let zero = I::zero();
         let mut t = 0;
@@ -959,7 +969,10 @@ impl Kernel for OutputRow<'_> {
                         continue;
                     }
                     let [v0, v1] = at::<I>(*h, s3);
-                    let (v0, v1) = (I::add(v0, b), I::add(v1, b));
+                    let (mut v0, mut v1) = (I::add(v0, b), I::add(v1, b));
+                    if relu {
+                        (v0, v1) = (I::relu(v0), I::relu(v1));
+                    }
                     let [lo, hi] = I::zip(v0, v1);
                     simd::store_out::<I>(o.add(2 * t), m_lo, left >= 16, lo, stream);
                     simd::store_out::<I>(o.wrapping_add(2 * t + 16), m_hi, left >= 32, hi, stream);

@@ -131,8 +131,8 @@ impl<const AD: usize> Scheme for F43<AD> {
                 }
             }
         }
-        let (src, stride, bias, broken, stream) = (rp.src, rp.ms, rp.bias, rp.broken, rp.stream);
-        simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n, bias, broken, stream, out: &out })
+        let (src, stride, bias, broken, stream, relu) = (rp.src, rp.ms, rp.bias, rp.broken, rp.stream, rp.relu);
+        simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n, bias, broken, stream, relu, out: &out })
     }
 }
 
@@ -278,6 +278,8 @@ struct OutputRow<'a, const AD: usize> {
     broken: bool,
     /// whether whole aligned vectors go past the caches (`simd::store_out`)
     stream: simd::Stream,
+    /// whether the outputs go through `relu`
+    relu: bool,
     out: &'a [[*mut f32; 4]; 2],
 }
 
@@ -285,7 +287,7 @@ impl<const AD: usize> Kernel for OutputRow<'_, AD> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
-        let OutputRow { src, stride, tw_n, ow_n, bias, broken, stream, out } = self;
+        let OutputRow { src, stride, tw_n, ow_n, bias, broken, stream, relu, out } = self;
         let (b, s5) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
         let zero = I::zero();
         let md = if AD == 4 { 2 } else { 1 };
@@ -326,7 +328,7 @@ impl<const AD: usize> Kernel for OutputRow<'_, AD> {
                     // then those
                     let mut y = at6::<I>([z[0][r], z[1][r], z[2][r], z[3][r], z[4][r], z[5][r]], s5);
                     for v in y.iter_mut() {
-                        *v = I::add(*v, b);
+                        *v = if relu { I::relu(I::add(*v, b)) } else { I::add(*v, b) };
                     }
                     let ([p0, p1], [q0, q1]) = (I::zip(y[0], y[2]), I::zip(y[1], y[3]));
                     let (lo, hi) = (I::zip(p0, q0), I::zip(p1, q1));

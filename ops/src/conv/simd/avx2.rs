@@ -135,6 +135,12 @@ unsafe impl Isa for Avx2 {
             }
         }
     }
+    /// `vmaxps` returns its second operand where either is NaN and where both are zeros.
+    #[inline(always)]
+    unsafe fn relu(a: [__m256; 2]) -> [__m256; 2] {
+        let z = _mm256_setzero_ps();
+        [_mm256_max_ps(a[0], z), _mm256_max_ps(a[1], z)]
+    }
     #[inline(always)]
     unsafe fn stream(p: *mut f32, v: [__m256; 2]) {
         _mm256_stream_ps(p, v[0]);

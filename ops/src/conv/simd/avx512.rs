@@ -39,6 +39,11 @@ unsafe impl Isa for Avx512 {
     unsafe fn store_m(p: *mut f32, m: __mmask16, v: __m512) {
         _mm512_mask_storeu_ps(p, m, v)
     }
+    /// `vmaxps` returns its second operand where either is NaN and where both are zeros.
+    #[inline(always)]
+    unsafe fn relu(a: __m512) -> __m512 {
+        _mm512_max_ps(a, _mm512_setzero_ps())
+    }
     #[inline(always)]
     unsafe fn stream(p: *mut f32, v: __m512) {
         _mm512_stream_ps(p, v)

@@ -169,6 +169,9 @@ pub unsafe trait Isa: Copy + 'static {
     unsafe fn fmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
     /// `c - a b`, one rounding.
     unsafe fn fnmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// `max(a, 0)` lane by lane as the tape's `relu` computes it: `a` where `a > 0`, else
+    /// `+0` (for `-0` and NaN too).
+    unsafe fn relu(a: Self::V) -> Self::V;
     /// The even and odd lanes of the 32 values `lo, hi`: `(v0, v2, ..., v30)` and `(v1,
     /// v3, ..., v31)`.
     unsafe fn split_even_odd(lo: Self::V, hi: Self::V) -> (Self::V, Self::V);
@@ -389,7 +392,11 @@ mod tests {
                 I::store_m(dst.as_mut_ptr(), m, a);
                 out.extend(dst);
             }
+            let odd = I::load(x.add(64));
             for v in [I::add(a, b), I::sub(a, b), I::mul(a, b), I::fmadd(a, b, c), I::fnmadd(a, b, c), I::splat(0.25)] {
+                put(&mut out, v);
+            }
+            for v in [I::relu(a), I::relu(odd)] {
                 put(&mut out, v);
             }
             let (e, o) = I::split_even_odd(a, b);
@@ -431,6 +438,9 @@ mod tests {
         out.extend((0..16).map(|l| a[l].mul_add(b[l], c[l])));
         out.extend((0..16).map(|l| (-a[l]).mul_add(b[l], c[l])));
         out.extend([0.25; 16]);
+        let relu = |v: f32| if v > 0.0 { v } else { 0.0 };
+        out.extend((0..16).map(|l| relu(a[l])));
+        out.extend((0..16).map(|l| relu(x[64 + l])));
         let ab: Vec<f32> = a.iter().chain(b).copied().collect();
         out.extend((0..16).map(|l| ab[2 * l]));
         out.extend((0..16).map(|l| ab[2 * l + 1]));
@@ -449,7 +459,9 @@ mod tests {
     /// lane sums in the tree's order, which rounds differently from other orders).
     #[test]
     fn every_operation_on_every_set_this_cpu_has() {
-        let x: Vec<f32> = (0..256).map(|i| ((i * 7919) % 211) as f32 / 13.0 - 8.0 + 1e-3 * i as f32).collect();
+        let mut x: Vec<f32> = (0..256).map(|i| ((i * 7919) % 211) as f32 / 13.0 - 8.0 + 1e-3 * i as f32).collect();
+        // the ReLU's edge cases: zeros of both signs, NaN, infinities, the smallest values
+        x[64..72].copy_from_slice(&[0.0, -0.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1e-45, -1e-45, f32::MIN]);
         let want = expected(&x);
         let mut sets = 0;
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
