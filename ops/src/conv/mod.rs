@@ -130,6 +130,7 @@ fn conv_nd<T: Float>(
         let forward = if relu.is_some() { engine::forward_relu } else { engine::forward };
         forward(&g, batch, &xs, &ws, bias.as_deref())
     };
+    let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
     if let Some(name) = relu {
         // the regions the tape's `relu` would note from its input, read off its output
         // (`y > 0` exactly where the input is); nothing is recorded, so no backward exists
@@ -137,11 +138,9 @@ fn conv_nd<T: Float>(
         let never = move |_: ArrayD<T>, _: &[bool]| -> Vec<Option<ArrayD<T>>> {
             unreachable!("{name}: fused only on a graph that records nothing")
         };
-        let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
         return x.graph().op(name, array(&out_shape, y), &inputs, never);
     }
     let (xv, wv) = (x.shared(), w.shared());
-    let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
     x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
         let dy = standard_slice(&dy);
         let (dx, dw) = if counted(macs * (usize::from(need[0]) + usize::from(need[1]))) {
