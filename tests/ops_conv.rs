@@ -956,6 +956,103 @@ fn a_broken_stride2_winograd_fails_the_comparison() {
     }
 }
 
+/// Cases for the stride-2 Winograd's forward (`winograd_s2/forward.rs`), which takes
+/// 64 output channels and 31 output columns or more: 8-40 input channels, 64-76 output
+/// (the tile kernel's register blocks, partial ones), depth and rows 1-7 (odd and even:
+/// partial 2x2x2 tiles, one to several tile rows a chunk), 61-96 columns (31-48 outputs:
+/// one and two vectors of 16 tiles, partial ones).
+fn s2_forward_case() -> impl Strategy<Value = Case> {
+    (s2_case(), 64usize..=76, 61usize..=96).prop_map(|(mut c, cout, last)| {
+        c.cout = cout;
+        c.size[2] = last;
+        c.size[0] = c.size[0].min(7);
+        c.size[1] = c.size[1].min(7);
+        c.batch = 1;
+        c
+    })
+}
+
+/// The f32 forward of the stride-2 Winograd (on, and off: the lane kernel) against f64's
+/// direct convolution, bias included (where the case has one); only the forward, so that
+/// the broken variant's failure shows this comparison catches it.
+fn s2_forward_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
+    use autograd::{Float, Graph};
+    let inputs = conv_inputs(c, false);
+    fn forward<T: Float>(inputs: &[autograd::ndarray::ArrayD<f64>], c: &Case) -> autograd::ndarray::ArrayD<T> {
+        let g = Graph::<T>::inference();
+        let v: Vec<_> = inputs.iter().map(|a| g.constant(a.mapv(T::from_f64))).collect();
+        ops::conv3d(&v[0], &v[1], v.get(2), a3(&c.stride), a3(&c.pad), a3(&c.dil)).value().clone()
+    }
+    let want = forward::<f64>(&inputs, c);
+    let eps = 2.0 * 1e-6 * ((c.cin * 27) as f64 + 1.0);
+    for on in [true, false] {
+        ops::conv::winograd_s2::set_enabled(on);
+        ops::conv::winograd_s2::set_broken(broken);
+        let got = forward::<f32>(&inputs, c);
+        ops::conv::winograd_s2::set_enabled(true);
+        ops::conv::winograd_s2::set_broken(false);
+        prop_assert_eq!(got.shape(), want.shape());
+        for (a, b) in got.iter().zip(want.iter()) {
+            prop_assert!(approx::abs_diff_eq!(*a as f64, *b, epsilon = eps), "forward {}: {} vs {}", on, a, b);
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(8))]
+
+    /// The forward alone, then with the rest of [`run_n`] (its gradients through the
+    /// training graph, whose forward takes the same path), and the fused ReLU.
+    #[test]
+    fn conv3d_stride2_winograd_forward_matches_f64(c in s2_forward_case()) {
+        s2_forward_matches_f64(&c, false)?;
+        let set = |on: bool| ops::conv::winograd_s2::set_enabled(on);
+        f32_in_both_settings(&c, set, || ops::conv::winograd_s2::set_enabled(true), 2.0, "winograd_s2 forward")?;
+        conv_relu_is_conv_then_relu(&c, false)?;
+    }
+
+    /// A transposed convolution's backward whose input gradient (a stride-2 convolution
+    /// from its output's channels to 64-76 at 31-48 columns) takes the forward above, its
+    /// weight gradient the lane path: against f64, and each alone bit for bit.
+    #[test]
+    fn conv_transpose3d_backward_on_the_stride2_winograd(c in s2_case(), cin in 64usize..=76, last in 31usize..=48) {
+        let mut c = c;
+        (c.cin, c.batch, c.size[2]) = (cin, 1, last);
+        c.size[0] = c.size[0].min(5);
+        c.size[1] = c.size[1].min(5);
+        prop_assume!(fits_transpose(&c));
+        transpose_backward_matches_f64(&c)?;
+    }
+}
+
+/// The forward comparison passes on sizes with partial tiles everywhere and catches the
+/// forward's output transform with one sign wrong.
+#[test]
+fn a_broken_stride2_winograd_forward_fails_the_comparison() {
+    if !ops::conv::kernel::available() {
+        eprintln!("no AVX2 or AVX-512: the stride-2 Winograd does not run on this CPU, nothing to break");
+        return;
+    }
+    for (cin, cout, size) in [(8, 64, vec![3, 4, 62]), (19, 71, vec![6, 1, 95])] {
+        let c = Case {
+            batch: 1,
+            cin,
+            cout,
+            size,
+            k: vec![3; 3],
+            stride: vec![2; 3],
+            pad: vec![1; 3],
+            dil: vec![1; 3],
+            out_pad: vec![0; 3],
+            bias: true,
+            seed: 12,
+        };
+        assert!(s2_forward_matches_f64(&c, false).is_ok(), "{cin} -> {cout}: the sound kernels pass");
+        assert!(s2_forward_matches_f64(&c, true).is_err(), "{cin} -> {cout}: the broken kernels must fail");
+    }
+}
+
 /// `conv2d_relu` / `conv3d_relu` against the convolution then `relu`, bit for bit, in f32
 /// and f64: on a graph that records nothing (one fused op: the ReLU inside the Winograd
 /// output transforms, F(2x4x4) forced in half the 3-D cases, or one pass after the other

@@ -1,6 +1,7 @@
 //! Streaming stores of large outputs (`ops::conv::simd::store_out`) change no bit: every
-//! Winograd output transform that streams (F(2x2x2, 3x3x3), F(2x4x4, 3x3x3), F(4x4, 3x3)
-//! and the stride-2 input gradient, a transposed convolution's forward) gives the same
+//! Winograd output transform that streams (F(2x2x2, 3x3x3), F(2x4x4, 3x3x3), F(4x4, 3x3),
+//! the stride-2 input gradient, a transposed convolution's forward, and the stride-2
+//! forward) gives the same
 //! values streamed as stored plainly, and the broken variant (streamed vectors negated)
 //! shows that the comparison reaches the streamed stores.
 //!
@@ -58,6 +59,9 @@ fn outputs() -> Vec<(&'static str, Vec<u32>)> {
     // the stride-2 Winograd input gradient: a transposed convolution's forward to lines of 64
     let (x, w) = (g.constant(random(&[1, 16, 4, 4, 32], 7)), g.constant(random(&[16, 8, 3, 3, 3], 8)));
     out.push(("stride-2 input gradient", bits(&ops::conv_transpose3d(&x, &w, None, [2; 3], [1; 3], [1; 3], [1; 3]))));
+    // the stride-2 Winograd forward (64 output channels, 32 output columns): lines of 32
+    let (x, w) = (g.constant(random(&[1, 8, 4, 4, 64], 9)), g.constant(random(&[64, 8, 3, 3, 3], 10)));
+    out.push(("stride-2 forward", bits(&ops::conv3d(&x, &w, None, [2; 3], [1; 3], [1; 3]))));
     out
 }
 

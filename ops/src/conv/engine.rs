@@ -21,7 +21,10 @@
 //!   convolution of `dy` with the flipped kernel, [`input_grad_fast`]) and the weight
 //!   gradient;
 //! - the input gradient of a stride-2 3x3x3 convolution of padding 1 (the forward of the
-//!   hourglasses' transposed convolutions) takes the stride-2 Winograd (`winograd_s2/`);
+//!   hourglasses' transposed convolutions) takes the stride-2 Winograd (`winograd_s2/`),
+//!   and so does its forward (the hourglasses' downsampling, and the transposed
+//!   convolutions' input gradient) where it has 64 output channels and 31 output columns
+//!   or more; the other strided forwards take the lane kernel (`lanes.rs`);
 //! - every other convolution takes the phase kernels (`phase.rs`): the forward reads the
 //!   input split into its stride phases, the input gradient of a strided convolution (the
 //!   forward of a strided transposed one) is one stride-1 convolution of `dy` per phase
@@ -109,10 +112,14 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
 /// 3x3(x3) kernels), so no pass over the output is added; else one pass after the forward.
 pub fn forward_relu<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
     #[cfg(target_arch = "x86_64")]
-    if super::winograd::applies_forward(g) {
+    if super::winograd::applies_forward(g) || super::winograd_s2::applies_forward(g) {
         if let (Some(x32), Some(w32)) = (as_f32(x), as_f32(w)) {
             let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
-            return into_t(super::winograd::forward_relu(g, batch, x32, w32, bias32, true));
+            return into_t(if super::winograd::applies_forward(g) {
+                super::winograd::forward_relu(g, batch, x32, w32, bias32, true)
+            } else {
+                super::winograd_s2::forward(g, batch, x32, w32, bias32, true)
+            });
         }
     }
     let mut y = forward(g, batch, x, w, bias);
@@ -145,6 +152,9 @@ fn forward_fast<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option
     }
     if super::dilated::applies(g) {
         return Some(into_t(super::dilated::forward(g, batch, x32, w32, bias32)));
+    }
+    if super::winograd_s2::applies_forward(g) {
+        return Some(into_t(super::winograd_s2::forward(g, batch, x32, w32, bias32, false)));
     }
     if super::lanes::applies(g) {
         return Some(into_t(super::lanes::forward(g, batch, x32, w32, bias32)));
@@ -259,7 +269,13 @@ pub fn forward_and_weight_grad<T: Float>(
     need_dw: bool,
 ) -> (Option<Vec<T>>, Option<Vec<T>>) {
     #[cfg(target_arch = "x86_64")]
-    if need_y && need_dw && !super::winograd::applies(g) && !super::dilated::applies(g) && super::phase::enabled() {
+    if need_y
+        && need_dw
+        && !super::winograd::applies(g)
+        && !super::dilated::applies(g)
+        && !super::winograd_s2::applies_forward(g)
+        && super::phase::enabled()
+    {
         if let (Some(x32), Some(w32), Some(dy32)) = (as_f32(x), as_f32(w), as_f32(dy)) {
             if super::lanes::applies(g) {
                 // both read x where it lies, by the same calls, each call's two together

@@ -44,7 +44,7 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
     let (from, to) = (Side { channels: cout, per_tile: 64 }, Side { channels: cin, per_tile: 125 });
     let tl = Tiling::of(g.inp, [4; 3], batch, super::chunk_tiles(&from, &to));
     let u = super::weight_transform(w, cout, cin);
-    let products = super::products(&POINT, 4, &WEIGHT);
+    let products = super::products(&POINT, 4, &WEIGHT, cout * cin);
     let broken = super::broken();
     let stream = simd::streams(batch * cin * pin * 4);
     // SAFETY: every value of dx is written below, by the output transform of its tile row

@@ -1,36 +1,43 @@
 //! Winograd for f32 3x3x3 convolutions of stride 2 and padding 1 (the hourglasses'
 //! downsampling convolutions): their input gradient (`input_grad.rs`), which is also the
-//! forward of the transposed convolutions that upsample.
+//! forward of the transposed convolutions that upsample, and their forward
+//! (`forward.rs`), which is also the transposed convolutions' input gradient.
 //!
 //! **Along one axis** a stride-2 3-tap convolution splits by parity into a one-tap and a
 //! two-tap part, and F(2, 2) computes two values of the two-tap part with three products
-//! instead of four: a tile's four inputs take five products where the direct sum takes
-//! six, with coefficients 0 and +-1 only (`input_grad.rs` gives the points, products and
-//! outputs). **In 3-D** the transforms are these on every axis: per tile and channel pair
-//! 125 products where the direct convolution takes 216 (1.73x fewer), from four weight
-//! points per axis (64 in all, each the sum of one or two taps per axis).
+//! instead of four. The input gradient: a tile's four inputs take five products where the
+//! direct sum takes six, with coefficients 0 and +-1 only (`input_grad.rs` gives the
+//! points, products and outputs). **In 3-D** the transforms are these on every axis: per
+//! tile and channel pair 125 products where the direct convolution takes 216 (1.73x
+//! fewer), from four weight points per axis (64 in all, each the sum of one or two taps
+//! per axis).
 //!
-//! The forward by the same transform (five input points per axis, 125 a tile, two
-//! outputs) was built and measured slower than the lane kernel (`lanes.rs`): 1.4x the
-//! time at 32 -> 64 channels (48x32x64), 1.42-1.81x at 64 and 128 channels, 0.77x only at
-//! 32 -> 32. Its per-product GEMMs sum over the input channels alone (32 to 128), where
-//! the direct kernel sums over 27 times as many taps, and the weights of every product
-//! stream past each chunk of tiles; so the forward keeps the lane kernel.
-//! So did F(4x4x4, 2x2x2) on the input's eight parity phases (a stride-1 2x2x2
-//! convolution over `8 cin` phase channels, each per-point GEMM summing over all of them):
-//! 24-31 ms against 18-23 at 32 -> 64 channels, its 8 MB of transformed weights read from
+//! The forward by the same products, tiles of two outputs reading five input points per
+//! axis, gives each product its own GEMM over the input channels alone (32 to 128; 125 a
+//! tile) and leaves 125 values a tile and output channel for the output transform; built
+//! so, it took 1.4x the lane kernel's time (`lanes.rs`) at 32 -> 64 channels (48x32x64),
+//! 1.42-1.81x at 64 and 128. `forward.rs` merges the products that its output transform
+//! only ever adds into one GEMM over several points' channels: 27 GEMMs a tile, over 1
+//! to 8 points' channels, and 27 values for the output transform. That runs in 0.74-0.86x
+//! the lane kernel's time where a row has 16 tiles or more and the output 64 channels
+//! ([`applies_forward`]); elsewhere the forward keeps the lane kernel.
+//! F(4x4x4, 2x2x2) on the input's eight parity phases (a stride-1 2x2x2 convolution over
+//! `8 cin` phase channels, each per-point GEMM summing over all of them) lost to the lane
+//! kernel too: 24-31 ms against 18-23 at 32 -> 64 channels, its 8 MB of transformed weights read from
 //! beyond the cache for every chunk of tiles (see the README's speed section).
 //!
 //! Per chunk of tiles ([`run`]): the input transform `V[c_in, v, t]` of the source, one
-//! GEMM per product `M[c_out, p, t] = sum_{c_in} U[u(p), c_in, c_out] V[c_in, v(p), t]` on
+//! GEMM per product `M[c_out, p, t] = sum_{v in p, c_in} U[.., c_in, c_out] V[c_in, v, t]` on
 //! the tile kernel (`kernel.rs`, `V`'s rows its right operand as they lie), and the output
-//! transform of `M` into the result. The products run in the order of their weight
-//! points, so that each block of `U` is read once a chunk; `V` and `M` are laid out
+//! transform of `M` into the result. The input gradient's products run in the order of
+//! their weight points, so that each block of `U` is read once a chunk; `V` and `M` are laid out
 //! channel by channel, so that the transforms read and write one contiguous block per
 //! channel and row of tiles. The results differ from the direct convolution's by rounding
 //! only; every output value is written once, by the chunk that holds its tile, so the sums
 //! run in a fixed order whatever the threads.
 
+#[cfg(target_arch = "x86_64")]
+mod forward;
 #[cfg(target_arch = "x86_64")]
 mod input_grad;
 
@@ -42,6 +49,8 @@ use super::winograd::Tiling;
 #[cfg(target_arch = "x86_64")]
 use crate::parallel::{for_groups, Scratch, SharedMut};
 
+#[cfg(target_arch = "x86_64")]
+pub use forward::forward;
 #[cfg(target_arch = "x86_64")]
 pub use input_grad::input_grad;
 
@@ -91,6 +100,22 @@ pub fn applies(g: &Geom) -> bool {
         && g.cin.min(g.cout) >= MIN_CHANNELS
 }
 
+/// Whether the forward of `g`, in f32, runs here ([`forward`]): where [`applies`], with
+/// at least 16 tiles a row (31 output columns: the transforms take 16 tiles of a row at
+/// once, one vector lane each) and [`FORWARD_MIN_OUT`] output channels. Against the lane
+/// kernel (two threads, median of 21, same process), in -> out channels at the input
+/// size: 32 -> 64 at 48x32x64 0.74-0.84x the time, 48 -> 64 0.73-0.76x, 64 -> 64
+/// 0.80-0.86x, 32 -> 128 0.74-0.82x; 32 -> 32 1.02-1.15x; at 24x16x32 (8 tiles a row)
+/// 64 -> 64 1.74x, 64 -> 128 1.25-1.42x, 32 -> 64 1.05-1.08x.
+pub fn applies_forward(g: &Geom) -> bool {
+    applies(g) && g.out[2] >= 31 && g.cout >= FORWARD_MIN_OUT
+}
+
+/// Fewest output channels for [`applies_forward`]: the input transform costs per input
+/// channel and the merged products save per channel pair (32 -> 32 ran slower than the
+/// lane kernel, 32 -> 64 faster).
+const FORWARD_MIN_OUT: usize = 64;
+
 /// Bytes of a chunk's `V` and `M` together, about: they should stay in L2 beside the
 /// weights streaming past. Tiles per chunk are this over a tile's bytes, between 16 and
 /// 32 (the tile kernel's register block is 32 positions). Measured on the transposed
@@ -110,10 +135,21 @@ struct Side {
     per_tile: usize,
 }
 
+/// One GEMM of [`run`]: product `p` sums, over the source channels of each of its input
+/// `points` in turn, `U` rows from offset `u` (`points.len() x from.channels` rows of
+/// `to.channels` weights). The input gradient's products read one point each; the
+/// forward's merge the points whose products its output transform only ever adds.
+#[cfg(target_arch = "x86_64")]
+struct Product {
+    p: usize,
+    points: Vec<usize>,
+    u: usize,
+}
+
 /// The chunk loop of the transform. `tl` tiles the result in
 /// chunks; `input(c, row, dst, t)` writes the input transform of source channel `c` and
 /// tile row `row` (point `v` of the row's tile `j` at `dst[v t + j]`, `t` the chunk's
-/// tiles); `products` are `(p, v(p), u(p))`; `u` holds `U[u, c_in, c_out]`;
+/// tiles); `u` holds the [`Product`]s' weights;
 /// `output(c, row, src, t)` writes result channel `c` of tile row `row` from its products
 /// (product `p` of tile `j` at `src[p t + j]`).
 ///
@@ -126,12 +162,11 @@ unsafe fn run(
     tl: &Tiling,
     from: Side,
     to: Side,
-    products: &[(usize, usize, usize)],
+    products: &[Product],
     u: &[f32],
     input: impl Fn(usize, usize, *mut f32, usize) + Sync,
     output: impl Fn(usize, usize, *const f32, usize) + Sync,
 ) {
-    let block = from.channels * to.channels;
     for_groups(tl.chunks(), |_, range| {
         // per channel, its points' (products') rows one after the other, a block a
         // little longer than its rows, so that the channels' rows do not all start in one
@@ -141,7 +176,7 @@ unsafe fn run(
         // writes every point of its tiles, the tile kernel every product)
         let mut scratch = Scratch::take(from.channels * vs + to.channels * ms);
         let (v, m) = scratch.split_at_mut(from.channels * vs);
-        let offs = super::kernel::strided_rows(from.channels, vs);
+        let mut offs = Vec::new();
         for c in range {
             let rows = tl.chunk(c);
             let t = rows.len() * tl.tw;
@@ -153,19 +188,25 @@ unsafe fn run(
                     input(ch, row, dst.as_mut_ptr(), t);
                 }
             }
-            for &(p, vp, up) in products {
-                // SAFETY: the kernel is available (`applies`); V's rows of point vp
-                // (`from.channels`, vs apart) hold t tiles each, U[up] is `from.channels x
-                // to.channels` weights, M's rows of product p (`to.channels`, ms apart) t
-                // each, all this group's own
+            for pr in products {
+                // V's rows of the product's points, channel by channel within each point
+                offs.clear();
+                for &vp in &pr.points {
+                    offs.extend((0..from.channels).map(|ch| ch * vs + vp * t));
+                }
+                let k = offs.len() * to.channels;
+                // SAFETY: the kernel is available (`applies`); V's rows (`from.channels`
+                // per point, vs apart) hold t tiles each, the product's weights are its
+                // `offs.len() x to.channels`, M's rows of product p (`to.channels`, ms
+                // apart) t each, all this group's own
                 super::kernel::tile_gemm(
                     t,
-                    v[vp * t..].as_ptr(),
+                    v.as_ptr(),
                     &offs,
                     to.channels,
-                    &u[up * block..(up + 1) * block],
+                    &u[pr.u..pr.u + k],
                     None,
-                    m[p * t..].as_mut_ptr(),
+                    m[pr.p * t..].as_mut_ptr(),
                     ms,
                 );
             }
@@ -188,12 +229,12 @@ fn chunk_tiles(from: &Side, to: &Side) -> usize {
     (CHUNK_BYTES / ((from.per_tile * from.channels + to.per_tile * to.channels) * 4)).clamp(16, 32)
 }
 
-/// Every product `(p, v(p), u(p))` of the 3-D transform whose per-axis product `q` reads
-/// point `point[q]` (of `points` per axis) and weight point `weight[q]` (of 4); indices
-/// `(d 5 + h) 5 + w` for the products, alike for the points and weight points; in the
-/// order of their weight points.
+/// Every product of the 3-D transform whose per-axis product `q` reads point `point[q]`
+/// (of `points` per axis) and weight point `weight[q]` (of 4), one input point each;
+/// indices `(d 5 + h) 5 + w` for the products, alike for the points and weight points
+/// (whose blocks of `U` are `block` values); in the order of their weight points.
 #[cfg(target_arch = "x86_64")]
-fn products(point: &[usize; 5], points: usize, weight: &[usize; 5]) -> Vec<(usize, usize, usize)> {
+fn products(point: &[usize; 5], points: usize, weight: &[usize; 5], block: usize) -> Vec<Product> {
     let mut ps: Vec<(usize, usize, usize)> = (0..125)
         .map(|p| {
             let (d, h, w) = (p / 25, (p / 5) % 5, p % 5);
@@ -202,7 +243,7 @@ fn products(point: &[usize; 5], points: usize, weight: &[usize; 5]) -> Vec<(usiz
         })
         .collect();
     ps.sort_by_key(|&(p, _, u)| (u, p));
-    ps
+    ps.into_iter().map(|(p, v, u)| Product { p, points: vec![v], u: u * block }).collect()
 }
 
 /// The weight points of one axis from its taps: `(w2, w0 + w2, w0, w1)`.
@@ -282,12 +323,12 @@ mod tests {
 
     #[test]
     fn products_cover_every_index_once_by_weight_point() {
-        let ps = products(&input_grad::POINT, 4, &input_grad::WEIGHT);
-        let mut seen: Vec<usize> = ps.iter().map(|p| p.0).collect();
+        let ps = products(&input_grad::POINT, 4, &input_grad::WEIGHT, 1);
+        let mut seen: Vec<usize> = ps.iter().map(|p| p.p).collect();
         seen.sort_unstable();
         assert_eq!(seen, (0..125).collect::<Vec<_>>());
-        assert!(ps.windows(2).all(|w| w[0].2 <= w[1].2));
-        assert!(ps.iter().all(|&(_, v, u)| v < 64 && u < 64));
+        assert!(ps.windows(2).all(|w| w[0].u <= w[1].u));
+        assert!(ps.iter().all(|p| p.points.len() == 1 && p.points[0] < 64 && p.u < 64));
     }
 
     /// The weight transform against the per-axis formula written out, for a few weight
