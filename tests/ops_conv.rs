@@ -999,6 +999,41 @@ fn s2_forward_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
     Ok(())
 }
 
+/// The f32 weight gradient of the stride-2 Winograd (on, and off: the lane path) of
+/// `<conv(x, w), dy>` against f64's, `dy` random; a weight-gradient value sums over every
+/// position, so the bound is relative to the largest.
+fn s2_weight_grad_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
+    use autograd::{Float, Graph};
+    let inputs = conv_inputs(c, false);
+    fn dw<T: Float>(inputs: &[autograd::ndarray::ArrayD<f64>], c: &Case) -> autograd::ndarray::ArrayD<T> {
+        let g = Graph::<T>::new();
+        let x = g.constant(inputs[0].mapv(T::from_f64));
+        let w = g.param(inputs[1].mapv(T::from_f64));
+        let y = ops::conv3d(&x, &w, None, a3(&c.stride), a3(&c.pad), a3(&c.dil));
+        let dy = rand_arr(c.seed ^ 5, y.shape()).mapv(T::from_f64);
+        y.backward_with(dy).get(&w).expect("w gradient").clone()
+    }
+    let want = dw::<f64>(&inputs, c);
+    let scale = want.iter().fold(1f64, |m, v| m.max(v.abs()));
+    for on in [true, false] {
+        ops::conv::winograd_s2::set_enabled(on);
+        ops::conv::winograd_s2::set_broken(broken);
+        let got = dw::<f32>(&inputs, c);
+        ops::conv::winograd_s2::set_enabled(true);
+        ops::conv::winograd_s2::set_broken(false);
+        for (a, b) in got.iter().zip(want.iter()) {
+            prop_assert!(
+                approx::abs_diff_eq!(*a as f64, *b, epsilon = 1e-5 * scale),
+                "weight gradient {}: {} vs {}",
+                on,
+                a,
+                b
+            );
+        }
+    }
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(8))]
 
@@ -1007,14 +1042,16 @@ proptest! {
     #[test]
     fn conv3d_stride2_winograd_forward_matches_f64(c in s2_forward_case()) {
         s2_forward_matches_f64(&c, false)?;
+        s2_weight_grad_matches_f64(&c, false)?;
         let set = |on: bool| ops::conv::winograd_s2::set_enabled(on);
         f32_in_both_settings(&c, set, || ops::conv::winograd_s2::set_enabled(true), 2.0, "winograd_s2 forward")?;
         conv_relu_is_conv_then_relu(&c, false)?;
     }
 
-    /// A transposed convolution's backward whose input gradient (a stride-2 convolution
-    /// from its output's channels to 64-76 at 31-48 columns) takes the forward above, its
-    /// weight gradient the lane path: against f64, and each alone bit for bit.
+    /// A transposed convolution's backward, whose input gradient is a stride-2 convolution
+    /// from its output's channels to 64-76 at 31-48 columns and whose weight gradient is
+    /// that convolution's: both from one pass of the stride-2 Winograd, against f64, and
+    /// bit for bit against each alone.
     #[test]
     fn conv_transpose3d_backward_on_the_stride2_winograd(c in s2_case(), cin in 64usize..=76, last in 31usize..=48) {
         let mut c = c;
@@ -1026,8 +1063,9 @@ proptest! {
     }
 }
 
-/// The forward comparison passes on sizes with partial tiles everywhere and catches the
-/// forward's output transform with one sign wrong.
+/// The forward and weight-gradient comparisons pass on sizes with partial tiles
+/// everywhere and catch the forward's output transform, and the weight gradient's
+/// transform of `dy`, with one sign wrong.
 #[test]
 fn a_broken_stride2_winograd_forward_fails_the_comparison() {
     if !ops::conv::kernel::available() {
@@ -1050,6 +1088,8 @@ fn a_broken_stride2_winograd_forward_fails_the_comparison() {
         };
         assert!(s2_forward_matches_f64(&c, false).is_ok(), "{cin} -> {cout}: the sound kernels pass");
         assert!(s2_forward_matches_f64(&c, true).is_err(), "{cin} -> {cout}: the broken kernels must fail");
+        assert!(s2_weight_grad_matches_f64(&c, false).is_ok(), "{cin} -> {cout}: the sound weight gradient passes");
+        assert!(s2_weight_grad_matches_f64(&c, true).is_err(), "{cin} -> {cout}: the broken weight gradient must fail");
     }
 }
 

@@ -269,6 +269,14 @@ pub fn forward_and_weight_grad<T: Float>(
     need_dw: bool,
 ) -> (Option<Vec<T>>, Option<Vec<T>>) {
     #[cfg(target_arch = "x86_64")]
+    if need_y && need_dw && super::winograd_s2::applies_forward(g) {
+        if let (Some(x32), Some(w32), Some(dy32)) = (as_f32(x), as_f32(w), as_f32(dy)) {
+            // both from one input transform of x
+            let (y, dw) = super::winograd_s2::forward_and_weight_grad(g, batch, x32, w32, dy32);
+            return (Some(into_t(y)), Some(into_t(dw)));
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
     if need_y
         && need_dw
         && !super::winograd::applies(g)
@@ -304,6 +312,9 @@ fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Opti
     }
     if super::dilated::applies(g) {
         return Some(into_t(super::dilated::weight_grad(g, batch, x32, dy32)));
+    }
+    if super::winograd_s2::applies_forward(g) {
+        return Some(into_t(super::winograd_s2::weight_grad(g, batch, x32, dy32)));
     }
     if super::lanes::applies(g) {
         return Some(into_t(super::lanes::weight_grad(g, batch, x32, dy32)));

@@ -28,7 +28,8 @@ use std::mem::MaybeUninit;
 use super::super::geometry::Geom;
 use super::super::simd::{self, first, Isa, Kernel};
 use super::super::winograd::{line_masks, Tiling};
-use super::{run, Product, Side};
+use super::weight_grad::{Grad, GradState};
+use super::{run_with, ChunkV, Product, Side};
 
 /// Per axis: the weight point ([`super::weight_points`]: `w2, w0 + w2, w0, w1`) of each
 /// input point `P0 .. P4`.
@@ -37,68 +38,154 @@ const WEIGHT: [usize; 5] = [2, 3, 1, 0, 3];
 const SUMS: [&[usize]; 3] = [&[0, 1], &[2], &[3, 4]];
 
 /// `y [B, cout, out] = conv(x [B, cin, inp], w [cout, cin, 3, 3, 3]) + bias` of a
-/// geometry that [`super::applies_forward`], then `relu` of every output where `relu` is set (the
-/// tape's `relu` bit for bit: the value, or `+0`).
+/// geometry that [`super::applies_forward`], then `relu` of every output where `relu` is
+/// set (the tape's `relu` bit for bit: the value, or `+0`).
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>, relu: bool) -> Vec<f32> {
-    assert!(super::applies_forward(g), "winograd_s2::forward on {g:?}");
-    assert!(x.len() == batch * g.cin * g.pin() && w.len() == g.cout * g.ck() && bias.is_none_or(|b| b.len() == g.cout));
+    pass(g, batch, x, Some((w, bias, relu)), None).0.expect("the forward was asked for")
+}
+
+/// The weight gradient `dw [cout, cin, 3, 3, 3] = sum_positions dy x` of a geometry that
+/// [`super::applies_forward`] (see `weight_grad.rs`).
+pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    pass(g, batch, x, None, Some(dy)).1.expect("the weight gradient was asked for")
+}
+
+/// [`forward`] (without bias) and [`weight_grad`] in one pass over `x`: the two share its
+/// input transform. The same chunks in the same groups as either alone: the same bits.
+pub fn forward_and_weight_grad(g: &Geom, batch: usize, x: &[f32], w: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (y, dw) = pass(g, batch, x, Some((w, None, false)), Some(dy));
+    (y.expect("the forward was asked for"), dw.expect("the weight gradient was asked for"))
+}
+
+/// A forward's weights, bias and whether its outputs go through `relu`.
+type Fwd<'a> = (&'a [f32], Option<&'a [f32]>, bool);
+
+/// The forward (where `fwd` is given) and the weight gradient (where `dy` is) of `x`, by
+/// one chunk loop: each chunk's input transform serves the forward's products and the
+/// weight gradient's.
+fn pass(
+    g: &Geom,
+    batch: usize,
+    x: &[f32],
+    fwd: Option<Fwd>,
+    dy: Option<&[f32]>,
+) -> (Option<Vec<f32>>, Option<Vec<f32>>) {
+    assert!(super::applies_forward(g), "the stride-2 Winograd forward on {g:?}");
+    assert_eq!(x.len(), batch * g.cin * g.pin(), "x of {g:?}");
     let (cin, cout) = (g.cin, g.cout);
     let [od_n, oh_n, ow_n] = g.out;
-    let [id_n, ih_n, _] = g.inp;
+    let [id_n, ih_n, iw_n] = g.inp;
     let (pin, pout) = (g.pin(), g.pout());
     let (from, to) = (Side { channels: cin, per_tile: 125 }, Side { channels: cout, per_tile: 27 });
     let tl = Tiling::of(g.out, [2; 3], batch, super::chunk_tiles(&from, &to));
-    let (products, u) = merged(w, cout, cin);
+    let products = merged_products_for(cin, cout);
     let broken = super::broken();
-    let stream = simd::streams(batch * cout * pout * 4);
-    // SAFETY: every value of y is written below, by the output transform of its tile row
-    unsafe {
-        crate::parallel::written(batch * cout * pout, |yp: crate::parallel::SharedMut<f32>| {
-            let input = |ci: usize, row: usize, dst: *mut f32, t: usize| {
-                let (b, td, th) = tl.tile_row(row);
-                let plane = &x[(b * cin + ci) * pin..][..pin];
-                let iw_n = g.inp[2];
-                let mut lines = [[None; 5]; 5];
-                for (i, li) in lines.iter_mut().enumerate() {
-                    for (j, l) in li.iter_mut().enumerate() {
-                        // depth 4 td - 1 + i, row 4 th - 1 + j (None in the padding)
-                        let (d, h) = ((4 * td + i).wrapping_sub(1), (4 * th + j).wrapping_sub(1));
-                        if d < id_n && h < ih_n {
-                            *l = Some(&plane[(d * ih_n + h) * iw_n..][..iw_n]);
-                        }
-                    }
+    let input = |ci: usize, row: usize, dst: *mut f32, t: usize| {
+        let (b, td, th) = tl.tile_row(row);
+        let plane = &x[(b * cin + ci) * pin..][..pin];
+        let mut lines = [[None; 5]; 5];
+        for (i, li) in lines.iter_mut().enumerate() {
+            for (j, l) in li.iter_mut().enumerate() {
+                // depth 4 td - 1 + i, row 4 th - 1 + j (None in the padding)
+                let (d, h) = ((4 * td + i).wrapping_sub(1), (4 * th + j).wrapping_sub(1));
+                if d < id_n && h < ih_n {
+                    *l = Some(&plane[(d * ih_n + h) * iw_n..][..iw_n]);
                 }
-                // SAFETY: the vector kernels are available (`applies`); point v of tile j
-                // goes to dst[v t + j], which `run` gives this call
-                simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: t })
-            };
-            let output = |co: usize, row: usize, src: *const f32, t: usize| {
-                let (b, td, th) = tl.tile_row(row);
-                let mut out = [[std::ptr::null_mut(); 2]; 2];
-                for (a, oa) in out.iter_mut().enumerate() {
-                    for (c, o) in oa.iter_mut().enumerate() {
-                        let (d, h) = (2 * td + a, 2 * th + c);
-                        if d < od_n && h < oh_n {
-                            *o = yp.get().wrapping_add((((b * cout + co) * od_n + d) * oh_n + h) * ow_n);
+            }
+        }
+        // SAFETY: the vector kernels are available (`applies`); point v of tile j goes to
+        // dst[v t + j], which `run_with` gives this call
+        unsafe { simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: t }) }
+    };
+    let grad = dy.map(|dy| Grad::new(g, batch, &tl, dy, &products, broken));
+    let state = || grad.as_ref().map(Grad::state);
+    let hook = |st: &mut Option<GradState>, cv: &ChunkV| {
+        if let (Some(gr), Some(st)) = (&grad, st) {
+            gr.chunk(st, cv)
+        }
+    };
+    let (y, parts) = match fwd {
+        Some((w, bias, relu)) => {
+            assert!(w.len() == cout * g.ck() && bias.is_none_or(|b| b.len() == cout), "w or bias of {g:?}");
+            let u = merged_weights(w, cout, cin, &products);
+            let stream = simd::streams(batch * cout * pout * 4);
+            let mut parts = Vec::new();
+            // SAFETY: every value of y is written below, by the output transform of its
+            // tile row
+            let y = unsafe {
+                crate::parallel::written(batch * cout * pout, |yp: crate::parallel::SharedMut<f32>| {
+                    let output = |co: usize, row: usize, src: *const f32, t: usize| {
+                        let (b, td, th) = tl.tile_row(row);
+                        let mut out = [[std::ptr::null_mut(); 2]; 2];
+                        for (a, oa) in out.iter_mut().enumerate() {
+                            for (c, o) in oa.iter_mut().enumerate() {
+                                let (d, h) = (2 * td + a, 2 * th + c);
+                                if d < od_n && h < oh_n {
+                                    *o = yp.get().wrapping_add((((b * cout + co) * od_n + d) * oh_n + h) * ow_n);
+                                }
+                            }
                         }
-                    }
-                }
-                let bias = bias.map_or(0.0, |b| b[co]);
-                // SAFETY: the vector kernels are available; `run` gives this call the
-                // products of its tile row; the output lines lie inside y in tile row
-                // (b, td, th), which only this call writes for channel co, and ow_n <= 2 tw
-                simd::run(OutputRow { src, stride: t, tw_n: tl.tw, ow_n, bias, relu, broken, stream, out: &out })
+                        let bias = bias.map_or(0.0, |b| b[co]);
+                        // SAFETY: the vector kernels are available; `run_with` gives this
+                        // call the products of its tile row; the output lines lie inside y
+                        // in tile row (b, td, th), which only this call writes for channel
+                        // co, and ow_n <= 2 tw
+                        simd::run(OutputRow {
+                            src,
+                            stride: t,
+                            tw_n: tl.tw,
+                            ow_n,
+                            bias,
+                            relu,
+                            broken,
+                            stream,
+                            out: &out,
+                        })
+                    };
+                    parts = run_with(&tl, from, to, &products, &u, input, output, state, hook);
+                })
             };
-            run(&tl, from, to, &products, &u, input, output);
-        })
-    }
+            (Some(y), parts)
+        }
+        // SAFETY: `input` as above; no products, so no output
+        None => (None, unsafe { run_with(&tl, from, to, &[], &[], input, |_, _, _, _| {}, state, hook) }),
+    };
+    let dw = grad.map(|gr| gr.finish(parts.into_iter().flatten().collect()));
+    (y, dw)
 }
 
-/// The 27 merged products (`(S_d 3 + S_h) 3 + S_w`, each summing its points in the order
-/// `(P_d, P_h, P_w)` of [`SUMS`]) and their weights: for each product in turn, its points'
-/// `U[u, ci, co]` blocks one after the other. `U` is [`super::weight_transform`] of `w`
-/// with its channel axes swapped (the GEMMs sum over `ci`).
-fn merged(w: &[f32], cout: usize, cin: usize) -> (Vec<Product>, Vec<f32>) {
+/// The 27 merged products: `(S_d 3 + S_h) 3 + S_w`, each summing its points in the order
+/// `(P_d, P_h, P_w)` of [`SUMS`], its weights from offset `u` of [`merged_weights`] (for
+/// `cin x cout` channels: a block of `cin cout` values a point).
+pub(super) fn merged_products_for(cin: usize, cout: usize) -> Vec<Product> {
+    let mut u = 0;
+    (0..27)
+        .map(|p| {
+            let mut points = Vec::new();
+            for &pd in SUMS[p / 9] {
+                for &ph in SUMS[(p / 3) % 3] {
+                    for &pw in SUMS[p % 3] {
+                        points.push((pd * 5 + ph) * 5 + pw);
+                    }
+                }
+            }
+            let pr = Product { p, u, points };
+            u += pr.points.len() * cin * cout;
+            pr
+        })
+        .collect()
+}
+
+/// The weight point (`(u_d 4 + u_h) 4 + u_w` of [`super::weight_transform`]) of input point
+/// `v = (P_d 5 + P_h) 5 + P_w`.
+pub(super) fn weight_point(v: usize) -> usize {
+    (WEIGHT[v / 25] * 4 + WEIGHT[(v / 5) % 5]) * 4 + WEIGHT[v % 5]
+}
+
+/// The merged products' weights: for each product in turn, its points' `U[u, ci, co]`
+/// blocks one after the other. `U` is [`super::weight_transform`] of `w` with its channel
+/// axes swapped (the GEMMs sum over `ci`).
+fn merged_weights(w: &[f32], cout: usize, cin: usize, products: &[Product]) -> Vec<f32> {
     let mut wt = vec![0f32; w.len()];
     for co in 0..cout {
         for ci in 0..cin {
@@ -107,23 +194,14 @@ fn merged(w: &[f32], cout: usize, cin: usize) -> (Vec<Product>, Vec<f32>) {
     }
     let u4 = super::weight_transform(&wt, cin, cout);
     let block = cin * cout;
-    let (mut products, mut u) = (Vec::with_capacity(27), Vec::with_capacity(125 * block));
-    for p in 0..27 {
-        let (sd, sh, sw) = (SUMS[p / 9], SUMS[(p / 3) % 3], SUMS[p % 3]);
-        let start = u.len();
-        let mut points = Vec::new();
-        for &pd in sd {
-            for &ph in sh {
-                for &pw in sw {
-                    points.push((pd * 5 + ph) * 5 + pw);
-                    let up = (WEIGHT[pd] * 4 + WEIGHT[ph]) * 4 + WEIGHT[pw];
-                    u.extend_from_slice(&u4[up * block..][..block]);
-                }
-            }
+    let mut u = Vec::with_capacity(125 * block);
+    for pr in products {
+        debug_assert_eq!(u.len(), pr.u);
+        for &v in &pr.points {
+            u.extend_from_slice(&u4[weight_point(v) * block..][..block]);
         }
-        products.push(Product { p, points, u: start });
     }
-    (products, u)
+    u
 }
 
 /// The input points of one axis from its five values `e0 .. e4`: `(e0 - e2, e1, e2,
@@ -325,7 +403,8 @@ mod tests {
     fn merged_products_cover_every_point_once() {
         let (cout, cin) = (3, 2);
         let w: Vec<f32> = (0..cout * cin * 27).map(|i| i as f32).collect();
-        let (ps, u) = merged(&w, cout, cin);
+        let ps = merged_products_for(cin, cout);
+        let u = merged_weights(&w, cout, cin, &ps);
         let mut seen: Vec<usize> = ps.iter().flat_map(|p| p.points.clone()).collect();
         seen.sort_unstable();
         assert_eq!(seen, (0..125).collect::<Vec<_>>());

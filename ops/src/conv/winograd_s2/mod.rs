@@ -40,6 +40,8 @@
 mod forward;
 #[cfg(target_arch = "x86_64")]
 mod input_grad;
+#[cfg(target_arch = "x86_64")]
+mod weight_grad;
 
 use std::cell::Cell;
 
@@ -50,7 +52,7 @@ use super::winograd::Tiling;
 use crate::parallel::{for_groups, Scratch, SharedMut};
 
 #[cfg(target_arch = "x86_64")]
-pub use forward::forward;
+pub use forward::{forward, forward_and_weight_grad, weight_grad};
 #[cfg(target_arch = "x86_64")]
 pub use input_grad::input_grad;
 
@@ -167,7 +169,40 @@ unsafe fn run(
     input: impl Fn(usize, usize, *mut f32, usize) + Sync,
     output: impl Fn(usize, usize, *const f32, usize) + Sync,
 ) {
+    run_with(tl, from, to, products, u, input, output, || (), |_, _| {});
+}
+
+/// A chunk's input transform as [`run_with`] hands it to its `chunk` hook: the chunk's
+/// tile rows, `V` (point `v` of source channel `c` and tile `j` at `v[c vs + v t + j]`).
+#[cfg(target_arch = "x86_64")]
+struct ChunkV<'a> {
+    rows: std::ops::Range<usize>,
+    v: &'a [f32],
+    vs: usize,
+    t: usize,
+}
+
+/// [`run`] with a state per group of chunks (`state()`, returned in group order) that
+/// `chunk(state, v)` updates after each chunk's input transform, before its products (none
+/// at all when `products` is empty, for a caller that wants only the hook).
+///
+/// # Safety
+/// As for [`run`].
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn run_with<R: Send>(
+    tl: &Tiling,
+    from: Side,
+    to: Side,
+    products: &[Product],
+    u: &[f32],
+    input: impl Fn(usize, usize, *mut f32, usize) + Sync,
+    output: impl Fn(usize, usize, *const f32, usize) + Sync,
+    state: impl Fn() -> R + Sync,
+    chunk: impl Fn(&mut R, &ChunkV) + Sync,
+) -> Vec<R> {
     for_groups(tl.chunks(), |_, range| {
+        let mut st = state();
         // per channel, its points' (products') rows one after the other, a block a
         // little longer than its rows, so that the channels' rows do not all start in one
         // L1 set
@@ -187,6 +222,10 @@ unsafe fn run(
                     assert!(dst.len() > (from.per_tile - 1) * t + tl.tw - 1);
                     input(ch, row, dst.as_mut_ptr(), t);
                 }
+            }
+            chunk(&mut st, &ChunkV { rows: rows.clone(), v, vs, t });
+            if products.is_empty() {
+                continue;
             }
             for pr in products {
                 // V's rows of the product's points, channel by channel within each point
@@ -220,7 +259,8 @@ unsafe fn run(
         }
         // the output transforms may have streamed their stores
         super::simd::fence();
-    });
+        st
+    })
 }
 
 /// Tiles per chunk for `from` and `to` (see [`CHUNK_BYTES`]).
