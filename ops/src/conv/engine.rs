@@ -22,9 +22,10 @@
 //!   gradient;
 //! - the input gradient of a stride-2 3x3x3 convolution of padding 1 (the forward of the
 //!   hourglasses' transposed convolutions) takes the stride-2 Winograd (`winograd_s2/`),
-//!   and so does its forward (the hourglasses' downsampling, and the transposed
-//!   convolutions' input gradient) where it has 64 output channels and 31 output columns
-//!   or more; the other strided forwards take the lane kernel (`lanes.rs`);
+//!   and so do its forward (the hourglasses' downsampling, and the transposed
+//!   convolutions' input gradient) and its weight gradient where it has 64 output
+//!   channels and 31 output columns or more; the other strided forwards and weight
+//!   gradients take the lane kernel (`lanes.rs`);
 //! - every other convolution takes the phase kernels (`phase.rs`): the forward reads the
 //!   input split into its stride phases, the input gradient of a strided convolution (the
 //!   forward of a strided transposed one) is one stride-1 convolution of `dy` per phase
@@ -256,8 +257,9 @@ pub fn backward<T: Float>(
 /// The forward `y = conv(x, w)` (no bias) and the weight gradient `dw` from `dy`, each only
 /// when asked for, of one convolution: a transposed convolution's backward, whose input
 /// gradient is this forward and whose weight gradient is this weight gradient, both of
-/// its `dy` (here `x`). On the lane path both read `x` where it lies, by one plan of
-/// calls; where both take the phase kernels, `x` is split into its phases once for the two
+/// its `dy` (here `x`). On the stride-2 Winograd both come from one input transform of
+/// `x`; on the lane path both read `x` where it lies, by one plan of calls; where both
+/// take the phase kernels, `x` is split into its phases once for the two
 /// (a pass over the largest tensor of the op; the hourglasses' `dy` is 12.6 MB).
 pub fn forward_and_weight_grad<T: Float>(
     g: &Geom,
@@ -302,8 +304,9 @@ pub fn forward_and_weight_grad<T: Float>(
 }
 
 /// The f32 weight gradient by Winograd (`winograd.rs`) where it applies (3x3(x3), stride
-/// 1, dilated ones through their phases), by the lane path's regions (`lanes.rs`) where
-/// it does, else by the phase kernels (`phase.rs`).
+/// 1, dilated ones through their phases), by the stride-2 Winograd (`winograd_s2/`) where
+/// its forward runs, by the lane path's regions (`lanes.rs`) where they do, else by the
+/// phase kernels (`phase.rs`).
 #[cfg(target_arch = "x86_64")]
 fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Option<Vec<T>> {
     let (x32, dy32) = (as_f32(x)?, as_f32(dy)?);

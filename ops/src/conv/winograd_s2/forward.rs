@@ -80,7 +80,7 @@ fn pass(
     let tl = Tiling::of(g.out, [2; 3], batch, super::chunk_tiles(&from, &to));
     let products = merged_products_for(cin, cout);
     let broken = super::broken();
-    let input = |ci: usize, row: usize, dst: *mut f32, t: usize| {
+    let input = |ci: usize, row: usize, dst: *mut f32, pt: usize| {
         let (b, td, th) = tl.tile_row(row);
         let plane = &x[(b * cin + ci) * pin..][..pin];
         let mut lines = [[None; 5]; 5];
@@ -94,8 +94,8 @@ fn pass(
             }
         }
         // SAFETY: the vector kernels are available (`applies`); point v of tile j goes to
-        // dst[v t + j], which `run_with` gives this call
-        unsafe { simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: t }) }
+        // dst[v pt + j], which `run_with` gives this call
+        unsafe { simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: pt }) }
     };
     let grad = dy.map(|dy| Grad::new(g, batch, &tl, dy, &products, broken));
     let state = || grad.as_ref().map(Grad::state);
@@ -147,8 +147,8 @@ fn pass(
             };
             (Some(y), parts)
         }
-        // SAFETY: `input` as above; no products, so no output
-        None => (None, unsafe { run_with(&tl, from, to, &[], &[], input, |_, _, _, _| {}, state, hook) }),
+        // SAFETY: `input` as above; no weights, so no products and no output
+        None => (None, unsafe { run_with(&tl, from, to, &products, &[], input, |_, _, _, _| {}, state, hook) }),
     };
     let dw = grad.map(|gr| gr.finish(parts.into_iter().flatten().collect()));
     (y, dw)

@@ -50,7 +50,7 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
     // SAFETY: every value of dx is written below, by the output transform of its tile row
     unsafe {
         crate::parallel::written(batch * cin * pin, |dxp: crate::parallel::SharedMut<f32>| {
-            let input = |co: usize, row: usize, dst: *mut f32, t: usize| {
+            let input = |co: usize, row: usize, dst: *mut f32, pt: usize| {
                 let (b, td, th) = tl.tile_row(row);
                 let plane = &dy[(b * cout + co) * pout..][..pout];
                 let mut lines = [[None; 3]; 3];
@@ -63,8 +63,8 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
                     }
                 }
                 // SAFETY: the vector kernels are available (`applies`); point v of tile j
-                // goes to dst[v t + j], which `run` gives this call
-                simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: t })
+                // goes to dst[v pt + j], which `run` gives this call
+                simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: pt })
             };
             let output = |ci: usize, row: usize, src: *const f32, t: usize| {
                 let (b, td, th) = tl.tile_row(row);

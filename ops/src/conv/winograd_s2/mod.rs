@@ -1,7 +1,9 @@
 //! Winograd for f32 3x3x3 convolutions of stride 2 and padding 1 (the hourglasses'
 //! downsampling convolutions): their input gradient (`input_grad.rs`), which is also the
-//! forward of the transposed convolutions that upsample, and their forward
-//! (`forward.rs`), which is also the transposed convolutions' input gradient.
+//! forward of the transposed convolutions that upsample, their forward (`forward.rs`),
+//! which is also the transposed convolutions' input gradient, and their weight gradient
+//! (`weight_grad.rs`, the forward's algorithm transposed), which a transposed
+//! convolution's backward computes in one pass with its input gradient.
 //!
 //! **Along one axis** a stride-2 3-tap convolution splits by parity into a one-tap and a
 //! two-tap part, and F(2, 2) computes two values of the two-tap part with three products
@@ -18,20 +20,22 @@
 //! so, it took 1.4x the lane kernel's time (`lanes.rs`) at 32 -> 64 channels (48x32x64),
 //! 1.42-1.81x at 64 and 128. `forward.rs` merges the products that its output transform
 //! only ever adds into one GEMM over several points' channels: 27 GEMMs a tile, over 1
-//! to 8 points' channels, and 27 values for the output transform. That runs in 0.74-0.86x
+//! to 8 points' channels, and 27 values for the output transform. That runs in 0.71-0.89x
 //! the lane kernel's time where a row has 16 tiles or more and the output 64 channels
-//! ([`applies_forward`]); elsewhere the forward keeps the lane kernel.
+//! ([`applies_forward`]); elsewhere the forward, and the weight gradient with it, keep
+//! the lane kernel.
 //! F(4x4x4, 2x2x2) on the input's eight parity phases (a stride-1 2x2x2 convolution over
 //! `8 cin` phase channels, each per-point GEMM summing over all of them) lost to the lane
-//! kernel too: 24-31 ms against 18-23 at 32 -> 64 channels, its 8 MB of transformed weights read from
-//! beyond the cache for every chunk of tiles (see the README's speed section).
+//! kernel too: 24-31 ms against 18-23 at 32 -> 64 channels, its 8 MB of transformed
+//! weights read from beyond the cache for every chunk of tiles (see the README's speed
+//! section).
 //!
 //! Per chunk of tiles ([`run`]): the input transform `V[c_in, v, t]` of the source, one
 //! GEMM per product `M[c_out, p, t] = sum_{v in p, c_in} U[.., c_in, c_out] V[c_in, v, t]` on
 //! the tile kernel (`kernel.rs`, `V`'s rows its right operand as they lie), and the output
 //! transform of `M` into the result. The input gradient's products run in the order of
-//! their weight points, so that each block of `U` is read once a chunk; `V` and `M` are laid out
-//! channel by channel, so that the transforms read and write one contiguous block per
+//! their weight points, so that each block of `U` is read once a chunk; `V` and `M` are
+//! laid out channel by channel, so that the transforms read and write one contiguous block per
 //! channel and row of tiles. The results differ from the direct convolution's by rounding
 //! only; every output value is written once, by the chunk that holds its tile, so the sums
 //! run in a fixed order whatever the threads.
@@ -102,13 +106,16 @@ pub fn applies(g: &Geom) -> bool {
         && g.cin.min(g.cout) >= MIN_CHANNELS
 }
 
-/// Whether the forward of `g`, in f32, runs here ([`forward`]): where [`applies`], with
+/// Whether the forward and the weight gradient of `g`, in f32, run here ([`forward`],
+/// [`weight_grad`], [`forward_and_weight_grad`]): where [`applies`], with
 /// at least 16 tiles a row (31 output columns: the transforms take 16 tiles of a row at
 /// once, one vector lane each) and [`FORWARD_MIN_OUT`] output channels. Against the lane
-/// kernel (two threads, median of 21, same process), in -> out channels at the input
-/// size: 32 -> 64 at 48x32x64 0.74-0.84x the time, 48 -> 64 0.73-0.76x, 64 -> 64
-/// 0.80-0.86x, 32 -> 128 0.74-0.82x; 32 -> 32 1.02-1.15x; at 24x16x32 (8 tiles a row)
-/// 64 -> 64 1.74x, 64 -> 128 1.25-1.42x, 32 -> 64 1.05-1.08x.
+/// kernel (two threads, alternating in one process), the forward, in -> out channels at
+/// the input size: 32 -> 64 at 48x32x64 0.79x the time, 48 -> 64 0.77x, 64 -> 64 0.83x,
+/// 32 -> 128 0.73x, 8 -> 64 0.89x; 32 -> 32 1.00-1.15x; at 24x16x32 (8 tiles a row) 64 ->
+/// 64 1.74x, 64 -> 128 1.25-1.42x, 32 -> 64 1.05-1.08x (the README's speed section). The
+/// weight gradient, from the same transform, gains less (about 0.85-1.0x the lane path's
+/// time at these sizes, forward and weight gradient together 0.78-0.95x).
 pub fn applies_forward(g: &Geom) -> bool {
     applies(g) && g.out[2] >= 31 && g.cout >= FORWARD_MIN_OUT
 }
@@ -149,8 +156,8 @@ struct Product {
 }
 
 /// The chunk loop of the transform. `tl` tiles the result in
-/// chunks; `input(c, row, dst, t)` writes the input transform of source channel `c` and
-/// tile row `row` (point `v` of the row's tile `j` at `dst[v t + j]`, `t` the chunk's
+/// chunks; `input(c, row, dst, pt)` writes the input transform of source channel `c` and
+/// tile row `row` (point `v` of the row's tile `j` at `dst[v pt + j]`, `pt` a chunk's most
 /// tiles); `u` holds the [`Product`]s' weights;
 /// `output(c, row, src, t)` writes result channel `c` of tile row `row` from its products
 /// (product `p` of tile `j` at `src[p t + j]`).
@@ -173,18 +180,21 @@ unsafe fn run(
 }
 
 /// A chunk's input transform as [`run_with`] hands it to its `chunk` hook: the chunk's
-/// tile rows, `V` (point `v` of source channel `c` and tile `j` at `v[c vs + v t + j]`).
+/// tile rows and tiles `t`, `V`, and the offsets in `V` of each product's rows (`offs[i]`
+/// for `products[i]`: its points' rows, channel by channel within each point, `t` tiles
+/// each).
 #[cfg(target_arch = "x86_64")]
 struct ChunkV<'a> {
     rows: std::ops::Range<usize>,
-    v: &'a [f32],
-    vs: usize,
     t: usize,
+    v: &'a [f32],
+    offs: &'a [Vec<usize>],
 }
 
 /// [`run`] with a state per group of chunks (`state()`, returned in group order) that
-/// `chunk(state, v)` updates after each chunk's input transform, before its products (none
-/// at all when `products` is empty, for a caller that wants only the hook).
+/// `chunk(state, v)` updates after each chunk's input transform, before its products (no
+/// products and no output at all when `u` is empty, for a caller that wants only the
+/// hook).
 ///
 /// # Safety
 /// As for [`run`].
@@ -201,17 +211,21 @@ unsafe fn run_with<R: Send>(
     state: impl Fn() -> R + Sync,
     chunk: impl Fn(&mut R, &ChunkV) + Sync,
 ) -> Vec<R> {
+    // V: per channel, its points' rows of `pt` tiles (a chunk's most) one after the other,
+    // a block a little longer than its rows, so that the channels' rows do not all start
+    // in one L1 set; every chunk's rows at the same offsets
+    let pt = tl.chunk_tiles();
+    let (vs, ms) = (from.per_tile * pt + 16, to.per_tile * pt + 16);
+    let offs: Vec<Vec<usize>> = products
+        .iter()
+        .map(|pr| pr.points.iter().flat_map(|&vp| (0..from.channels).map(move |ch| ch * vs + vp * pt)).collect())
+        .collect();
     for_groups(tl.chunks(), |_, range| {
         let mut st = state();
-        // per channel, its points' (products') rows one after the other, a block a
-        // little longer than its rows, so that the channels' rows do not all start in one
-        // L1 set
-        let (vs, ms) = (from.per_tile * tl.chunk_tiles() + 16, to.per_tile * tl.chunk_tiles() + 16);
         // every value of V and M that is read is written first in its chunk (`input`
         // writes every point of its tiles, the tile kernel every product)
         let mut scratch = Scratch::take(from.channels * vs + to.channels * ms);
         let (v, m) = scratch.split_at_mut(from.channels * vs);
-        let mut offs = Vec::new();
         for c in range {
             let rows = tl.chunk(c);
             let t = rows.len() * tl.tw;
@@ -219,29 +233,24 @@ unsafe fn run_with<R: Send>(
             for ch in 0..from.channels {
                 for row in rows.clone() {
                     let dst = &mut v[ch * vs + (row - rows.start) * tl.tw..];
-                    assert!(dst.len() > (from.per_tile - 1) * t + tl.tw - 1);
-                    input(ch, row, dst.as_mut_ptr(), t);
+                    assert!(dst.len() > (from.per_tile - 1) * pt + tl.tw - 1);
+                    input(ch, row, dst.as_mut_ptr(), pt);
                 }
             }
-            chunk(&mut st, &ChunkV { rows: rows.clone(), v, vs, t });
-            if products.is_empty() {
+            chunk(&mut st, &ChunkV { rows: rows.clone(), t, v, offs: &offs });
+            if u.is_empty() {
                 continue;
             }
-            for pr in products {
-                // V's rows of the product's points, channel by channel within each point
-                offs.clear();
-                for &vp in &pr.points {
-                    offs.extend((0..from.channels).map(|ch| ch * vs + vp * t));
-                }
+            for (pr, offs) in products.iter().zip(&offs) {
                 let k = offs.len() * to.channels;
-                // SAFETY: the kernel is available (`applies`); V's rows (`from.channels`
-                // per point, vs apart) hold t tiles each, the product's weights are its
-                // `offs.len() x to.channels`, M's rows of product p (`to.channels`, ms
-                // apart) t each, all this group's own
+                // SAFETY: the kernel is available (`applies`); V's rows at `offs` hold t
+                // tiles each, the product's weights are its `offs.len() x to.channels`,
+                // M's rows of product p (`to.channels`, ms apart) t each, all this group's
+                // own
                 super::kernel::tile_gemm(
                     t,
                     v.as_ptr(),
-                    &offs,
+                    offs,
                     to.channels,
                     &u[pr.u..pr.u + k],
                     None,

@@ -99,12 +99,7 @@ impl<'a> Grad<'a> {
                 };
             }
         }
-        let mut offs = Vec::new();
-        for (pr, &r) in self.products.iter().zip(&self.rows) {
-            offs.clear();
-            for &vp in &pr.points {
-                offs.extend((0..g.cin).map(|ci| ci * cv.vs + vp * t));
-            }
+        for ((pr, &r), offs) in self.products.iter().zip(&self.rows).zip(cv.offs) {
             // SAFETY: the kernel is available; D's rows of product p (`cout`, ds apart)
             // hold t tiles, V's rows at `offs` t each, and the product's block of dU
             // (`offs.len()` rows of ldc) is this group's own
@@ -116,7 +111,7 @@ impl<'a> Grad<'a> {
                     self.ds,
                     &[pr.p * t],
                     cv.v.as_ptr(),
-                    &offs,
+                    offs,
                     &[0],
                     st.du[r * self.ldc..].as_mut_ptr(),
                     self.ldc,
