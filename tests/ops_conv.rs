@@ -929,6 +929,24 @@ proptest! {
     }
 }
 
+/// A 3x3x3 case of stride 2 and padding 1 with a bias (output padding `out_pad` on every
+/// axis, for the transposed convolution of the same sizes).
+fn s2_fixed(batch: usize, cin: usize, cout: usize, size: Vec<usize>, out_pad: usize, seed: u64) -> Case {
+    Case {
+        batch,
+        cin,
+        cout,
+        size,
+        k: vec![3; 3],
+        stride: vec![2; 3],
+        pad: vec![1; 3],
+        dil: vec![1; 3],
+        out_pad: vec![out_pad; 3],
+        bias: true,
+        seed,
+    }
+}
+
 /// The comparison above passes on the hourglasses' shape (odd and even sizes, 8 and 40
 /// channels) and catches a stride-2 Winograd with one sign of its output transform wrong.
 #[test]
@@ -938,19 +956,7 @@ fn a_broken_stride2_winograd_fails_the_comparison() {
         return;
     }
     for (cin, cout, size) in [(8, 40, vec![5, 6, 19]), (40, 8, vec![4, 7, 8])] {
-        let c = Case {
-            batch: 2,
-            cin,
-            cout,
-            size,
-            k: vec![3; 3],
-            stride: vec![2; 3],
-            pad: vec![1; 3],
-            dil: vec![1; 3],
-            out_pad: vec![1; 3],
-            bias: true,
-            seed: 11,
-        };
+        let c = s2_fixed(2, cin, cout, size, 1, 11);
         assert!(s2_matches_f64(&c, false).is_ok(), "{cin} -> {cout}: the sound kernels pass");
         assert!(s2_matches_f64(&c, true).is_err(), "{cin} -> {cout}: the broken kernels must fail");
     }
@@ -1073,19 +1079,7 @@ fn a_broken_stride2_winograd_forward_fails_the_comparison() {
         return;
     }
     for (cin, cout, size) in [(8, 64, vec![3, 4, 62]), (19, 71, vec![6, 1, 95])] {
-        let c = Case {
-            batch: 1,
-            cin,
-            cout,
-            size,
-            k: vec![3; 3],
-            stride: vec![2; 3],
-            pad: vec![1; 3],
-            dil: vec![1; 3],
-            out_pad: vec![0; 3],
-            bias: true,
-            seed: 12,
-        };
+        let c = s2_fixed(1, cin, cout, size, 0, 12);
         assert!(s2_forward_matches_f64(&c, false).is_ok(), "{cin} -> {cout}: the sound kernels pass");
         assert!(s2_forward_matches_f64(&c, true).is_err(), "{cin} -> {cout}: the broken kernels must fail");
         assert!(s2_weight_grad_matches_f64(&c, false).is_ok(), "{cin} -> {cout}: the sound weight gradient passes");

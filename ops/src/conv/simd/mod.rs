@@ -125,6 +125,20 @@ pub unsafe fn store_out<I: Isa>(p: *mut f32, m: I::M, full: bool, v: I::V, strea
     }
 }
 
+/// `N` vectors of consecutive values to `p` by [`store_out`], the first `left` of them
+/// (the rest of a line: vectors past it masked, or not stored).
+///
+/// # Safety
+/// As for [`store_out`], for the first `left.min(16 N)` values from `p`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub unsafe fn store_run<I: Isa, const N: usize>(p: *mut f32, left: usize, vs: [I::V; N], stream: Stream) {
+    for (k, v) in vs.into_iter().enumerate() {
+        let n = left.saturating_sub(16 * k);
+        store_out::<I>(p.wrapping_add(16 * k), I::mask(first(n)), n >= 16, v, stream);
+    }
+}
+
 /// Orders this thread's streaming stores before its later stores (the end of a group of
 /// work, whose completion other threads then see).
 #[cfg(target_arch = "x86_64")]

@@ -368,11 +368,7 @@ impl Kernel for OutputRow<'_> {
                         y1 = I::relu(y1);
                     }
                     // columns 2t, 2t + 1 of each tile, in order
-                    let left = ow_n - 2 * t;
-                    for (k, v) in I::zip(y0, y1).into_iter().enumerate() {
-                        let n = left.saturating_sub(16 * k);
-                        simd::store_out::<I>(o.wrapping_add(2 * t + 16 * k), I::mask(first(n)), n >= 16, v, stream);
-                    }
+                    simd::store_run::<I, 2>(o.wrapping_add(2 * t), ow_n - 2 * t, I::zip(y0, y1), stream);
                 }
             }
             t += 16;

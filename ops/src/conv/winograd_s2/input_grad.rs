@@ -235,11 +235,7 @@ impl Kernel for OutputRow<'_> {
                     // columns 4l, 4l + 2 (even) and 4l + 1, 4l + 3 (odd), then all 64 in order
                     let ([e_lo, e_hi], [o_lo, o_hi]) = (I::zip(y[0], y[2]), I::zip(y[1], y[3]));
                     let ([v0, v1], [v2, v3]) = (I::zip(e_lo, o_lo), I::zip(e_hi, o_hi));
-                    let left = iw_n - 4 * t;
-                    for (k, v) in [v0, v1, v2, v3].into_iter().enumerate() {
-                        let n = left.saturating_sub(16 * k);
-                        simd::store_out::<I>(o.wrapping_add(4 * t + 16 * k), I::mask(first(n)), n >= 16, v, stream);
-                    }
+                    simd::store_run::<I, 4>(o.wrapping_add(4 * t), iw_n - 4 * t, [v0, v1, v2, v3], stream);
                 }
             }
             t += 16;
