@@ -109,18 +109,18 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<
 }
 
 /// [`forward`] through `relu`, every output as the tape's `relu` gives it (`y` where `y >
-/// 0`, else `+0`): inside the Winograd output transforms where they run (f32 stride-1
-/// 3x3(x3) kernels), so no pass over the output is added; else one pass after the forward.
+/// 0`, else `+0`): inside the Winograd output transforms where they run (f32 3x3(x3)
+/// kernels of stride 1, and the stride-2 forward's), so no pass over the output is added;
+/// else one pass after the forward.
 pub fn forward_relu<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
     #[cfg(target_arch = "x86_64")]
-    if super::winograd::applies_forward(g) || super::winograd_s2::applies_forward(g) {
-        if let (Some(x32), Some(w32)) = (as_f32(x), as_f32(w)) {
-            let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
-            return into_t(if super::winograd::applies_forward(g) {
-                super::winograd::forward_relu(g, batch, x32, w32, bias32, true)
-            } else {
-                super::winograd_s2::forward(g, batch, x32, w32, bias32, true)
-            });
+    if let (Some(x32), Some(w32)) = (as_f32(x), as_f32(w)) {
+        let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
+        if super::winograd::applies_forward(g) {
+            return into_t(super::winograd::forward_relu(g, batch, x32, w32, bias32, true));
+        }
+        if super::winograd_s2::applies_forward(g) {
+            return into_t(super::winograd_s2::forward(g, batch, x32, w32, bias32, true));
         }
     }
     let mut y = forward(g, batch, x, w, bias);
@@ -279,13 +279,7 @@ pub fn forward_and_weight_grad<T: Float>(
         }
     }
     #[cfg(target_arch = "x86_64")]
-    if need_y
-        && need_dw
-        && !super::winograd::applies(g)
-        && !super::dilated::applies(g)
-        && !super::winograd_s2::applies_forward(g)
-        && super::phase::enabled()
-    {
+    if need_y && need_dw && !super::winograd::applies(g) && !super::dilated::applies(g) && super::phase::enabled() {
         if let (Some(x32), Some(w32), Some(dy32)) = (as_f32(x), as_f32(w), as_f32(dy)) {
             if super::lanes::applies(g) {
                 // both read x where it lies, by the same calls, each call's two together

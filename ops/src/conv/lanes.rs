@@ -213,9 +213,9 @@ pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
 /// [`forward`] (without bias) and [`weight_grad`] in one pass over the calls: each call's
 /// weight gradient runs right after its forward, while the input under the call's taps,
 /// which both read, is still in cache. The same calls in the same groups: the same bits
-/// as the two apart. On `conv_transpose3d_fwd_bwd`'s backward (the forward and weight
-/// gradient of a stride-2 convolution from 32 to 64 channels at 48x32x64) at 2 threads:
-/// see the README's speed section.
+/// as the two apart. Measured on `conv_transpose3d_fwd_bwd`'s backward (the forward and
+/// weight gradient of a stride-2 convolution from 32 to 64 channels at 48x32x64, which
+/// the stride-2 Winograd takes since) at 2 threads: see the README's speed section.
 #[cfg(target_arch = "x86_64")]
 pub fn forward_and_weight_grad(g: &Geom, batch: usize, x: &[f32], w: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let plan = plan(g, batch);

@@ -22,7 +22,7 @@ use std::mem::MaybeUninit;
 use super::super::geometry::Geom;
 use super::super::simd::{self, first, Isa, Kernel};
 use super::super::winograd::{line_phases, Tiling};
-use super::{run, Side};
+use super::{run_with, Side};
 
 /// Per axis: the input point each product reads (A, B, C, D = 0..4) and the weight point
 /// it multiplies (`w2, w0 + w2, w0, w1` = 0..4).
@@ -63,7 +63,7 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
                     }
                 }
                 // SAFETY: the vector kernels are available (`applies`); point v of tile j
-                // goes to dst[v pt + j], which `run` gives this call
+                // goes to dst[v pt + j], which `run_with` gives this call
                 simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: pt })
             };
             let output = |ci: usize, row: usize, src: *const f32, t: usize| {
@@ -77,12 +77,12 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
                         }
                     }
                 }
-                // SAFETY: the vector kernels are available; `run` gives this call the
+                // SAFETY: the vector kernels are available; `run_with` gives this call the
                 // products of its tile row; the output lines lie inside dx in tile row
                 // (b, td, th), which only this call writes for channel ci, and iw_n <= 4 tw
                 simd::run(OutputRow { src, stride: t, tw_n: tl.tw, iw_n, broken, stream, out: &out })
             };
-            run(&tl, from, to, &products, &u, input, output);
+            run_with(&tl, from, to, &products, &u, input, output, || (), |_, _| {});
         })
     }
 }

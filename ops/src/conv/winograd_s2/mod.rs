@@ -30,7 +30,7 @@
 //! weights read from beyond the cache for every chunk of tiles (see the README's speed
 //! section).
 //!
-//! Per chunk of tiles ([`run`]): the input transform `V[c_in, v, t]` of the source, one
+//! Per chunk of tiles ([`run_with`]): the input transform `V[c_in, v, t]` of the source, one
 //! GEMM per product `M[c_out, p, t] = sum_{v in p, c_in} U[.., c_in, c_out] V[c_in, v, t]` on
 //! the tile kernel (`kernel.rs`, `V`'s rows its right operand as they lie), and the output
 //! transform of `M` into the result. The input gradient's products run in the order of
@@ -144,7 +144,7 @@ struct Side {
     per_tile: usize,
 }
 
-/// One GEMM of [`run`]: product `p` sums, over the source channels of each of its input
+/// One GEMM of [`run_with`]: product `p` sums, over the source channels of each of its input
 /// `points` in turn, `U` rows from offset `u` (`points.len() x from.channels` rows of
 /// `to.channels` weights). The input gradient's products read one point each; the
 /// forward's merge the points whose products its output transform only ever adds.
@@ -153,30 +153,6 @@ struct Product {
     p: usize,
     points: Vec<usize>,
     u: usize,
-}
-
-/// The chunk loop of the transform. `tl` tiles the result in
-/// chunks; `input(c, row, dst, pt)` writes the input transform of source channel `c` and
-/// tile row `row` (point `v` of the row's tile `j` at `dst[v pt + j]`, `pt` a chunk's most
-/// tiles); `u` holds the [`Product`]s' weights;
-/// `output(c, row, src, t)` writes result channel `c` of tile row `row` from its products
-/// (product `p` of tile `j` at `src[p t + j]`).
-///
-/// # Safety
-/// `input` writes every point of every tile of its row and nothing else of `dst`;
-/// `output` writes only the result values of its channel and tile row (which no other
-/// row's call writes).
-#[cfg(target_arch = "x86_64")]
-unsafe fn run(
-    tl: &Tiling,
-    from: Side,
-    to: Side,
-    products: &[Product],
-    u: &[f32],
-    input: impl Fn(usize, usize, *mut f32, usize) + Sync,
-    output: impl Fn(usize, usize, *const f32, usize) + Sync,
-) {
-    run_with(tl, from, to, products, u, input, output, || (), |_, _| {});
 }
 
 /// A chunk's input transform as [`run_with`] hands it to its `chunk` hook: the chunk's
@@ -191,13 +167,20 @@ struct ChunkV<'a> {
     offs: &'a [Vec<usize>],
 }
 
-/// [`run`] with a state per group of chunks (`state()`, returned in group order) that
-/// `chunk(state, v)` updates after each chunk's input transform, before its products (no
+/// The chunk loop of the transform. `tl` tiles the result in chunks; `input(c, row, dst,
+/// pt)` writes the input transform of source channel `c` and tile row `row` (point `v` of
+/// the row's tile `j` at `dst[v pt + j]`, `pt` a chunk's most tiles); `u` holds the
+/// [`Product`]s' weights; `output(c, row, src, t)` writes result channel `c` of tile row
+/// `row` from its products (product `p` of tile `j` at `src[p t + j]`, `t` the chunk's
+/// tiles). A state per group of chunks (`state()`, returned in group order) is updated
+/// by `chunk(state, v)` after each chunk's input transform, before its products (no
 /// products and no output at all when `u` is empty, for a caller that wants only the
 /// hook).
 ///
 /// # Safety
-/// As for [`run`].
+/// `input` writes every point of every tile of its row and nothing else of `dst`;
+/// `output` writes only the result values of its channel and tile row (which no other
+/// row's call writes).
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn run_with<R: Send>(
