@@ -73,6 +73,11 @@ struct ParityArgs {
     /// Only the cases whose name contains this text.
     #[arg(long)]
     filter: Option<String>,
+    /// With --dtype f32: a report of tools/torch_f32.py on the same file (PyTorch's own f32
+    /// errors); every tensor's error is printed beside PyTorch's, and the run fails where
+    /// ours exceeds twice PyTorch's (plus a floor of 5e-7).
+    #[arg(long)]
+    torch_f32: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -490,6 +495,20 @@ fn main() -> ExitCode {
 }
 
 fn run_parity(a: ParityArgs) -> ExitCode {
+    let report = match &a.torch_f32 {
+        Some(_) if a.dtype != Precision::F32 => {
+            eprintln!("scve parity: --torch-f32 compares f32 errors; add --dtype f32");
+            return ExitCode::from(2);
+        }
+        Some(p) => match parity::torch_f32::TorchF32::read(p) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                eprintln!("scve parity: --torch-f32 {e}");
+                return ExitCode::from(2);
+            }
+        },
+        None => None,
+    };
     let results = match parity::run_file_with(&a.file, a.dtype, a.filter.as_deref(), |r| println!("{r}")) {
         Ok(r) => r,
         Err(e) => {
@@ -499,8 +518,25 @@ fn run_parity(a: ParityArgs) -> ExitCode {
     };
     let s = Summary::of(&results);
     println!("{s}");
+    let mut worse = 0;
+    if let Some(report) = &report {
+        match parity::torch_f32::versus(&results, report) {
+            Ok(rows) => {
+                println!("f32 error against PyTorch {}'s own f32 error on the same cases:", report.torch);
+                for v in &rows {
+                    println!("{v}");
+                }
+                worse = rows.iter().filter(|v| !v.ok()).count();
+                println!("{} of {} tensors within 2x of PyTorch's f32 error", rows.len() - worse, rows.len());
+            }
+            Err(e) => {
+                eprintln!("scve parity: --torch-f32: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
     // a skipped case proves nothing: it fails the run as a failed one does
-    if s.failed > 0 || s.skipped > 0 {
+    if s.failed > 0 || s.skipped > 0 || worse > 0 {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS

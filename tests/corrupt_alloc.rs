@@ -136,4 +136,85 @@ fn huge_headers_allocate_little() {
         assert!(*peak < BOUND, "{what}: {peak} bytes allocated for a corrupted header (bound {BOUND})");
     }
     eprintln!("peak allocations: {peaks:?}");
+
+    // Files of at most 100 bytes whose numbers claim terabytes: what a reader may hold
+    // then is its own fixed buffers, nothing the header asked for.
+    let mut small = Vec::new();
+    let mut pfm = b"Pf\n1048576 1048576\n-1\n".to_vec();
+    pfm.resize(100, 0);
+    small.push(("pfm", pfm, Reader::Pfm));
+    // PNG: signature, an IHDR claiming 60000 x 60000 RGB, an empty IDAT, IEND
+    let png = {
+        let tiny = common::with_png_size(std::fs::read(&src).unwrap(), 60000, 60000);
+        let mut b = tiny[..33].to_vec();
+        b.extend_from_slice(&[0, 0, 0, 0, b'I', b'D', b'A', b'T', 0x35, 0xaf, 0x06, 0x1e]);
+        b.extend_from_slice(&[0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xae, 0x42, 0x60, 0x82]);
+        b
+    };
+    small.push(("png view", png.clone(), Reader::Rgb));
+    small.push(("png disparity", png, Reader::Disparity));
+    // safetensors: one tensor of 2^40 floats
+    let header = br#"{"a":{"dtype":"F32","shape":[1099511627776],"data_offsets":[0,4398046511104]}}"#;
+    let mut st = (header.len() as u64).to_le_bytes().to_vec();
+    st.extend_from_slice(header);
+    small.push(("safetensors", st, Reader::Safetensors));
+    // a zip archive: a local header claiming 4 GB of data, an end record claiming a
+    // central directory of 4 GB holding 65535 entries
+    let mut z = b"PK\x03\x04".to_vec();
+    z.extend_from_slice(&[20, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]);
+    z.extend_from_slice(&[0xff; 8]);
+    z.extend_from_slice(&[1, 0, 0, 0, b'a']);
+    z.extend_from_slice(b"PK\x05\x06");
+    z.extend_from_slice(&[0, 0, 0, 0, 0xff, 0xff, 0xff, 0xff]);
+    z.extend_from_slice(&[0xff, 0xff, 0xff, 0xff, 0, 0, 0, 0, 0, 0]);
+    small.push(("torch zip", z, Reader::Torch("huge-small.ckpt")));
+    // the legacy format's first 100 bytes (its pickles cut short)
+    small.push(("torch legacy", legacy[..100].to_vec(), Reader::Torch("huge-small.tar")));
+    small.push(("list", b"a.png b.png c.pfm\n".repeat(5).to_vec(), Reader::List));
+    small.push(("toml", b"maxdisp = 18446744073709551615\nepochs = 4611686018427387904\n".to_vec(), Reader::Toml));
+    let mut small_peaks = Vec::new();
+    for (what, bytes, reader) in small {
+        assert!(bytes.len() <= 100, "{what}: {} bytes", bytes.len());
+        let name = match reader {
+            Reader::Torch(n) => n,
+            _ => "huge-small.bin",
+        };
+        let p = tmp(name);
+        std::fs::write(&p, &bytes).unwrap();
+        let base = LIVE.load(Ordering::Relaxed);
+        PEAK.store(base, Ordering::Relaxed);
+        let failed = match reader {
+            Reader::Pfm => scve::data::pfm::read_pfm(&p).is_err(),
+            Reader::Rgb => scve::data::image_io::read_rgb(&p).is_err(),
+            Reader::Disparity => scve::data::image_io::read_disparity_u16(&p).is_err(),
+            Reader::Safetensors => autograd::TensorFile::read(&p).is_err(),
+            Reader::Torch(_) => scve::checkpoint::read_any(&p).is_err(),
+            Reader::List => scve::data::dataset::read_list(&p, std::path::Path::new("/data")).is_ok(),
+            Reader::Toml => scve::train::config::TrainOptions::read_toml(&p)
+                .map_err(|e| e.to_string())
+                .and_then(|o| o.over(Default::default()).and_then(scve::train::config::TrainConfig::resolve).map(|_| ()))
+                .is_err(),
+        };
+        assert!(failed, "{what}: the 100-byte file must be rejected (a list must read)");
+        small_peaks.push((what, PEAK.load(Ordering::Relaxed) - base));
+    }
+    eprintln!("peak allocations, 100-byte files: {small_peaks:?}");
+    for (what, peak) in &small_peaks {
+        assert!(*peak < SMALL_BOUND, "{what}: {peak} bytes allocated for a 100-byte file (bound {SMALL_BOUND})");
+    }
 }
+
+/// Which reader a 100-byte case goes to.
+enum Reader {
+    Pfm,
+    Rgb,
+    Disparity,
+    Safetensors,
+    Torch(&'static str),
+    List,
+    Toml,
+}
+
+/// What a reader may hold for a 100-byte file: its fixed buffers (a PNG decoder's inflate
+/// window and line buffers, a file read whole), never what the header claims.
+const SMALL_BOUND: usize = 256 << 10;

@@ -142,6 +142,18 @@ proptest! {
         check_reader("z.ckpt", &b, |p| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None))?;
     }
 
+    /// PyTorch checkpoints read directly, as `eval`, `infer` and `predict --weights X.ckpt`
+    /// read them (converted in memory, the network built and loaded strictly): zip and
+    /// legacy formats.
+    #[test]
+    fn torch_checkpoints_read_directly(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>(),
+                                       zip in any::<bool>()) {
+        let (good, name) = if zip { (fixture("psmnet_tiny_zip.ckpt"), "d.ckpt") } else { (fixture("psmnet_tiny_legacy.tar"), "d.tar") };
+        check_reader(name, &corrupt(&good, kind, at, byte), |p| {
+            scve::checkpoint::load_network(p, Some(models::Kind::PsmNet), Some(16)).map(|_| ())
+        })?;
+    }
+
     /// List files: a good read names only pairs of three columns, else an error naming
     /// the list.
     #[test]
@@ -269,6 +281,67 @@ fn torch_zip_header_numbers_are_checked() {
             if let Err(e) = scve::checkpoint::convert(&p, &out, models::Kind::PsmNet, 16, None) {
                 assert!(e.contains("zh.ckpt"), "{e}");
             }
+        }
+    }
+}
+
+/// A run folder (tiny SCVE, one epoch) made once for the resume cases.
+fn trained_run() -> PathBuf {
+    static RUN: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    RUN.get_or_init(|| {
+        let d = tmp("run");
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_scve"))
+            .args(["train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic-train", "4"])
+            .args(["--synthetic-test", "2", "--batch-size", "2", "--epochs", "1", "--threads=1", "-q", "--out"])
+            .arg(&d)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        d
+    })
+    .clone()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// `scve train --config RUN/config.toml --resume` with that file corrupted: an error
+    /// naming the file (or, where the corruption still parses, naming the options that
+    /// differ from the checkpoint's), or a resume that runs; never a panic, and the
+    /// checkpoint stays as it was.
+    #[test]
+    fn run_config_corruption_on_resume(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
+        let run = trained_run();
+        let case = tmp("resume-case");
+        let _ = std::fs::remove_dir_all(&case);
+        std::fs::create_dir_all(&case).unwrap();
+        for e in std::fs::read_dir(&run).unwrap() {
+            let e = e.unwrap();
+            if e.file_type().unwrap().is_file() {
+                std::fs::copy(e.path(), case.join(e.file_name())).unwrap();
+            }
+        }
+        let good = std::fs::read(run.join("config.toml")).unwrap();
+        let bad = corrupt(&good, kind, at, byte);
+        let config = case.join("config.toml");
+        std::fs::write(&config, &bad).unwrap();
+        // a corruption that parses into a longer run would train it: at most one epoch more
+        if let Ok(o) = scve::train::config::TrainOptions::read_toml(&config) {
+            prop_assume!(o.epochs.is_none_or(|e| e <= 2));
+        }
+        let ckpt = std::fs::read(case.join("checkpoint_000001.safetensors")).unwrap();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_scve"))
+            .args(["train", "--resume", "-q", "--threads=1", "--config"])
+            .arg(&config)
+            .arg("--out")
+            .arg(&case)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        prop_assert!(!err.contains("panicked"), "{}", err);
+        if !out.status.success() {
+            prop_assert!(err.contains(&config.display().to_string()) || err.contains("--resume"), "{}", err);
+            prop_assert_eq!(std::fs::read(case.join("checkpoint_000001.safetensors")).unwrap(), ckpt);
         }
     }
 }

@@ -1,8 +1,9 @@
 //! Killed runs leave a clean record: a tiny run killed (SIGKILL) mid-epoch, inside a
 //! checkpoint write and between a checkpoint and its validation, resumed each time, ends
 //! with the same final weights and the same metrics.jsonl rows, each once, as a run that
-//! was never interrupted. Also: one run per folder (a lock naming the holder, stale after a
-//! crash) and a resume with other options names the keys that differ.
+//! was never interrupted. Also: one run per folder (a lock naming the holder, released by
+//! the system when the holder is killed) and a resume with other options names the keys
+//! that differ.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
@@ -104,7 +105,7 @@ fn killed_and_resumed_runs_match_an_uninterrupted_one() {
     let (ra, rb) = (log_rows(&a), log_rows(&b));
     assert_eq!(ra.len(), 3 * 3 + 4, "9 train rows and 4 validations");
     assert_eq!(ra, rb, "the log of the killed run, row for row");
-    assert!(!b.join(".lock").exists() && !a.join(".lock").exists(), "the lock is released");
+    assert!(lock_is_free(&a) && lock_is_free(&b), "the lock is released");
     let stray: Vec<_> = std::fs::read_dir(&b)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
@@ -117,12 +118,18 @@ fn killed_and_resumed_runs_match_an_uninterrupted_one() {
     assert_eq!((c.loss.len(), c.val_epe.len()), (9, 4));
 }
 
+/// Whether another process could take the run lock of `dir` now.
+fn lock_is_free(dir: &Path) -> bool {
+    let f = std::fs::OpenOptions::new().read(true).write(true).open(dir.join(".lock")).unwrap();
+    f.try_lock().is_ok()
+}
+
 #[test]
-fn one_run_per_folder_and_stale_locks() {
+fn one_run_per_folder_and_killed_holders() {
     let d = dir("lock");
     std::fs::create_dir_all(&d).unwrap();
     // a live holder: this test's own process
-    std::fs::write(d.join(".lock"), format!("{}\n", std::process::id())).unwrap();
+    let held = scve::train::record::RunLock::take(&d).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_scve")).args(ARGS).arg("--out").arg(&d).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
@@ -130,16 +137,21 @@ fn one_run_per_folder_and_stale_locks() {
         err.contains(&d.display().to_string()) && err.contains(&format!("process {}", std::process::id())),
         "{err}"
     );
-    // a stale one: a process that has ended
-    let mut gone = Command::new("true").spawn().unwrap();
-    let pid = gone.id();
-    gone.wait().unwrap();
-    std::fs::write(d.join(".lock"), format!("{pid}\n")).unwrap();
+    drop(held);
+    assert!(lock_is_free(&d), "released when its holder drops it");
+    // a holder killed with SIGKILL (held in its first checkpoint write): the system releases
+    // its lock, the file stays with its id, and the next run takes the folder
+    let child = start(&d, false, &[("SCVE_TEST_HOLD_WRITE_MS", "3000")]);
+    let pid = child.id().to_string();
+    kill_when(child, "the lock", || {
+        std::fs::read_to_string(d.join(".lock")).is_ok_and(|t| t.trim() == pid) && !lock_is_free(&d)
+    });
+    assert!(d.join(".lock").exists() && lock_is_free(&d), "a killed holder's lock is free");
     let mut args = ARGS.to_vec();
     args[14] = "1";
     let out = Command::new(env!("CARGO_BIN_EXE_scve")).args(&args).arg("--out").arg(&d).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(!d.join(".lock").exists());
+    assert!(lock_is_free(&d));
 }
 
 #[test]

@@ -37,3 +37,12 @@ fn universality_cases_pass_in_f64() {
 fn universality_cases_pass_in_f32() {
     check("parity/universality.json", 4, Precision::F32);
 }
+
+/// PSMNet and PSMNet-TH in f32: every output, buffer and gradient within 2x of PyTorch's own
+/// f32 error on the same case, with the convolutions on their direct kernels (by Winograd
+/// the network outputs reach 3-4x PyTorch's error, inside the f32 rule; docs/testing.md).
+#[test]
+fn universality_f32_error_within_2x_of_pytorch() {
+    let Some(path) = common::shared_file("parity/universality.json") else { return };
+    common::f32_within_torch(&path, "universality.json", false);
+}

@@ -4,6 +4,8 @@
 //! the random-shape cases of tests/fixtures/parity/sweep.json (`tools/parity_sweep.py ops
 //! --seed 4`: strides, paddings, dilations, output paddings, odd sizes, empty masks, ties).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use scve::parity::{run_file, Precision, Status};
@@ -47,6 +49,21 @@ fn random_shape_cases_pass_in_f64() {
 #[test]
 fn random_shape_cases_pass_in_f32() {
     check(&sweep(), Precision::F32, 119);
+}
+
+/// Our f32 error within 2x of PyTorch's own f32 error on every tensor of every op case
+/// (tests/fixtures/parity/torch_f32/, from `tools/torch_f32.py`), with the convolutions on
+/// their direct kernels. The Winograd convolutions trade accuracy for speed (their f32 error
+/// on the 2-D 3x3 cases is 8-21x PyTorch's, still inside the f32 rule; docs/testing.md).
+#[test]
+fn op_cases_f32_error_within_2x_of_pytorch() {
+    common::f32_within_torch(&fixture(), "ops.json", false);
+}
+
+#[test]
+fn random_shape_cases_f32_error_within_2x_of_pytorch() {
+    common::f32_within_torch(&sweep(), "sweep.json", true);
+    common::f32_within_torch(&sweep(), "sweep.json", false);
 }
 
 #[test]

@@ -26,18 +26,21 @@ pub fn pixel_ce<T: Float>(prob: &Var<T>, gt_prob: &Var<T>, mask: &ArrayD<T>) -> 
     let (ps, gs) = (pr.as_slice().expect("contiguous"), gt.as_slice().expect("contiguous"));
     let ms: Vec<bool> = mask.iter().map(|&m| m > T::from_f64(0.5)).collect();
     let eps = T::from_f64(EPS);
-    let mut total = T::zero();
+    // The sum runs in f64 whatever T is: a serial f32 sum of millions of positive terms
+    // rounds each small term against a large total, always the same way (3.6e-3 relative
+    // low at 2 x 48 x 256 x 256 terms, where PyTorch's pairwise sum is within 2e-8).
+    let mut total = 0.0f64;
     for bi in 0..b {
         for k in 0..d {
             for j in 0..p {
                 if ms[bi * p + j] {
                     let i = ops::layout::plane_start(bi, k, d, p) + j;
-                    total -= gs[i] * (ps[i] + eps).ln_fast();
+                    total -= (gs[i] * (ps[i] + eps).ln_fast()).as_f64();
                 }
             }
         }
     }
-    let y = ArrayD::from_elem(IxDyn(&[]), total * inv);
+    let y = ArrayD::from_elem(IxDyn(&[]), T::from_f64(total * inv.as_f64()));
     drop((pr, gt));
     prob.graph().op("pixel_ce", y, &[prob, gt_prob], move |g, need| {
         let g = *g.iter().next().expect("scalar") * inv;

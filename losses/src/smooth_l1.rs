@@ -22,14 +22,16 @@ pub fn smooth_l1<T: Float>(pred: &Var<T>, target: &Var<T>, mask: &ArrayD<T>) -> 
     let n = crate::mask::count(mask);
     let inv = if n == 0 { T::zero() } else { T::from_f64(1.0 / n as f64) };
     let half = T::from_f64(0.5);
-    let mut total = T::zero();
+    // summed in f64 whatever T is: a serial f32 sum over a batch's pixels drifts (see
+    // `pixel_ce`)
+    let mut total = 0.0f64;
     for ((&p, &t), &m) in pred.value().iter().zip(target.value().iter()).zip(mask.iter()) {
         if m > half {
             let x = (p - t).abs();
-            total += if x < T::one() { half * x * x } else { x - half };
+            total += (if x < T::one() { half * x * x } else { x - half }).as_f64();
         }
     }
-    let y = ArrayD::from_elem(autograd::ndarray::IxDyn(&[]), total * inv);
+    let y = ArrayD::from_elem(autograd::ndarray::IxDyn(&[]), T::from_f64(total * inv.as_f64()));
     let (pv, tv, mv) = (pred.shared(), target.shared(), mask.clone());
     // the kinks: |x| = 1 between the two pieces (0 is smooth)
     pred.graph()

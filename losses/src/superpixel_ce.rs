@@ -93,16 +93,17 @@ pub fn superpixel_ce<T: Float>(
             (lp, lg)
         },
     );
-    let mut total = T::zero();
+    // summed in f64 whatever T is (see `pixel_ce`)
+    let mut total = 0.0f64;
     for (bd, (lp, lg)) in pooled.iter().enumerate() {
         let bi = bd / d;
         for sg in 0..ns {
             if count[bi * ns + sg] > 0 {
-                total -= lg[sg].exp() * lp[sg];
+                total -= (lg[sg].exp() * lp[sg]).as_f64();
             }
         }
     }
-    let y = ArrayD::from_elem(IxDyn(&[]), total * inv_n);
+    let y = ArrayD::from_elem(IxDyn(&[]), T::from_f64(total * inv_n.as_f64()));
     drop((pr, gt));
     prob.graph().op("superpixel_ce", y, &[prob, gt_prob], move |g, need| {
         let g = *g.iter().next().expect("scalar") * inv_n;

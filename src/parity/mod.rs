@@ -7,6 +7,7 @@
 mod attrs;
 mod model_cases;
 mod op_cases;
+pub mod torch_f32;
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -33,13 +34,16 @@ pub enum Status {
     Skip(String),
 }
 
-/// One case's result: its worst errors over every compared tensor.
+/// One case's result: its worst errors over every compared tensor, and each tensor's error
+/// by its rule's measure ([`Rule::measure`]).
 #[derive(Clone, Debug)]
 pub struct CaseResult {
     pub name: String,
     pub status: Status,
     pub max_abs: f64,
     pub max_rel: f64,
+    /// `("output y" | "grad x" | "buffer k", error)` in the order compared.
+    pub errors: Vec<(String, f64)>,
 }
 
 impl fmt::Display for CaseResult {
@@ -92,6 +96,36 @@ pub enum Rule {
     Most { rtol: f64, atol: f64, frac: f64 },
     /// `||got - want|| / ||want|| <= tol` (parameter gradients of a network in f32).
     RelL2(f64),
+}
+
+impl Rule {
+    /// The one number by which a tensor's error is reported and set beside PyTorch's own f32
+    /// error (`tools/torch_f32.py` computes the same): `max |got - want| / max |want|` for
+    /// [`Rule::All`]; the 99.9th percentile of `|got - want| / max |want|` (the sorted
+    /// errors' element `ceil(0.999 n) - 1`) for [`Rule::Most`]; the relative L2 error for
+    /// [`Rule::RelL2`]. Each divides by 1 instead where the reference is all zeros; a NaN
+    /// error measures infinite.
+    pub fn measure(self, got: &[f64], want: &[f64]) -> f64 {
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let per = |x: f64| if scale > 0.0 { x / scale } else { x };
+        let nan_inf = |e: f64| if e.is_nan() { f64::INFINITY } else { e };
+        match self {
+            Rule::All { .. } => per(got.iter().zip(want).map(|(g, w)| nan_inf((g - w).abs())).fold(0.0, f64::max)),
+            Rule::Most { .. } => {
+                if want.is_empty() {
+                    return 0.0;
+                }
+                let mut e: Vec<f64> = got.iter().zip(want).map(|(g, w)| nan_inf((g - w).abs())).collect();
+                e.sort_by(f64::total_cmp);
+                per(e[((0.999 * e.len() as f64).ceil() as usize).max(1) - 1])
+            }
+            Rule::RelL2(_) => {
+                let num = got.iter().zip(want).map(|(g, w)| (g - w).powi(2)).sum::<f64>().sqrt();
+                let den = want.iter().map(|w| w * w).sum::<f64>().sqrt();
+                nan_inf(if den > 0.0 { num / den } else { num })
+            }
+        }
+    }
 }
 
 /// The rules of a run: for values (outputs, losses, buffers) and for gradients.
@@ -149,7 +183,8 @@ pub fn run_file(path: &Path, precision: Precision, filter: Option<&str>) -> Resu
 }
 
 fn run_case<T: Float>(file: &ParityFile, case: &Case, rules: Rules) -> CaseResult {
-    let mut result = CaseResult { name: case.name.clone(), status: Status::Pass, max_abs: 0.0, max_rel: 0.0 };
+    let mut result =
+        CaseResult { name: case.name.clone(), status: Status::Pass, max_abs: 0.0, max_rel: 0.0, errors: Vec::new() };
     let outcome = if case.outputs.is_empty() && case.grads.is_empty() {
         // nothing to compare: a case that cannot fail is a failed case
         Err(format!("case {}: no outputs and no gradients to compare", case.name))
@@ -212,6 +247,7 @@ fn check(
     };
     result.max_abs = result.max_abs.max(abs);
     result.max_rel = result.max_rel.max(rel);
+    result.errors.push((what.to_string(), rule.measure(got, &want)));
     if !ok && result.status == Status::Pass {
         result.status = Status::Fail(format!("{what} outside tolerance ({how})"));
     }

@@ -3,52 +3,50 @@
 //! step) row once, rows after the checkpoint dropped, a torn last line removed), and the
 //! check that a resume asks for the options its checkpoint was trained with.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde_json::Value;
 
-/// The lock of a run folder: `.lock` holding the owner's process id, removed when dropped.
-/// A lock whose process no longer runs (a killed run) is stale and taken over.
+/// The lock of a run folder: an exclusive lock of the operating system on `.lock`
+/// (`File::try_lock`: `flock` on Unix, `LockFileEx` on Windows), held while the value
+/// lives. The system releases it when the process ends however it ends, so a killed run
+/// never blocks its folder, on every platform. The file holds the owner's process id, for
+/// the message another run gets; it stays in the folder (removing it on release would let
+/// a second run lock a new file while a third still waits on the old one).
 pub struct RunLock {
-    path: PathBuf,
+    _file: std::fs::File,
 }
 
 impl RunLock {
     /// Takes the lock of `dir`, or fails naming the folder and the process that holds it.
     pub fn take(dir: &Path) -> Result<RunLock, String> {
+        use std::io::{Read, Seek, Write};
         let path = dir.join(".lock");
-        let me = std::process::id();
-        for _ in 0..2 {
-            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
-                Ok(mut f) => {
-                    use std::io::Write;
-                    writeln!(f, "{me}").map_err(|e| format!("{}: {e}", path.display()))?;
-                    remove_stale_temporaries(dir);
-                    return Ok(RunLock { path });
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let owner = std::fs::read_to_string(&path).unwrap_or_default().trim().parse::<u32>().ok();
-                    if let Some(pid) = owner.filter(|&p| p != me && process_alive(p)) {
-                        return Err(format!(
-                            "{}: another run (process {pid}) is training in this folder (lock {}); wait for it \
-                             or choose another --out",
-                            dir.display(),
-                            path.display()
-                        ));
-                    }
-                    // stale (its process is gone) or unreadable: take it over
-                    std::fs::remove_file(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-                }
-                Err(e) => return Err(format!("{}: {e}", path.display())),
+        let at = |e: std::io::Error| format!("{}: {e}", path.display());
+        // read and write, never truncated before the lock is ours: the holder's id stays
+        let mut f =
+            std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(at)?;
+        match f.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut text = String::new();
+                let _ = f.read_to_string(&mut text);
+                let who = match text.trim().parse::<u32>() {
+                    Ok(pid) => format!("process {pid}"),
+                    Err(_) => "another process".to_string(),
+                };
+                return Err(format!(
+                    "{}: another run ({who}) is training in this folder (lock {}); wait for it or choose \
+                     another --out",
+                    dir.display(),
+                    path.display()
+                ));
             }
+            Err(std::fs::TryLockError::Error(e)) => return Err(at(e)),
         }
-        Err(format!("{}: could not take the lock", path.display()))
-    }
-}
-
-impl Drop for RunLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
+        f.set_len(0).and_then(|()| f.rewind()).and_then(|()| writeln!(f, "{}", std::process::id())).map_err(at)?;
+        remove_stale_temporaries(dir);
+        Ok(RunLock { _file: f })
     }
 }
 
@@ -61,15 +59,6 @@ fn remove_stale_temporaries(dir: &Path) {
         if name.starts_with('.') && name.ends_with(".tmp") {
             let _ = std::fs::remove_file(e.path());
         }
-    }
-}
-
-/// Whether process `pid` runs (Linux: `/proc/PID`; elsewhere every owner counts as alive).
-fn process_alive(pid: u32) -> bool {
-    if cfg!(target_os = "linux") {
-        Path::new(&format!("/proc/{pid}")).exists()
-    } else {
-        true
     }
 }
 
