@@ -316,3 +316,45 @@ fn parity_cases_that_prove_nothing_fail() {
         assert!(text.contains(want), "{want}: {text}");
     }
 }
+
+/// A full disk in the middle of `predict` over a list: the error names the file that could
+/// not be written, the outputs of the pairs before it stay whole (the same bytes as an
+/// undisturbed run), nothing of the failed pair and no temporary file is left.
+#[test]
+fn predict_on_a_full_disk_keeps_what_it_wrote() {
+    let root = std::env::temp_dir().join(format!("scve-predict-full-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let data = root.join("data");
+    let s = |p: &std::path::Path| p.display().to_string();
+    let out = scve(&["synth", "--out", &s(&data), "--count", "4", "--size", "64x128", "--maxdisp", "16", "-q"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let run = |dir: &std::path::Path, fail: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_scve"));
+        c.args(["predict", "-q", "--threads=1", "--format", "kitti,pfm", "--datapath", &s(&data), "--testlist"])
+            .arg(data.join("list.txt"))
+            .arg("--out")
+            .arg(dir);
+        if let Some(f) = fail {
+            c.env("SCVE_TEST_FAIL_WRITES", f);
+        }
+        c.output().unwrap()
+    };
+    let (whole, full) = (root.join("whole"), root.join("full"));
+    assert!(run(&whole, None).status.success());
+    // the third pair's PFM fails as on a full disk
+    let out = run(&full, Some("pfm/000002.pfm"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains(&s(&full.join("pfm/000002.pfm"))) && err.contains("no space left"), "{err}");
+    for name in ["000000", "000001"] {
+        for (dir, ext) in [("disp_0", "png"), ("pfm", "pfm")] {
+            let rel = format!("{dir}/{name}.{ext}");
+            assert_eq!(std::fs::read(full.join(&rel)).unwrap(), std::fs::read(whole.join(&rel)).unwrap(), "{rel}");
+        }
+    }
+    assert!(!full.join("pfm/000002.pfm").exists() && !full.join("pfm/000003.pfm").exists());
+    for dir in ["disp_0", "pfm"] {
+        let stray = std::fs::read_dir(full.join(dir)).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().ends_with(".tmp"));
+        assert!(!stray, "no temporary file left in {dir}");
+    }
+}
