@@ -22,8 +22,19 @@ struct Cli {
     /// No progress bars.
     #[arg(short, long, global = true)]
     quiet: bool,
+    /// f32 convolutions: fast (Winograd F(4x4, 3x3) in 2-D; f32 error 2-7x PyTorch's direct
+    /// convolution's) or accurate (F(2x2, 3x3) only; within 2x of PyTorch's, 10-20% slower
+    /// to train). Both are deterministic; f64 is unaffected.
+    #[arg(long, global = true, value_enum, default_value = "fast")]
+    conv: ConvAccuracy,
     #[command(subcommand)]
     command: Command,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ConvAccuracy {
+    Fast,
+    Accurate,
 }
 
 #[derive(Subcommand)]
@@ -74,8 +85,8 @@ struct ParityArgs {
     #[arg(long)]
     filter: Option<String>,
     /// With --dtype f32: a report of tools/torch_f32.py on the same file (PyTorch's own f32
-    /// errors); every tensor's error is printed beside PyTorch's, and the run fails where
-    /// ours exceeds twice PyTorch's (plus a floor of 5e-7).
+    /// errors); every tensor's error is printed beside PyTorch's, and the run fails where a
+    /// case's worst value or gradient error exceeds twice PyTorch's (plus a floor of 5e-7).
     #[arg(long)]
     torch_f32: Option<PathBuf>,
 }
@@ -462,6 +473,10 @@ fn main() -> ExitCode {
         },
     };
     scve::threads::set_threads(threads);
+    ops::conv::set_accuracy(match cli.conv {
+        ConvAccuracy::Fast => ops::conv::Accuracy::Fast,
+        ConvAccuracy::Accurate => ops::conv::Accuracy::Accurate,
+    });
     let quiet = cli.quiet;
     match cli.command {
         Command::Train(a) => run_train(a, quiet),
@@ -522,12 +537,17 @@ fn run_parity(a: ParityArgs) -> ExitCode {
     if let Some(report) = &report {
         match parity::torch_f32::versus(&results, report) {
             Ok(rows) => {
-                println!("f32 error against PyTorch {}'s own f32 error on the same cases:", report.torch);
+                println!("f32 error against PyTorch {}'s own f32 error on the same cases, per tensor:", report.torch);
                 for v in &rows {
                     println!("{v}");
                 }
-                worse = rows.iter().filter(|v| !v.ok()).count();
-                println!("{} of {} tensors within 2x of PyTorch's f32 error", rows.len() - worse, rows.len());
+                let cases = parity::torch_f32::by_case(&rows);
+                println!("per case, the worst of its values and of its gradients:");
+                for c in &cases {
+                    println!("{c}");
+                }
+                worse = cases.iter().filter(|c| !c.ok()).count();
+                println!("{} of {} within 2x of PyTorch's f32 error", cases.len() - worse, cases.len());
             }
             Err(e) => {
                 eprintln!("scve parity: --torch-f32: {e}");

@@ -38,11 +38,19 @@ fn universality_cases_pass_in_f32() {
     check("parity/universality.json", 4, Precision::F32);
 }
 
-/// PSMNet and PSMNet-TH in f32: every output, buffer and gradient within 2x of PyTorch's own
-/// f32 error on the same case, with the convolutions on their direct kernels (by Winograd
-/// the network outputs reach 3-4x PyTorch's error, inside the f32 rule; docs/testing.md).
+/// GwcNet-GC, SpixelNet and SCVE in f32 (eval and train, the official weights): each
+/// case's worst output and worst gradient error within 2x of PyTorch's own f32 error on the
+/// same case, at the accurate convolution setting (at the fast one, 2.2-3.1x; the f32 rule
+/// holds at both: `network_cases_pass_in_f32`).
+#[test]
+fn network_f32_error_within_2x_of_pytorch() {
+    let Some(path) = common::shared_file("parity/models.json") else { return };
+    common::f32_within_torch(&path, "models.json", ops::conv::Accuracy::Accurate);
+}
+
+/// PSMNet and PSMNet-TH likewise.
 #[test]
 fn universality_f32_error_within_2x_of_pytorch() {
     let Some(path) = common::shared_file("parity/universality.json") else { return };
-    common::f32_within_torch(&path, "universality.json", false);
+    common::f32_within_torch(&path, "universality.json", ops::conv::Accuracy::Accurate);
 }

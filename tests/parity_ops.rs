@@ -51,19 +51,19 @@ fn random_shape_cases_pass_in_f32() {
     check(&sweep(), Precision::F32, 119);
 }
 
-/// Our f32 error within 2x of PyTorch's own f32 error on every tensor of every op case
-/// (tests/fixtures/parity/torch_f32/, from `tools/torch_f32.py`), with the convolutions on
-/// their direct kernels. The Winograd convolutions trade accuracy for speed (their f32 error
-/// on the 2-D 3x3 cases is 8-21x PyTorch's, still inside the f32 rule; docs/testing.md).
+/// Our f32 error within 2x of PyTorch's own f32 error on every op case
+/// (tests/fixtures/parity/torch_f32/, from `tools/torch_f32.py`) at the accurate
+/// convolution setting. At the fast one (Winograd F(4x4, 3x3)) the 2-D 3x3 cases reach
+/// 5-9x PyTorch's error, inside the f32 rule; every other op is the same at both.
 #[test]
 fn op_cases_f32_error_within_2x_of_pytorch() {
-    common::f32_within_torch(&fixture(), "ops.json", false);
+    common::f32_within_torch(&fixture(), "ops.json", ops::conv::Accuracy::Accurate);
 }
 
 #[test]
 fn random_shape_cases_f32_error_within_2x_of_pytorch() {
-    common::f32_within_torch(&sweep(), "sweep.json", true);
-    common::f32_within_torch(&sweep(), "sweep.json", false);
+    common::f32_within_torch(&sweep(), "sweep.json", ops::conv::Accuracy::Fast);
+    common::f32_within_torch(&sweep(), "sweep.json", ops::conv::Accuracy::Accurate);
 }
 
 #[test]

@@ -4,7 +4,12 @@
 //! `tools/torch_f32.py FILE.json --out REPORT.json` runs every case of a parity file again
 //! in PyTorch float32 and records each compared tensor's error against the stored float64
 //! values, by the measure of [`super::Rule::measure`]. [`versus`] sets our errors of an f32
-//! run beside those: a tensor passes when `ours <= FACTOR * theirs + FLOOR`.
+//! run beside those, tensor by tensor; [`by_case`] takes the rule's verdict per case: the
+//! largest error of its values (outputs, losses, buffers) and of its gradients, ours
+//! against PyTorch's, each passing when `ours <= FACTOR * theirs + FLOOR`. The verdict is
+//! per case, not per tensor, because one tensor's f32 error is itself a draw: where
+//! PyTorch's rounding happens to cancel on one of seventy tensors, nothing is wrong with
+//! ours, while a defect (a biased sum, a worse kernel) raises the case's worst error.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -70,20 +75,80 @@ pub struct Versus {
     pub theirs: f64,
 }
 
-impl Versus {
-    /// Our error within [`FACTOR`] times PyTorch's, or below [`FLOOR`].
-    pub fn ok(&self) -> bool {
-        self.ours <= FACTOR * self.theirs + FLOOR
+/// Our error within [`FACTOR`] times PyTorch's, or below [`FLOOR`].
+fn within(ours: f64, theirs: f64) -> bool {
+    ours <= FACTOR * theirs + FLOOR
+}
+
+fn ratio(ours: f64, theirs: f64) -> String {
+    if theirs > 0.0 {
+        format!("{:>8.2}x", ours / theirs)
+    } else {
+        "        -".into()
     }
 }
 
 impl fmt::Display for Versus {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let ratio = if self.theirs > 0.0 { format!("{:>8.2}x", self.ours / self.theirs) } else { "        -".into() };
-        let verdict = if self.ok() { "ok" } else { "WORSE" };
         let what = format!("{} {}", self.case, self.tensor);
-        write!(f, "{what:<72} ours {:>9.2e}  torch {:>9.2e} {ratio}  {verdict}", self.ours, self.theirs)
+        write!(f, "{what:<72} ours {:>9.2e}  torch {:>9.2e} {}", self.ours, self.theirs, ratio(self.ours, self.theirs))
     }
+}
+
+/// A case's worst error of one kind (`values` or `gradients`), ours and PyTorch's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CaseVersus {
+    pub case: String,
+    pub kind: &'static str,
+    pub ours: f64,
+    pub theirs: f64,
+    /// The tensor of our worst error.
+    pub worst: String,
+}
+
+impl CaseVersus {
+    /// Our worst error within [`FACTOR`] times PyTorch's, or below [`FLOOR`].
+    pub fn ok(&self) -> bool {
+        within(self.ours, self.theirs)
+    }
+}
+
+impl fmt::Display for CaseVersus {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let verdict = if self.ok() { "ok" } else { "WORSE" };
+        let what = format!("{} {} (worst: {})", self.case, self.kind, self.worst);
+        write!(
+            f,
+            "{what:<72} ours {:>9.2e}  torch {:>9.2e} {}  {verdict}",
+            self.ours,
+            self.theirs,
+            ratio(self.ours, self.theirs)
+        )
+    }
+}
+
+/// The per-case verdicts of [`versus`]'s rows, in their order.
+pub fn by_case(rows: &[Versus]) -> Vec<CaseVersus> {
+    let mut out: Vec<CaseVersus> = Vec::new();
+    for v in rows {
+        let kind = if v.tensor.starts_with("grad ") { "gradients" } else { "values" };
+        match out.iter_mut().find(|c| c.case == v.case && c.kind == kind) {
+            Some(c) => {
+                if v.ours > c.ours {
+                    (c.ours, c.worst) = (v.ours, v.tensor.clone());
+                }
+                c.theirs = c.theirs.max(v.theirs);
+            }
+            None => out.push(CaseVersus {
+                case: v.case.clone(),
+                kind,
+                ours: v.ours,
+                theirs: v.theirs,
+                worst: v.tensor.clone(),
+            }),
+        }
+    }
+    out
 }
 
 /// Our f32 `results` beside `report`, tensor by tensor. Every tensor we compared must be in

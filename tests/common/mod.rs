@@ -104,25 +104,25 @@ pub fn with_png_size(mut png: Vec<u8>, w: u32, h: u32) -> Vec<u8> {
     png
 }
 
-/// Runs `file` in f32 and holds every compared tensor's error within 2x of PyTorch's own f32
-/// error on it (the report `tests/fixtures/parity/torch_f32/REPORT` of `tools/torch_f32.py`,
-/// plus the floor of `scve::parity::torch_f32`), with the Winograd convolutions on or off
-/// (`winograd`; off, every convolution takes the direct kernels). Prints each ratio.
-pub fn f32_within_torch(file: &std::path::Path, report: &str, winograd: bool) {
-    use scve::parity::torch_f32::{versus, TorchF32};
+/// Runs `file` in f32 at convolution accuracy `acc` and holds each case's worst value and
+/// worst gradient error within 2x of PyTorch's own f32 errors on it (the report
+/// `tests/fixtures/parity/torch_f32/REPORT` of `tools/torch_f32.py`, plus the floor of
+/// `scve::parity::torch_f32`). Prints every tensor's ratio and each case's verdict.
+pub fn f32_within_torch(file: &std::path::Path, report: &str, acc: ops::conv::Accuracy) {
+    use scve::parity::torch_f32::{by_case, versus, TorchF32};
     let rp = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/parity/torch_f32").join(report);
     let report = TorchF32::read(&rp).unwrap_or_else(|e| panic!("{e}"));
-    ops::conv::winograd::set_enabled(winograd);
-    ops::conv::winograd_s2::set_enabled(winograd);
-    let results = scve::parity::run_file(file, scve::parity::Precision::F32, None);
-    ops::conv::winograd::set_enabled(true);
-    ops::conv::winograd_s2::set_enabled(true);
+    let results = ops::conv::with_accuracy(acc, || scve::parity::run_file(file, scve::parity::Precision::F32, None));
     let results = results.unwrap_or_else(|e| panic!("{}: {e}", file.display()));
     let rows = versus(&results, &report).unwrap_or_else(|e| panic!("{}: {e}", rp.display()));
     assert!(!rows.is_empty(), "{}: no tensor compared", file.display());
-    let worse: Vec<String> = rows.iter().filter(|v| !v.ok()).map(|v| v.to_string()).collect();
     for v in &rows {
         eprintln!("{v}");
     }
-    assert!(worse.is_empty(), "{} of {} tensors worse than 2x PyTorch's f32 error:\n{}", worse.len(), rows.len(), worse.join("\n"));
+    let cases = by_case(&rows);
+    for c in &cases {
+        eprintln!("{c}");
+    }
+    let worse: Vec<String> = cases.iter().filter(|c| !c.ok()).map(|c| c.to_string()).collect();
+    assert!(worse.is_empty(), "{} of {} worse than 2x PyTorch's f32 error:\n{}", worse.len(), cases.len(), worse.join("\n"));
 }

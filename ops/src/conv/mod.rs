@@ -38,6 +38,52 @@ use geometry::{conv_out, conv_transpose_out, to3, Geom};
 /// `outer_kernel::outer_gemm` (see the first for the arguments), so that a caller picks one.
 type GradKernel = unsafe fn(usize, usize, *const f32, usize, &[usize], *const f32, &[usize], &[usize], *mut f32, usize);
 
+/// How f32 convolutions trade accuracy for speed. Both give the same bits for the same
+/// input, threads and CPU kind; f64 always takes the direct convolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Accuracy {
+    /// The fastest kernels: 2-D 3x3 forwards (and input gradients) by Winograd F(4x4, 3x3),
+    /// 3x3x3 ones by F(2x4x4, 3x3x3) where it pays. Their f32 error against the f64
+    /// convolution is 2-7x PyTorch's direct f32 convolution's on the parity cases (2.2-3.1x
+    /// at the outputs of whole networks), well inside the parity rule.
+    #[default]
+    Fast,
+    /// F(2x2, 3x3) and F(2x2x2, 3x3x3) only (coefficients 0, +-1/2, +-1): the f32 error
+    /// stays within 2x of PyTorch's on every op and network case (`tests/parity_*.rs`), at
+    /// 10-20% more time for a GwcNet-GC step.
+    Accurate,
+}
+
+static ACCURACY: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+thread_local! {
+    /// This thread's choice over the process's ([`with_accuracy`]).
+    static ACCURACY_HERE: Cell<Option<Accuracy>> = const { Cell::new(None) };
+}
+
+/// Sets the accuracy of every f32 convolution of the process (the CLI's `--conv`).
+pub fn set_accuracy(a: Accuracy) {
+    ACCURACY.store(a == Accuracy::Accurate, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Runs `f` with the convolutions called from this thread at accuracy `a` (tests that
+/// compare the two settings side by side in one process).
+pub fn with_accuracy<R>(a: Accuracy, f: impl FnOnce() -> R) -> R {
+    let previous = ACCURACY_HERE.with(|c| c.replace(Some(a)));
+    let r = f();
+    ACCURACY_HERE.with(|c| c.set(previous));
+    r
+}
+
+/// The accuracy in force for convolutions called from this thread.
+pub fn accuracy() -> Accuracy {
+    ACCURACY_HERE.with(|c| c.get()).unwrap_or(if ACCURACY.load(std::sync::atomic::Ordering::Relaxed) {
+        Accuracy::Accurate
+    } else {
+        Accuracy::Fast
+    })
+}
+
 thread_local! {
     /// Multiply-adds counted instead of computed, while [`count_macs`] runs.
     static COUNTING: Cell<Option<u64>> = const { Cell::new(None) };

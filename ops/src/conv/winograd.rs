@@ -1,7 +1,8 @@
 //! Winograd convolution for f32: F(2x2x2, 3x3x3) for a stride-1 3x3x3 kernel and
-//! F(2x2, 3x3) for a 2-D 3x3 one (a 1x3x3 kernel, see `geometry.rs`). The 2-D forward
-//! (and so the input gradient) takes F(4x4, 3x3) instead (`winograd_f43.rs`, through the
-//! same chunked driver, [`Scheme`]); the 2-D weight gradient stays on F(2x2, 3x3).
+//! F(2x2, 3x3) for a 2-D 3x3 one (a 1x3x3 kernel, see `geometry.rs`). At
+//! [`super::Accuracy::Fast`] (the default) the 2-D forward (and so the input gradient) takes
+//! F(4x4, 3x3) instead (`winograd_f43.rs`, through the same chunked driver, [`Scheme`]),
+//! and long 3-D lines F(2x4x4, 3x3x3); the weight gradients stay on F(2, 3).
 //!
 //! Along an axis of kernel 3, F(2, 3) computes two outputs of a 4-long input tile `d` as
 //! `A^T [(G g) .* (B^T d)]` with
@@ -190,8 +191,10 @@ pub fn forward_relu(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&
         if super::winograd_f43::f244_pays(g, batch) {
             run::<super::winograd_f43::F43<4>>(g, batch, x, w, bias, relu)
         } else {
-            run::<F23>(g, batch, x, w, bias, relu)
+            run::<F23<4>>(g, batch, x, w, bias, relu)
         }
+    } else if super::accuracy() == super::Accuracy::Accurate {
+        run::<F23<1>>(g, batch, x, w, bias, relu)
     } else {
         run::<super::winograd_f43::F43<1>>(g, batch, x, w, bias, relu)
     }
@@ -328,25 +331,27 @@ pub(super) struct RowPoints {
     pub relu: bool,
 }
 
-/// F(2x2x2, 3x3x3): 64 points per tile of 2x2x2 outputs.
+/// F(2, 3) on every axis with `AD` points along depth: F(2x2x2, 3x3x3) (`AD` 4, 64 points
+/// per tile of 2x2x2 outputs) or, for a kernel of depth 1, F(2x2, 3x3) in the plane (`AD`
+/// 1, 16 points per 2x2 tile).
 #[cfg(target_arch = "x86_64")]
-struct F23;
+struct F23<const AD: usize>;
 
 #[cfg(target_arch = "x86_64")]
-impl Scheme for F23 {
-    const NP: usize = 64;
-    const TILE: [usize; 3] = [2, 2, 2];
+impl<const AD: usize> Scheme for F23<AD> {
+    const NP: usize = AD * 16;
+    const TILE: [usize; 3] = [if AD == 4 { 2 } else { 1 }, 2, 2];
     const CHUNK_TILES: usize = F23_CHUNK_TILES;
     fn weights(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
-        weight_transform::<4>(w, cin, cout, &G)
+        weight_transform::<AD>(w, cin, cout, &G)
     }
     fn input(g: &Geom, tl: &Tiling, x: &[f32], rows: std::ops::Range<usize>, v: &mut [f32], vs: usize) {
-        input_chunk::<4>(g, tl, x, rows, v, vs)
+        input_chunk::<AD>(g, tl, x, rows, v, vs)
     }
     unsafe fn output(g: &Geom, tl: &Tiling, y: *mut f32, r: &RowPoints) {
         let out = out_lines(g, tl, y, g.cout, tl.tile_row(r.row), r.co);
         let (src, stride, bias, broken, stream, relu) = (r.src, r.ms, r.bias, r.broken, r.stream, r.relu);
-        simd::run(OutputRow { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, stream, relu, out: &out })
+        simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, stream, relu, out: &out })
     }
 }
 
@@ -922,7 +927,7 @@ impl<const AD: usize> Kernel for InputRow<'_, AD> {
 /// `t < tw_n`; every non-null `out[a][c]` is valid for `ow_n` writes that no other thread
 /// makes; `ow_n <= 2 tw_n`.
 #[cfg(target_arch = "x86_64")]
-struct OutputRow<'a> {
+struct OutputRow<'a, const AD: usize> {
     src: *const f32,
     stride: usize,
     tw_n: usize,
@@ -935,11 +940,12 @@ struct OutputRow<'a> {
 }
 
 #[cfg(target_arch = "x86_64")]
-impl Kernel for OutputRow<'_> {
+impl<const AD: usize> Kernel for OutputRow<'_, AD> {
     type Out = ();
     #[inline(always)]
     unsafe fn run<I: Isa>(self) {
         let OutputRow { src, stride, tw_n, ow_n, bias, broken, stream, relu, out } = self;
+        let md = if AD == 4 { 2 } else { 1 };
         let (b, s3) = (I::splat(bias), I::splat(if broken { -1.0 } else { 1.0 }));
         let zero = I::zero();
         let mut t = 0;
@@ -949,13 +955,17 @@ impl Kernel for OutputRow<'_> {
             // z[16 a + 4 r + q]: A^T along depth, each written before it is read
             let mut z = [const { MaybeUninit::<I::V>::uninit() }; 32];
             for rq in 0..16 {
-                let [a0, a1] = at::<I>([load(rq), load(16 + rq), load(32 + rq), load(48 + rq)], s3);
-                z[rq].write(a0);
-                z[16 + rq].write(a1);
+                if AD == 1 {
+                    z[rq].write(load(rq));
+                } else {
+                    let [a0, a1] = at::<I>([load(rq), load(16 + rq), load(32 + rq), load(48 + rq)], s3);
+                    z[rq].write(a0);
+                    z[16 + rq].write(a1);
+                }
             }
             let left = ow_n - 2 * t;
             let (m_lo, m_hi) = (I::mask(simd::first(left)), I::mask(simd::first(left.saturating_sub(16))));
-            for a in 0..2 {
+            for a in 0..md {
                 // A^T along rows, then columns
                 let za = |r: usize, q: usize| z[16 * a + 4 * r + q].assume_init();
                 let mut hc = [[zero; 4]; 2];

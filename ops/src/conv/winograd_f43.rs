@@ -4,17 +4,22 @@
 //! F(4x4, 3x3), a 3x3x3 one F(2, 3) along depth by F(4x4, 3x3): F(2x4x4, 3x3x3).
 //!
 //! Along an axis, F(4, 3) computes four outputs of a 6-long input tile `d` as
-//! `A^T [(G g) .* (B^T d)]` at the points 0, 1, -1, 2, -2 and infinity:
+//! `A^T [(G g) .* (B^T d)]` at the points 0, -1, 1, 1/2, -2 and infinity:
 //! ```text
-//! B^T = [4  0 -5  0  1  0]   G = [ 1/4     0     0 ]   A^T = [1 1  1 1  1 0]
-//!       [0 -4 -4  1  1  0]       [-1/6  -1/6  -1/6 ]         [0 1 -1 2 -2 0]
-//!       [0  4 -4 -1  1  0]       [-1/6   1/6  -1/6 ]         [0 1  1 4  4 0]
-//!       [0 -2 -1  2  1  0]       [1/24  1/12   1/6 ]         [0 1 -1 8 -8 1]
-//!       [0  2 -1 -2  1  0]       [1/24 -1/12   1/6 ]
-//!       [0  4  0 -5  0  1]       [ 0     0      1  ]
+//! B^T = [2 -3 -4  3  2  0]   G = [  1/2     0     0  ]   A^T = [1  1  1  1    1  0]
+//!       [0  2 -5  1  2  0]       [ -1/6   1/6  -1/6  ]         [0 -1  1 1/2  -2  0]
+//!       [0 -2  1  5  2  0]       [  1/6   1/6   1/6  ]         [0  1  1 1/4   4  0]
+//!       [0 -2 -1  2  1  0]       [-16/15 -8/15 -4/15 ]         [0 -1  1 1/8  -8  1]
+//!       [0  1 -2 -1  2  0]       [ 1/30  -1/15  2/15 ]
+//!       [0  2 -3 -4  3  2]       [   0      0    1/2 ]
 //! ```
-//! (Lavin and Gray, "Fast Algorithms for Convolutional Neural Networks", 2016); depth
-//! takes F(2, 3) of `winograd.rs`. Per 4x4 output tile and channel pair the plane takes 36
+//! (the Cook-Toom construction, each row of `B^T` scaled to integers and its row of `G`
+//! inversely). These points, rather than Lavin and Gray's 0, 1, -1, 2, -2, are the ones
+//! Barabasz, Anderson, Soodhalter and Gregg ("Error analysis and improving the accuracy of
+//! Winograd convolution for deep neural networks", 2020) found most accurate for F(4, 3):
+//! on the parity op cases they bring the f32 error of the 2-D forward from 21x PyTorch's
+//! direct f32 convolution's to 7.4x (docs/testing.md), at a few more additions in the
+//! transforms and the same speed. Depth takes F(2, 3) of `winograd.rs`. Per 4x4 output tile and channel pair the plane takes 36
 //! multiplies where the direct convolution takes 144 (4x fewer) and F(2x2, 3x3) 64; per
 //! 2x4x4 tile F(2x4x4, 3x3x3) takes 144 where the direct one takes 864 and F(2x2x2,
 //! 3x3x3) 256. The per-point GEMMs, the bulk of the work, shrink 1.78x against F(2, 3) on
@@ -39,12 +44,12 @@ use super::winograd::{at, bt, line_masks, weight_transform, RowPoints, Scheme, T
 
 /// `G` of F(4, 3): six points from three taps.
 const G43: [[f32; 3]; 6] = [
-    [0.25, 0.0, 0.0],
-    [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+    [0.5, 0.0, 0.0],
     [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
-    [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
-    [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
-    [0.0, 0.0, 1.0],
+    [1.0 / 6.0, 1.0 / 6.0, 1.0 / 6.0],
+    [-16.0 / 15.0, -8.0 / 15.0, -4.0 / 15.0],
+    [1.0 / 30.0, -1.0 / 15.0, 2.0 / 15.0],
+    [0.0, 0.0, 0.5],
 ];
 
 /// Tiles per chunk, about: no sum crosses tiles, so any size gives the same bits. Measured
@@ -62,6 +67,9 @@ const CHUNK_TILES: usize = 32;
 /// at 48x32x64 1.55x, 64 -> 32 1.40x, 64 -> 64 1.41x, 32 -> 1 1.31x, 64 -> 64 at 24x16x64
 /// 1.23x; with lines of 32, 64 channels at 24x16x32 1.00x; 128 at 12x8x16 0.73x.
 pub(super) fn f244_pays(g: &Geom, batch: usize) -> bool {
+    if super::accuracy() == super::Accuracy::Accurate {
+        return false;
+    }
     let tiles = batch * g.out[0].div_ceil(2) * g.out[1].div_ceil(4) * g.out[2].div_ceil(4);
     super::winograd::f244_forced() || (g.out[2] >= 64 && tiles >= 512)
 }
@@ -136,34 +144,32 @@ impl<const AD: usize> Scheme for F43<AD> {
     }
 }
 
-/// `B^T` of six vectors.
+/// `B^T` of six vectors (the rows of the module doc, each a chain of fused multiply-adds).
 #[inline(always)]
 unsafe fn bt6<I: Isa>(d: [I::V; 6]) -> [I::V; 6] {
-    let (two, four, five) = (I::splat(2.0), I::splat(4.0), I::splat(5.0));
-    // rows 1 and 2 are (d4 - 4 d2) +- (d3 - 4 d1), rows 3 and 4 (d4 - d2) +- 2 (d3 - d1)
-    let (a, b) = (I::fnmadd(four, d[2], d[4]), I::fnmadd(four, d[1], d[3]));
-    let (c, e) = (I::sub(d[4], d[2]), I::mul(two, I::sub(d[3], d[1])));
+    let (two, three, four, five) = (I::splat(2.0), I::splat(3.0), I::splat(4.0), I::splat(5.0));
+    // shared by rows 0, 1, 2 and 4: 2 d4
+    let e = I::add(d[4], d[4]);
     [
-        I::fmadd(four, d[0], I::fnmadd(five, d[2], d[4])),
-        I::add(a, b),
-        I::sub(a, b),
-        I::add(c, e),
-        I::sub(c, e),
-        I::fmadd(four, d[1], I::fnmadd(five, d[3], d[5])),
+        I::fmadd(two, d[0], I::fnmadd(three, d[1], I::fnmadd(four, d[2], I::fmadd(three, d[3], e)))),
+        I::fmadd(two, d[1], I::fnmadd(five, d[2], I::add(d[3], e))),
+        I::fnmadd(two, d[1], I::add(d[2], I::fmadd(five, d[3], e))),
+        I::fnmadd(two, d[1], I::sub(I::fmadd(two, d[3], d[4]), d[2])),
+        I::sub(I::fnmadd(two, d[2], I::add(d[1], e)), d[3]),
+        I::fmadd(two, d[1], I::fnmadd(three, d[2], I::fnmadd(four, d[3], I::fmadd(three, d[4], I::add(d[5], d[5]))))),
     ]
 }
 
-/// `A^T` of six vectors: with `a, b = m1 +- m2` and `c, d = m3 +- m4`, `(m0 + a + c, b + 2 d,
-/// a + 4 c, b + 8 d + s5 m5)`; `s5` is 1 (-1 in the broken variant).
+/// `A^T` of six vectors: with `a, b = m2 +- m1`, `(m0 + a + m3 + m4, b + m3 / 2 - 2 m4,
+/// a + m3 / 4 + 4 m4, b + m3 / 8 - 8 m4 + s5 m5)`; `s5` is 1 (-1 in the broken variant).
 #[inline(always)]
 unsafe fn at6<I: Isa>(m: [I::V; 6], s5: I::V) -> [I::V; 4] {
-    let (a, b) = (I::add(m[1], m[2]), I::sub(m[1], m[2]));
-    let (c, d) = (I::add(m[3], m[4]), I::sub(m[3], m[4]));
+    let (a, b) = (I::add(m[2], m[1]), I::sub(m[2], m[1]));
     [
-        I::add(I::add(m[0], a), c),
-        I::fmadd(I::splat(2.0), d, b),
-        I::fmadd(I::splat(4.0), c, a),
-        I::fmadd(s5, m[5], I::fmadd(I::splat(8.0), d, b)),
+        I::add(I::add(m[0], a), I::add(m[3], m[4])),
+        I::fnmadd(I::splat(2.0), m[4], I::fmadd(I::splat(0.5), m[3], b)),
+        I::fmadd(I::splat(4.0), m[4], I::fmadd(I::splat(0.25), m[3], a)),
+        I::fmadd(s5, m[5], I::fnmadd(I::splat(8.0), m[4], I::fmadd(I::splat(0.125), m[3], b))),
     ]
 }
 
