@@ -42,16 +42,21 @@ pub const ROWS: [Row; 8] = [
     Row { name: "psmnet-th", model: "psmnet-th", ce: "sce", recon: "disp", columns: [false, true, false, true] },
 ];
 
+/// Every row's name, comma-separated (for `--help`).
+pub fn row_names() -> String {
+    ROWS.iter().map(|r| r.name).collect::<Vec<_>>().join(", ")
+}
+
 /// The rows named in `names` (comma-separated; all six of the paper by default).
 pub fn pick_rows(names: Option<&str>) -> Result<Vec<Row>, String> {
     let Some(names) = names else { return Ok(ROWS[..6].to_vec()) };
     names
         .split(',')
         .map(|n| {
-            ROWS.iter().find(|r| r.name == n.trim()).copied().ok_or_else(|| {
-                let known: Vec<&str> = ROWS.iter().map(|r| r.name).collect();
-                format!("--rows: unknown row '{}' (known: {})", n.trim(), known.join(", "))
-            })
+            ROWS.iter()
+                .find(|r| r.name == n.trim())
+                .copied()
+                .ok_or_else(|| format!("--rows: unknown row '{}' (known: {})", n.trim(), row_names()))
         })
         .collect()
 }

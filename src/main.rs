@@ -243,9 +243,7 @@ struct InspectArgs {
 
 #[derive(Args)]
 struct AblateArgs {
-    /// Rows, comma-separated (default: the paper's six): gwcnet, gwcnet+sce+recond,
-    /// sgce+reconc, sgce+recond, sgce+ce+recond, sgce+sce+recond, psmnet, psmnet-th.
-    #[arg(long)]
+    #[arg(long, help = format!("Rows, comma-separated (default: the paper's six): {}", scve::ablate::row_names()))]
     rows: Option<String>,
     /// Seeds per row (1, 2, ...; 3 by default). A seed moves initialisation and data
     /// order; every run has the same crops (--crop-seed, 1 by default).
@@ -297,9 +295,8 @@ struct ConvertArgs {
     ckpt: PathBuf,
     /// Where to write the safetensors file.
     out: PathBuf,
-    /// Network the checkpoint holds: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet,
-    /// psmnet-th, spixelnet.
-    #[arg(long)]
+    // the network the checkpoint holds
+    #[arg(long, help = format!("Network the checkpoint holds: {}", models::Kind::names()))]
     model: models::Kind,
     /// Maximum disparity the network was built for (required except for spixelnet).
     #[arg(long)]
@@ -349,8 +346,7 @@ struct SynthArgs {
 
 #[derive(Args)]
 struct InfoArgs {
-    /// Network: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet, psmnet-th, spixelnet.
-    #[arg(long)]
+    #[arg(long, help = format!("Network: {}", models::Kind::names()))]
     model: models::Kind,
     /// Preset: official, small or tiny.
     #[arg(long, default_value = "official")]
@@ -372,8 +368,7 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
 
 #[derive(Args)]
 struct GradcheckArgs {
-    /// Network: scve, gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet, psmnet-th.
-    #[arg(long)]
+    #[arg(long, help = format!("Network: {}", models::Kind::stereo_names()))]
     model: models::Kind,
     /// Preset: tiny, small or official.
     #[arg(long, default_value = "tiny")]
@@ -415,11 +410,18 @@ struct DemoArgs {
 /// The loss terms, their defaults and equations, for `scve train --help`.
 fn terms_help() -> String {
     let mut s = String::from(
-        "Loss terms (--term NAME=WEIGHT; the total is the weighted sum, Eq. 8 with the defaults; the defaults \
-         shown are for networks with the training head, the others default to regression alone):\n",
+        "Loss terms (--term NAME=WEIGHT[:KEY=VALUE...]; the total is the weighted sum, Eq. 8 with the defaults; \
+         the defaults shown are for networks with the training head, the others default to regression alone):\n",
     );
     for t in losses::registry::<f32>() {
         s += &format!("  {:<12} {:<5} {}\n", t.name(), t.default_weight(), t.help());
+        for o in t.options() {
+            let mut takes = o.words.join("|");
+            if o.number {
+                takes += "|NUMBER";
+            }
+            s += &format!("  {:<18} {}:{}={takes} (default {}): {}\n", "", t.name(), o.key, o.default, o.help);
+        }
     }
     s
 }
@@ -819,7 +821,7 @@ fn run_train(a: TrainArgs, quiet: bool) -> ExitCode {
     println!(
         "training {} ({} preset), maxdisp {}, {} data, crop {}x{}, batch {}, {} epochs, lr {} ({:?}), loss: {} (ce {}, recon {}{}) -> {}",
         cfg.model, cfg.preset, cfg.head.maxdisp, cfg.dataset, cfg.crop.0, cfg.crop.1, cfg.batch_size, cfg.epochs, cfg.lr,
-        cfg.schedule.milestones, terms.join(" + "), cfg.head.ce, cfg.head.recon,
+        cfg.schedule.milestones, terms.join(" + "), cfg.head.option("ce", "kind"), cfg.head.option("recon", "feature"),
         if cfg.head.kernels.is_reference() { ", reference ops" } else { "" }, cfg.out.display()
     );
     let bar = scve::progress::bar(0, "epoch", quiet);

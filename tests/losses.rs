@@ -8,7 +8,7 @@ use autograd::ndarray::{ArrayD, Axis, IxDyn};
 use autograd::{Graph, Var};
 use common::*;
 use losses::HeadConfig;
-use ops::StereoOutputs;
+use models::StereoOutputs;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -94,7 +94,7 @@ proptest! {
         let m = mask(seed ^ 2, b, h, w, p, empty);
         let norm = if l2 { losses::FeatureNorm::L2 } else { losses::FeatureNorm::L1 };
         let inputs = [rand_arr(seed, &[b, c, h, w]), rand_arr(seed ^ 1, &[b, 9, h, w])];
-        assert_grad(|_, v| losses::recon_loss(&v[0], &v[1].softmax(1), &m, cell, weight, norm, ops::Kernels::Fused), &inputs);
+        assert_grad(|_, v| losses::recon_loss(&v[0], &v[1].softmax(1), &m, cell, weight, norm, models::Kernels::Fused), &inputs);
     }
 
     /// The whole head (Eq. 8) under every switch: gradients to the disparities, the

@@ -100,7 +100,7 @@ fn last_val_epe(out: &Path) -> f64 {
 
 /// The first training step's loss and parameter gradients with `kernels`, in `T`.
 fn first_step<T: autograd::Float>(
-    kernels: ops::Kernels,
+    kernels: models::Kernels,
 ) -> (f64, std::collections::BTreeMap<String, autograd::ndarray::ArrayD<T>>) {
     use autograd::Graph;
     use models::{Ctx, Kind, Network, Preset};
@@ -125,8 +125,8 @@ fn first_step<T: autograd::Float>(
 /// larger (a tensor whose gradient cancels to ~0, such as a bias before a batch-norm-free
 /// sum over every pixel, keeps only the rounding noise of its summands).
 fn same_step<T: autograd::Float>(rtol: f64) {
-    let (lf, gf) = first_step::<T>(ops::Kernels::Fused);
-    let (lr, gr) = first_step::<T>(ops::Kernels::Reference);
+    let (lf, gf) = first_step::<T>(models::Kernels::Fused);
+    let (lr, gr) = first_step::<T>(models::Kernels::Reference);
     approx::assert_relative_eq!(lf, lr, max_relative = rtol);
     let global = gf.values().flat_map(|a| a.iter()).fold(0.0f64, |m, v| m.max(v.as_f64().abs()));
     for (name, a) in &gf {
@@ -179,7 +179,7 @@ fn a_new_term_trains_and_is_logged() {
         assert!(train[key].as_f64().unwrap() > 0.0, "{key}: {train}");
     }
     let toml = std::fs::read_to_string(d.join("config.toml")).unwrap();
-    assert!(toml.contains("\"smoothness=0.1\"") && toml.contains("\"ce=1\""), "{toml}");
+    assert!(toml.contains("\"smoothness=0.1\"") && toml.contains("\"ce=1:kind=sce\""), "{toml}");
 }
 
 /// Terms and the paper's shorthands: weights from either, a contradiction on one command
@@ -210,7 +210,7 @@ fn term_weights_and_shorthands() {
     let file = TrainOptions { ce: Some("none".into()), ..TrainOptions::default() };
     let flags = TrainOptions { ce: Some("pixel".into()), ..TrainOptions::default() };
     let c = TrainConfig::resolve(flags.over(file).unwrap()).unwrap();
-    assert_eq!((c.head.weight("ce"), c.head.ce), (1.0, losses::CeKind::Pixel));
+    assert_eq!((c.head.weight("ce"), losses::ce::kind(&c.head)), (1.0, losses::CeKind::Pixel));
     let file = TrainOptions { ce: Some("pixel".into()), ..TrainOptions::default() };
     let flags = TrainOptions { ce: Some("none".into()), ..TrainOptions::default() };
     let c = TrainConfig::resolve(flags.over(file).unwrap()).unwrap();
@@ -231,6 +231,54 @@ fn term_weights_and_shorthands() {
     let c =
         TrainConfig::resolve(TrainOptions { term: vec!["smoothness=0.2".into()], ..TrainOptions::default() }).unwrap();
     let again = TrainConfig::resolve(c.options.clone()).unwrap();
-    assert_eq!((&c.head.weights, c.head.ce, c.head.recon), (&again.head.weights, again.head.ce, again.head.recon));
-    assert_eq!(c.head.pos_weight(), again.head.pos_weight());
+    assert_eq!((&c.head.weights, &c.head.options), (&again.head.weights, &again.head.options));
+}
+
+/// Term options: `--term NAME=WEIGHT:KEY=VALUE` and `--term NAME:KEY=VALUE` set what the
+/// shorthands set, a contradiction names both, a bad key or value names the term and
+/// option, and options merge key by key (flags over a file).
+#[test]
+fn term_options() {
+    use losses::{ce, recon, CeKind, ReconKind};
+    let resolve = |term: &[&str]| {
+        TrainConfig::resolve(TrainOptions { term: term.iter().map(|t| t.to_string()).collect(), ..TrainOptions::default() })
+    };
+    let c = resolve(&["recon=0.3:feature=color", "ce:kind=pixel"]).unwrap();
+    assert_eq!((c.head.weight("recon"), recon::feature(&c.head), recon::pos_weight(&c.head)), (0.3, ReconKind::Color, 5.0));
+    assert_eq!((c.head.weight("ce"), ce::kind(&c.head)), (1.0, CeKind::Pixel));
+    // the same settings by the shorthands
+    let sh = TrainConfig::resolve(TrainOptions {
+        recon: Some("color".into()),
+        mu: Some(0.3),
+        ce: Some("pixel".into()),
+        ..TrainOptions::default()
+    })
+    .unwrap();
+    assert_eq!((&sh.head.weights, &sh.head.options), (&c.head.weights, &c.head.options));
+    let c = resolve(&["recon:pos=0.25"]).unwrap();
+    assert_eq!((recon::feature(&c.head), recon::pos_weight(&c.head)), (ReconKind::Disp, 0.25));
+    for (t, want) in [
+        (vec!["recon:nope=1"], "loss term recon has no option 'nope' (its options: feature, pos)"),
+        (vec!["recon:feature=depth"], "option feature='depth' is not one of: disp, color"),
+        (vec!["recon:pos=-1"], "a number >= 0"),
+        (vec!["regression:kind=sce"], "loss term regression has no option 'kind' (its options: none)"),
+        (vec!["ce:kind"], "NAME=WEIGHT"),
+    ] {
+        let e = resolve(&t).err().unwrap();
+        assert!(e.contains(want), "{t:?}: {e}");
+    }
+    let bad = TrainOptions { ce: Some("sce".into()), term: vec!["ce:kind=pixel".into()], ..TrainOptions::default() };
+    let e = TrainConfig::resolve(bad).err().unwrap();
+    assert!(e.contains("--term ce:kind=pixel contradicts --ce sce"), "{e}");
+    let bad = TrainOptions { ce: Some("cross".into()), ..TrainOptions::default() };
+    assert!(TrainConfig::resolve(bad).err().unwrap().contains("--ce: 'cross' is not one of: sce, pixel, none"));
+    // a flag's option over a file's, the file's other settings kept
+    let file = TrainOptions { term: vec!["recon=0.2:feature=color:pos=3".into()], ..TrainOptions::default() };
+    let flags = TrainOptions { term: vec!["recon:feature=disp".into()], ..TrainOptions::default() };
+    let c = TrainConfig::resolve(flags.over(file).unwrap()).unwrap();
+    assert_eq!((c.head.weight("recon"), recon::feature(&c.head), recon::pos_weight(&c.head)), (0.2, ReconKind::Disp, 3.0));
+    // the resolved options carry every term's weight and options, and resolve to themselves
+    assert!(c.options.term.contains(&"recon=0.2:feature=disp:pos=3".to_string()), "{:?}", c.options.term);
+    let again = TrainConfig::resolve(c.options.clone()).unwrap();
+    assert_eq!(again.head, c.head);
 }

@@ -7,10 +7,38 @@
 //! where `CE` is `L_sce` (Eq. 6, `--ce sce`) or `L_ce` (`--ce pixel`). `sigma` depends on the
 //! confidence heads, so the ground truth carries gradient into them.
 
+use autograd::ndarray::ArrayD;
 use autograd::{Float, Var};
 
+use crate::config::{HeadConfig, TermOption};
 use crate::terms::{Term, TermInputs};
-use crate::total::CeKind;
+
+/// Which cross-entropy the term takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CeKind {
+    /// `L_sce`, superpixel cross-entropy (Eq. 6).
+    Sce,
+    /// `L_ce`, pixel cross-entropy.
+    Pixel,
+}
+
+/// `--term ce:kind=sce|pixel` (the shorthand `--ce`).
+static OPTIONS: [TermOption; 1] = [TermOption {
+    key: "kind",
+    default: "sce",
+    words: &["sce", "pixel"],
+    number: false,
+    help: "sce: L_sce, the superpixel cross-entropy (Eq. 6); pixel: L_ce, per pixel",
+}];
+
+/// The cross-entropy `cfg` asks for.
+pub fn kind(cfg: &HeadConfig) -> CeKind {
+    match cfg.option("ce", "kind") {
+        "sce" => CeKind::Sce,
+        "pixel" => CeKind::Pixel,
+        other => unreachable!("ce:kind={other} passed its check"),
+    }
+}
 
 pub struct Ce;
 
@@ -27,38 +55,40 @@ impl<T: Float> Term<T> for Ce {
     fn default_weight(&self) -> f64 {
         1.0
     }
+    fn options(&self) -> &'static [TermOption] {
+        &OPTIONS
+    }
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T> {
         let (cfg, out) = (x.cfg, x.out);
         assert!(
             out.prob.len() == out.disp.len() && out.conf.len() == out.disp.len(),
             "loss term ce needs a probability volume and a confidence per stage"
         );
-        let reference = cfg.kernels.is_reference();
         let s = x.dgt.shape();
-        let labels = (cfg.ce == CeKind::Sce).then(|| match x.labels {
+        let labels = (kind(cfg) == CeKind::Sce).then(|| match x.labels {
             Some(l) => l.clone(),
             None => ops::spixel_labels(x.q("ce").value(), cfg.cell),
         });
         let segments = (s[1] / cfg.cell) * (s[2] / cfg.cell);
+        let k = cfg.kernels;
+        let laplace: fn(&Var<T>, &Var<T>, usize) -> Var<T> = k.pick(ops::laplace_gt, ops::laplace::laplace_gt_reference);
+        let sce: fn(&Var<T>, &Var<T>, &ArrayD<T>, &ArrayD<i64>, usize) -> Var<T> =
+            k.pick(crate::superpixel_ce::superpixel_ce, crate::superpixel_ce::superpixel_ce_reference);
+        let pce: fn(&Var<T>, &Var<T>, &ArrayD<T>) -> Var<T> =
+            k.pick(crate::pixel_ce::pixel_ce, crate::pixel_ce::pixel_ce_reference);
         let ces = out
             .prob
             .iter()
             .zip(&out.conf)
             .map(|(p, conf)| {
                 let sigma = 3.0 * (1.0 - conf) + 0.5;
-                let gt_p = if reference {
-                    ops::laplace::laplace_gt_reference(x.d, &sigma, cfg.maxdisp)
-                } else {
-                    ops::laplace_gt(x.d, &sigma, cfg.maxdisp)
-                };
-                match (&labels, reference) {
-                    (Some(l), false) => crate::superpixel_ce::superpixel_ce(p, &gt_p, x.mask, l, segments),
-                    (Some(l), true) => crate::superpixel_ce::superpixel_ce_reference(p, &gt_p, x.mask, l, segments),
-                    (None, false) => crate::pixel_ce::pixel_ce(p, &gt_p, x.mask),
-                    (None, true) => crate::pixel_ce::pixel_ce_reference(p, &gt_p, x.mask),
+                let gt_p = laplace(x.d, &sigma, cfg.maxdisp);
+                match &labels {
+                    Some(l) => sce(p, &gt_p, x.mask, l, segments),
+                    None => pce(p, &gt_p, x.mask),
                 }
             })
             .collect();
-        crate::total::weighted_sum(ces, &out.weights)
+        crate::stages::weighted_sum(ces, &out.weights)
     }
 }

@@ -50,6 +50,6 @@ impl<T: Float> Term<T> for Nll {
                 None => conf_nll(c, x.mask),
             })
             .collect();
-        crate::total::weighted_sum(nlls, &out.weights)
+        crate::stages::weighted_sum(nlls, &out.weights)
     }
 }

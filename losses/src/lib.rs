@@ -1,5 +1,6 @@
 //! The SCVE training head and the stereo metrics. One file per term, each reading like its
-//! equation (the numbers are the paper's); [`terms`] registers them and [`total`] sums them:
+//! equation (the numbers are the paper's) and its options; [`registry`] lists them and
+//! [`total`] sums them:
 //!
 //! - [`smooth_l1`]: the regression loss `L_reg` (term `regression`).
 //! - [`ce`]: the cross-entropy term, with [`superpixel_ce`] (`L_sce`, Eq. 2, 3, 6) or
@@ -7,21 +8,34 @@
 //! - [`conf_nll`]: the confidence regulariser (term `nll`).
 //! - [`recon`]: `L_recon`, Eq. 7, disparity and colour variants (term `recon`).
 //! - [`smoothness`]: an edge-aware smoothness of the disparity (term `smoothness`).
-//! - [`total`]: the weighted sum, Eq. 8 with the paper's weights, and the switches.
+//! - [`total`]: the weighted sum, Eq. 8 with the paper's weights.
+//! - [`config`]: the head's settings as plain data (every term's weight and options);
+//!   [`switches`]: the one place where `--term` and the paper's shorthands (`--ce`,
+//!   `--lambda`, `--recon`, `--mu`, `--pos-weight`) become those settings.
+//! - [`terms`]: the [`Term`] trait and what a term reads; [`stages`]: the stage weights.
 //! - [`metrics`]: EPE, bad-1/2/3, D1, SEE.
+//!
+//! Dependencies: `models` (the network's [`models::StereoOutputs`] and the
+//! fused-or-reference [`models::Kernels`]) <- this crate. Inside it, the term files read
+//! `config`, `terms` and `stages`; `registry` reads the term files; `switches` and `total`
+//! read the registry: no module reads one that reads it back.
 //!
 //! Every fused term (`smooth_l1`, `pixel_ce`, `superpixel_ce`) has a `*_reference` beside it
 //! built from tape ops alone.
 
 pub mod ce;
+pub mod config;
 pub mod conf_nll;
 pub mod mask;
 pub mod metrics;
 pub mod pixel_ce;
 pub mod recon;
+pub mod registry;
 pub mod smooth_l1;
 pub mod smoothness;
+pub mod stages;
 pub mod superpixel_ce;
+pub mod switches;
 pub mod terms;
 pub mod total;
 
@@ -34,5 +48,11 @@ pub use recon::{recon_loss, FeatureNorm};
 pub use smooth_l1::{regression_loss, smooth_l1, smooth_l1_reference};
 pub use smoothness::edge_aware_smoothness;
 pub use superpixel_ce::{superpixel_ce, superpixel_ce_reference};
-pub use terms::{registry, Term, TermInputs};
-pub use total::{total_loss, CeKind, HeadConfig, LossParts, ReconKind};
+pub use ce::CeKind;
+pub use config::{HeadConfig, TermOption};
+pub use models;
+pub use recon::ReconKind;
+pub use registry::registry;
+pub use switches::{Settings, Shorthands, TermArg};
+pub use terms::{Term, TermInputs};
+pub use total::{total_loss, LossParts};

@@ -14,9 +14,54 @@
 use autograd::ndarray::{ArrayD, Axis, IxDyn};
 use autograd::{Float, Var};
 
+use crate::config::{HeadConfig, TermOption};
 use crate::mask::masked_mean;
 use crate::terms::{Term, TermInputs};
-use crate::total::ReconKind;
+
+/// Which feature the term reconstructs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReconKind {
+    /// Eq. 7 on `d_gt M`, L1, position weight 0.005.
+    Disp,
+    /// Eq. 7 on the normalised left image, L2, every pixel valid, position weight 5.
+    Color,
+}
+
+/// `--term recon:feature=disp|color:pos=W` (the shorthands `--recon`, `--pos-weight`).
+static OPTIONS: [TermOption; 2] = [
+    TermOption {
+        key: "feature",
+        default: "disp",
+        words: &["disp", "color"],
+        number: false,
+        help: "disp: d_gt M, L1 (Eq. 7); color: the normalised left view, L2",
+    },
+    TermOption {
+        key: "pos",
+        default: "auto",
+        words: &["auto"],
+        number: true,
+        help: "the position weight w (auto: 0.005 for disp, 5 for color)",
+    },
+];
+
+/// The feature `cfg` asks for.
+pub fn feature(cfg: &HeadConfig) -> ReconKind {
+    match cfg.option("recon", "feature") {
+        "disp" => ReconKind::Disp,
+        "color" => ReconKind::Color,
+        other => unreachable!("recon:feature={other} passed its check"),
+    }
+}
+
+/// The position weight in use.
+pub fn pos_weight(cfg: &HeadConfig) -> f64 {
+    match cfg.option("recon", "pos") {
+        "auto" if feature(cfg) == ReconKind::Color => 5.0,
+        "auto" => 0.005,
+        w => w.parse().expect("recon:pos passed its check"),
+    }
+}
 
 /// Which norm measures the feature error.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -41,7 +86,7 @@ pub fn recon_loss<T: Float>(
     cell: usize,
     pos_weight: f64,
     norm: FeatureNorm,
-    kernels: ops::Kernels,
+    kernels: models::Kernels,
 ) -> Var<T> {
     let s = feat.shape().to_vec();
     assert!(
@@ -53,17 +98,10 @@ pub fn recon_loss<T: Float>(
     let (b, h, w) = (s[0], s[2], s[3]);
     let m = g.constant(mask.clone().insert_axis(Axis(1)));
     // f' = upfeat(poolfeat(f, Q M), Q), through the fused ops or their references
-    let through = |f: &Var<T>, q_pool: &Var<T>| {
-        if kernels.is_reference() {
-            ops::superpixel::spixel_upfeat_reference(
-                &ops::superpixel::spixel_poolfeat_reference(f, q_pool, cell),
-                q,
-                cell,
-            )
-        } else {
-            ops::spixel_upfeat(&ops::spixel_poolfeat(f, q_pool, cell), q, cell)
-        }
-    };
+    type Spixel<T> = fn(&Var<T>, &Var<T>, usize) -> Var<T>;
+    let pool: Spixel<T> = kernels.pick(ops::spixel_poolfeat, ops::superpixel::spixel_poolfeat_reference);
+    let up: Spixel<T> = kernels.pick(ops::spixel_upfeat, ops::superpixel::spixel_upfeat_reference);
+    let through = |f: &Var<T>, q_pool: &Var<T>| up(&pool(f, q_pool, cell), q, cell);
     let rec_f = through(feat, &q.mul(&m));
     let df = rec_f.sub(feat);
     let fe = match norm {
@@ -93,15 +131,17 @@ impl<T: Float> Term<T> for Recon {
     fn default_weight(&self) -> f64 {
         0.1
     }
+    fn options(&self) -> &'static [TermOption] {
+        &OPTIONS
+    }
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T> {
         let (cfg, q) = (x.cfg, x.q("recon"));
-        match cfg.recon {
-            ReconKind::Disp => {
-                recon_loss(&x.d.unsqueeze(1), q, x.mask, cfg.cell, cfg.pos_weight(), FeatureNorm::L1, cfg.kernels)
-            }
+        let w = pos_weight(cfg);
+        match feature(cfg) {
+            ReconKind::Disp => recon_loss(&x.d.unsqueeze(1), q, x.mask, cfg.cell, w, FeatureNorm::L1, cfg.kernels),
             ReconKind::Color => {
                 let ones = ArrayD::from_elem(x.left.value().index_axis(Axis(1), 0).raw_dim(), T::one());
-                recon_loss(x.left, q, &ones, cfg.cell, cfg.pos_weight(), FeatureNorm::L2, cfg.kernels)
+                recon_loss(x.left, q, &ones, cfg.cell, w, FeatureNorm::L2, cfg.kernels)
             }
         }
     }

@@ -66,11 +66,11 @@ pub fn regression_loss<T: Float>(
     weights: &[f64],
     dgt_masked: &Var<T>,
     mask: &ArrayD<T>,
-    kernels: ops::Kernels,
+    kernels: models::Kernels,
 ) -> Var<T> {
-    let f = if kernels.is_reference() { smooth_l1_reference } else { smooth_l1 };
+    let f: fn(&Var<T>, &Var<T>, &ArrayD<T>) -> Var<T> = kernels.pick(smooth_l1, smooth_l1_reference);
     let terms = preds.iter().map(|p| f(p, dgt_masked, mask)).collect();
-    crate::total::weighted_sum(terms, weights)
+    crate::stages::weighted_sum(terms, weights)
 }
 
 /// The `regression` term: `L_reg` over every stage the network returns, with its weights.

@@ -1,15 +1,15 @@
-//! Loss terms as data. A term is one file holding its equation and an implementation of
-//! [`Term`]; [`registry`] lists them, one line each. The total (Eq. 8 and its extensions) is
-//! the weighted sum of the registered terms ([`crate::total::total_loss`]); a term of weight
-//! 0 is not computed. Everything that lists terms (step statistics, metrics.jsonl as
-//! `loss_<name>`, the progress bar, `scve train --help`, config.toml, checkpoint metadata)
-//! iterates over the registry.
+//! Loss terms as data. A term is one file holding its equation, its options and an
+//! implementation of [`Term`]; [`crate::registry`] lists them, one line each. The total
+//! (Eq. 8 and its extensions) is the weighted sum of the registered terms
+//! ([`crate::total::total_loss`]); a term of weight 0 is not computed. Everything that lists
+//! terms (step statistics, metrics.jsonl as `loss_<name>`, the progress bar, `scve train
+//! --help`, config.toml, checkpoint metadata) iterates over the registry.
 
 use autograd::ndarray::ArrayD;
 use autograd::{Float, Var};
-use ops::StereoOutputs;
+use models::StereoOutputs;
 
-use crate::total::HeadConfig;
+use crate::config::{HeadConfig, TermOption};
 
 /// What a term may read: the head's settings, the network's outputs, the left view and the
 /// ground truth.
@@ -46,39 +46,10 @@ pub trait Term<T: Float>: Sync {
     fn needs_head(&self) -> bool;
     /// Its weight unless set (for a network that can compute it).
     fn default_weight(&self) -> f64;
+    /// Its options (`--term NAME:KEY=VALUE`), read back with [`HeadConfig::option`].
+    fn options(&self) -> &'static [TermOption] {
+        &[]
+    }
     /// Its value (before its weight).
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T>;
-}
-
-/// Every term, in the order the total sums them.
-pub fn registry<T: Float>() -> Vec<&'static dyn Term<T>> {
-    vec![
-        &crate::smooth_l1::Regression,
-        &crate::ce::Ce,
-        &crate::conf_nll::Nll,
-        &crate::recon::Recon,
-        &crate::smoothness::Smoothness,
-    ]
-}
-
-/// A term's weight unless set, for a network with (`with_head`) or without the head.
-pub fn default_weight<T: Float>(t: &dyn Term<T>, with_head: bool) -> f64 {
-    if t.needs_head() && !with_head {
-        0.0
-    } else {
-        t.default_weight()
-    }
-}
-
-/// The registered terms' names, in order.
-pub fn names() -> Vec<&'static str> {
-    registry::<f64>().iter().map(|t| t.name()).collect()
-}
-
-/// A term of the registry by name, or an error listing the known ones.
-pub fn find(name: &str) -> Result<&'static dyn Term<f64>, String> {
-    registry::<f64>()
-        .into_iter()
-        .find(|t| t.name() == name)
-        .ok_or_else(|| format!("unknown loss term '{name}' (known: {})", names().join(", ")))
 }

@@ -15,18 +15,18 @@ pub struct Ctx<'a, T: Float> {
     /// Train mode: batch statistics in batch norm (and running-statistics updates).
     pub train: bool,
     /// Fused regression kernels or their tape-op references.
-    pub kernels: ops::Kernels,
+    pub kernels: crate::Kernels,
 }
 
 impl<'a, T: Float> Ctx<'a, T> {
     /// Leaves for every parameter of `store` on `graph`.
     pub fn new(graph: &'a Graph<T>, store: &'a mut ParamStore<T>, train: bool) -> Self {
         let params = store.leaves(graph);
-        Ctx { graph, params, store, train, kernels: ops::Kernels::Fused }
+        Ctx { graph, params, store, train, kernels: crate::Kernels::Fused }
     }
 
     /// The same context running the references of the fused ops.
-    pub fn with_kernels(self, kernels: ops::Kernels) -> Self {
+    pub fn with_kernels(self, kernels: crate::Kernels) -> Self {
         Ctx { kernels, ..self }
     }
 

@@ -14,7 +14,7 @@
 
 use autograd::store::join;
 use autograd::{Float, ParamStore, Var};
-use ops::StereoOutputs;
+use crate::StereoOutputs;
 use rand_chacha::ChaCha8Rng;
 
 use crate::ctx::Ctx;
@@ -137,8 +137,8 @@ impl TrainingHead {
             None => net.logits(c, left, right, None),
         };
         let weights = net.returned_weights(c.train);
-        let topk =
-            if c.kernels.is_reference() { ops::regression::topk_regression_reference } else { ops::topk_regression };
+        let topk: fn(&Var<T>, usize) -> Var<T> =
+            c.kernels.pick(ops::topk_regression, ops::regression::topk_regression_reference);
         let disp = logits.iter().map(|l| topk(l, self.top_k)).collect();
         let mut out = StereoOutputs { q: Some(sp.q), ..StereoOutputs::plain(disp, logits, weights) };
         if c.train {

@@ -135,10 +135,11 @@ impl BatchNorm {
     /// `relu(forward(x))`, as one op ([`ops::batch_norm_relu`], equal to the two bit for
     /// bit); the two ops under `--reference-ops`.
     pub fn forward_relu<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        if c.kernels.is_reference() {
-            return self.apply(c, x, false).relu();
-        }
-        self.apply(c, x, true)
+        // fused: the ReLU inside the batch norm; reference: the two ops
+        let fused = |c: &mut Ctx<'_, T>| self.apply(c, x, true);
+        let reference = |c: &mut Ctx<'_, T>| self.apply(c, x, false).relu();
+        let f: &dyn Fn(&mut Ctx<'_, T>) -> Var<T> = c.kernels.pick(&fused, &reference);
+        f(c)
     }
 
     fn apply<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>, relu: bool) -> Var<T> {

@@ -1,13 +1,18 @@
 //! Layers and the stereo networks under PyTorch's parameter names: GwcNet-G/GC, PSMNet,
 //! SpixelNet, and the training head that attaches to any of them through [`CostNet`]
-//! (SCVE, GwcNet-GC-TH, PSMNet-TH), with the published weight initialisation and presets.
+//! (SCVE, GwcNet-GC-TH, PSMNet-TH), with the published weight initialisation and presets;
+//! and the contract between a network and the training loss: [`StereoOutputs`], what a
+//! network hands the loss, and [`Kernels`], whether the head's fused ops or their tape-op
+//! references run.
 
 pub mod ctx;
 pub mod gwcnet;
 pub mod head;
 pub mod init;
+pub mod kernels;
 pub mod layers;
 pub mod network;
+pub mod outputs;
 pub mod preset;
 pub mod psmnet;
 pub mod spixelnet;
@@ -16,6 +21,7 @@ pub mod stereo;
 pub use ctx::Ctx;
 pub use head::{TrainingHead, WithHead};
 pub use network::{HeadKind, Kind, Network};
-pub use ops::StereoOutputs;
+pub use kernels::Kernels;
+pub use outputs::StereoOutputs;
 pub use preset::Preset;
 pub use stereo::{CostNet, Excite, StereoModel, STAGE_WEIGHTS};

@@ -6,7 +6,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use autograd::{Float, ParamStore, Var};
-use ops::StereoOutputs;
+use crate::StereoOutputs;
 use rand_chacha::ChaCha8Rng;
 
 use crate::ctx::Ctx;
@@ -166,6 +166,12 @@ impl Kind {
     /// The command-line names, comma-separated.
     pub fn names() -> String {
         Kind::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
+    }
+
+    /// The stereo networks' command-line names, comma-separated (help texts are made from
+    /// this table, so a new network appears in them by itself).
+    pub fn stereo_names() -> String {
+        Kind::ALL.iter().filter(|k| k.is_stereo()).map(|k| k.name()).collect::<Vec<_>>().join(", ")
     }
 }
 

@@ -6,7 +6,7 @@
 //! any `CostNet` through this alone; so does plain soft-argmin regression ([`regress`]).
 
 use autograd::{Float, Var};
-use ops::StereoOutputs;
+use crate::StereoOutputs;
 
 use crate::ctx::Ctx;
 
@@ -83,11 +83,8 @@ pub trait StereoModel {
 /// per stage.
 pub fn regress<N: CostNet, T: Float>(net: &N, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> StereoOutputs<T> {
     let logits = net.logits(c, left, right, None);
-    let regress = if c.kernels.is_reference() {
-        ops::regression::disparity_regression_reference
-    } else {
-        ops::disparity_regression
-    };
+    let regress: fn(&Var<T>) -> Var<T> =
+        c.kernels.pick(ops::disparity_regression, ops::regression::disparity_regression_reference);
     let disp = logits.iter().map(|l| regress(&l.softmax(1))).collect();
     StereoOutputs::plain(disp, logits, net.returned_weights(c.train))
 }

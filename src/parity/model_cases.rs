@@ -18,8 +18,8 @@ fn head_config(kind: Kind, a: &Attrs<'_>, maxdisp: usize) -> Result<HeadConfig, 
         return Ok(crate::train::step::default_head(kind, maxdisp));
     }
     let word = |k: &str| a.word(k).map(str::to_string);
-    let mut cfg =
-        HeadConfig { cell: a.usize("cell")?, pos_weight: Some(a.f64("pos_weight")?), ..HeadConfig::scve(maxdisp) };
+    let mut cfg = HeadConfig { cell: a.usize("cell")?, ..HeadConfig::scve(maxdisp) };
+    cfg.set_option("recon", "pos", &a.f64("pos_weight")?.to_string())?;
     cfg = cfg.with_switches(&word("ce")?, &word("recon")?, a.f64("lambda")?, a.f64("mu")?)?;
     Ok(cfg)
 }
@@ -82,7 +82,7 @@ pub fn run<T: Float>(
             let parts = crate::train::step::network_loss(&cfg, &out, &left, &dgt, None);
             outputs.insert("loss".to_string(), parts.total.clone());
             // every term by its name; one not computed (weight 0) is 0, as the reference has it
-            for name in losses::terms::names() {
+            for name in losses::registry::names() {
                 let v = parts.get(name).cloned().unwrap_or_else(|| g.scalar(T::zero()));
                 outputs.insert(format!("loss_{name}"), v);
             }

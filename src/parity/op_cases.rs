@@ -133,7 +133,7 @@ pub fn eval_op<T: Float>(
                 cell,
                 w,
                 norm,
-                ops::Kernels::Fused,
+                models::Kernels::Fused,
             );
             one("loss", l.reshape(&[1]))
         }

@@ -16,8 +16,7 @@ use crate::train::schedule::LrSchedule;
 #[derive(Clone, Debug, Default, Serialize, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct TrainOptions {
-    /// Network: scve (default), gwcnet-gc, gwcnet-g, gwcnet-gc-th, psmnet, psmnet-th.
-    #[arg(long)]
+    #[arg(long, help = format!("Network: {} (default scve)", models::Kind::stereo_names()))]
     pub model: Option<String>,
     /// Preset: small (default; official with --dataset sceneflow/kitti/middlebury), tiny,
     /// official.
@@ -104,15 +103,18 @@ pub struct TrainOptions {
     #[arg(long, alias = "allow_fresh")]
     #[serde(default)]
     pub allow_fresh: bool,
-    /// Weight of a loss term, NAME=WEIGHT (repeatable; 0 switches it off). The terms and
-    /// their defaults are listed below.
-    #[arg(long = "term", value_name = "NAME=WEIGHT")]
+    /// A loss term's weight and options, NAME=WEIGHT[:KEY=VALUE...] or NAME:KEY=VALUE
+    /// (repeatable; weight 0 switches it off; e.g. recon=0.1:feature=color). The terms,
+    /// their defaults and options are listed below.
+    #[arg(long = "term", value_name = "NAME=WEIGHT[:KEY=VALUE]")]
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub term: Vec<String>,
-    /// The ce term's cross-entropy: sce (default), pixel; none switches off ce and nll.
+    /// Shorthand: the ce term's cross-entropy (ce:kind): sce (default), pixel; none switches
+    /// off ce and nll.
     #[arg(long)]
     pub ce: Option<String>,
-    /// The recon term's feature: disp (default), color; none switches it off.
+    /// Shorthand: the recon term's feature (recon:feature): disp (default), color; none
+    /// switches it off.
     #[arg(long)]
     pub recon: Option<String>,
     /// Shorthand: the weight of the ce and nll terms (default 1 with the head).
@@ -121,7 +123,8 @@ pub struct TrainOptions {
     /// Shorthand: the weight of the recon term (default 0.1 with the head).
     #[arg(long)]
     pub mu: Option<f64>,
-    /// Position weight of the reconstruction (default 0.005 disp, 5 color).
+    /// Shorthand: the reconstruction's position weight (recon:pos; default 0.005 disp, 5
+    /// color).
     #[arg(long, alias = "pos_weight")]
     pub pos_weight: Option<f64>,
     /// Train with the tape-op references of the fused head ops (slower; the same values and
@@ -130,18 +133,6 @@ pub struct TrainOptions {
     #[arg(long, alias = "reference_ops")]
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub reference_ops: bool,
-}
-
-/// A `--term NAME=WEIGHT`.
-fn parse_term(t: &str) -> Result<(&'static str, f64), String> {
-    let (name, w) =
-        t.split_once('=').ok_or_else(|| format!("--term {t}: expected NAME=WEIGHT, e.g. smoothness=0.1"))?;
-    let name = losses::terms::find(name.trim()).map_err(|e| format!("--term {t}: {e}"))?.name();
-    let w: f64 = w.trim().parse().map_err(|_| format!("--term {t}: '{w}' is not a number"))?;
-    if !w.is_finite() || w < 0.0 {
-        return Err(format!("--term {t}: the weight must be a finite number >= 0"));
-    }
-    Ok((name, w))
 }
 
 impl TrainOptions {
@@ -158,56 +149,29 @@ impl TrainOptions {
         serde_json::from_str(&meta.config).unwrap_or_default()
     }
 
-    /// The term weights these options ask for, by term: the shorthands (`--ce none`,
-    /// `--lambda`, `--recon none`, `--mu`) first, then each `--term`. A `--term` that
-    /// contradicts a shorthand of the same options is an error naming both.
-    pub fn term_weights(&self) -> Result<Vec<(&'static str, f64)>, String> {
-        self.weights_with(true)
+    /// The paper's switches as given here.
+    fn shorthands(&self) -> losses::Shorthands {
+        losses::Shorthands {
+            ce: self.ce.clone(),
+            recon: self.recon.clone(),
+            lambda: self.lambda,
+            mu: self.mu,
+            pos_weight: self.pos_weight,
+        }
     }
 
-    /// [`TrainOptions::term_weights`]; `variant_defaults`: whether a variant alone
-    /// (`--ce pixel`) asks for its terms at their default weight.
-    fn weights_with(&self, variant_defaults: bool) -> Result<Vec<(&'static str, f64)>, String> {
-        // (term, weight, the shorthand that implies it)
-        let mut implied: Vec<(&'static str, f64, String)> = Vec::new();
-        match (self.ce.as_deref(), self.lambda) {
-            (Some("none"), _) => implied.extend(["ce", "nll"].map(|t| (t, 0.0, "--ce none".to_string()))),
-            (_, Some(l)) => implied.extend(["ce", "nll"].map(|t| (t, l, format!("--lambda {l}")))),
-            (Some(ce), None) => implied.extend(["ce", "nll"].map(|t| (t, f64::NAN, format!("--ce {ce}")))),
-            (None, None) => {}
-        }
-        match (self.recon.as_deref(), self.mu) {
-            (Some("none"), _) => implied.push(("recon", 0.0, "--recon none".to_string())),
-            (_, Some(m)) => implied.push(("recon", m, format!("--mu {m}"))),
-            (Some(r), None) => implied.push(("recon", f64::NAN, format!("--recon {r}"))),
-            (None, None) => {}
-        }
-        // a variant alone (--ce pixel) asks for its terms at their default weight
-        let default = |t: &str| losses::terms::find(t).expect("a registered term").default_weight();
-        let mut out: Vec<(&'static str, f64)> = implied
-            .iter()
-            .filter(|(_, w, _)| variant_defaults || !w.is_nan())
-            .map(|&(t, w, _)| (t, if w.is_nan() { default(t) } else { w }))
-            .collect();
-        for t in &self.term {
-            let (name, w) = parse_term(t)?;
-            for (it, iw, flag) in implied.iter().filter(|(it, _, _)| *it == name) {
-                // a variant alone (NaN) sets no weight: an explicit one overrides it
-                if !iw.is_nan() && *iw != w {
-                    return Err(format!("--term {t} contradicts {flag} (which sets {it})"));
-                }
-            }
-            out.retain(|(n, _)| *n != name);
-            out.push((name, w));
-        }
-        Ok(out)
+    /// The term weights and options these options ask for (`losses::switches`: the
+    /// shorthands first, then each `--term`; a contradiction is an error naming both).
+    pub fn term_settings(&self) -> Result<losses::Settings, String> {
+        losses::switches::expand(&self.shorthands(), &self.term, true)
     }
 
     /// `self` where set, else `base`. Term weights merge term by term (with `self`'s
     /// shorthands expanded first, so a flag's `--lambda` overrides the file's `ce` and
     /// `nll`), and the merged options carry them all as `term` entries.
     pub fn over(self, base: TrainOptions) -> Result<TrainOptions, String> {
-        let (mine, mut theirs) = (self.weights_with(false)?, base.weights_with(false)?);
+        let expand = |o: &TrainOptions| losses::switches::expand(&o.shorthands(), &o.term, false);
+        let (mine, mut theirs) = (expand(&self)?, expand(&base)?);
         // a variant given here switches back on what the other source switched off
         let on = |v: &Option<String>| v.as_deref().is_some_and(|v| v != "none");
         let revived: &[&str] = match (on(&self.ce), on(&self.recon)) {
@@ -216,15 +180,20 @@ impl TrainOptions {
             (false, true) => &["recon"],
             (false, false) => &[],
         };
-        theirs.retain(|(n, w)| !(*w == 0.0 && revived.contains(n)));
-        let mut term: Vec<(&'static str, f64)> =
-            theirs.into_iter().filter(|(n, _)| !mine.iter().any(|(m, _)| m == n)).collect();
-        term.extend(mine);
-        let term = term.into_iter().map(|(n, w)| format!("{n}={w}")).collect();
-        // "none" is now in the term weights; the variant in force stays
-        let variant = |v: &Option<String>| v.clone().filter(|v| v != "none");
-        let ce = variant(&self.ce).or_else(|| variant(&base.ce));
-        let recon = variant(&self.recon).or_else(|| variant(&base.recon));
+        theirs.weights.retain(|(n, w)| !(*w == 0.0 && revived.contains(n)));
+        theirs.weights.retain(|(n, _)| !mine.weights.iter().any(|(m, _)| m == n));
+        theirs.options.retain(|(n, k, _)| !mine.options.iter().any(|(m, mk, _)| m == n && mk == k));
+        theirs.weights.extend(mine.weights);
+        theirs.options.extend(mine.options);
+        // every weight and option is now in the term entries; a variant in force stays as
+        // well (its weights come from it where no entry sets them: `--ce sce` on a network
+        // without the head is an error)
+        let in_force = |v: &Option<String>, (t, k): (&str, &str)| {
+            v.clone().filter(|v| theirs.options.iter().rev().find(|(n, ok, _)| *n == t && *ok == k).is_some_and(|o| o.2 == *v))
+        };
+        let ce = in_force(&self.ce, ("ce", "kind")).or_else(|| in_force(&base.ce, ("ce", "kind")));
+        let recon = in_force(&self.recon, ("recon", "feature")).or_else(|| in_force(&base.recon, ("recon", "feature")));
+        let term = theirs.to_args();
         macro_rules! pick { ($($f:ident),*) => { TrainOptions {
             $($f: self.$f.or(base.$f),)*
             allow_fresh: self.allow_fresh || base.allow_fresh,
@@ -234,6 +203,7 @@ impl TrainOptions {
             recon,
             lambda: None,
             mu: None,
+            pos_weight: None,
         } } }
         Ok(pick!(
             model,
@@ -260,8 +230,7 @@ impl TrainOptions {
             seed,
             crop_seed,
             out,
-            loadckpt,
-            pos_weight
+            loadckpt
         ))
     }
 }
@@ -385,15 +354,7 @@ impl TrainConfig {
         let schedule = LrSchedule::parse(o.lrepochs.as_deref().unwrap_or("6,7:2"))?;
         let with_head = model.has_superpixels();
         let mut head = HeadConfig::defaults(maxdisp, with_head);
-        if let Some(ce) = o.ce.as_deref().filter(|v| *v != "none") {
-            head.ce = ce.parse().map_err(|e| bad("ce", format!("{e} or none")))?;
-        }
-        if let Some(recon) = o.recon.as_deref().filter(|v| *v != "none") {
-            head.recon = recon.parse().map_err(|e| bad("recon", format!("{e} or none")))?;
-        }
-        for (name, w) in o.term_weights()? {
-            head.set_weight(name, w)?;
-        }
+        o.term_settings()?.apply(&mut head)?;
         for t in losses::registry::<f32>() {
             if t.needs_head() && head.weight(t.name()) != 0.0 && !with_head {
                 let with: Vec<&str> = Kind::ALL.iter().filter(|k| k.has_superpixels()).map(|k| k.name()).collect();
@@ -406,9 +367,8 @@ impl TrainConfig {
                 ));
             }
         }
-        head.pos_weight = o.pos_weight;
         if o.reference_ops {
-            head.kernels = ops::Kernels::Reference;
+            head.kernels = models::Kernels::Reference;
         }
         let out = o.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{model}-{}", preset.name)));
         Ok(TrainConfig {
@@ -474,12 +434,16 @@ impl TrainConfig {
             out: Some(self.out.clone()),
             loadckpt: self.loadckpt.clone(),
             allow_fresh: self.allow_fresh,
-            term: h.weights.iter().map(|(n, w)| format!("{n}={w}")).collect(),
-            ce: Some(h.ce.to_string()),
-            recon: Some(h.recon.to_string()),
+            term: losses::Settings {
+                weights: h.weights.clone(),
+                options: h.options.iter().map(|o| (o.term, o.spec.key, o.value.clone())).collect(),
+            }
+            .to_args(),
+            ce: None,
+            recon: None,
             lambda: None,
             mu: None,
-            pos_weight: Some(h.pos_weight()),
+            pos_weight: None,
             reference_ops: h.kernels.is_reference(),
         }
     }

@@ -16,6 +16,16 @@ pub enum Kernels {
 }
 
 impl Kernels {
+    /// `fused` or `reference`, by this choice: the one place that switches between a fused
+    /// op and its reference (name the type, `let f: fn(..) -> _ = k.pick(op, op_reference)`,
+    /// for two functions to meet as one pointer).
+    pub fn pick<F>(self, fused: F, reference: F) -> F {
+        match self {
+            Kernels::Fused => fused,
+            Kernels::Reference => reference,
+        }
+    }
+
     pub fn is_reference(self) -> bool {
         self == Kernels::Reference
     }
