@@ -354,7 +354,9 @@ fn predict_on_a_full_disk_keeps_what_it_wrote() {
     }
     assert!(!full.join("pfm/000002.pfm").exists() && !full.join("pfm/000003.pfm").exists());
     for dir in ["disp_0", "pfm"] {
-        let stray = std::fs::read_dir(full.join(dir)).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().ends_with(".tmp"));
+        let stray = std::fs::read_dir(full.join(dir))
+            .unwrap()
+            .any(|e| e.unwrap().file_name().to_string_lossy().ends_with(".tmp"));
         assert!(!stray, "no temporary file left in {dir}");
     }
 }

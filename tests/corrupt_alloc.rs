@@ -192,7 +192,9 @@ fn huge_headers_allocate_little() {
             Reader::List => scve::data::dataset::read_list(&p, std::path::Path::new("/data")).is_ok(),
             Reader::Toml => scve::train::config::TrainOptions::read_toml(&p)
                 .map_err(|e| e.to_string())
-                .and_then(|o| o.over(Default::default()).and_then(scve::train::config::TrainConfig::resolve).map(|_| ()))
+                .and_then(|o| {
+                    o.over(Default::default()).and_then(scve::train::config::TrainConfig::resolve).map(|_| ())
+                })
                 .is_err(),
         };
         assert!(failed, "{what}: the 100-byte file must be rejected (a list must read)");

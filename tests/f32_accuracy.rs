@@ -94,7 +94,9 @@ const OPS: [&str; 9] = [
 fn run<T: Float>(op: &str, f: Family, x: &Inputs) -> (Vec<f64>, Vec<(&'static str, Vec<f64>)>) {
     let g = Graph::<T>::new();
     let (b, d, h, w) = (f.b, f.maxdisp, f.h, f.w);
-    let arr = |v: &[f64], shape: &[usize]| ArrayD::from_shape_vec(IxDyn(shape), v.iter().map(|&a| T::from_f64(a)).collect()).unwrap();
+    let arr = |v: &[f64], shape: &[usize]| {
+        ArrayD::from_shape_vec(IxDyn(shape), v.iter().map(|&a| T::from_f64(a)).collect()).unwrap()
+    };
     let vol = [b, d, h, w];
     let img = [b, h, w];
     let dgt_a = arr(&x.dgt, &img);
@@ -156,7 +158,10 @@ fn run<T: Float>(op: &str, f: Family, x: &Inputs) -> (Vec<f64>, Vec<(&'static st
 /// `max |got - want| / max |want|`, as the script measures it.
 fn err(got: &[f64], want: &[f64]) -> f64 {
     let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let e = got.iter().zip(want).fold(0.0f64, |m, (g, w)| m.max(if (g - w).is_nan() { f64::INFINITY } else { (g - w).abs() }));
+    let e = got
+        .iter()
+        .zip(want)
+        .fold(0.0f64, |m, (g, w)| m.max(if (g - w).is_nan() { f64::INFINITY } else { (g - w).abs() }));
     if scale > 0.0 {
         e / scale
     } else {
@@ -175,7 +180,13 @@ fn fused_losses_regressions_and_softmax_in_f32_within_2x_of_pytorch() {
     let mut worse = Vec::new();
     for fam in fixture["families"].as_array().unwrap() {
         let u = |k: &str| fam[k].as_u64().unwrap() as usize;
-        let f = Family { maxdisp: u("maxdisp"), b: u("batch"), h: u("height"), w: u("width"), sharp: fam["sharpness"].as_f64().unwrap() };
+        let f = Family {
+            maxdisp: u("maxdisp"),
+            b: u("batch"),
+            h: u("height"),
+            w: u("width"),
+            sharp: fam["sharpness"].as_f64().unwrap(),
+        };
         let name = fam["name"].as_str().unwrap();
         assert!(f.b * f.maxdisp * f.h * f.w >= 1_500_000, "{name}: realistic sizes, millions of terms");
         for seed in fixture["seeds"].as_array().unwrap() {
@@ -193,7 +204,8 @@ fn fused_losses_regressions_and_softmax_in_f32_within_2x_of_pytorch() {
                 assert_eq!(mine.len(), theirs.as_object().unwrap().len(), "{key}: the fixture's tensors");
                 for (what, ours) in mine {
                     let t = theirs[&what].as_f64().unwrap_or_else(|| panic!("{key}: {what} missing"));
-                    let row = format!("{key:<36} {what:<12} ours {ours:.2e}  torch {t:.2e}  ({:.2}x)", ours / t.max(1e-300));
+                    let row =
+                        format!("{key:<36} {what:<12} ours {ours:.2e}  torch {t:.2e}  ({:.2}x)", ours / t.max(1e-300));
                     if ours > FACTOR * t + FLOOR {
                         worse.push(row.clone());
                     }

@@ -6,6 +6,7 @@ mod common;
 
 use common::*;
 use ops::conv::geometry::{conv_out, conv_transpose_out};
+use ops::conv::knobs::tweak;
 use proptest::prelude::*;
 
 #[derive(Debug, Clone)]
@@ -166,7 +167,7 @@ fn itertools(k: isize) -> Vec<(isize, isize, isize)> {
 /// convolution's forward (which is that input gradient). With the kernels switched off,
 /// f32 takes the general GEMM, which must agree too.
 fn f32_matches_f64(c: &Case) -> Result<(), TestCaseError> {
-    f32_in_both_settings(c, ops::conv::kernel::set_enabled, || ops::conv::kernel::set_enabled(true), 1.0, "kernel")
+    f32_in_both_settings(c, |on| tweak(|k| k.tile_kernel = on), || tweak(|k| k.tile_kernel = true), 1.0, "kernel")
 }
 
 /// [`run_n`] in f64, then in f32 with `set(true)` and `set(false)` (each followed by
@@ -352,14 +353,14 @@ fn winograd_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
 /// test shapes are too small for it to be chosen by itself).
 fn winograd_matches_f64_as(c: &Case, broken: bool, f244: bool) -> Result<(), TestCaseError> {
     let set = |on: bool| {
-        ops::conv::winograd::set_enabled(on);
-        ops::conv::winograd::set_broken(broken);
-        ops::conv::winograd::set_f244_forced(f244);
+        tweak(|k| k.winograd = on);
+        tweak(|k| k.broken_winograd = broken);
+        tweak(|k| k.f244_forced = f244);
     };
     let reset = || {
-        ops::conv::winograd::set_enabled(true);
-        ops::conv::winograd::set_broken(false);
-        ops::conv::winograd::set_f244_forced(false);
+        tweak(|k| k.winograd = true);
+        tweak(|k| k.broken_winograd = false);
+        tweak(|k| k.f244_forced = false);
     };
     let factor = if f244 {
         16.0
@@ -456,12 +457,12 @@ fn phase_case(n: usize) -> impl Strategy<Value = Case> {
 /// The phase kernels (on, and off: im2col) against the direct f64 convolution.
 fn phase_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
     let set = |on: bool| {
-        ops::conv::phase::set_enabled(on);
-        ops::conv::phase::set_broken(broken);
+        tweak(|k| k.phase = on);
+        tweak(|k| k.broken_phase = broken);
     };
     let reset = || {
-        ops::conv::phase::set_enabled(true);
-        ops::conv::phase::set_broken(false);
+        tweak(|k| k.phase = true);
+        tweak(|k| k.broken_phase = false);
     };
     f32_in_both_settings(c, set, reset, 1.0, "phase")
 }
@@ -585,9 +586,9 @@ fn a_strided_convolution_of_several_passes_matches_f64() {
     assert!(taps > ops::conv::kernel::taps_per_pass(taps, c.cout), "the taps must take several passes");
     assert!(c.cout * 32 * 4 <= ops::conv::kernel::SUMS_BYTES, "the sums must fit their buffer");
     // the forward on the phase kernels, not the lane path that takes it by default
-    ops::conv::lanes::set_enabled(false);
+    tweak(|k| k.lanes = false);
     let (sound, broken) = (phase_matches_f64(&c, false), phase_matches_f64(&c, true));
-    ops::conv::lanes::set_enabled(true);
+    tweak(|k| k.lanes = true);
     assert!(sound.is_ok(), "the sound kernels pass");
     assert!(broken.is_err(), "the broken kernels must fail");
 }
@@ -615,12 +616,12 @@ fn taps_of(k: &[usize]) -> usize {
 /// sound, so a failure is the lane path's).
 fn lanes_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
     let set = |on: bool| {
-        ops::conv::lanes::set_enabled(on);
-        ops::conv::phase::set_broken(broken && on);
+        tweak(|k| k.lanes = on);
+        tweak(|k| k.broken_phase = broken && on);
     };
     let reset = || {
-        ops::conv::lanes::set_enabled(true);
-        ops::conv::phase::set_broken(false);
+        tweak(|k| k.lanes = true);
+        tweak(|k| k.broken_phase = false);
     };
     f32_in_both_settings(c, set, reset, 1.0, "lanes")
 }
@@ -657,7 +658,7 @@ fn forward_bits(c: &Case, transpose: bool, lanes: bool) -> Vec<u32> {
     let inputs = conv_inputs(c, transpose);
     let g = autograd::Graph::<f32>::inference();
     let v: Vec<_> = inputs.iter().map(|a| g.constant(a.mapv(|x| x as f32))).collect();
-    ops::conv::lanes::set_enabled(lanes);
+    tweak(|k| k.lanes = lanes);
     let y = match (c.size.len(), transpose) {
         (2, false) => ops::conv2d(&v[0], &v[1], v.get(2), a2(&c.stride), a2(&c.pad), a2(&c.dil)),
         (3, false) => ops::conv3d(&v[0], &v[1], v.get(2), a3(&c.stride), a3(&c.pad), a3(&c.dil)),
@@ -666,7 +667,7 @@ fn forward_bits(c: &Case, transpose: bool, lanes: bool) -> Vec<u32> {
         }
         _ => ops::conv_transpose3d(&v[0], &v[1], v.get(2), a3(&c.stride), a3(&c.pad), a3(&c.out_pad), a3(&c.dil)),
     };
-    ops::conv::lanes::set_enabled(true);
+    tweak(|k| k.lanes = true);
     y.value().iter().map(|v| v.to_bits()).collect()
 }
 
@@ -712,9 +713,9 @@ fn a_broken_lane_path_fails_the_comparison() {
         assert!(lanes_matches_f64(&c, true).is_err(), "{n}-D: the broken path must fail");
         let t = Case { cin: 40, cout: 8, bias: false, ..c };
         assert!(transpose_backward_matches_f64(&t).is_ok(), "{n}-D transposed: the sound path passes");
-        ops::conv::phase::set_broken(true);
+        tweak(|k| k.broken_phase = true);
         let broken = transpose_backward_matches_f64(&t);
-        ops::conv::phase::set_broken(false);
+        tweak(|k| k.broken_phase = false);
         assert!(broken.is_err(), "{n}-D transposed: the broken path must fail");
     }
 }
@@ -826,9 +827,9 @@ fn a_broken_transposed_backward_fails_the_comparison() {
             seed: 7,
         };
         assert!(transpose_backward_matches_f64(&c).is_ok(), "{n}-D cin {cin}: the sound kernels pass");
-        ops::conv::phase::set_broken(true);
+        tweak(|k| k.broken_phase = true);
         let broken = transpose_backward_matches_f64(&c);
-        ops::conv::phase::set_broken(false);
+        tweak(|k| k.broken_phase = false);
         assert!(broken.is_err(), "{n}-D cin {cin}: the broken kernels must fail");
     }
 }
@@ -880,12 +881,12 @@ fn s2_case() -> impl Strategy<Value = Case> {
 fn s2_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
     use autograd::{Float, Graph};
     let set = |on: bool| {
-        ops::conv::winograd_s2::set_enabled(on);
-        ops::conv::winograd_s2::set_broken(broken);
+        tweak(|k| k.winograd_s2 = on);
+        tweak(|k| k.broken_winograd_s2 = broken);
     };
     let reset = || {
-        ops::conv::winograd_s2::set_enabled(true);
-        ops::conv::winograd_s2::set_broken(false);
+        tweak(|k| k.winograd_s2 = true);
+        tweak(|k| k.broken_winograd_s2 = false);
     };
     f32_in_both_settings(c, set, reset, 2.0, "winograd_s2")?;
     if !fits_transpose(c) {
@@ -992,11 +993,11 @@ fn s2_forward_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseError> {
     let want = forward::<f64>(&inputs, c);
     let eps = 2.0 * 1e-6 * ((c.cin * 27) as f64 + 1.0);
     for on in [true, false] {
-        ops::conv::winograd_s2::set_enabled(on);
-        ops::conv::winograd_s2::set_broken(broken);
+        tweak(|k| k.winograd_s2 = on);
+        tweak(|k| k.broken_winograd_s2 = broken);
         let got = forward::<f32>(&inputs, c);
-        ops::conv::winograd_s2::set_enabled(true);
-        ops::conv::winograd_s2::set_broken(false);
+        tweak(|k| k.winograd_s2 = true);
+        tweak(|k| k.broken_winograd_s2 = false);
         prop_assert_eq!(got.shape(), want.shape());
         for (a, b) in got.iter().zip(want.iter()) {
             prop_assert!(approx::abs_diff_eq!(*a as f64, *b, epsilon = eps), "forward {}: {} vs {}", on, a, b);
@@ -1022,11 +1023,11 @@ fn s2_weight_grad_matches_f64(c: &Case, broken: bool) -> Result<(), TestCaseErro
     let want = dw::<f64>(&inputs, c);
     let scale = want.iter().fold(1f64, |m, v| m.max(v.abs()));
     for on in [true, false] {
-        ops::conv::winograd_s2::set_enabled(on);
-        ops::conv::winograd_s2::set_broken(broken);
+        tweak(|k| k.winograd_s2 = on);
+        tweak(|k| k.broken_winograd_s2 = broken);
         let got = dw::<f32>(&inputs, c);
-        ops::conv::winograd_s2::set_enabled(true);
-        ops::conv::winograd_s2::set_broken(false);
+        tweak(|k| k.winograd_s2 = true);
+        tweak(|k| k.broken_winograd_s2 = false);
         for (a, b) in got.iter().zip(want.iter()) {
             prop_assert!(
                 approx::abs_diff_eq!(*a as f64, *b, epsilon = 1e-5 * scale),
@@ -1049,8 +1050,8 @@ proptest! {
     fn conv3d_stride2_winograd_forward_matches_f64(c in s2_forward_case()) {
         s2_forward_matches_f64(&c, false)?;
         s2_weight_grad_matches_f64(&c, false)?;
-        let set = |on: bool| ops::conv::winograd_s2::set_enabled(on);
-        f32_in_both_settings(&c, set, || ops::conv::winograd_s2::set_enabled(true), 2.0, "winograd_s2 forward")?;
+        let set = |on: bool| tweak(|k| k.winograd_s2 = on);
+        f32_in_both_settings(&c, set, || tweak(|k| k.winograd_s2 = true), 2.0, "winograd_s2 forward")?;
         conv_relu_is_conv_then_relu(&c, false)?;
     }
 
@@ -1116,18 +1117,18 @@ fn conv_relu_is_conv_then_relu(c: &Case, f244: bool) -> Result<(), TestCaseError
         out
     }
     let v = conv_inputs(c, false);
-    ops::conv::winograd::set_f244_forced(f244);
+    tweak(|k| k.f244_forced = f244);
     for record in [false, true] {
         let (f32s, f64s) = (
             (run::<f32>(c, &v, true, record), run::<f32>(c, &v, false, record)),
             (run::<f64>(c, &v, true, record), run::<f64>(c, &v, false, record)),
         );
-        ops::conv::winograd::set_f244_forced(false);
+        tweak(|k| k.f244_forced = false);
         prop_assert!(f32s.0 == f32s.1, "f32, recording {}: the fused op differs from conv then relu", record);
         prop_assert!(f64s.0 == f64s.1, "f64, recording {}: the fused op differs from conv then relu", record);
-        ops::conv::winograd::set_f244_forced(f244);
+        tweak(|k| k.f244_forced = f244);
     }
-    ops::conv::winograd::set_f244_forced(false);
+    tweak(|k| k.f244_forced = false);
     Ok(())
 }
 

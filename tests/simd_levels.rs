@@ -79,11 +79,11 @@ static LEVEL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn same_bits_on_both_sets(c: &Conv) -> Result<(), TestCaseError> {
     let _turn = LEVEL.lock().unwrap_or_else(|e| e.into_inner());
-    ops::conv::simd::set_avx2_only(false);
+    ops::conv::knobs::set_avx2_only(false);
     let wide = bits(c);
-    ops::conv::simd::set_avx2_only(true);
+    ops::conv::knobs::set_avx2_only(true);
     let narrow = bits(c);
-    ops::conv::simd::set_avx2_only(false);
+    ops::conv::knobs::set_avx2_only(false);
     for (what, (a, b)) in
         ["output", "input gradient", "weight gradient", "bias gradient"].iter().zip(wide.iter().zip(&narrow))
     {

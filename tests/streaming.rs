@@ -9,6 +9,7 @@
 //! aligns every buffer to 64 bytes, so that lines of a multiple of 16 values start on
 //! the boundary streaming needs (and the streamed stores are taken).
 
+use ops::conv::knobs::tweak;
 use std::alloc::{GlobalAlloc, Layout, System};
 
 use autograd::ndarray::{ArrayD, IxDyn};
@@ -49,10 +50,10 @@ fn outputs() -> Vec<(&'static str, Vec<u32>)> {
     let (x, w) = (g.constant(random(&[1, 8, 6, 8, 32], 1)), g.constant(random(&[16, 8, 3, 3, 3], 2)));
     out.push(("F(2x2x2, 3x3x3)", bits(&ops::conv3d(&x, &w, None, [1; 3], [1; 3], [1; 3]))));
     // F(2x4x4, 3x3x3), forced at this size
-    ops::conv::winograd::set_f244_forced(true);
+    tweak(|k| k.f244_forced = true);
     let (x, w) = (g.constant(random(&[1, 8, 4, 8, 64], 3)), g.constant(random(&[16, 8, 3, 3, 3], 4)));
     out.push(("F(2x4x4, 3x3x3)", bits(&ops::conv3d(&x, &w, None, [1; 3], [1; 3], [1; 3]))));
-    ops::conv::winograd::set_f244_forced(false);
+    tweak(|k| k.f244_forced = false);
     // F(4x4, 3x3): a 2-D convolution, lines of 64
     let (x, w) = (g.constant(random(&[1, 8, 12, 64], 5)), g.constant(random(&[16, 8, 3, 3], 6)));
     out.push(("F(4x4, 3x3)", bits(&ops::conv2d(&x, &w, None, [1; 2], [1; 2], [1; 2]))));
@@ -72,13 +73,13 @@ fn streamed_outputs_are_the_plain_ones_bit_for_bit() {
         return;
     }
     scve::threads::set_threads(2);
-    simd::set_stream_test(usize::MAX, false);
+    ops::conv::knobs::set_stream_test(usize::MAX, false);
     let plain = outputs();
-    simd::set_stream_test(0, false);
+    ops::conv::knobs::set_stream_test(0, false);
     let streamed = outputs();
-    simd::set_stream_test(0, true);
+    ops::conv::knobs::set_stream_test(0, true);
     let broken = outputs();
-    simd::set_stream_test(simd::STREAM_BYTES, false);
+    ops::conv::knobs::set_stream_test(simd::STREAM_BYTES, false);
     for ((name, p), ((_, s), (_, b))) in plain.iter().zip(streamed.iter().zip(&broken)) {
         assert!(p == s, "{name}: the streamed output differs from the plain one");
         let changed = p.iter().zip(b).filter(|(a, b)| a != b).count();

@@ -241,10 +241,16 @@ fn term_weights_and_shorthands() {
 fn term_options() {
     use losses::{ce, recon, CeKind, ReconKind};
     let resolve = |term: &[&str]| {
-        TrainConfig::resolve(TrainOptions { term: term.iter().map(|t| t.to_string()).collect(), ..TrainOptions::default() })
+        TrainConfig::resolve(TrainOptions {
+            term: term.iter().map(|t| t.to_string()).collect(),
+            ..TrainOptions::default()
+        })
     };
     let c = resolve(&["recon=0.3:feature=color", "ce:kind=pixel"]).unwrap();
-    assert_eq!((c.head.weight("recon"), recon::feature(&c.head), recon::pos_weight(&c.head)), (0.3, ReconKind::Color, 5.0));
+    assert_eq!(
+        (c.head.weight("recon"), recon::feature(&c.head), recon::pos_weight(&c.head)),
+        (0.3, ReconKind::Color, 5.0)
+    );
     assert_eq!((c.head.weight("ce"), ce::kind(&c.head)), (1.0, CeKind::Pixel));
     // the same settings by the shorthands
     let sh = TrainConfig::resolve(TrainOptions {
@@ -276,7 +282,10 @@ fn term_options() {
     let file = TrainOptions { term: vec!["recon=0.2:feature=color:pos=3".into()], ..TrainOptions::default() };
     let flags = TrainOptions { term: vec!["recon:feature=disp".into()], ..TrainOptions::default() };
     let c = TrainConfig::resolve(flags.over(file).unwrap()).unwrap();
-    assert_eq!((c.head.weight("recon"), recon::feature(&c.head), recon::pos_weight(&c.head)), (0.2, ReconKind::Disp, 3.0));
+    assert_eq!(
+        (c.head.weight("recon"), recon::feature(&c.head), recon::pos_weight(&c.head)),
+        (0.2, ReconKind::Disp, 3.0)
+    );
     // the resolved options carry every term's weight and options, and resolve to themselves
     assert!(c.options.term.contains(&"recon=0.2:feature=disp:pos=3".to_string()), "{:?}", c.options.term);
     let again = TrainConfig::resolve(c.options.clone()).unwrap();

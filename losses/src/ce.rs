@@ -71,7 +71,8 @@ impl<T: Float> Term<T> for Ce {
         });
         let segments = (s[1] / cfg.cell) * (s[2] / cfg.cell);
         let k = cfg.kernels;
-        let laplace: fn(&Var<T>, &Var<T>, usize) -> Var<T> = k.pick(ops::laplace_gt, ops::laplace::laplace_gt_reference);
+        let laplace: fn(&Var<T>, &Var<T>, usize) -> Var<T> =
+            k.pick(ops::laplace_gt, ops::laplace::laplace_gt_reference);
         let sce: fn(&Var<T>, &Var<T>, &ArrayD<T>, &ArrayD<i64>, usize) -> Var<T> =
             k.pick(crate::superpixel_ce::superpixel_ce, crate::superpixel_ce::superpixel_ce_reference);
         let pce: fn(&Var<T>, &Var<T>, &ArrayD<T>) -> Var<T> =

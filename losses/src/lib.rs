@@ -24,8 +24,8 @@
 //! built from tape ops alone.
 
 pub mod ce;
-pub mod config;
 pub mod conf_nll;
+pub mod config;
 pub mod mask;
 pub mod metrics;
 pub mod pixel_ce;
@@ -39,20 +39,20 @@ pub mod switches;
 pub mod terms;
 pub mod total;
 
+pub use ce::CeKind;
 pub use conf_nll::{conf_nll, conf_nll_logits};
+pub use config::{HeadConfig, TermOption};
 pub use mask::{masked_mean, valid_mask};
 pub use metrics::{mean_over_images, metrics, on_discontinuity, per_image, Metrics};
+pub use models;
 pub use ops;
 pub use pixel_ce::{pixel_ce, pixel_ce_reference};
+pub use recon::ReconKind;
 pub use recon::{recon_loss, FeatureNorm};
+pub use registry::registry;
 pub use smooth_l1::{regression_loss, smooth_l1, smooth_l1_reference};
 pub use smoothness::edge_aware_smoothness;
 pub use superpixel_ce::{superpixel_ce, superpixel_ce_reference};
-pub use ce::CeKind;
-pub use config::{HeadConfig, TermOption};
-pub use models;
-pub use recon::ReconKind;
-pub use registry::registry;
 pub use switches::{Settings, Shorthands, TermArg};
 pub use terms::{Term, TermInputs};
 pub use total::{total_loss, LossParts};

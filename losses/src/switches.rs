@@ -36,7 +36,8 @@ impl TermArg {
     /// `NAME=WEIGHT[:KEY=VALUE...]` or `NAME:KEY=VALUE[:...]`, checked against the term's
     /// declared options; errors quote the entry.
     pub fn parse(t: &str) -> Result<TermArg, String> {
-        let usage = || format!("--term {t}: expected NAME=WEIGHT[:KEY=VALUE...] or NAME:KEY=VALUE, e.g. smoothness=0.1");
+        let usage =
+            || format!("--term {t}: expected NAME=WEIGHT[:KEY=VALUE...] or NAME:KEY=VALUE, e.g. smoothness=0.1");
         let mut parts = t.split(':');
         let head = parts.next().unwrap_or_default();
         let (name, weight) = match head.split_once('=') {
@@ -61,7 +62,10 @@ impl TermArg {
             let Some(spec) = term.options().iter().find(|o| o.key == k) else {
                 let keys: Vec<&str> = term.options().iter().map(|o| o.key).collect();
                 let known = if keys.is_empty() { "none".to_string() } else { keys.join(", ") };
-                return Err(format!("--term {t}: loss term {} has no option '{k}' (its options: {known})", term.name()));
+                return Err(format!(
+                    "--term {t}: loss term {} has no option '{k}' (its options: {known})",
+                    term.name()
+                ));
             };
             spec.check(term.name(), v).map_err(|e| format!("--term {t}: {e}"))?;
             options.push((spec.key, v.to_string()));

@@ -12,9 +12,9 @@
 //! SCVE is GwcNet-GC with this head and SGCE; GwcNet-GC-TH and PSMNet-TH are GwcNet-GC and
 //! PSMNet with the head alone. The head reads nothing of its network but the interface.
 
+use crate::StereoOutputs;
 use autograd::store::join;
 use autograd::{Float, ParamStore, Var};
-use crate::StereoOutputs;
 use rand_chacha::ChaCha8Rng;
 
 use crate::ctx::Ctx;

@@ -20,8 +20,8 @@ pub mod stereo;
 
 pub use ctx::Ctx;
 pub use head::{TrainingHead, WithHead};
-pub use network::{HeadKind, Kind, Network};
 pub use kernels::Kernels;
+pub use network::{HeadKind, Kind, Network};
 pub use outputs::StereoOutputs;
 pub use preset::Preset;
 pub use stereo::{CostNet, Excite, StereoModel, STAGE_WEIGHTS};

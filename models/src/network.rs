@@ -5,8 +5,8 @@
 use std::fmt;
 use std::str::FromStr;
 
-use autograd::{Float, ParamStore, Var};
 use crate::StereoOutputs;
+use autograd::{Float, ParamStore, Var};
 use rand_chacha::ChaCha8Rng;
 
 use crate::ctx::Ctx;

@@ -5,8 +5,8 @@
 //! output before its classification head. The training head ([`crate::head`]) attaches to
 //! any `CostNet` through this alone; so does plain soft-argmin regression ([`regress`]).
 
-use autograd::{Float, Var};
 use crate::StereoOutputs;
+use autograd::{Float, Var};
 
 use crate::ctx::Ctx;
 

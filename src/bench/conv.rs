@@ -45,7 +45,8 @@ fn fwd_bwd(
 }
 
 /// Times the forward `conv3d` of the official aggregation (`[1, 32, 48, 32, 64]`, 32
-/// channels, 3x3x3), with Winograd and the f32 tile kernel each on or off.
+/// channels, 3x3x3), with Winograd and the f32 tile kernel each on or off (off needs the
+/// `test-hooks` feature; without it those workloads are skipped with a notice).
 fn fwd3d(name: &str, winograd: bool, kernel: bool) -> Option<Measurement> {
     if !super::wanted(name) {
         return None;
@@ -53,16 +54,27 @@ fn fwd3d(name: &str, winograd: bool, kernel: bool) -> Option<Measurement> {
     let (xs, ws) = ([1, 32, 48, 32, 64], [32, 32, 3, 3, 3]);
     let (x, w) = (random(&xs, 1), random(&ws, 2));
     let macs = xs.iter().product::<usize>() * ws[1..].iter().product::<usize>();
-    ops::conv::kernel::set_enabled(kernel);
-    ops::conv::winograd::set_enabled(winograd);
-    let m = measure(name, Some(2.0 * macs as f64), || {
-        let g = Graph::<f32>::inference();
-        let y = ops::conv3d(&g.constant_shared(x.clone()), &g.constant_shared(w.clone()), None, [1; 3], [1; 3], [1; 3]);
-        std::hint::black_box(y.len());
-    });
-    ops::conv::kernel::set_enabled(true);
-    ops::conv::winograd::set_enabled(true);
-    m
+    let run = || {
+        measure(name, Some(2.0 * macs as f64), || {
+            let g = Graph::<f32>::inference();
+            let y =
+                ops::conv3d(&g.constant_shared(x.clone()), &g.constant_shared(w.clone()), None, [1; 3], [1; 3], [1; 3]);
+            std::hint::black_box(y.len());
+        })
+    };
+    if winograd && kernel {
+        return run();
+    }
+    #[cfg(feature = "test-hooks")]
+    {
+        let knobs = ops::conv::knobs::Knobs { winograd, tile_kernel: kernel, ..Default::default() };
+        ops::conv::knobs::with(knobs, run)
+    }
+    #[cfg(not(feature = "test-hooks"))]
+    {
+        eprintln!("{name}: skipped (Winograd or the tile kernel off needs `--features test-hooks`)");
+        None
+    }
 }
 
 pub fn suite() -> Vec<Measurement> {

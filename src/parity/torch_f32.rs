@@ -47,7 +47,9 @@ impl TorchF32 {
         }
         let torch = v.get("torch").and_then(Value::as_str).unwrap_or("?").to_string();
         let mut cases = BTreeMap::new();
-        for (name, tensors) in v.get("cases").and_then(Value::as_object).ok_or_else(|| at("no 'cases' object".into()))? {
+        for (name, tensors) in
+            v.get("cases").and_then(Value::as_object).ok_or_else(|| at("no 'cases' object".into()))?
+        {
             let mut errs = BTreeMap::new();
             for (tensor, e) in tensors.as_object().ok_or_else(|| at(format!("case {name}: not an object")))? {
                 // one measure per tensor: {"max" | "q999" | "l2": value}
@@ -156,11 +158,11 @@ pub fn by_case(rows: &[Versus]) -> Vec<CaseVersus> {
 pub fn versus(results: &[CaseResult], report: &TorchF32) -> Result<Vec<Versus>, String> {
     let mut out = Vec::new();
     for r in results {
-        let theirs = report.cases.get(&r.name).ok_or_else(|| format!("case {} is not in the PyTorch report", r.name))?;
+        let theirs =
+            report.cases.get(&r.name).ok_or_else(|| format!("case {} is not in the PyTorch report", r.name))?;
         for (tensor, ours) in &r.errors {
-            let t = theirs
-                .get(tensor)
-                .ok_or_else(|| format!("case {}: {tensor} is not in the PyTorch report", r.name))?;
+            let t =
+                theirs.get(tensor).ok_or_else(|| format!("case {}: {tensor} is not in the PyTorch report", r.name))?;
             out.push(Versus { case: r.name.clone(), tensor: tensor.clone(), ours: *ours, theirs: *t });
         }
     }

@@ -189,7 +189,9 @@ impl TrainOptions {
         // well (its weights come from it where no entry sets them: `--ce sce` on a network
         // without the head is an error)
         let in_force = |v: &Option<String>, (t, k): (&str, &str)| {
-            v.clone().filter(|v| theirs.options.iter().rev().find(|(n, ok, _)| *n == t && *ok == k).is_some_and(|o| o.2 == *v))
+            v.clone().filter(|v| {
+                theirs.options.iter().rev().find(|(n, ok, _)| *n == t && *ok == k).is_some_and(|o| o.2 == *v)
+            })
         };
         let ce = in_force(&self.ce, ("ce", "kind")).or_else(|| in_force(&base.ce, ("ce", "kind")));
         let recon = in_force(&self.recon, ("recon", "feature")).or_else(|| in_force(&base.recon, ("recon", "feature")));

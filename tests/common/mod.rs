@@ -124,5 +124,11 @@ pub fn f32_within_torch(file: &std::path::Path, report: &str, acc: ops::conv::Ac
         eprintln!("{c}");
     }
     let worse: Vec<String> = cases.iter().filter(|c| !c.ok()).map(|c| c.to_string()).collect();
-    assert!(worse.is_empty(), "{} of {} worse than 2x PyTorch's f32 error:\n{}", worse.len(), cases.len(), worse.join("\n"));
+    assert!(
+        worse.is_empty(),
+        "{} of {} worse than 2x PyTorch's f32 error:\n{}",
+        worse.len(),
+        cases.len(),
+        worse.join("\n")
+    );
 }

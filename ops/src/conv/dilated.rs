@@ -21,12 +21,6 @@ use super::geometry::Geom;
 use super::phase::{split, Layout};
 use crate::parallel::{for_groups, SharedMut};
 
-/// Whether `g` runs here: stride 1, a dilation above 1, and Winograd available for its
-/// undilated phases.
-pub fn applies(g: &Geom) -> bool {
-    g.stride == [1; 3] && g.dil != [1; 3] && super::winograd::applies(&phase_geom(g))
-}
-
 /// The undilated convolution of one phase. Its phases hold the padded input and, where
 /// `g` asks for outputs past the padded input's natural count (the input gradient of a
 /// dilated transposed convolution with output padding: a stride-1 convolution of its
@@ -48,7 +42,7 @@ fn phase_geom(g: &Geom) -> Geom {
     }
 }
 
-/// `y [B, cout, out] = conv(x, w) + bias` for a geometry that [`applies`].
+/// `y [B, cout, out] = conv(x, w) + bias` for a geometry that `plan.rs` sends here.
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     let pg = phase_geom(g);
     let nph = g.dil.iter().product::<usize>();
@@ -94,7 +88,7 @@ fn interleave(ys: &[f32], g: &Geom, pg: &Geom, batch: usize) -> Vec<f32> {
     }
 }
 
-/// The weight gradient of a geometry that [`applies`].
+/// The weight gradient of a geometry that `plan.rs` sends here.
 pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     let pg = phase_geom(g);
     let nph = g.dil.iter().product::<usize>();

@@ -13,30 +13,19 @@
 //! gradient and its input gradient is this forward (see `conv/mod.rs`).
 //!
 //! That general path is f64's (so f64 parity stays exact) and f32's without AVX2. In
-//! f32 on AVX-512 or AVX2 (`simd/`) all three skip im2col and col2im, on the tile kernel
-//! (`kernel.rs`) that reads its right operand in place:
-//! - stride-1 3x3x3 and 3x3 convolutions take Winograd (`winograd.rs`; 3x3 forwards on
-//!   F(4x4, 3x3), `winograd_f43.rs`), dilated ones
-//!   through their phases (`dilated.rs`): the forward, the input gradient (a stride-1
-//!   convolution of `dy` with the flipped kernel, [`input_grad_fast`]) and the weight
-//!   gradient;
-//! - the input gradient of a stride-2 3x3x3 convolution of padding 1 (the forward of the
-//!   hourglasses' transposed convolutions) takes the stride-2 Winograd (`winograd_s2/`),
-//!   and so do its forward (the hourglasses' downsampling, and the transposed
-//!   convolutions' input gradient) and its weight gradient where it has 64 output
-//!   channels and 31 output columns or more; the other strided forwards and weight
-//!   gradients take the lane kernel (`lanes.rs`);
-//! - every other convolution takes the phase kernels (`phase.rs`): the forward reads the
-//!   input split into its stride phases, the input gradient of a strided convolution (the
-//!   forward of a strided transposed one) is one stride-1 convolution of `dy` per phase
-//!   of the input, and the weight gradient runs on the dot kernel (`dot_kernel.rs`),
-//!   reading the output gradient and the split input in place.
+//! f32 on AVX-512 or AVX2 (`simd/`) the passes skip im2col and col2im, on the kernel that
+//! `plan.rs` picks (its table says which runs for which shape and pass): Winograd
+//! (`winograd.rs`, `winograd_f43.rs`), dilated Winograd (`dilated.rs`), the stride-2
+//! Winograd (`winograd_s2/`), the lane kernel (`lanes.rs`) or the phase kernels
+//! (`phase.rs`); the general path's tiles then still run on the tile kernel
+//! (`kernel.rs`). This file matches on the plan.
 
 use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
 use autograd::{gemm_serial, Float};
 
 use super::geometry::Geom;
 use super::im2col::{col2im, im2col};
+use super::plan::{plan, Dtype, Isa, Pass, Plan, Route};
 use crate::parallel::{for_groups, SharedMut};
 
 /// Elements of one column buffer: large enough for efficient GEMMs, small enough to stay
@@ -116,11 +105,14 @@ pub fn forward_relu<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Op
     #[cfg(target_arch = "x86_64")]
     if let (Some(x32), Some(w32)) = (as_f32(x), as_f32(w)) {
         let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
-        if super::winograd::applies_forward(g) {
-            return into_t(super::winograd::forward_relu(g, batch, x32, w32, bias32, true));
-        }
-        if super::winograd_s2::applies_forward(g) {
-            return into_t(super::winograd_s2::forward(g, batch, x32, w32, bias32, true));
+        match plan(g, Pass::Forward, Dtype::F32, Isa::here()) {
+            Plan::Run(Route::Winograd) => {
+                return into_t(super::winograd::forward_relu(g, batch, x32, w32, bias32, true))
+            }
+            Plan::Run(Route::WinogradS2) => {
+                return into_t(super::winograd_s2::forward(g, batch, x32, w32, bias32, true))
+            }
+            _ => {}
         }
     }
     let mut y = forward(g, batch, x, w, bias);
@@ -140,27 +132,26 @@ pub fn forward_relu<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Op
     y
 }
 
-/// The forward without im2col where one applies: Winograd (`winograd.rs`) for f32 3x3(x3)
-/// stride-1 kernels (dilated ones through their phases, `dilated.rs`), the lane kernel
-/// (`lanes.rs`) for strided ones with enough channels and taps, else the phase kernel
-/// (`phase.rs`) for any other f32 convolution.
+/// The f32 forward on the route [`plan`] picks, `None` for the tiles.
 #[cfg(target_arch = "x86_64")]
 fn forward_fast<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Option<&[T]>) -> Option<Vec<T>> {
     let (x32, w32) = (as_f32(x)?, as_f32(w)?);
     let bias32 = bias.map(|b| as_f32(b).expect("bias has the input's type"));
-    if super::winograd::applies_forward(g) {
-        return Some(into_t(super::winograd::forward(g, batch, x32, w32, bias32)));
-    }
-    if super::dilated::applies(g) {
-        return Some(into_t(super::dilated::forward(g, batch, x32, w32, bias32)));
-    }
-    if super::winograd_s2::applies_forward(g) {
-        return Some(into_t(super::winograd_s2::forward(g, batch, x32, w32, bias32, false)));
-    }
-    if super::lanes::applies(g) {
-        return Some(into_t(super::lanes::forward(g, batch, x32, w32, bias32)));
-    }
-    super::phase::enabled().then(|| into_t(super::phase::forward(g, batch, x32, w32, bias32)))
+    let Plan::Run(route) = plan(g, Pass::Forward, Dtype::F32, Isa::here()) else { unreachable!("a forward runs") };
+    forward_on(route, g, batch, x32, w32, bias32).map(into_t)
+}
+
+/// The f32 forward on `route`, `None` for the tiles.
+#[cfg(target_arch = "x86_64")]
+fn forward_on(route: Route, g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Option<Vec<f32>> {
+    Some(match route {
+        Route::Winograd => super::winograd::forward(g, batch, x, w, bias),
+        Route::Dilated => super::dilated::forward(g, batch, x, w, bias),
+        Route::WinogradS2 => super::winograd_s2::forward(g, batch, x, w, bias, false),
+        Route::Lanes => super::lanes::forward(g, batch, x, w, bias),
+        Route::Phase => super::phase::forward(g, batch, x, w, bias),
+        Route::Tiles => return None,
+    })
 }
 
 /// An f32 buffer handed over as `Vec<T>`; only called where `T` is f32 (checked by
@@ -271,24 +262,20 @@ pub fn forward_and_weight_grad<T: Float>(
     need_dw: bool,
 ) -> (Option<Vec<T>>, Option<Vec<T>>) {
     #[cfg(target_arch = "x86_64")]
-    if need_y && need_dw && super::winograd_s2::applies_forward(g) {
-        if let (Some(x32), Some(w32), Some(dy32)) = (as_f32(x), as_f32(w), as_f32(dy)) {
+    if let (true, true, Some(x32), Some(w32), Some(dy32)) = (need_y, need_dw, as_f32(x), as_f32(w), as_f32(dy)) {
+        let both = match plan(g, Pass::ForwardAndWeightGrad, Dtype::F32, Isa::here()) {
             // both from one input transform of x
-            let (y, dw) = super::winograd_s2::forward_and_weight_grad(g, batch, x32, w32, dy32);
-            return (Some(into_t(y)), Some(into_t(dw)));
-        }
-    }
-    #[cfg(target_arch = "x86_64")]
-    if need_y && need_dw && !super::winograd::applies(g) && !super::dilated::applies(g) && super::phase::enabled() {
-        if let (Some(x32), Some(w32), Some(dy32)) = (as_f32(x), as_f32(w), as_f32(dy)) {
-            if super::lanes::applies(g) {
-                // both read x where it lies, by the same calls, each call's two together
-                let (y, dw) = super::lanes::forward_and_weight_grad(g, batch, x32, w32, dy32);
-                return (Some(into_t(y)), Some(into_t(dw)));
+            Plan::Run(Route::WinogradS2) => Some(super::winograd_s2::forward_and_weight_grad(g, batch, x32, w32, dy32)),
+            // both read x where it lies, by the same calls, each call's two together
+            Plan::Run(Route::Lanes) => Some(super::lanes::forward_and_weight_grad(g, batch, x32, w32, dy32)),
+            Plan::Run(Route::Phase) => {
+                let split = super::phase::split_input(g, batch, x32);
+                let y = super::phase::forward_split(g, batch, &split, w32, None);
+                Some((y, super::phase::weight_grad_split(g, batch, &split, dy32)))
             }
-            let split = super::phase::split_input(g, batch, x32);
-            let y = super::phase::forward_split(g, batch, &split, w32, None);
-            let dw = super::phase::weight_grad_split(g, batch, &split, dy32);
+            _ => None,
+        };
+        if let Some((y, dw)) = both {
             return (Some(into_t(y)), Some(into_t(dw)));
         }
     }
@@ -297,59 +284,48 @@ pub fn forward_and_weight_grad<T: Float>(
     (y, dw)
 }
 
-/// The f32 weight gradient by Winograd (`winograd.rs`) where it applies (3x3(x3), stride
-/// 1, dilated ones through their phases), by the stride-2 Winograd (`winograd_s2/`) where
-/// its forward runs, by the lane path's regions (`lanes.rs`) where they do, else by the
-/// phase kernels (`phase.rs`).
+/// The f32 weight gradient on the route [`plan`] picks, `None` for the tiles.
 #[cfg(target_arch = "x86_64")]
 fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Option<Vec<T>> {
     let (x32, dy32) = (as_f32(x)?, as_f32(dy)?);
-    if super::winograd::applies(g) {
-        return Some(into_t(super::winograd::weight_grad(g, batch, x32, dy32)));
-    }
-    if super::dilated::applies(g) {
-        return Some(into_t(super::dilated::weight_grad(g, batch, x32, dy32)));
-    }
-    if super::winograd_s2::applies_forward(g) {
-        return Some(into_t(super::winograd_s2::weight_grad(g, batch, x32, dy32)));
-    }
-    if super::lanes::applies(g) {
-        return Some(into_t(super::lanes::weight_grad(g, batch, x32, dy32)));
-    }
-    super::phase::enabled().then(|| into_t(super::phase::weight_grad(g, batch, x32, dy32)))
+    let Plan::Run(route) = plan(g, Pass::WeightGrad, Dtype::F32, Isa::here()) else { unreachable!("a pass runs") };
+    Some(into_t(match route {
+        Route::Winograd => super::winograd::weight_grad(g, batch, x32, dy32),
+        Route::Dilated => super::dilated::weight_grad(g, batch, x32, dy32),
+        Route::WinogradS2 => super::winograd_s2::weight_grad(g, batch, x32, dy32),
+        Route::Lanes => super::lanes::weight_grad(g, batch, x32, dy32),
+        Route::Phase => super::phase::weight_grad(g, batch, x32, dy32),
+        Route::Tiles => return None,
+    }))
 }
 
-/// The input gradient without `dcol` and col2im. Of a stride-1 convolution, as a
-/// stride-1 convolution itself, run by [`forward_fast`]: `dx[ci, i] = sum_{co, t}
-/// w[co, ci, t] dy[co, i + pad - t dil]`, that is `dy` convolved with the kernel flipped on
-/// every axis and its channel axes swapped, under padding `dil (k - 1) - pad` (`None` when
-/// that would be negative or [`forward_fast`] declines). Of a strided one by the stride-2
-/// Winograd where it applies (`winograd_s2/`), else by phases (`phase.rs`).
+/// The f32 input gradient without `dcol` and col2im, on the route [`plan`] picks (`None`
+/// for the tiles). Of a stride-1 convolution, as a stride-1 convolution itself
+/// ([`Plan::Flipped`]): `dx[ci, i] = sum_{co, t} w[co, ci, t] dy[co, i + pad - t dil]`,
+/// that is `dy` convolved with the kernel flipped on every axis and its channel axes
+/// swapped, under padding `dil (k - 1) - pad` (`plan::flipped`). Of a strided one by the
+/// stride-2 Winograd or by phases.
 #[cfg(target_arch = "x86_64")]
 fn input_grad_fast<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Option<Vec<T>> {
-    if g.stride != [1, 1, 1] {
-        let (w32, dy32) = (as_f32(w)?, as_f32(dy)?);
-        if super::winograd_s2::applies(g) {
-            return Some(into_t(super::winograd_s2::input_grad(g, batch, w32, dy32)));
-        }
-        return super::phase::enabled().then(|| into_t(super::phase::input_grad(g, batch, w32, dy32)));
-    }
-    let mut pad = [0; 3];
-    for a in 0..3 {
-        pad[a] = (g.dil[a] * (g.k[a] - 1)).checked_sub(g.pad[a])?;
-    }
-    let gt = Geom { cin: g.cout, cout: g.cin, inp: g.out, out: g.inp, k: g.k, stride: [1; 3], pad, dil: g.dil };
+    let (w32, dy32) = (as_f32(w)?, as_f32(dy)?);
+    let route = match plan(g, Pass::InputGrad, Dtype::F32, Isa::here()) {
+        Plan::Run(Route::WinogradS2) => return Some(into_t(super::winograd_s2::input_grad(g, batch, w32, dy32))),
+        Plan::Run(Route::Phase) => return Some(into_t(super::phase::input_grad(g, batch, w32, dy32))),
+        Plan::Flipped(route) => route,
+        _ => return None,
+    };
+    let gt = super::plan::flipped(g).expect("the plan flips only where the padding allows");
     let kvol = g.kvol();
     // w'[ci, co, t] = w[co, ci, kvol - 1 - t]: reversing the flat tap index flips every axis
     // (a reversed copy of each kernel; computing every index by division cost more than
     // the 2-D convolutions' Winograd input gradient itself)
-    let mut wf: Vec<T> = Vec::with_capacity(g.cin * g.cout * kvol);
+    let mut wf: Vec<f32> = Vec::with_capacity(g.cin * g.cout * kvol);
     for ci in 0..g.cin {
         for co in 0..g.cout {
-            wf.extend(w[(co * g.cin + ci) * kvol..][..kvol].iter().rev());
+            wf.extend(w32[(co * g.cin + ci) * kvol..][..kvol].iter().rev());
         }
     }
-    forward_fast(&gt, batch, dy, &wf, None)
+    forward_on(route, &gt, batch, dy32, &wf, None).map(into_t)
 }
 
 /// Per-channel sum of `dy [B, c, p]`: the bias gradient.

@@ -33,7 +33,6 @@
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-use std::cell::Cell;
 #[cfg(target_arch = "x86_64")]
 use std::marker::PhantomData;
 
@@ -59,21 +58,10 @@ const V: usize = 2;
 /// 4; the Winograd paths unchanged.
 const PREFETCH_TAPS: usize = 8;
 
-thread_local! {
-    static ENABLED: Cell<bool> = const { Cell::new(true) };
-}
-
-/// Turns the tile kernel on (the default) or off for convolutions called from this
-/// thread; off, f32 convolutions take the general GEMM like f64 ones. For comparing the
-/// two (benchmarks, tests).
-pub fn set_enabled(on: bool) {
-    ENABLED.with(|e| e.set(on));
-}
-
-/// Whether f32 convolution forwards called from this thread use the tile kernel: enabled
-/// and available.
+/// Whether f32 convolutions called from this thread use the tile kernel: available and
+/// not switched off (`knobs.rs`).
 pub fn enabled() -> bool {
-    ENABLED.with(|e| e.get()) && available()
+    super::knobs::get().tile_kernel && available()
 }
 
 /// Whether this CPU runs the kernel: AVX-512, or AVX2 with FMA (see `simd/`).

@@ -23,8 +23,6 @@
 //! 3-D convolutions of the hourglasses (32 -> 64 channels at 48x32x64, 64 -> 128 at
 //! 24x16x32) 0.77-0.81x, the strided 2-D one (32 -> 64 at 128x256) 0.85x.
 
-use std::cell::Cell;
-
 use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
 use super::lane_kernel::{lane_gemm, store_transposed, Taps};
@@ -33,28 +31,9 @@ use super::outer_kernel::padded;
 #[cfg(target_arch = "x86_64")]
 use crate::parallel::{for_groups, SharedMut};
 
-thread_local! {
-    static ENABLED: Cell<bool> = const { Cell::new(true) };
-}
-
 /// Positions a kernel call aims for: whole rows of a region up to about this many.
 #[cfg(target_arch = "x86_64")]
 const CALL_POSITIONS: usize = 128;
-
-/// Turns this path on (the default) or off for convolutions called from this thread;
-/// off, strided forwards take the phase kernels. For benchmarks and tests.
-pub fn set_enabled(on: bool) {
-    ENABLED.with(|e| e.set(on));
-}
-
-/// Whether the forward and weight gradient of `g` take this path: enabled, the lane
-/// kernel available, a stride above 1 (stride-1 inputs need no split, and the tile kernel
-/// reads them as they lie), at least 32 output channels (two vectors: with one, each tap's
-/// weight load serves too few multiply-adds) and 64 taps (GwcNet's first convolution, 3
-/// channels by 3x3 to 32 at stride 2, ran 5% slower here than on the phase kernels).
-pub fn applies(g: &Geom) -> bool {
-    ENABLED.with(|e| e.get()) && super::phase::enabled() && g.stride != [1; 3] && g.cout >= 32 && g.ck() >= 64
-}
 
 /// Outputs `o0 .. o0 + n` of one axis, all of whose taps `t0 .. t1` lie in the input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -173,7 +152,7 @@ fn plan(g: &Geom, batch: usize) -> Plan {
     Plan { regions, calls }
 }
 
-/// `y [B, cout, out] = conv(x, w) + bias` of a convolution that [`applies`].
+/// `y [B, cout, out] = conv(x, w) + bias` of a convolution that `plan.rs` sends here.
 #[cfg(target_arch = "x86_64")]
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     let plan = plan(g, batch);
@@ -193,7 +172,7 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
 }
 
 /// The weight gradient `dw [cout, cin, k] = sum_{b, o} dy[b, :, o] x[b, :, s o + d t - p]`
-/// of a convolution that [`applies`], on the outer-product kernel (`outer_kernel.rs`)
+/// of a convolution that `plan.rs` sends here, on the outer-product kernel (`outer_kernel.rs`)
 /// reading `x` where it lies: per call, the call's rows of `dy` against the input under
 /// each of its region's taps (positions `s` apart), summed into those taps' rows. The
 /// threads' partial sums add up in group order.
@@ -280,7 +259,7 @@ impl Forward {
     ///
     /// # Safety
     /// `y` holds the convolution's output, whose values of this call no other thread
-    /// touches; the kernel is available (`applies`).
+    /// touches; the kernel is available (`plan.rs`).
     #[inline(always)]
     unsafe fn call(&self, g: &Geom, reg: &Region, c: &Call, x: &[f32], sc: &mut Scratch, y: SharedMut<f32>) {
         let [s, [_, n1, n2], [_, o1, o2]] = [g.stride, g.inp, g.out];
@@ -330,7 +309,7 @@ impl WeightPart {
             self.b_lo.push((s[0] * c.od * n1 + s[1] * oh) * n2 + s[2] * rw.o0);
         }
         let rows = BRows { offs: &reg.offs, step: s[2], crows: Some(&reg.wrows) };
-        // SAFETY: the kernel is available (`applies`); dy's rows of the call lie in image
+        // SAFETY: the kernel is available (`plan.rs`); dy's rows of the call lie in image
         // b's block, every tap of the region inside image b's input for every position of
         // the call (see `runs`), read from a base `lowest` before the image (never read
         // there itself); `dwt` is this group's own
@@ -378,7 +357,7 @@ mod tests {
             let out: [usize; 3] =
                 std::array::from_fn(|a| super::super::geometry::conv_out(inp[a], k[a], stride[a], pad[a], 1).unwrap());
             let g = Geom { cin, cout, inp, out, k, stride, pad, dil: [1; 3] };
-            assert!(applies(&g), "{g:?}");
+            assert!(crate::conv::plan::lanes_shape(&g), "{g:?}");
             let batch = 2;
             let x: Vec<f32> = (0..batch * cin * g.pin()).map(|i| val(i, 7919)).collect();
             let w: Vec<f32> = (0..cout * g.ck()).map(|i| val(i, 31)).collect();

@@ -6,6 +6,17 @@
 //! convolution is the adjoint of the convolution with the same weight, so its forward is
 //! that input gradient and its input gradient is that forward (burn's derivation, once for
 //! 2-D and 3-D).
+//!
+//! Which kernel runs a pass is decided in one place, `plan.rs` (its table lists every
+//! route by shape, pass, dtype and CPU); `engine.rs` matches on the plan. The routes:
+//! im2col tiles and GEMM (`engine.rs`, `im2col.rs`; f64 and CPUs without AVX2), and in f32
+//! on AVX-512 or AVX2 (`simd/`): Winograd F(2x2x2, 3x3x3), F(2x4x4, 3x3x3), F(2x2, 3x3)
+//! and F(4x4, 3x3) (`winograd.rs`, `winograd_f43.rs`; which of them by [`Accuracy`] and
+//! shape), dilated Winograd on the input's phases (`dilated.rs`), the stride-2 Winograd
+//! (`winograd_s2/`), the lane kernel (`lanes.rs`, `lane_kernel.rs`) and the phase kernels
+//! (`phase.rs`, on the tile kernel `kernel.rs`, the dot kernel `dot_kernel.rs` and the
+//! outer-product kernel `outer_kernel.rs`). The test switches (routes off, the broken
+//! variants) are `knobs.rs`, behind the `test-hooks` feature.
 
 #[cfg(target_arch = "x86_64")]
 mod dilated;
@@ -14,11 +25,13 @@ mod engine;
 pub mod geometry;
 mod im2col;
 pub mod kernel;
+pub mod knobs;
 #[cfg(target_arch = "x86_64")]
 mod lane_kernel;
 pub mod lanes;
 mod outer_kernel;
 pub mod phase;
+pub mod plan;
 pub mod simd;
 pub mod winograd;
 #[cfg(target_arch = "x86_64")]

@@ -30,34 +30,8 @@
 //! per output line, row `co` of `dy` against the split input's run under each tap, which
 //! the kernels read where they lie (no column matrix).
 
-use std::cell::Cell;
-
 use super::geometry::Geom;
 use crate::parallel::{for_groups, SharedMut};
-
-thread_local! {
-    static ENABLED: Cell<bool> = const { Cell::new(true) };
-    static BROKEN: Cell<bool> = const { Cell::new(false) };
-}
-
-/// Turns the phase kernels on (the default) or off for convolutions called from this
-/// thread; off, strided convolutions take im2col and col2im. For benchmarks and tests.
-pub fn set_enabled(on: bool) {
-    ENABLED.with(|e| e.set(on));
-}
-
-/// A deliberately wrong variant (every call drops its last tap) for convolutions called
-/// from this thread: the tests use it to show that their comparison catches a broken
-/// kernel. Never set outside tests.
-#[doc(hidden)]
-pub fn set_broken(on: bool) {
-    BROKEN.with(|e| e.set(on));
-}
-
-/// Whether the phase kernels run here: enabled and the tile kernel available.
-pub fn enabled() -> bool {
-    ENABLED.with(|e| e.get()) && super::kernel::enabled()
-}
 
 /// The taps' row offsets of one call, with the broken variant's change applied.
 fn finish(mut offs: Vec<usize>) -> Vec<usize> {
@@ -68,7 +42,7 @@ fn finish(mut offs: Vec<usize>) -> Vec<usize> {
 /// The broken variant's change to one call's taps (see [`set_broken`]), for every kernel
 /// that reads its taps from a list: the last one dropped.
 pub(super) fn finish_taps<T>(offs: &mut Vec<T>) {
-    if BROKEN.with(|b| b.get()) {
+    if super::knobs::get().broken_phase {
         offs.pop();
     }
 }

@@ -36,7 +36,6 @@
 //! so its parity stays exact; f32 differs from it by rounding only (the transforms'
 //! coefficients are 0, +-1/2 and +-1).
 
-use std::cell::Cell;
 #[cfg(target_arch = "x86_64")]
 use std::mem::MaybeUninit;
 
@@ -65,69 +64,10 @@ const GRAD_CHUNK_TILES: usize = 128;
 #[cfg(target_arch = "x86_64")]
 const F23_CHUNK_TILES: usize = 32;
 
-thread_local! {
-    static F244_FORCED: Cell<bool> = const { Cell::new(false) };
-    static ENABLED: Cell<bool> = const { Cell::new(true) };
-    static BROKEN: Cell<bool> = const { Cell::new(false) };
-}
-
-/// Turns Winograd on (the default) or off for convolutions called from this thread; off,
-/// they take the direct kernel. For benchmarks and tests.
-pub fn set_enabled(on: bool) {
-    ENABLED.with(|e| e.set(on));
-}
-
-/// A deliberately wrong variant (one sign of `A^T`, and of `A`, flipped) for convolutions
-/// called from this thread: the tests use it to show that their comparison catches a
-/// broken kernel. Never set outside tests.
-#[doc(hidden)]
-pub fn set_broken(on: bool) {
-    BROKEN.with(|e| e.set(on));
-}
-
-/// Makes every f32 3x3x3 Winograd forward called from this thread take F(2x4x4, 3x3x3)
-/// (`winograd_f43.rs`) whatever its shape (`on`), or only those where it pays (the
-/// default; the others take F(2x2x2, 3x3x3)). For tests and benchmarks.
-pub fn set_f244_forced(on: bool) {
-    F244_FORCED.with(|f| f.set(on));
-}
-
-/// Whether [`set_f244_forced`] is on for this thread.
+/// Whether every 3x3x3 forward is to take F(2x4x4, 3x3x3) (a test switch, `knobs.rs`).
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(super) fn f244_forced() -> bool {
-    F244_FORCED.with(|f| f.get())
-}
-
-/// Whether Winograd is enabled on this thread (see [`set_enabled`]; the stride-2 path,
-/// `winograd_s2/`, follows the same switch).
-pub(super) fn enabled() -> bool {
-    ENABLED.with(|e| e.get())
-}
-
-/// Whether `g`, in f32, runs here: enabled, the tile kernel available (AVX-512 or AVX2,
-/// so x86-64 only), stride 1, dilation 1 and a kernel of 3x3x3 or 1x3x3.
-pub fn applies(g: &Geom) -> bool {
-    cfg!(target_arch = "x86_64")
-        && enabled()
-        && super::kernel::enabled()
-        && g.stride == [1; 3]
-        && g.dil == [1; 3]
-        && (g.k == [3, 3, 3] || g.k == [1, 3, 3])
-}
-
-/// Fewest input channels for which the Winograd forward pays: with fewer, its transforms
-/// of the output (per output channel) outweigh the multiplies it saves (per channel pair),
-/// and the direct kernel is faster (the input gradient of the 32 -> 1 classifier
-/// convolutions is a 1 -> 32 convolution: their backward in the GwcNet-GC step took 45 ms
-/// with it direct, 69 ms by Winograd). With few output channels
-/// instead, Winograd stays: the direct kernel then reads `kvol` input rows for every
-/// output row it computes.
-const MIN_FORWARD_CHANNELS: usize = 4;
-
-/// Whether the forward of `g` (and so the input gradient, a forward too) runs here: it
-/// [`applies`] and has at least [`MIN_FORWARD_CHANNELS`] input channels.
-pub fn applies_forward(g: &Geom) -> bool {
-    applies(g) && g.cin >= MIN_FORWARD_CHANNELS
+    super::knobs::get().f244_forced
 }
 
 /// The tiles of a geometry: rows (image, tile depth, tile row) of `tw` tiles, grouped in
@@ -175,7 +115,7 @@ impl Tiling {
 }
 
 /// `y [B, cout, out] = conv(x [B, cin, inp], w [cout, cin, k]) + bias` for a geometry
-/// that [`applies`].
+/// that `plan.rs` sends here.
 #[cfg(target_arch = "x86_64")]
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     forward_relu(g, batch, x, w, bias, false)
@@ -185,7 +125,7 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
 /// (the value it would store, or `+0`: the tape's `relu` bit for bit).
 #[cfg(target_arch = "x86_64")]
 pub fn forward_relu(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>, relu: bool) -> Vec<f32> {
-    assert!(applies(g), "winograd::forward on {g:?}");
+    assert!(super::plan::winograd_shape(g) && super::kernel::enabled(), "winograd::forward on {g:?}");
     assert!(x.len() == batch * g.cin * g.pin() && w.len() == g.cout * g.ck() && bias.is_none_or(|b| b.len() == g.cout));
     if g.k[0] == 3 {
         if super::winograd_f43::f244_pays(g, batch) {
@@ -201,7 +141,7 @@ pub fn forward_relu(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&
 }
 
 /// The weight gradient `dw [cout, cin, k] = sum_positions dy x` of a geometry that
-/// [`applies`], by the transposed algorithm: per point `p`, `dU[p, ci, co] = sum_t
+/// `plan.rs`, by the transposed algorithm: per point `p`, `dU[p, ci, co] = sum_t
 /// V[p, ci, t] D[p, co, t]` over all tiles t, with `V` the forward's input transform and
 /// `D = A dy A^T` (on each axis) the output gradient's; then `dw = G^T dU G`. Each group of
 /// chunks sums its own `dU`, and the groups are added in order. The per-point products run
@@ -209,7 +149,7 @@ pub fn forward_relu(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&
 /// else on the dot kernel.
 #[cfg(target_arch = "x86_64")]
 pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
-    assert!(applies(g), "winograd::weight_grad on {g:?}");
+    assert!(super::plan::winograd_shape(g) && super::kernel::enabled(), "winograd::weight_grad on {g:?}");
     assert!(x.len() == batch * g.cin * g.pin() && dy.len() == batch * g.cout * g.pout());
     if g.k[0] == 3 {
         grad_run::<4>(g, batch, x, dy)
@@ -250,7 +190,7 @@ fn input_chunk<const AD: usize>(
             }
             let dst = &mut v[ci * t_n + (row - rows.start) * tl.tw..];
             assert!(dst.len() > (np - 1) * vs + tl.tw - 1);
-            // SAFETY: AVX-512 or AVX2 is available (`applies`); point p's tw values go to
+            // SAFETY: AVX-512 or AVX2 is available (`plan.rs`); point p's tw values go to
             // dst[p vs..], inside dst (asserted)
             unsafe {
                 simd::run(InputRow::<AD> {
@@ -366,7 +306,7 @@ fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f
     // uninitialised: the output transform writes every element
     let mut y: Vec<f32> = Vec::with_capacity(n);
     let yp = SharedMut(y.as_mut_ptr());
-    let broken = BROKEN.with(|b| b.get());
+    let broken = super::knobs::get().broken_winograd;
     let stream = simd::streams(n * 4);
     for_groups(tl.chunks(), |_, range| {
         // a point's block of V or M a little longer than its rows: blocks of a power of
@@ -384,7 +324,7 @@ fn run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f
                 (offs, offs_t) = (super::kernel::strided_rows(cin, t), t);
             }
             for p in 0..np {
-                // SAFETY: the kernel is available (`applies`); V[p] holds cin rows of t
+                // SAFETY: the kernel is available (`plan.rs`); V[p] holds cin rows of t
                 // tiles, U[p] cin x cout weights, M[p] cout rows of t, all this group's own
                 unsafe {
                     let up = &u[p * cin * cout..(p + 1) * cin * cout];
@@ -427,7 +367,7 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
     let np = AD * 16;
     let (cin, cout) = (g.cin, g.cout);
     let tl = Tiling::new(g, batch, GRAD_CHUNK_TILES);
-    let broken = BROKEN.with(|b| b.get());
+    let broken = super::knobs::get().broken_winograd;
     // the outer-product kernel where its lanes are full and it has enough rows of V to
     // pay for transposing D (measured faster from 32 channels each way, by 7% at 32 to 25%
     // at 128; slower at 16, or at 20 output channels in 32 lanes)
@@ -467,7 +407,7 @@ fn grad_run<const AD: usize>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> V
                 ((k, cin), (&*v, vs), (&*d, ds, super::kernel::strided_rows(cout, t)))
             };
             for p in 0..np {
-                // SAFETY: the kernel is available (`applies`); V[p] holds cin rows of t
+                // SAFETY: the kernel is available (`plan.rs`); V[p] holds cin rows of t
                 // values, D[p] cout rows, dU[p] is this group's [cin, cout] block (and on
                 // the outer kernel cout is a whole number of vectors)
                 unsafe {
@@ -529,7 +469,7 @@ pub(super) fn weight_transform<const AD: usize>(w: &[f32], cin: usize, cout: usi
                 if ci == c0 {
                     // block[j ld + co] = w[(co cin + c0) kvol + j], transposed in registers
                     let n = BLOCK_CHANNELS.min(cis.end - c0);
-                    // SAFETY: the vector kernels are available (`applies`); w holds cout
+                    // SAFETY: the vector kernels are available (`plan.rs`); w holds cout
                     // rows of cin kvol values, of which these read n kvol from c0 kvol on;
                     // block holds n kvol lines of ld >= cout values
                     unsafe {
@@ -669,7 +609,7 @@ fn weight_untransform<const AD: usize>(du: &[f32], cin: usize, cout: usize) -> V
                 if ci + 1 == cis.end || ci + 1 - c0 == BLOCK_CHANNELS {
                     // dw[(co cin + c0) kvol + j] = block[j ld + co], transposed in registers
                     let n = ci + 1 - c0;
-                    // SAFETY: the vector kernels are available (`applies`); block holds n
+                    // SAFETY: the vector kernels are available (`plan.rs`); block holds n
                     // kvol lines of ld >= cout values; the writes lie inside dw, in input
                     // channels c0..=ci, this group's alone
                     unsafe {

@@ -111,7 +111,7 @@ impl<const AD: usize> Scheme for F43<AD> {
                 }
                 let dst = &mut v[ci * t_n + (row - rows.start) * tl.tw..];
                 assert!(dst.len() > (Self::NP - 1) * vs + tl.tw - 1);
-                // SAFETY: AVX-512 or AVX2 is available (`applies`); point p's tw values go
+                // SAFETY: AVX-512 or AVX2 is available (`plan.rs`); point p's tw values go
                 // to dst[p vs..], inside dst (asserted)
                 unsafe {
                     simd::run(InputRow::<AD> {

@@ -15,8 +15,6 @@ mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
-use std::sync::atomic::{AtomicBool, AtomicU8, AtomicUsize, Ordering};
-
 #[cfg(target_arch = "x86_64")]
 pub use avx2::Avx2;
 #[cfg(target_arch = "x86_64")]
@@ -29,23 +27,12 @@ pub enum Level {
     Avx2,
 }
 
-/// 0: the widest the CPU has; 1: AVX2 even where AVX-512 is there (see [`set_avx2_only`]).
-static NARROW: AtomicU8 = AtomicU8::new(0);
-
-/// Makes every thread's kernels run on AVX2 although the CPU has AVX-512 (`on`), or on
-/// the widest set again. Process-wide, as the kernels run on rayon's threads; since both
-/// sets give the same bits, other work running meanwhile only changes speed. For tests
-/// (the two sets against each other) and benchmarks.
-pub fn set_avx2_only(on: bool) {
-    NARROW.store(on as u8, Ordering::Relaxed);
-}
-
 /// The set the kernels run on now: AVX-512 (F) where the CPU has it and
-/// [`set_avx2_only`] is off, else AVX2 with FMA where it has those, else none.
+/// the `avx2_only` test switch (`knobs.rs`) is off, else AVX2 with FMA where it has those, else none.
 pub fn level() -> Option<Level> {
     #[cfg(target_arch = "x86_64")]
     {
-        if NARROW.load(Ordering::Relaxed) == 0 && std::arch::is_x86_feature_detected!("avx512f") {
+        if !super::knobs::avx2_only() && std::arch::is_x86_feature_detected!("avx512f") {
             return Some(Level::Avx512);
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
@@ -63,12 +50,6 @@ pub fn level() -> Option<Level> {
 /// 2-4% faster, the same bits.
 pub const STREAM_BYTES: usize = 8 << 20;
 
-/// Whether large outputs are streamed ([`set_streaming`]), from how many bytes, and
-/// whether the streamed stores are the test's broken variant.
-static STREAMING: AtomicBool = AtomicBool::new(true);
-static STREAM_MIN: AtomicUsize = AtomicUsize::new(STREAM_BYTES);
-static STREAM_BROKEN: AtomicBool = AtomicBool::new(false);
-
 /// How a kernel writes its output ([`streams`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stream {
@@ -80,28 +61,13 @@ pub enum Stream {
     Broken,
 }
 
-/// Turns streaming stores of large outputs on (the default) or off, process-wide (the
-/// kernels run on rayon's threads). The same values either way; for benchmarks and tests.
-pub fn set_streaming(on: bool) {
-    STREAMING.store(on, Ordering::Relaxed);
-}
-
-/// Streams outputs from `min_bytes` on (instead of [`STREAM_BYTES`]), the streamed
-/// vectors negated where `broken`: so that a test reaches the streaming stores with small
-/// outputs and shows that its comparison catches a wrong one. Process-wide: only for a
-/// test binary of its own.
-#[doc(hidden)]
-pub fn set_stream_test(min_bytes: usize, broken: bool) {
-    STREAM_MIN.store(min_bytes, Ordering::Relaxed);
-    STREAM_BROKEN.store(broken, Ordering::Relaxed);
-}
-
 /// How a kernel writing an output of `bytes` stores it: streamed where streaming is on
 /// and the output is at least [`STREAM_BYTES`].
 pub fn streams(bytes: usize) -> Stream {
-    if !STREAMING.load(Ordering::Relaxed) || bytes < STREAM_MIN.load(Ordering::Relaxed) {
+    let (on, min, broken) = super::knobs::streaming();
+    if !on || bytes < min {
         Stream::Off
-    } else if STREAM_BROKEN.load(Ordering::Relaxed) {
+    } else if broken {
         Stream::Broken
     } else {
         Stream::On

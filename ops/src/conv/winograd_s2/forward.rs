@@ -38,14 +38,14 @@ const WEIGHT: [usize; 5] = [2, 3, 1, 0, 3];
 const SUMS: [&[usize]; 3] = [&[0, 1], &[2], &[3, 4]];
 
 /// `y [B, cout, out] = conv(x [B, cin, inp], w [cout, cin, 3, 3, 3]) + bias` of a
-/// geometry that [`super::applies_forward`], then `relu` of every output where `relu` is
+/// geometry that `plan.rs`'s forward shape, then `relu` of every output where `relu` is
 /// set (the tape's `relu` bit for bit: the value, or `+0`).
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>, relu: bool) -> Vec<f32> {
     pass(g, batch, x, Some((w, bias, relu)), None).0.expect("the forward was asked for")
 }
 
 /// The weight gradient `dw [cout, cin, 3, 3, 3] = sum_positions dy x` of a geometry that
-/// [`super::applies_forward`] (see `weight_grad.rs`).
+/// `plan.rs`'s forward shape (see `weight_grad.rs`).
 pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     pass(g, batch, x, None, Some(dy)).1.expect("the weight gradient was asked for")
 }
@@ -70,7 +70,7 @@ fn pass(
     fwd: Option<Fwd>,
     dy: Option<&[f32]>,
 ) -> (Option<Vec<f32>>, Option<Vec<f32>>) {
-    assert!(super::applies_forward(g), "the stride-2 Winograd forward on {g:?}");
+    assert!(crate::conv::plan::s2_forward_shape(g), "the stride-2 Winograd forward on {g:?}");
     assert_eq!(x.len(), batch * g.cin * g.pin(), "x of {g:?}");
     let (cin, cout) = (g.cin, g.cout);
     let [od_n, oh_n, ow_n] = g.out;
@@ -93,7 +93,7 @@ fn pass(
                 }
             }
         }
-        // SAFETY: the vector kernels are available (`applies`); point v of tile j goes to
+        // SAFETY: the vector kernels are available (`plan.rs`); point v of tile j goes to
         // dst[v pt + j], which `run_with` gives this call
         unsafe { simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: pt }) }
     };

@@ -33,9 +33,9 @@ pub(super) const WEIGHT: [usize; 5] = [0, 1, 2, 3, 3];
 const OUTPUTS: [&[usize]; 4] = [&[3], &[0, 1], &[4], &[1, 2]];
 
 /// The input gradient `dx [B, cin, inp]` from `dy [B, cout, out]` of a geometry that
-/// [`super::applies`] (the forward of the transposed convolution with the same weight).
+/// `plan.rs`'s stride-2 shape (the forward of the transposed convolution with the same weight).
 pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
-    assert!(super::applies(g), "winograd_s2::input_grad on {g:?}");
+    assert!(crate::conv::plan::s2_shape(g), "winograd_s2::input_grad on {g:?}");
     assert!(w.len() == g.cout * g.ck() && dy.len() == batch * g.cout * g.pout());
     let (cin, cout) = (g.cin, g.cout);
     let [od_n, oh_n, ow_n] = g.out;
@@ -62,7 +62,7 @@ pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
                         }
                     }
                 }
-                // SAFETY: the vector kernels are available (`applies`); point v of tile j
+                // SAFETY: the vector kernels are available (`plan.rs`); point v of tile j
                 // goes to dst[v pt + j], which `run_with` gives this call
                 simd::run(InputRow { lines: &lines, tw_n: tl.tw, dst, stride: pt })
             };

@@ -22,7 +22,7 @@
 //! only ever adds into one GEMM over several points' channels: 27 GEMMs a tile, over 1
 //! to 8 points' channels, and 27 values for the output transform. That runs in 0.71-0.89x
 //! the lane kernel's time where a row has 16 tiles or more and the output 64 channels
-//! ([`applies_forward`]); elsewhere the forward, and the weight gradient with it, keep
+//! (`plan.rs`); elsewhere the forward, and the weight gradient with it, keep
 //! the lane kernel.
 //! F(4x4x4, 2x2x2) on the input's eight parity phases (a stride-1 2x2x2 convolution over
 //! `8 cin` phase channels, each per-point GEMM summing over all of them) lost to the lane
@@ -47,9 +47,6 @@ mod input_grad;
 #[cfg(target_arch = "x86_64")]
 mod weight_grad;
 
-use std::cell::Cell;
-
-use super::geometry::Geom;
 #[cfg(target_arch = "x86_64")]
 use super::winograd::Tiling;
 #[cfg(target_arch = "x86_64")]
@@ -60,70 +57,11 @@ pub use forward::{forward, forward_and_weight_grad, weight_grad};
 #[cfg(target_arch = "x86_64")]
 pub use input_grad::input_grad;
 
-thread_local! {
-    static ENABLED: Cell<bool> = const { Cell::new(true) };
-    static BROKEN: Cell<bool> = const { Cell::new(false) };
-}
-
-/// Turns this path on (the default) or off for convolutions called from this thread;
-/// off, they take the lane or the phase kernels. For benchmarks and tests.
-pub fn set_enabled(on: bool) {
-    ENABLED.with(|e| e.set(on));
-}
-
-/// A deliberately wrong variant (one sign of the output transform flipped) for
-/// convolutions called from this thread: the tests use it to show that their comparison
-/// catches a broken kernel. Never set outside tests.
-#[doc(hidden)]
-pub fn set_broken(on: bool) {
-    BROKEN.with(|e| e.set(on));
-}
-
-/// Whether the broken variant is on (see [`set_broken`]).
+/// Whether the broken variant is on (a test switch, `knobs.rs`).
 #[cfg(target_arch = "x86_64")]
 fn broken() -> bool {
-    BROKEN.with(|b| b.get())
+    super::knobs::get().broken_winograd_s2
 }
-
-/// Fewest channels on either side for this path: the transforms cost per channel, the
-/// products they save per channel pair. Against the phase kernels at 48x32x64 (`dy`
-/// channels -> `dx` channels, one thread, median of 10 paired runs): 8 -> 8 0.95x the
-/// time, 16 -> 16 0.71x, 32 -> 8 and 8 -> 32 0.79x.
-const MIN_CHANNELS: usize = 8;
-
-/// Whether the input gradient of `g`, in f32, runs here: enabled (and
-/// Winograd with it), the tile kernel available, a 3x3x3 kernel of stride 2, padding 1
-/// and dilation 1 on every axis, and [`MIN_CHANNELS`] each way.
-pub fn applies(g: &Geom) -> bool {
-    cfg!(target_arch = "x86_64")
-        && ENABLED.with(|e| e.get())
-        && super::winograd::enabled()
-        && super::kernel::enabled()
-        && g.k == [3; 3]
-        && g.stride == [2; 3]
-        && g.pad == [1; 3]
-        && g.dil == [1; 3]
-        && g.cin.min(g.cout) >= MIN_CHANNELS
-}
-
-/// Whether the forward and the weight gradient of `g`, in f32, run here ([`forward`],
-/// [`weight_grad`], [`forward_and_weight_grad`]): where [`applies`], with
-/// at least 16 tiles a row (31 output columns: the transforms take 16 tiles of a row at
-/// once, one vector lane each) and [`FORWARD_MIN_OUT`] output channels. Against the lane
-/// kernel (two threads, alternating in one process), the forward, in -> out channels at
-/// the input size: 32 -> 64 at 48x32x64 0.79x the time, 48 -> 64 0.77x, 64 -> 64 0.83x,
-/// 32 -> 128 0.73x, 8 -> 64 0.89x; 32 -> 32 1.00-1.15x; at 24x16x32 (8 tiles a row) 64 ->
-/// 64 1.74x, 64 -> 128 1.25-1.42x, 32 -> 64 1.05-1.08x (the README's speed section). The
-/// weight gradient, from the same transform, gains less (about 0.85-1.0x the lane path's
-/// time at these sizes, forward and weight gradient together 0.78-0.95x).
-pub fn applies_forward(g: &Geom) -> bool {
-    applies(g) && g.out[2] >= 31 && g.cout >= FORWARD_MIN_OUT
-}
-
-/// Fewest output channels for [`applies_forward`]: the input transform costs per input
-/// channel and the merged products save per channel pair (32 -> 32 ran slower than the
-/// lane kernel, 32 -> 64 faster).
-const FORWARD_MIN_OUT: usize = 64;
 
 /// Bytes of a chunk's `V` and `M` together, about: they should stay in L2 beside the
 /// weights streaming past. Tiles per chunk are this over a tile's bytes, between 16 and
@@ -226,7 +164,7 @@ unsafe fn run_with<R: Send>(
             }
             for (pr, offs) in products.iter().zip(&offs) {
                 let k = offs.len() * to.channels;
-                // SAFETY: the kernel is available (`applies`); V's rows at `offs` hold t
+                // SAFETY: the kernel is available (`plan.rs`); V's rows at `offs` hold t
                 // tiles each, the product's weights are its `offs.len() x to.channels`,
                 // M's rows of product p (`to.channels`, ms apart) t each, all this group's
                 // own

@@ -86,7 +86,7 @@ impl<'a> Grad<'a> {
                 }
                 let dst = &mut st.d[co * self.ds + (row - cv.rows.start) * tl.tw..];
                 assert!(dst.len() > 26 * t + tl.tw - 1);
-                // SAFETY: the vector kernels are available (`applies`); sum p of tile j
+                // SAFETY: the vector kernels are available (`plan.rs`); sum p of tile j
                 // goes to dst[p t + j], inside dst (asserted)
                 unsafe {
                     simd::run(GradRow {
