@@ -249,6 +249,12 @@ struct AblateArgs {
     /// order; every run has the same crops (--crop-seed, 1 by default).
     #[arg(long, default_value_t = 3)]
     seeds: usize,
+    /// Cross a training option with the rows and seeds, OPTION=V1,V2,... (repeatable; e.g.
+    /// epochs=8,24, lambda=0.1,0.3,1, term=ce:0.1,0.3,1; values with a comma are separated
+    /// by semicolons). Each point runs in DIR/POINT/ROW/seed-S; a loss weight applies only
+    /// to the rows with that term.
+    #[arg(long, value_name = "OPTION=V1,V2")]
+    grid: Vec<String>,
     /// The shared budget (--out is the ablation's folder; --model, --ce, --recon, --term,
     /// --lambda, --mu and --seed belong to the rows and are errors here).
     #[command(flatten)]
@@ -1086,9 +1092,11 @@ fn run_ablate(a: AblateArgs, quiet: bool) -> Result<(), String> {
     use scve::train::Event;
     let rows = scve::ablate::pick_rows(a.rows.as_deref())?;
     let (base, out) = scve::ablate::budget(a.options)?;
-    let bar = scve::progress::bar(rows.len() * a.seeds, "ablate", quiet);
+    let axes = a.grid.iter().map(|g| scve::ablate::grid::Axis::parse(g)).collect::<Result<Vec<_>, _>>()?;
+    let points = scve::ablate::grid::points(&axes).len();
+    let bar = scve::progress::bar(rows.len() * points * a.seeds, "ablate", quiet);
     let t = std::time::Instant::now();
-    let results = scve::ablate::run(&base, &rows, a.seeds, &out, &mut |i, _, row, seed, e| {
+    let results = scve::ablate::run(&base, &rows, &axes, a.seeds, &out, &mut |i, _, row, seed, e| {
         bar.set_position(i as u64);
         match e {
             Event::Step { epoch, step, of, loss, .. } => bar.set_message(format!(
@@ -1103,8 +1111,8 @@ fn run_ablate(a: AblateArgs, quiet: bool) -> Result<(), String> {
         }
     })?;
     bar.finish_and_clear();
-    print!("{}", scve::ablate::table_md(&rows, &results));
-    println!("{} runs in {:.0} s -> {}", rows.len() * a.seeds, t.elapsed().as_secs_f64(), out.display());
+    print!("{}", scve::ablate::table_md(&results));
+    println!("{} runs in {:.0} s -> {}", rows.len() * points * a.seeds, t.elapsed().as_secs_f64(), out.display());
     Ok(())
 }
 

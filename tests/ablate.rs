@@ -92,3 +92,81 @@ fn two_rows_two_seeds_end_to_end() {
     let bad = scve(&["ablate", "--out", d.to_str().unwrap(), "--rows", "nope"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown row"));
 }
+
+/// `--grid`: every point repeats the rows in its own folder, a loss weight applies only to
+/// the rows with that term (GwcNet-GC's runs serve every such point), the table and
+/// results carry the grid, the difference to the first row is taken per point, and a bad
+/// grid fails before any run, naming the option.
+#[test]
+fn grid_points_cross_the_rows() {
+    let d = std::env::temp_dir().join(format!("scve-ablate-grid-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    let common = [
+        "ablate",
+        "--out",
+        d.to_str().unwrap(),
+        "--rows",
+        "gwcnet,sgce+sce+recond",
+        "--seeds",
+        "1",
+        "--preset",
+        "tiny",
+        "--maxdisp",
+        "16",
+        "--crop",
+        "32x64",
+        "--synthetic-train",
+        "4",
+        "--synthetic-test",
+        "2",
+        "-q",
+    ];
+    let mut args = common.to_vec();
+    args.extend(["--grid", "epochs=1,2", "--grid", "term=ce:0.5,2"]);
+    let out = scve(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in [
+        "epochs=1/gwcnet/seed-1/done.json",
+        "epochs=2/gwcnet/seed-1/done.json",
+        "epochs=1+ce=0.5/sgce+sce+recond/seed-1/done.json",
+        "epochs=2+ce=2/sgce+sce+recond/seed-1/done.json",
+    ] {
+        assert!(d.join(f).is_file(), "{f}");
+    }
+    assert!(!d.join("epochs=1+ce=0.5/gwcnet").exists(), "the CE weight does not apply to GwcNet-GC");
+    let cfg = std::fs::read_to_string(d.join("epochs=2+ce=2/sgce+sce+recond/seed-1/config.toml")).unwrap();
+    assert!(cfg.contains("epochs = 2") && cfg.contains("\"ce=2:kind=sce\""), "{cfg}");
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("results.json")).unwrap()).unwrap();
+    let rows = r["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 8, "4 points x 2 rows");
+    assert_eq!(r["grid"][1]["option"], "term:ce");
+    // per point, the first row is gwcnet and its difference to itself is 0
+    for pair in rows.chunks(2) {
+        assert_eq!((pair[0]["name"].as_str(), pair[0]["point"].clone()), (Some("gwcnet"), pair[1]["point"].clone()));
+        assert_eq!(pair[0]["vs_first"]["epe_diff_mean"], 0.0);
+        let diff = pair[1]["runs"][0]["epe"].as_f64().unwrap() - pair[0]["runs"][0]["epe"].as_f64().unwrap();
+        approx::assert_abs_diff_eq!(pair[1]["vs_first"]["epe_diff_mean"].as_f64().unwrap(), diff, epsilon = 1e-12);
+    }
+    // gwcnet at epochs=1 is one run serving both CE weights
+    assert_eq!(rows[0]["runs"][0]["epe"], rows[2]["runs"][0]["epe"]);
+    let table = std::fs::read_to_string(d.join("table.md")).unwrap();
+    assert!(
+        table.contains("| epochs | term ce |") && table.contains("| 2 | 0.5 |") && table.contains("(n/a)"),
+        "{table}"
+    );
+
+    for (grid, want) in [
+        ("nope=1,2", "--grid nope=1: unknown training option 'nope'"),
+        ("epochs=x", "--grid epochs=x: "),
+        ("crop=100x64", "row gwcnet at --grid crop=100x64: --crop"),
+        ("model=scve", "set by the rows"),
+        ("term=nope:1", "unknown loss term 'nope'"),
+        ("epochs", "expected OPTION=V1,V2"),
+    ] {
+        let mut args = common.to_vec();
+        args.extend(["--grid", grid]);
+        let out = scve(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(want), "{grid}: {err}");
+    }
+}

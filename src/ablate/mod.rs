@@ -6,6 +6,11 @@
 //! `--crop-seed` (1 by default), so all see the same crops. Finished runs (a `done.json` beside their log) are skipped, interrupted ones
 //! resumed. Then `results.json` (per run, mean, std, and the difference to the first row
 //! paired by seed), `table.md` and `ablation.png`.
+//!
+//! With `--grid OPTION=V1,V2,...` ([`grid`]) every point of the grid repeats the rows, in
+//! `DIR/POINT/ROW/seed-S/`, and the difference to the first row is taken at each point.
+
+pub mod grid;
 
 use std::path::{Path, PathBuf};
 
@@ -122,6 +127,55 @@ fn mean_std(xs: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// One row at one grid point: its settings and its runs' resolved configurations.
+struct Cell {
+    row: Row,
+    point: Vec<grid::Setting>,
+    /// The point's settings that apply to the row.
+    applied: Vec<grid::Setting>,
+    /// One per seed.
+    configs: Vec<TrainConfig>,
+}
+
+/// Every (point, row) with its runs resolved, before any run starts: a bad grid value
+/// fails here, naming the option.
+fn cells(
+    base: &TrainOptions,
+    rows: &[Row],
+    axes: &[grid::Axis],
+    seeds: usize,
+    out: &Path,
+) -> Result<Vec<Cell>, String> {
+    let mut cells = Vec::new();
+    for point in grid::points(axes) {
+        for row in rows {
+            let plain = TrainConfig::resolve(options(row, base, 1, out).over(TrainOptions::default())?)
+                .map_err(|e| format!("row {}: {e}", row.name))?;
+            let mut configs = Vec::new();
+            let mut applied = Vec::new();
+            for s in 0..seeds {
+                let seed = s as u64 + 1;
+                let (o, a) = grid::apply(&point, &options(row, base, seed, out), |t| plain.head.weight(t) != 0.0)?;
+                let label = grid::label(&a);
+                let dir =
+                    if label.is_empty() { run_dir(out, row, seed) } else { run_dir(&out.join(&label), row, seed) };
+                let o = TrainOptions { out: Some(dir), ..o };
+                let cfg = TrainConfig::resolve(o.over(TrainOptions::default())?).map_err(|e| {
+                    if point.is_empty() {
+                        format!("row {}: {e}", row.name)
+                    } else {
+                        format!("row {} at --grid {label}: {e}", row.name)
+                    }
+                })?;
+                configs.push(cfg);
+                applied = a;
+            }
+            cells.push(Cell { row: *row, point: point.clone(), applied, configs });
+        }
+    }
+    Ok(cells)
+}
+
 /// Progress of the whole ablation: `(run index, of, row, seed, event)`.
 pub type Progress<'a> = dyn FnMut(usize, usize, &Row, u64, crate::train::Event<'_>) + 'a;
 
@@ -129,6 +183,7 @@ pub type Progress<'a> = dyn FnMut(usize, usize, &Row, u64, crate::train::Event<'
 pub fn run(
     base: &TrainOptions,
     rows: &[Row],
+    axes: &[grid::Axis],
     seeds: usize,
     out: &Path,
     on: &mut Progress<'_>,
@@ -136,16 +191,16 @@ pub fn run(
     if seeds == 0 {
         return Err("--seeds: at least 1".into());
     }
-    let total = rows.len() * seeds;
+    let cells = cells(base, rows, axes, seeds, out)?;
+    let total = cells.len() * seeds;
     let mut table = Vec::new();
-    for (ri, row) in rows.iter().enumerate() {
+    for (ci, cell) in cells.iter().enumerate() {
+        let row = &cell.row;
         let mut runs = Vec::new();
         let mut terms = Value::Null;
-        for s in 0..seeds {
+        for (s, cfg) in cell.configs.iter().enumerate() {
             let seed = s as u64 + 1;
-            let dir = run_dir(out, row, seed);
-            let cfg = TrainConfig::resolve(options(row, base, seed, &dir).over(TrainOptions::default())?)
-                .map_err(|e| format!("row {}: {e}", row.name))?;
+            let dir = cfg.out.clone();
             terms = json!(cfg
                 .head
                 .weights
@@ -162,8 +217,8 @@ pub fn run(
                             .map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with("checkpoint_")))
                             .unwrap_or(false);
                     let t = std::time::Instant::now();
-                    let index = ri * seeds + s;
-                    crate::train::run(&cfg, resume, |e| on(index, total, row, seed, e))?;
+                    let index = ci * seeds + s;
+                    crate::train::run(cfg, resume, |e| on(index, total, row, seed, e))?;
                     let mut v = final_validation(&dir.join("metrics.jsonl"), cfg.epochs)?;
                     let keep: serde_json::Map<String, Value> =
                         METRICS.iter().map(|k| (k.to_string(), v[*k].clone())).collect();
@@ -187,18 +242,20 @@ pub fn run(
                 .into()
         };
         let (mean, std) = (stat(|m| m.0), stat(|m| m.1));
-        table.push(
-            json!({"name": row.name, "model": row.model, "terms": terms, "runs": runs, "mean": mean, "std": std}),
-        );
+        let point: serde_json::Map<String, Value> = cell.point.iter().map(|(o, v)| (o.clone(), json!(v))).collect();
+        table.push(json!({"name": row.name, "model": row.model, "point": point, "applied": grid::label(&cell.applied),
+            "terms": terms, "runs": runs, "mean": mean, "std": std}));
     }
-    // differences to the first row, paired by seed
-    let first: Vec<(u64, f64)> = table[0]["runs"]
-        .as_array()
-        .expect("runs")
-        .iter()
-        .filter_map(|r| Some((r["seed"].as_u64()?, r["epe"].as_f64()?)))
-        .collect();
-    for row in table.iter_mut() {
+    // differences to the first row of the same point, paired by seed
+    for i in 0..table.len() {
+        let first_of_point = table.iter().position(|r| r["point"] == table[i]["point"]).expect("itself");
+        let first: Vec<(u64, f64)> = table[first_of_point]["runs"]
+            .as_array()
+            .expect("runs")
+            .iter()
+            .filter_map(|r| Some((r["seed"].as_u64()?, r["epe"].as_f64()?)))
+            .collect();
+        let row = &mut table[i];
         let diffs: Vec<f64> = row["runs"]
             .as_array()
             .expect("runs")
@@ -212,45 +269,78 @@ pub fn run(
         row["vs_first"] = json!({"epe_diff_mean": m, "epe_diff_std": s,
             "better_in": diffs.iter().filter(|d| **d < 0.0).count(), "of": diffs.len()});
     }
-    let results = json!({"rows": table, "seeds": seeds});
+    let grid: Vec<Value> = axes.iter().map(|a| json!({"option": a.option, "values": a.values})).collect();
+    let results = json!({"rows": table, "seeds": seeds, "grid": grid});
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let write =
         |name: &str, bytes: &[u8]| autograd::io::write_atomic(&out.join(name), bytes).map_err(|e| e.to_string());
     write("results.json", serde_json::to_string_pretty(&results).expect("serialisable").as_bytes())?;
-    write("table.md", table_md(rows, &results).as_bytes())?;
+    write("table.md", table_md(&results).as_bytes())?;
     let img = chart(&results)?;
     crate::data::image_io::write_rgb(&out.join("ablation.png"), &img).map_err(|e| e.to_string())?;
     Ok(results)
 }
 
-/// `table.md`: the paper's columns, metrics as mean ± std over the seeds.
-pub fn table_md(rows: &[Row], results: &Value) -> String {
+/// `table.md`: the paper's columns (and the grid's: the settings that apply to each row),
+/// metrics as mean ± std over the seeds, and with a grid the EPE difference to the first
+/// row of the same point, paired by seed.
+pub fn table_md(results: &Value) -> String {
     let seeds = results["seeds"].as_u64().unwrap_or(0);
-    let mut s = String::from("| row | L_ce | L_sce | L_reconC | L_reconD | EPE | 1 px | 2 px | 3 px | SEE |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
-    for (row, r) in rows.iter().zip(results["rows"].as_array().expect("rows")) {
-        let mark = |b: bool| if b { "yes" } else { "-" };
+    let grid: Vec<String> = results["grid"]
+        .as_array()
+        .map(|g| g.iter().filter_map(|a| a["option"].as_str().map(|o| o.replace("term:", "term "))).collect())
+        .unwrap_or_default();
+    let mut head = String::from("| row | L_ce | L_sce | L_reconC | L_reconD |");
+    for g in &grid {
+        head += &format!(" {g} |");
+    }
+    head += " EPE | 1 px | 2 px | 3 px | SEE |";
+    if !grid.is_empty() {
+        head += " EPE - first row |";
+    }
+    let ncols = head.matches('|').count() - 1;
+    let mut s = head + "\n" + &"|---".repeat(ncols) + "|\n";
+    for r in results["rows"].as_array().expect("rows") {
+        let row = ROWS.iter().find(|row| Some(row.name) == r["name"].as_str());
+        let mark = |i: usize| if row.is_some_and(|row| row.columns[i]) { "yes" } else { "-" };
         let cell = |k: &str| match (r["mean"][k].as_f64(), r["std"][k].as_f64()) {
             (Some(m), Some(d)) => format!("{m:.3} ± {d:.3}"),
             _ => "-".into(),
         };
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            row.name,
-            mark(row.columns[0]),
-            mark(row.columns[1]),
-            mark(row.columns[2]),
-            mark(row.columns[3]),
-            cell("epe"),
-            cell("bad1"),
-            cell("bad2"),
-            cell("bad3"),
-            cell("see")
-        ));
+        s += &format!(
+            "| {} | {} | {} | {} | {} |",
+            r["name"].as_str().unwrap_or(""),
+            mark(0),
+            mark(1),
+            mark(2),
+            mark(3)
+        );
+        for a in results["grid"].as_array().into_iter().flatten() {
+            let option = a["option"].as_str().unwrap_or("");
+            let applied = r["applied"].as_str().unwrap_or("");
+            let name = option.strip_prefix("term:").unwrap_or(option);
+            let on = applied.split('+').find_map(|kv| kv.strip_prefix(&format!("{name}=")));
+            s += &format!(" {} |", on.unwrap_or("(n/a)"));
+        }
+        s += &format!(" {} | {} | {} | {} | {} |", cell("epe"), cell("bad1"), cell("bad2"), cell("bad3"), cell("see"));
+        if !grid.is_empty() {
+            let v = &r["vs_first"];
+            s += &format!(
+                " {:+.3} ± {:.3} (better in {} of {}) |",
+                v["epe_diff_mean"].as_f64().unwrap_or(f64::NAN),
+                v["epe_diff_std"].as_f64().unwrap_or(f64::NAN),
+                v["better_in"],
+                v["of"]
+            );
+        }
+        s += "\n";
     }
     s.push_str(&format!(
         "\nMean ± standard deviation over {seeds} seed(s) (1 px, 2 px, 3 px: % of pixels off by more).\n"
     ));
+    if !grid.is_empty() {
+        s.push_str("(n/a): the grid's loss weight does not apply to the row (it has no such term); its runs serve every such point.\n");
+    }
     if seeds < 3 {
         s.push_str(&format!("Only {seeds} seed(s): fewer than 3, so the spreads say little.\n"));
     }
@@ -265,7 +355,10 @@ fn chart(results: &Value) -> Result<autograd::ndarray::Array3<f32>, String> {
         .expect("rows")
         .iter()
         .map(|r| {
-            let name = r["name"].as_str().unwrap_or("").to_string();
+            let name = match r["applied"].as_str().filter(|a| !a.is_empty()) {
+                Some(a) => format!("{} @ {a}", r["name"].as_str().unwrap_or("")),
+                None => r["name"].as_str().unwrap_or("").to_string(),
+            };
             (name, r["mean"]["epe"].as_f64().unwrap_or(f64::NAN), r["std"]["epe"].as_f64().unwrap_or(0.0))
         })
         .collect();
