@@ -6,6 +6,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod data;
 pub mod demo;
+pub mod grad_plot;
 pub mod info;
 pub mod inspect;
 pub mod netcheck;

@@ -292,5 +292,23 @@ pub fn plot_runs(runs: &[std::path::PathBuf], out: &Path) -> Result<(), String> 
         curves.push(RunCurves::from_log(&log, &name)?);
     }
     let img = curves_chart(&curves)?;
-    crate::data::image_io::write_rgb(out, &img).map_err(|e| e.to_string())
+    crate::data::image_io::write_rgb(out, &img).map_err(|e| e.to_string())?;
+    // runs with --grad-stats: their statistics beside, OUT-grad.png
+    let mut grad = Vec::new();
+    for (dir, c) in runs.iter().zip(&curves) {
+        grad.extend(crate::grad_plot::from_log(&dir.join("metrics.jsonl"), &c.name)?);
+    }
+    if !grad.is_empty() {
+        let img = crate::grad_plot::chart(&grad)?;
+        crate::data::image_io::write_rgb(&grad_path(out), &img).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// Where `scve plot -o OUT` puts the gradient statistics: `OUT` with `-grad` before its
+/// extension.
+pub fn grad_path(out: &Path) -> std::path::PathBuf {
+    let stem = out.file_stem().map_or_else(|| "plot".into(), |s| s.to_string_lossy().to_string());
+    let ext = out.extension().map_or_else(|| "png".into(), |e| e.to_string_lossy().to_string());
+    out.with_file_name(format!("{stem}-grad.{ext}"))
 }

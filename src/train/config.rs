@@ -73,6 +73,13 @@ pub struct TrainOptions {
     /// each epoch is always logged).
     #[arg(long, alias = "summary_freq")]
     pub summary_freq: Option<usize>,
+    /// Every N steps, each loss term's gradient alone against the regression term's (norm,
+    /// cosine, sign disagreement; overall and per parameter group) as `split: "grad"` rows of
+    /// metrics.jsonl (default 0: off). Costs one extra forward and backward per term on
+    /// those steps.
+    #[arg(long, alias = "grad_stats", value_name = "N")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grad_stats: Option<usize>,
     /// Write a checkpoint every N epochs (default 1; the last epoch always gets one).
     #[arg(long, alias = "save_freq")]
     pub save_freq: Option<usize>,
@@ -225,6 +232,7 @@ impl TrainOptions {
             batch_size,
             test_batch_size,
             summary_freq,
+            grad_stats,
             save_freq,
             epochs,
             lr,
@@ -255,6 +263,8 @@ pub struct TrainConfig {
     pub batch_size: usize,
     pub test_batch_size: usize,
     pub summary_freq: usize,
+    /// Steps between gradient statistics (0: none).
+    pub grad_stats: usize,
     pub save_freq: usize,
     pub epochs: usize,
     pub lr: f64,
@@ -388,6 +398,7 @@ impl TrainConfig {
             batch_size,
             test_batch_size,
             summary_freq,
+            grad_stats: o.grad_stats.unwrap_or(0),
             save_freq,
             epochs: o.epochs.unwrap_or(8),
             lr,
@@ -427,6 +438,7 @@ impl TrainConfig {
             batch_size: Some(self.batch_size),
             test_batch_size: Some(self.test_batch_size),
             summary_freq: Some(self.summary_freq),
+            grad_stats: (self.grad_stats > 0).then_some(self.grad_stats),
             save_freq: Some(self.save_freq),
             epochs: Some(self.epochs),
             lr: Some(self.lr),

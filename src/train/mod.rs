@@ -3,6 +3,7 @@
 //! one checkpoint per epoch (atomic), `metrics.jsonl`, `config.toml`, exact resume.
 
 pub mod config;
+pub mod grad_stats;
 pub mod plots;
 pub mod record;
 pub mod schedule;
@@ -295,6 +296,12 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         while let Some(b) = batches.next() {
             let b = b.map_err(|e| e.to_string())?;
             // a started profiler (scve train --profile) collects the training steps only
+            // --grad-stats: on the parameters before this step's update, on its batch
+            if cfg.grad_stats > 0 && (step + 1) % cfg.grad_stats == 0 {
+                for row in grad_stats::grad_stats(&net, &store, &cfg.head, &b) {
+                    append(&log, row.json(epoch + 1, step + 1))?;
+                }
+            }
             let t_step = Instant::now();
             autograd::profile::set_running(true);
             let stats = step::train_step(&net, &mut store, &mut opt, &cfg.head, &b);

@@ -23,7 +23,7 @@ pub struct StepStats {
 }
 
 /// A batch array in the run's element type (one copy).
-fn to_t<T: Float, D: autograd::ndarray::Dimension>(a: &autograd::ndarray::Array<f32, D>) -> ArrayD<T> {
+pub(crate) fn to_t<T: Float, D: autograd::ndarray::Dimension>(a: &autograd::ndarray::Array<f32, D>) -> ArrayD<T> {
     a.mapv(|v| T::from_f64(v as f64)).into_dyn()
 }
 
