@@ -1,5 +1,7 @@
-//! The `scve` library: the parity runner, benchmarks, the optimiser and (as they land)
-//! data, training and evaluation. The binary `scve` is a thin command line over it.
+//! The `scve` library: data (readers, lists, the synthetic generator), the optimiser,
+//! checkpoints and the PyTorch reader, training (the step, the loop, gradient statistics)
+//! and evaluation, the ablation, the parity runner, benchmarks, plots and the whole-network
+//! gradient check. The binary `scve` is the command line over it.
 
 pub mod ablate;
 pub mod bench;

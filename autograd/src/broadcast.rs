@@ -39,5 +39,5 @@ pub fn sum_to_shape<T: Float>(g: ArrayD<T>, shape: &[usize]) -> ArrayD<T> {
         }
     }
     debug_assert_eq!(r.shape(), shape);
-    crate::shape::reshaped("broadcast", r, shape)
+    crate::layout::reshaped("broadcast", r, shape)
 }

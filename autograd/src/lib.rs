@@ -24,6 +24,7 @@ mod float;
 pub mod gradcheck;
 pub mod io;
 pub mod kinks;
+pub mod layout;
 pub mod matmul;
 pub mod operators;
 pub mod par;

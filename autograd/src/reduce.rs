@@ -2,7 +2,7 @@
 
 use ndarray::{ArrayD, Axis, IxDyn, Zip};
 
-use crate::shape::reshaped;
+use crate::layout::reshaped;
 use crate::{Float, Var};
 
 /// Checks the axes (in range, no repeats) and returns them sorted.

@@ -23,20 +23,10 @@
 use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
 use autograd::{gemm_serial, Float};
 
-use super::geometry::Geom;
+use super::geometry::{tile_len, transposed, Geom};
 use super::im2col::{col2im, im2col};
 use super::plan::{plan, Dtype, Isa, Pass, Plan, Route};
 use crate::parallel::{for_groups, SharedMut};
-
-/// Elements of one column buffer: large enough for efficient GEMMs, small enough to stay
-/// in cache (1 MB in f32). Measured on the `conv` bench suite: 2^18 beat 2^16..2^21.
-const TILE_ELEMS: usize = 1 << 18;
-
-/// Output positions per tile for `ck` column rows: about [`TILE_ELEMS`] / ck, a multiple
-/// of 64, between 128 and 512 (256 for a 3x3x3 conv of 32 channels, 512 in 2-D).
-pub fn tile_len(ck: usize) -> usize {
-    ((TILE_ELEMS / ck.max(1)) / 64 * 64).clamp(128, 512)
-}
 
 /// (image, first position, length) of every tile.
 fn tiles(g: &Geom, batch: usize, tile: usize) -> Vec<(usize, usize, usize)> {
@@ -337,19 +327,6 @@ pub fn bias_grad<T: Float>(dy: &[T], batch: usize, c: usize, p: usize) -> Vec<T>
         }
     }
     out
-}
-
-/// `w [rows, cols]` transposed to `[cols, rows]` (the kernel wants the weight's output
-/// channels contiguous for each tap). Row by row, without a division per element: those
-/// cost milliseconds on the larger weights, against a convolution of a few.
-pub(crate) fn transposed(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut t = vec![0f32; rows * cols];
-    for (r, row) in w.chunks_exact(cols).enumerate() {
-        for (c, &v) in row.iter().enumerate() {
-            t[c * rows + r] = v;
-        }
-    }
-    t
 }
 
 /// `a` as f32 when `T` is f32 (the tile kernel's element type).

@@ -1,5 +1,7 @@
-//! Convolution geometry. Every convolution runs as a 3-D one: a 2-D convolution is a 3-D
-//! one whose first spatial axis has size 1 and a kernel of 1 there.
+//! Convolution geometry, the one module of shape helpers: every convolution runs as a 3-D
+//! one (a 2-D convolution is a 3-D one whose first spatial axis has size 1 and a kernel of
+//! 1 there); output sizes, the general path's tile length, the weight transpose the
+//! kernels share.
 
 /// Sizes and attributes of a (3-D) convolution `x [B, cin, inp] * w [cout, cin, k] ->
 /// y [B, cout, out]`.
@@ -56,4 +58,27 @@ pub fn to3(op: &str, name: &str, v: &[usize], n: usize, fill: usize) -> [usize; 
     let mut out = [fill; 3];
     out[3 - n..].copy_from_slice(v);
     out
+}
+
+/// Elements of one column buffer: large enough for efficient GEMMs, small enough to stay
+/// in cache (1 MB in f32). Measured on the `conv` bench suite: 2^18 beat 2^16..2^21.
+const TILE_ELEMS: usize = 1 << 18;
+
+/// Output positions per tile for `ck` column rows: about [`TILE_ELEMS`] / ck, a multiple
+/// of 64, between 128 and 512 (256 for a 3x3x3 conv of 32 channels, 512 in 2-D).
+pub fn tile_len(ck: usize) -> usize {
+    ((TILE_ELEMS / ck.max(1)) / 64 * 64).clamp(128, 512)
+}
+
+/// `w [rows, cols]` transposed to `[cols, rows]` (the kernel wants the weight's output
+/// channels contiguous for each tap). Row by row, without a division per element: those
+/// cost milliseconds on the larger weights, against a convolution of a few.
+pub(crate) fn transposed(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0f32; rows * cols];
+    for (r, row) in w.chunks_exact(cols).enumerate() {
+        for (c, &v) in row.iter().enumerate() {
+            t[c * rows + r] = v;
+        }
+    }
+    t
 }

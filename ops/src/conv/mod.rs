@@ -44,7 +44,7 @@ use autograd::ndarray::{ArrayD, IxDyn};
 use autograd::{Float, Var};
 
 use autograd::shape::standard_slice;
-pub use engine::tile_len;
+pub use geometry::tile_len;
 use geometry::{conv_out, conv_transpose_out, to3, Geom};
 
 /// The signature the two weight-gradient kernels share, `dot_kernel::dot_gemm` and

@@ -422,7 +422,7 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
 /// [`forward`] on an input already split by [`split_input`].
 pub fn forward_split(g: &Geom, batch: usize, split: &SplitInput<'_>, w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     let (xs, q, offs) = (&split.xs, split.q, split.offs.clone());
-    let wt = super::engine::transposed(w, g.cout, g.ck());
+    let wt = super::geometry::transposed(w, g.cout, g.ck());
     let [od_n, oh_n, ow_n] = g.out;
     let rows = rows_per_call(ow_n, q[2], oh_n);
     let image = g.cin * g.stride.iter().product::<usize>() * q.iter().product::<usize>();
@@ -508,7 +508,7 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
     };
     // tiles of whole lines: about twice `tile_len` positions each on the dot kernel, whose
     // closing sums across lanes cost less on longer tiles
-    let positions = if outer { OUTER_TILE } else { 2 * super::engine::tile_len(ck) };
+    let positions = if outer { OUTER_TILE } else { 2 * super::geometry::tile_len(ck) };
     let lines = (positions / ow_n).max(1);
     let items: Vec<(usize, usize, usize)> = (0..batch)
         .flat_map(|b| (0..od_n * oh_n).step_by(lines).map(move |l| (b, l, lines.min(od_n * oh_n - l))))
