@@ -7,32 +7,21 @@ fn scve(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_scve")).args(args).output().expect("run scve")
 }
 
+/// `scve ablate` of the two rows on the tiny preset into `d`, `seeds` seeds, then `more`.
+fn tiny(d: &std::path::Path, seeds: &str, more: &[&str]) -> Vec<String> {
+    let mut a = vec!["ablate", "--out", d.to_str().unwrap(), "--rows", "gwcnet,sgce+sce+recond", "--seeds", seeds];
+    a.extend(["--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic-train", "4"]);
+    a.extend(["--synthetic-test", "2", "-q"]);
+    a.extend(more);
+    a.into_iter().map(String::from).collect()
+}
+
 #[test]
 fn two_rows_two_seeds_end_to_end() {
     let d = std::env::temp_dir().join(format!("scve-ablate-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
-    let args = [
-        "ablate",
-        "--out",
-        d.to_str().unwrap(),
-        "--rows",
-        "gwcnet,sgce+sce+recond",
-        "--seeds",
-        "2",
-        "--preset",
-        "tiny",
-        "--maxdisp",
-        "16",
-        "--crop",
-        "32x64",
-        "--synthetic_train",
-        "4",
-        "--synthetic_test",
-        "2",
-        "--epochs",
-        "2",
-        "-q",
-    ];
+    let owned = tiny(&d, "2", &["--epochs", "2"]);
+    let args: Vec<&str> = owned.iter().map(String::as_str).collect();
     let out = scve(&args);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in
@@ -101,26 +90,8 @@ fn two_rows_two_seeds_end_to_end() {
 fn grid_points_cross_the_rows() {
     let d = std::env::temp_dir().join(format!("scve-ablate-grid-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
-    let common = [
-        "ablate",
-        "--out",
-        d.to_str().unwrap(),
-        "--rows",
-        "gwcnet,sgce+sce+recond",
-        "--seeds",
-        "1",
-        "--preset",
-        "tiny",
-        "--maxdisp",
-        "16",
-        "--crop",
-        "32x64",
-        "--synthetic-train",
-        "4",
-        "--synthetic-test",
-        "2",
-        "-q",
-    ];
+    let owned = tiny(&d, "1", &[]);
+    let common: Vec<&str> = owned.iter().map(String::as_str).collect();
     let mut args = common.to_vec();
     args.extend(["--grid", "epochs=1,2", "--grid", "term=ce:0.5,2"]);
     let out = scve(&args);
