@@ -250,8 +250,8 @@ struct AblateArgs {
     #[arg(long, default_value_t = 3)]
     seeds: usize,
     /// Cross a training option with the rows and seeds, OPTION=V1,V2,... (repeatable; e.g.
-    /// epochs=8,24, lambda=0.1,0.3,1, term=ce:0.1,0.3,1; values with a comma are separated
-    /// by semicolons). Each point runs in DIR/POINT/ROW/seed-S; a loss weight applies only
+    /// epochs=8,24, lambda=0.1,0.3,1, term=ce:0.1,0.3,1; lrepochs and scale-aug, whose
+    /// values hold commas, take semicolons between values: "lrepochs=6,7:2;18,21:2"). Each point runs in DIR/POINT/ROW/seed-S; a loss weight applies only
     /// to the rows with that term.
     #[arg(long, value_name = "OPTION=V1,V2")]
     grid: Vec<String>,

@@ -93,19 +93,20 @@ fn grid_points_cross_the_rows() {
     let owned = tiny(&d, "1", &[]);
     let common: Vec<&str> = owned.iter().map(String::as_str).collect();
     let mut args = common.to_vec();
-    args.extend(["--grid", "epochs=1,2", "--grid", "term=ce:0.5,2"]);
+    args.extend(["--grid", "epochs=1,2", "--grid", "term=ce:0.5,2", "--grid", "lrepochs=1,2:2"]);
     let out = scve(&args);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [
-        "epochs=1/gwcnet/seed-1/done.json",
-        "epochs=2/gwcnet/seed-1/done.json",
-        "epochs=1+ce=0.5/sgce+sce+recond/seed-1/done.json",
-        "epochs=2+ce=2/sgce+sce+recond/seed-1/done.json",
+        "epochs=1+lrepochs=1,2_2/gwcnet/seed-1/done.json",
+        "epochs=2+lrepochs=1,2_2/gwcnet/seed-1/done.json",
+        "epochs=1+ce=0.5+lrepochs=1,2_2/sgce+sce+recond/seed-1/done.json",
+        "epochs=2+ce=2+lrepochs=1,2_2/sgce+sce+recond/seed-1/done.json",
     ] {
         assert!(d.join(f).is_file(), "{f}");
     }
-    assert!(!d.join("epochs=1+ce=0.5/gwcnet").exists(), "the CE weight does not apply to GwcNet-GC");
-    let cfg = std::fs::read_to_string(d.join("epochs=2+ce=2/sgce+sce+recond/seed-1/config.toml")).unwrap();
+    assert!(!d.join("epochs=1+ce=0.5+lrepochs=1,2_2/gwcnet").exists(), "the CE weight does not apply to GwcNet-GC");
+    let cfg =
+        std::fs::read_to_string(d.join("epochs=2+ce=2+lrepochs=1,2_2/sgce+sce+recond/seed-1/config.toml")).unwrap();
     assert!(cfg.contains("epochs = 2") && cfg.contains("\"ce=2:kind=sce\""), "{cfg}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("results.json")).unwrap()).unwrap();
     let rows = r["rows"].as_array().unwrap();

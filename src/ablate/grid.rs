@@ -2,8 +2,9 @@
 //!
 //! OPTION is any training option (`epochs`, `lr`, `crop`, `synthetic-train`, ...; `-` or
 //! `_`), the shorthands `lambda` and `mu`, or `term=NAME:W1,W2` (the weight of one loss
-//! term). Values are separated by commas, or by semicolons where one holds a comma
-//! (`--grid "lrepochs=6,7:2;20,22:2"`). Several `--grid` flags cross: every combination is a
+//! term). Values are separated by commas, or by semicolons for the options whose values
+//! are lists themselves (`lrepochs`, `scale-aug`: `--grid "lrepochs=6,7:2;20,22:2"`) and
+//! wherever a semicolon appears. Several `--grid` flags cross: every combination is a
 //! point. A loss-weight setting applies only to the rows that use its terms (GwcNet-GC
 //! has no CE to weigh): a row that no setting of a point applies to runs once, in its
 //! ordinary folder, and serves every such point.
@@ -20,6 +21,9 @@ pub struct Axis {
 
 /// One setting of a point: `(option, value)`.
 pub type Setting = (String, String);
+
+/// Options whose values are comma-separated lists (`6,7:2`, `0.8,1.25`).
+const COMMA_VALUED: [&str; 2] = ["lrepochs", "scale_aug"];
 
 /// Options the rows and the ablation itself set.
 const NOT_GRIDDED: [&str; 6] = ["model", "ce", "recon", "seed", "out", "term"];
@@ -43,7 +47,8 @@ impl Axis {
         } else if NOT_GRIDDED.contains(&option.as_str()) {
             return Err(format!("--grid {spec}: {opt} is set by the rows or the ablation itself"));
         }
-        let sep = if vals.contains(';') { ';' } else { ',' };
+        // options whose values hold commas themselves take semicolons between values
+        let sep = if vals.contains(';') || COMMA_VALUED.contains(&option.as_str()) { ';' } else { ',' };
         let values: Vec<String> = vals.split(sep).map(|v| v.trim().to_string()).filter(|v| !v.is_empty()).collect();
         if values.is_empty() {
             return Err(format!("--grid {spec}: no values"));
@@ -129,4 +134,10 @@ fn setting(option: &str, value: &str) -> Result<TrainOptions, String> {
 /// `lambda=0.3+epochs=24`; empty for none).
 pub fn label(applied: &[Setting]) -> String {
     applied.iter().map(|(o, v)| format!("{}={v}", o.strip_prefix("term:").unwrap_or(o))).collect::<Vec<_>>().join("+")
+}
+
+/// A point's folder: its label with every character outside `[A-Za-z0-9.,=+_-]` as `_`
+/// (`lrepochs=6,7:2` -> `lrepochs=6,7_2`: a colon is no file-name character everywhere).
+pub fn folder(label: &str) -> String {
+    label.chars().map(|c| if c.is_ascii_alphanumeric() || ".,=+_-".contains(c) { c } else { '_' }).collect()
 }

@@ -157,8 +157,11 @@ fn cells(
                 let seed = s as u64 + 1;
                 let (o, a) = grid::apply(&point, &options(row, base, seed, out), |t| plain.head.weight(t) != 0.0)?;
                 let label = grid::label(&a);
-                let dir =
-                    if label.is_empty() { run_dir(out, row, seed) } else { run_dir(&out.join(&label), row, seed) };
+                let dir = if label.is_empty() {
+                    run_dir(out, row, seed)
+                } else {
+                    run_dir(&out.join(grid::folder(&label)), row, seed)
+                };
                 let o = TrainOptions { out: Some(dir), ..o };
                 let cfg = TrainConfig::resolve(o.over(TrainOptions::default())?).map_err(|e| {
                     if point.is_empty() {
