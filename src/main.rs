@@ -914,6 +914,18 @@ fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
     let weights = weights_or_shipped(&a.weights)?;
     let (net, mut store, meta) = scve::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
     let kind: DatasetKind = a.dataset.parse().map_err(|e| format!("--dataset: {e}"))?;
+    if kind == DatasetKind::Synthetic {
+        // a list on synthetic data would be ignored: say so rather than score other pairs
+        if let Some(flag) = [(a.datapath.is_some(), "--datapath"), (a.testlist.is_some(), "--testlist")]
+            .into_iter()
+            .find_map(|(set, f)| set.then_some(f))
+        {
+            return Err(format!(
+                "{flag} needs --dataset sceneflow, kitti or middlebury (the layout of the list); without it eval \
+                 scores the synthetic validation split"
+            ));
+        }
+    }
     let ds = if kind == DatasetKind::Synthetic {
         // by default the validation split of the run that wrote the checkpoint, else that
         // of a default run (both through the training configuration's own defaults)

@@ -128,6 +128,8 @@ fn train_rejects_bad_flags_by_name() {
         (vec!["--preset", "huge"], "--preset"),
         (vec!["--term", "ce=0.5", "--lambda", "2"], "--term ce=0.5 contradicts --lambda 2"),
         (vec!["--term", "nope=1"], "unknown loss term 'nope' (known: regression, ce, nll, recon, smoothness)"),
+        (vec!["--testlist", "val.txt"], "--testlist needs --dataset sceneflow, kitti or middlebury"),
+        (vec!["--datapath", "/data", "--trainlist", "t.txt"], "--datapath needs --dataset"),
     ] {
         let mut a = vec!["train"];
         a.extend(args);
@@ -358,5 +360,16 @@ fn predict_on_a_full_disk_keeps_what_it_wrote() {
             .unwrap()
             .any(|e| e.unwrap().file_name().to_string_lossy().ends_with(".tmp"));
         assert!(!stray, "no temporary file left in {dir}");
+    }
+}
+
+/// `eval` with a list but no `--dataset` fails naming the flag instead of scoring the
+/// synthetic split in its place.
+#[test]
+fn eval_with_a_list_needs_its_dataset() {
+    for args in [vec!["eval", "--testlist", "val.txt"], vec!["eval", "--datapath", "/data"]] {
+        let out = scve(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(&format!("{} needs --dataset", args[1])), "{args:?}: {err}");
     }
 }

@@ -326,6 +326,14 @@ impl TrainConfig {
         {
             return Err(format!("--dataset {dataset} needs --datapath, --trainlist and --testlist"));
         }
+        // list files on synthetic data would be ignored: say so rather than train on other data
+        let lists = [("datapath", &o.datapath), ("trainlist", &o.trainlist), ("testlist", &o.testlist)];
+        if let (DatasetKind::Synthetic, Some((flag, _))) = (dataset, lists.iter().find(|(_, v)| v.is_some())) {
+            return Err(format!(
+                "--{flag} needs --dataset sceneflow, kitti or middlebury (the layout of the lists); \
+                 without it training uses the built-in synthetic data"
+            ));
+        }
         let synth_style = match o.synth_style.as_deref().unwrap_or("natural") {
             "natural" => Style::Natural,
             "classic" => Style::Classic,
