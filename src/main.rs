@@ -1108,17 +1108,15 @@ fn run_ablate(a: AblateArgs, quiet: bool) -> Result<(), String> {
     let points = scve::ablate::grid::points(&axes).len();
     let bar = scve::progress::bar(rows.len() * points * a.seeds, "ablate", quiet);
     let t = std::time::Instant::now();
-    let results = scve::ablate::run(&base, &rows, &axes, a.seeds, &out, &mut |i, _, row, seed, e| {
+    let results = scve::ablate::run(&base, &rows, &axes, a.seeds, &out, &mut |i, _, name, e| {
         bar.set_position(i as u64);
         match e {
-            Event::Step { epoch, step, of, loss, .. } => bar.set_message(format!(
-                "{}: epoch {epoch} step {step}/{of} loss {loss:.3}",
-                scve::ablate::label(row, seed)
-            )),
-            Event::Validation { epoch, mean: Some(m) } => scve::progress::say(
-                &bar,
-                format!("{}: epoch {epoch} validation EPE {:.3}", scve::ablate::label(row, seed), m.epe),
-            ),
+            Event::Step { epoch, step, of, loss, .. } => {
+                bar.set_message(format!("{}: epoch {epoch} step {step}/{of} loss {loss:.3}", name))
+            }
+            Event::Validation { epoch, mean: Some(m) } => {
+                scve::progress::say(&bar, format!("{name}: epoch {epoch} validation EPE {:.3}", m.epe))
+            }
             _ => {}
         }
     })?;

@@ -179,8 +179,9 @@ fn cells(
     Ok(cells)
 }
 
-/// Progress of the whole ablation: `(run index, of, row, seed, event)`.
-pub type Progress<'a> = dyn FnMut(usize, usize, &Row, u64, crate::train::Event<'_>) + 'a;
+/// Progress of the whole ablation: `(run index, of, the run's label, event)`; the label
+/// names the row, the grid point's settings that apply to it, and the seed.
+pub type Progress<'a> = dyn FnMut(usize, usize, &str, crate::train::Event<'_>) + 'a;
 
 /// Runs (or resumes, or skips) every (row, seed) and writes the results; returns them.
 pub fn run(
@@ -221,7 +222,8 @@ pub fn run(
                             .unwrap_or(false);
                     let t = std::time::Instant::now();
                     let index = ci * seeds + s;
-                    crate::train::run(cfg, resume, |e| on(index, total, row, seed, e))?;
+                    let name = label(row, &grid::label(&cell.applied), seed);
+                    crate::train::run(cfg, resume, |e| on(index, total, &name, e))?;
                     let mut v = final_validation(&dir.join("metrics.jsonl"), cfg.epochs)?;
                     let keep: serde_json::Map<String, Value> =
                         METRICS.iter().map(|k| (k.to_string(), v[*k].clone())).collect();
@@ -414,6 +416,10 @@ fn chart(results: &Value) -> Result<autograd::ndarray::Array3<f32>, String> {
 }
 
 /// Where (row, seed) runs sit, for the progress bar's message.
-pub fn label(row: &Row, seed: u64) -> String {
-    format!("{} seed {seed}", row.name)
+pub fn label(row: &Row, point: &str, seed: u64) -> String {
+    if point.is_empty() {
+        format!("{} seed {seed}", row.name)
+    } else {
+        format!("{} @ {point} seed {seed}", row.name)
+    }
 }
