@@ -53,6 +53,10 @@ impl Axis {
         if values.is_empty() {
             return Err(format!("--grid {spec}: no values"));
         }
+        // a value is one TOML value of its option: no line breaks to smuggle in others
+        if let Some(v) = values.iter().find(|v| v.chars().any(char::is_control)) {
+            return Err(format!("--grid {opt}: the value {v:?} holds a control character"));
+        }
         Ok(Axis { option, values })
     }
 }
