@@ -28,6 +28,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "..", "shared", "reference"))
 from torchref import ops  # noqa: E402
 from torchref import models as M  # noqa: E402
+from parity_sweep import build  # noqa: E402  (the networks by the names the cases use)
 
 
 def _ints(v):
@@ -137,18 +138,6 @@ def op_case(case, T):
             g = torch.zeros_like(ins[k]) if g is None else g
             errs[f"grad {k}"] = {"max": err_max(g, T[case["grads"][k]])}
     return errs
-
-
-def build(model, a):
-    return {
-        "gwcnet-g": lambda: M.GwcNet(a["maxdisp"], concat=False),
-        "gwcnet-gc": lambda: M.GwcNet(a["maxdisp"], concat=True),
-        "scve": lambda: M.SCVE(a["maxdisp"], a["top_k"], a["cell"], sgce=True),
-        "gwcnet-gc-th": lambda: M.SCVE(a["maxdisp"], a["top_k"], a["cell"], sgce=False),
-        "spixelnet": M.SpixelNet,
-        "psmnet": lambda: M.PSMNet(a["maxdisp"]),
-        "psmnet-th": lambda: M.PSMNetTH(a["maxdisp"], a["top_k"], a["cell"]),
-    }[model]()
 
 
 def model_case(case, T, base):
