@@ -194,7 +194,7 @@ pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
 /// which both read, is still in cache. The same calls in the same groups: the same bits
 /// as the two apart. Measured on `conv_transpose3d_fwd_bwd`'s backward (the forward and
 /// weight gradient of a stride-2 convolution from 32 to 64 channels at 48x32x64, which
-/// the stride-2 Winograd takes since) at 2 threads: see the README's speed section.
+/// the stride-2 Winograd takes since) at 2 threads: see docs/perf-log.md.
 #[cfg(target_arch = "x86_64")]
 pub fn forward_and_weight_grad(g: &Geom, batch: usize, x: &[f32], w: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let plan = plan(g, batch);
