@@ -9,7 +9,7 @@ use autograd::{Float, Graph, ParamStore, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::optim::Adam;
+use trainer::optim::{Adam, Optimizer};
 
 /// The MLP's layer sizes.
 const SIZES: [usize; 4] = [1, 32, 32, 1];

@@ -40,9 +40,9 @@ pub fn measure(kind: Kind, preset: &Preset, maxdisp: usize, h: usize, w: usize, 
             }
             let left = image();
             let out = net.forward(&mut c, &left, &image());
-            let cfg = crate::train::step::default_head(kind, maxdisp);
+            let cfg = trainer::step::default_head(kind, maxdisp);
             let dgt = ArrayD::from_elem(IxDyn(&[batch, h, w]), maxdisp as f32 / 2.0);
-            crate::train::step::network_loss(&cfg, &out, &left, &dgt, None).total
+            trainer::step::network_loss(&cfg, &out, &left, &dgt, None).total
         });
         ((), macs, loss)
     };

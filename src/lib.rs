@@ -1,27 +1,26 @@
-//! The `scve` library: data (readers, lists, the synthetic generator), the optimiser,
-//! checkpoints and the PyTorch reader, training (the step, the loop, gradient statistics)
-//! and evaluation, the ablation, the parity runner, benchmarks, plots and the whole-network
-//! gradient check. The binary `scve` is the command line over it.
+//! The `scve` application: the command line over the library crates, and what it draws.
+//! Training, data, optimisers and checkpoints are the `trainer` crate; this crate maps
+//! flags onto its plain-data configuration and watches its events (progress bars, the
+//! pictures of `plots/`), and holds the commands that are tools rather than library: the
+//! ablation, the parity runner, the benchmarks, `inspect`, `predict`/`infer`.
 
 pub mod ablate;
 pub mod bench;
-pub mod checkpoint;
-pub mod data;
+pub mod cli;
+pub mod colormap;
 pub mod demo;
 pub mod grad_plot;
 pub mod info;
 pub mod inspect;
-pub mod netcheck;
-pub mod optim;
 pub mod parity;
 pub mod plot;
 pub mod predict;
 pub mod progress;
 pub mod threads;
-pub mod torch;
-pub mod train;
+pub mod train_plots;
 
 pub use autograd;
 pub use losses;
 pub use models;
 pub use ops;
+pub use trainer;

@@ -14,7 +14,7 @@ use autograd::ndarray::Array3;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::data::colormap::{disparity_colour, ERROR_BINS};
+use crate::colormap::{disparity_colour, ERROR_BINS};
 
 const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 /// The font family the charts use (DejaVu Sans, registered on first use).
@@ -292,7 +292,7 @@ pub fn plot_runs(runs: &[std::path::PathBuf], out: &Path) -> Result<(), String> 
         curves.push(RunCurves::from_log(&log, &name)?);
     }
     let img = curves_chart(&curves)?;
-    crate::data::image_io::write_rgb(out, &img).map_err(|e| e.to_string())?;
+    trainer::data::image_io::write_rgb(out, &img).map_err(|e| e.to_string())?;
     // runs with --grad-stats: their statistics beside, OUT-grad.png
     let mut grad = Vec::new();
     for (dir, c) in runs.iter().zip(&curves) {
@@ -300,7 +300,7 @@ pub fn plot_runs(runs: &[std::path::PathBuf], out: &Path) -> Result<(), String> 
     }
     if !grad.is_empty() {
         let img = crate::grad_plot::chart(&grad)?;
-        crate::data::image_io::write_rgb(&grad_path(out), &img).map_err(|e| e.to_string())?;
+        trainer::data::image_io::write_rgb(&grad_path(out), &img).map_err(|e| e.to_string())?;
     }
     Ok(())
 }

@@ -12,8 +12,9 @@ use autograd::ndarray::{Array2, Array3, Axis};
 use autograd::ParamStore;
 use models::Network;
 
-use crate::data::dataset::{normalise, pad16, Entry};
-use crate::data::{colormap, image_io, pfm};
+use trainer::data::dataset::{normalise, pad16, Entry};
+use crate::colormap;
+use trainer::data::{image_io, pfm};
 
 /// An output format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -68,7 +69,7 @@ pub fn disparity_of(
     }
     let (lp, top, pad_right) = pad16(&normalise(l));
     let (rp, _, _) = pad16(&normalise(r));
-    let batch = crate::data::loader::Batch {
+    let batch = trainer::data::loader::Batch {
         left: lp.insert_axis(Axis(0)),
         right: rp.insert_axis(Axis(0)),
         disp: autograd::ndarray::Array3::zeros((1, l.dim().1, l.dim().2)),
@@ -77,7 +78,7 @@ pub fn disparity_of(
     };
     let (h, w) = (batch.left.dim().2, batch.left.dim().3);
     net.check_input(1, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", left.display()))?;
-    let d = crate::train::step::predict(net, store, &batch);
+    let d = trainer::step::predict(net, store, &batch);
     Ok(d.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]"))
 }
 

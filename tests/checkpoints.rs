@@ -9,8 +9,8 @@ use std::path::PathBuf;
 
 use autograd::{TensorData, TensorFile};
 use models::{Kind, Network, Preset};
-use scve::checkpoint::{convert, load_weights, save, Meta};
-use scve::optim::Adam;
+use trainer::checkpoint::{convert, load_weights, save, Meta};
+use trainer::optim::{Adam, Optimizer};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("scve-ckpt-{}-{name}", std::process::id()));
@@ -81,7 +81,7 @@ fn our_checkpoint_round_trips_with_optimizer_state_and_metadata() {
         config: "{\"lr\":0.001}".into(),
     };
     let path = tmp("run.safetensors");
-    save(&path, &store, Some(&opt), &meta).unwrap();
+    save(&path, &store, Some(&opt as &dyn Optimizer<f32>), &meta).unwrap();
     let file = TensorFile::read(&path).unwrap();
     assert_eq!(Meta::from_map(&file.metadata).unwrap(), Some(meta));
     assert!(file.tensors.keys().any(|k| k.starts_with("optimizer.exp_avg.")));
@@ -130,7 +130,7 @@ fn published_psmnet_checkpoints_convert_with_zero_batch_counts() {
     assert_eq!(done.filled_batch_counts, counts);
     assert!(counts > 40);
     assert_eq!(got.tensors, want.tensors);
-    let (net, _, meta) = scve::checkpoint::load_network(&out, None, None).unwrap();
+    let (net, _, meta) = trainer::checkpoint::load_network(&out, None, None).unwrap();
     assert_eq!((net.kind(), meta.maxdisp, meta.preset.as_str()), (Kind::PsmNet, 16, "tiny"));
 }
 
@@ -144,7 +144,7 @@ fn non_finite_weights_fail_naming_the_tensor() {
     let mut store = store;
     store.param_mut("classif3.2.weight").as_slice_mut().unwrap()[2] = f32::INFINITY;
     save(&path, &store, None, &meta).unwrap();
-    let e = scve::checkpoint::load_network(&path, None, None).err().expect("must fail");
+    let e = trainer::checkpoint::load_network(&path, None, None).err().expect("must fail");
     assert!(e.contains("nan.safetensors") && e.contains("classif3.2.weight") && e.contains("non-finite"), "{e}");
     let (_, mut fresh) = Network::new::<f32>(Kind::GwcNetGc, &Preset::TINY, 16, 0);
     let e = load_weights(&mut fresh, &path, false).err().expect("must fail");
@@ -169,7 +169,7 @@ fn safetensors_with_a_pickle_or_zip_like_header_length_reads() {
         bytes.extend_from_slice(&1.5f32.to_le_bytes());
         let path = tmp(&format!("low-{low:x}.safetensors"));
         std::fs::write(&path, bytes).unwrap();
-        let (tensors, meta) = scve::checkpoint::read_any(&path).unwrap();
+        let (tensors, meta) = trainer::checkpoint::read_any(&path).unwrap();
         assert!(meta.is_none() && tensors.contains_key("w"), "header length {n:#x}");
     }
 }

@@ -214,9 +214,9 @@ fn train_then_eval_and_infer(model: &str) {
         pfm.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let d = scve::data::pfm::read_pfm(&pfm).unwrap();
+    let d = trainer::data::pfm::read_pfm(&pfm).unwrap();
     assert_eq!(d.dim(), (1, 37, 61));
-    assert_eq!(scve::data::image_io::read_rgb(&png).unwrap().dim(), (3, 37, 61));
+    assert_eq!(trainer::data::image_io::read_rgb(&png).unwrap().dim(), (3, 37, 61));
 }
 
 #[test]

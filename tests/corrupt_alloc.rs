@@ -57,17 +57,17 @@ fn huge_headers_allocate_little() {
     // PFM claiming 2^20 x 2^20 floats
     let mut pfm = b"Pf\n1048576 1048576\n-1\n".to_vec();
     pfm.extend_from_slice(&[0u8; 256]);
-    peaks.push(("pfm", peak_of("huge.pfm", &pfm, |p| scve::data::pfm::read_pfm(p).is_err())));
+    peaks.push(("pfm", peak_of("huge.pfm", &pfm, |p| trainer::data::pfm::read_pfm(p).is_err())));
 
     // PNG whose IHDR claims 2^20 x 2^20 and 8193 x 8193 (past the pixel limit)
     let src = tmp("src.png");
     let img = autograd::ndarray::Array3::from_shape_fn((3, 4, 5), |(c, y, x)| (c + y + x) as f32 / 12.0);
-    scve::data::image_io::write_rgb(&src, &img).unwrap();
+    trainer::data::image_io::write_rgb(&src, &img).unwrap();
     for (w, h) in [(1u32 << 20, 1u32 << 20), (8193, 8193), (60000, 60000)] {
         let b = common::with_png_size(std::fs::read(&src).unwrap(), w, h);
-        peaks.push(("png view", peak_of("huge.png", &b, |p| scve::data::image_io::read_rgb(p).is_err())));
+        peaks.push(("png view", peak_of("huge.png", &b, |p| trainer::data::image_io::read_rgb(p).is_err())));
         peaks
-            .push(("png disparity", peak_of("huge.png", &b, |p| scve::data::image_io::read_disparity_u16(p).is_err())));
+            .push(("png disparity", peak_of("huge.png", &b, |p| trainer::data::image_io::read_disparity_u16(p).is_err())));
     }
 
     // safetensors whose header length, or one tensor's shape, claims terabytes
@@ -102,7 +102,7 @@ fn huge_headers_allocate_little() {
             peaks.push((
                 "torch legacy storage",
                 peak_of("huge.tar", &b, |p| {
-                    scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None).is_err()
+                    trainer::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None).is_err()
                 }),
             ));
             found = true;
@@ -121,7 +121,7 @@ fn huge_headers_allocate_little() {
     for at in [eocd + 12, local + 18, local + 22] {
         let mut b = zip.clone();
         b[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
-        let read = |p: &std::path::Path| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None).is_err();
+        let read = |p: &std::path::Path| trainer::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None).is_err();
         let p = tmp("huge.ckpt");
         std::fs::write(&p, &b).unwrap();
         let base = LIVE.load(Ordering::Relaxed);
@@ -184,16 +184,16 @@ fn huge_headers_allocate_little() {
         let base = LIVE.load(Ordering::Relaxed);
         PEAK.store(base, Ordering::Relaxed);
         let failed = match reader {
-            Reader::Pfm => scve::data::pfm::read_pfm(&p).is_err(),
-            Reader::Rgb => scve::data::image_io::read_rgb(&p).is_err(),
-            Reader::Disparity => scve::data::image_io::read_disparity_u16(&p).is_err(),
+            Reader::Pfm => trainer::data::pfm::read_pfm(&p).is_err(),
+            Reader::Rgb => trainer::data::image_io::read_rgb(&p).is_err(),
+            Reader::Disparity => trainer::data::image_io::read_disparity_u16(&p).is_err(),
             Reader::Safetensors => autograd::TensorFile::read(&p).is_err(),
-            Reader::Torch(_) => scve::checkpoint::read_any(&p).is_err(),
-            Reader::List => scve::data::dataset::read_list(&p, std::path::Path::new("/data")).is_ok(),
-            Reader::Toml => scve::train::config::TrainOptions::read_toml(&p)
+            Reader::Torch(_) => trainer::checkpoint::read_any(&p).is_err(),
+            Reader::List => trainer::data::dataset::read_list(&p, std::path::Path::new("/data")).is_ok(),
+            Reader::Toml => trainer::config::TrainOptions::read_toml(&p)
                 .map_err(|e| e.to_string())
                 .and_then(|o| {
-                    o.over(Default::default()).and_then(scve::train::config::TrainConfig::resolve).map(|_| ())
+                    o.over(Default::default()).and_then(trainer::config::TrainConfig::resolve).map(|_| ())
                 })
                 .is_err(),
         };

@@ -10,7 +10,7 @@ mod common;
 
 use autograd::ndarray::ArrayD;
 use proptest::prelude::*;
-use scve::data::pfm;
+use trainer::data::pfm;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("scve-corrupt-{}", std::process::id()));
@@ -130,7 +130,7 @@ proptest! {
         let good = fixture("psmnet_tiny_legacy.tar");
         let b = corrupt(&good, kind, at, byte);
         let out = tmp("c.safetensors.out");
-        check_reader("c.tar", &b, |p| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None))?;
+        check_reader("c.tar", &b, |p| trainer::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None))?;
     }
 
     /// PyTorch's zip checkpoint format (`torch.save` since 1.6), through `scve convert`.
@@ -139,7 +139,7 @@ proptest! {
         let good = fixture("psmnet_tiny_zip.ckpt");
         let b = corrupt(&good, kind, at, byte);
         let out = tmp("z.safetensors.out");
-        check_reader("z.ckpt", &b, |p| scve::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None))?;
+        check_reader("z.ckpt", &b, |p| trainer::checkpoint::convert(p, &out, models::Kind::PsmNet, 16, None))?;
     }
 
     /// PyTorch checkpoints read directly, as `eval`, `infer` and `predict --weights X.ckpt`
@@ -150,7 +150,7 @@ proptest! {
                                        zip in any::<bool>()) {
         let (good, name) = if zip { (fixture("psmnet_tiny_zip.ckpt"), "d.ckpt") } else { (fixture("psmnet_tiny_legacy.tar"), "d.tar") };
         check_reader(name, &corrupt(&good, kind, at, byte), |p| {
-            scve::checkpoint::load_network(p, Some(models::Kind::PsmNet), Some(16)).map(|_| ())
+            trainer::checkpoint::load_network(p, Some(models::Kind::PsmNet), Some(16)).map(|_| ())
         })?;
     }
 
@@ -160,7 +160,7 @@ proptest! {
     fn list_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
         let good = b"frames/0001_l.png frames/0001_r.png disp/0001.pfm\nframes/0002_l.png frames/0002_r.png disp/0002.pfm\n";
         let b = corrupt(good, kind, at, byte);
-        check_reader("c.txt", &b, |p| scve::data::dataset::read_list(p, std::path::Path::new("/data")))?;
+        check_reader("c.txt", &b, |p| trainer::data::dataset::read_list(p, std::path::Path::new("/data")))?;
     }
 
     /// Training configs (TOML): unknown keys, wrong types, broken syntax are errors naming
@@ -175,10 +175,10 @@ proptest! {
             good = good.replace(&format!("{key} = "), &format!("{key} = {} #", NUMBERS[number]));
         }
         let b = corrupt(good.as_bytes(), kind, at, byte);
-        check_reader("c.toml", &b, scve::train::config::TrainOptions::read_toml)?;
+        check_reader("c.toml", &b, trainer::config::TrainOptions::read_toml)?;
         // what parses is checked value by value: an error naming the option, never a panic
-        if let Ok(o) = scve::train::config::TrainOptions::read_toml(&tmp("c.toml")) {
-            if let Err(e) = o.over(Default::default()).and_then(scve::train::config::TrainConfig::resolve) {
+        if let Ok(o) = trainer::config::TrainOptions::read_toml(&tmp("c.toml")) {
+            if let Err(e) = o.over(Default::default()).and_then(trainer::config::TrainConfig::resolve) {
                 prop_assert!(e.contains("--") || e.contains("term"), "{}", e);
             }
         }
@@ -189,10 +189,10 @@ proptest! {
     fn png_corruption(kind in any::<u8>(), at in any::<usize>(), byte in any::<u8>()) {
         let p = tmp("src.png");
         let img = autograd::ndarray::Array3::from_shape_fn((3, 9, 13), |(c, y, x)| ((c * 40 + y * 7 + x) % 255) as f32 / 255.0);
-        scve::data::image_io::write_rgb(&p, &img).unwrap();
+        trainer::data::image_io::write_rgb(&p, &img).unwrap();
         let b = corrupt(&std::fs::read(&p).unwrap(), kind, at, byte);
-        check_reader("c.png", &b, scve::data::image_io::read_rgb)?;
-        check_reader("d.png", &b, scve::data::image_io::read_disparity_u16)?;
+        check_reader("c.png", &b, trainer::data::image_io::read_rgb)?;
+        check_reader("d.png", &b, trainer::data::image_io::read_disparity_u16)?;
     }
 
     /// Parity case files (JSON).
@@ -208,7 +208,7 @@ proptest! {
 fn png_with_size(w: u32, h: u32) -> Vec<u8> {
     let p = tmp("ihdr-src.png");
     let img = autograd::ndarray::Array3::from_shape_fn((3, 4, 5), |(c, y, x)| (c + y + x) as f32 / 12.0);
-    scve::data::image_io::write_rgb(&p, &img).unwrap();
+    trainer::data::image_io::write_rgb(&p, &img).unwrap();
     common::with_png_size(std::fs::read(&p).unwrap(), w, h)
 }
 
@@ -218,7 +218,7 @@ fn png_header_sizes_are_checked() {
     for (w, h) in [(u32::MAX, u32::MAX), (0x7fff_ffff, 1), (1 << 20, 1 << 20), (0, 4), (4, 0), (8193, 8193)] {
         let p = tmp("ihdr.png");
         std::fs::write(&p, png_with_size(w, h)).unwrap();
-        for e in [scve::data::image_io::read_rgb(&p).err(), scve::data::image_io::read_disparity_u16(&p).err()] {
+        for e in [trainer::data::image_io::read_rgb(&p).err(), trainer::data::image_io::read_disparity_u16(&p).err()] {
             let e = e.unwrap_or_else(|| panic!("{w}x{h} read"));
             assert!(e.to_string().contains("ihdr.png"), "{e}");
         }
@@ -278,7 +278,7 @@ fn torch_zip_header_numbers_are_checked() {
             b[at..at + width].copy_from_slice(&value.to_le_bytes()[..width]);
             let p = tmp("zh.ckpt");
             std::fs::write(&p, &b).unwrap();
-            if let Err(e) = scve::checkpoint::convert(&p, &out, models::Kind::PsmNet, 16, None) {
+            if let Err(e) = trainer::checkpoint::convert(&p, &out, models::Kind::PsmNet, 16, None) {
                 assert!(e.contains("zh.ckpt"), "{e}");
             }
         }
@@ -326,7 +326,7 @@ proptest! {
         let config = case.join("config.toml");
         std::fs::write(&config, &bad).unwrap();
         // a corruption that parses into a longer run would train it: at most one epoch more
-        if let Ok(o) = scve::train::config::TrainOptions::read_toml(&config) {
+        if let Ok(o) = trainer::config::TrainOptions::read_toml(&config) {
             prop_assume!(o.epochs.is_none_or(|e| e <= 2));
         }
         let ckpt = std::fs::read(case.join("checkpoint_000001.safetensors")).unwrap();

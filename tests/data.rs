@@ -6,9 +6,9 @@
 use std::path::PathBuf;
 
 use autograd::ndarray::{Array2, Array3};
-use scve::data::synthetic::stats::{median, photometric_errors, spectral_slope, summarise};
-use scve::data::synthetic::{generate, Condition, Family, Style, SynthConfig};
-use scve::data::{image_io, pfm};
+use trainer::data::synthetic::stats::{median, photometric_errors, spectral_slope, summarise};
+use trainer::data::synthetic::{generate, Condition, Family, Style, SynthConfig};
+use trainer::data::{image_io, pfm};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("scve-data-{}", std::process::id()));

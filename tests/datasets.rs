@@ -5,11 +5,11 @@
 use std::path::PathBuf;
 
 use autograd::ndarray::{Array2, Array3};
-use scve::data::dataset::{pad16, read_list, unpad, Dataset, DatasetKind, MEAN, STD};
-use scve::data::loader::{eval_batch, train_batches, Prefetch};
-use scve::data::synth_cmd::write_dataset;
-use scve::data::synthetic::{generate, SynthConfig};
-use scve::data::{image_io, pfm};
+use trainer::data::dataset::{pad16, read_list, unpad, Dataset, DatasetKind, MEAN, STD};
+use trainer::data::loader::{eval_batch, train_batches, Prefetch};
+use trainer::data::synth_files::write_dataset;
+use trainer::data::synthetic::{generate, SynthConfig};
+use trainer::data::{image_io, pfm};
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("scve-ds-{}-{name}", std::process::id()));
@@ -25,7 +25,7 @@ fn sceneflow_layout_written_by_synth_reads_back() {
     let ds = Dataset::files(DatasetKind::SceneFlow, &root, &list).unwrap();
     assert_eq!(ds.len(), 3);
     let s = ds.get(1).unwrap();
-    let want = generate(&cfg, scve::data::synth_cmd::pair_seed(5, 1));
+    let want = generate(&cfg, trainer::data::synth_files::pair_seed(5, 1));
     assert_eq!(s.disp, want.disp, "PFM disparities are exact");
     // 8-bit views: within half a step
     for (a, b) in s.left.iter().zip(want.left.iter()) {

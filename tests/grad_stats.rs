@@ -5,12 +5,12 @@ use std::collections::HashMap;
 use autograd::ndarray::ArrayD;
 use autograd::Graph;
 use models::{Ctx, Kind, Network, Preset};
-use scve::train::config::{TrainConfig, TrainOptions};
-use scve::train::grad_stats::{compare, grad_stats, GROUPS};
+use trainer::config::{TrainConfig, TrainOptions};
+use trainer::grad_stats::{compare, grad_stats, GROUPS};
 
-fn batch() -> scve::data::loader::Batch {
-    let ds = scve::data::dataset::Dataset::synthetic(scve::data::synthetic::SynthConfig::new(32, 64, 16), 2, 3);
-    scve::data::loader::train_batches(ds, 2, (32, 64), (0, 0), 0).next().unwrap().unwrap()
+fn batch() -> trainer::data::loader::Batch {
+    let ds = trainer::data::dataset::Dataset::synthetic(trainer::data::synthetic::SynthConfig::new(32, 64, 16), 2, 3);
+    trainer::data::loader::train_batches(ds, 2, (32, 64), (0, 0), 0).next().unwrap().unwrap()
 }
 
 /// With the regression term alone, its statistics are the ordinary gradient's norm (and
@@ -29,7 +29,7 @@ fn regression_alone_is_the_ordinary_gradient() {
     let dgt = t(b.disp.clone().into_dyn());
     let mut c = Ctx::new(&g, &mut store, true);
     let out = net.forward(&mut c, &l, &r);
-    let grads = scve::train::step::network_loss(&head, &out, &l, &dgt, None).total.backward();
+    let grads = trainer::step::network_loss(&head, &out, &l, &dgt, None).total.backward();
     let norm = c.params.values().filter_map(|v| grads.get(v)).flat_map(|a| a.iter()).map(|x| x * x).sum::<f64>().sqrt();
     approx::assert_relative_eq!(all.norm, norm, max_relative = 1e-12);
     approx::assert_relative_eq!(all.cos, 1.0, max_relative = 1e-12);
@@ -60,7 +60,7 @@ fn multiples_have_cosine_one() {
     let row = compare("ce", "all", &neg, &r, |_| true).unwrap();
     approx::assert_relative_eq!(row.cos, -1.0, max_relative = 1e-15);
     assert_eq!(row.disagree, 1.0);
-    assert!(compare("ce", "head", &g, &r, |n| scve::train::grad_stats::group(n) == "head").is_none());
+    assert!(compare("ce", "head", &g, &r, |n| trainer::grad_stats::group(n) == "head").is_none());
 }
 
 /// A training run with `--grad-stats 2` writes `split: "grad"` rows every second step for
@@ -84,7 +84,7 @@ fn rows_in_the_log_every_n_steps() {
             out: Some(d.clone()),
             ..TrainOptions::default()
         };
-        scve::train::run(&TrainConfig::resolve(o).unwrap(), false, |_| {}).unwrap();
+        trainer::run::run(&TrainConfig::resolve(o).unwrap(), false, |_| Ok(())).unwrap();
         let log = std::fs::read_to_string(d.join("metrics.jsonl")).unwrap();
         log.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()).collect::<Vec<_>>()
     };

@@ -11,11 +11,11 @@ use models::layers::{Conv, ConvSpec};
 use models::stereo::upsample_logits;
 use models::{CostNet, Ctx, Excite, Preset, StereoModel, TrainingHead, WithHead};
 use rand_chacha::ChaCha8Rng;
-use scve::data::dataset::Dataset;
-use scve::data::loader::train_batches;
-use scve::data::synthetic::SynthConfig;
-use scve::optim::Adam;
-use scve::train::step::train_step;
+use trainer::data::dataset::Dataset;
+use trainer::data::loader::train_batches;
+use trainer::data::synthetic::SynthConfig;
+use trainer::optim::Adam;
+use trainer::step::train_step;
 
 const WEIGHTS: [f64; 2] = [0.3, 1.0];
 

@@ -87,15 +87,15 @@ fn distributions_at_the_worst_boundary_pixel() {
     assert!(models[0]["laplace_target"].is_array() && models[1]["laplace_target"].is_null(), "GwcNet has no conf head");
 
     // the picked pixel: on a discontinuity, and the first model's largest error there
-    let g = scve::data::pfm::read_pfm(&gt).unwrap();
+    let g = trainer::data::pfm::read_pfm(&gt).unwrap();
     let (h, w) = (g.dim().1, g.dim().2);
     let gv: Vec<f64> = g.iter().map(|&v| f64::from(v)).collect();
     assert!(losses::on_discontinuity(&gv, h, w, y, x));
 
     // the superpixel distribution, recomputed from the model's volume
-    let (net, mut store, meta) = scve::checkpoint::load_network(&scve_ck, None, None).unwrap();
-    let (l, r) = (scve::data::image_io::read_rgb(&left).unwrap(), scve::data::image_io::read_rgb(&right).unwrap());
-    let cell = scve::train::step::default_head(meta.model, meta.maxdisp).cell;
+    let (net, mut store, meta) = trainer::checkpoint::load_network(&scve_ck, None, None).unwrap();
+    let (l, r) = (trainer::data::image_io::read_rgb(&left).unwrap(), trainer::data::image_io::read_rgb(&right).unwrap());
+    let cell = trainer::step::default_head(meta.model, meta.maxdisp).cell;
     let view = scve::inspect::view(&net, &mut store, &scve_ck, meta.maxdisp, &l, &r, cell).unwrap();
     let labels = view.labels.as_ref().unwrap();
     let label = labels[[y, x]];

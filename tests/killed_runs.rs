@@ -129,7 +129,7 @@ fn one_run_per_folder_and_killed_holders() {
     let d = dir("lock");
     std::fs::create_dir_all(&d).unwrap();
     // a live holder: this test's own process
-    let held = scve::train::record::RunLock::take(&d).unwrap();
+    let held = trainer::record::RunLock::take(&d).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_scve")).args(ARGS).arg("--out").arg(&d).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");

@@ -30,7 +30,7 @@ fn the_default_training_run_halves_the_validation_epe() {
     assert_eq!(first.0, 0);
     assert!(last.0 >= 1);
     assert!(last.1 <= 0.5 * first.1, "validation EPE {:.3} -> {:.3} is not halved", first.1, last.1);
-    assert!(scve::train::newest_checkpoint(&out).is_some());
+    assert!(trainer::run::newest_checkpoint(&out).is_some());
     for png in ["curves.png", "val_pred.png", "val_superpixels.png"] {
         assert!(out.join("plots").join(png).exists(), "plots/{png} missing");
     }

@@ -8,7 +8,7 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicIsize, Ordering};
 
 use scve::demo;
-use scve::optim::Adam;
+use trainer::optim::Adam;
 
 struct Counting;
 

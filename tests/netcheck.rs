@@ -7,7 +7,7 @@
 use std::process::Command;
 
 use models::{Kind, Preset};
-use scve::netcheck::{run, Corruption, NetCheckConfig, NetCheckReport};
+use trainer::netcheck::{run, Corruption, NetCheckConfig, NetCheckReport};
 
 /// Runs the CLI; returns its summary line after asserting it passed.
 fn gradcheck_cli(model: &str, seed: &str) -> String {

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use approx::assert_abs_diff_eq;
-use scve::data::image_io::read_rgb;
+use trainer::data::image_io::read_rgb;
 
 fn scve(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_scve")).args(args).output().expect("run scve")
@@ -132,8 +132,8 @@ fn predict_writes_kitti_pfm_and_colour_for_a_two_column_list() {
     ]));
     assert!(text.contains("3 pairs") && text.contains("ms per pair"), "{text}");
     for name in ["000000", "000001", "000002"] {
-        let kitti = scve::data::image_io::read_disparity_u16(&out.join(format!("disp_0/{name}.png"))).unwrap();
-        let pfm = scve::data::pfm::read_pfm(&out.join(format!("pfm/{name}.pfm"))).unwrap();
+        let kitti = trainer::data::image_io::read_disparity_u16(&out.join(format!("disp_0/{name}.png"))).unwrap();
+        let pfm = trainer::data::pfm::read_pfm(&out.join(format!("pfm/{name}.pfm"))).unwrap();
         assert_eq!(kitti.dim(), (48, 80));
         // uint16 of disparity x 256: within half a step of the PFM's float
         for ((y, x), &k) in kitti.indexed_iter() {
@@ -312,7 +312,7 @@ fn lists_from_a_downloaded_layout() {
     assert_eq!(read("kitti15_val.txt").lines().count(), 2);
     assert_eq!(read("kitti15_test.txt"), "testing/image_2/000000_10.png testing/image_3/000000_10.png\n");
     // the lists read back as datasets
-    let entries = scve::data::dataset::read_list(&out.join("kitti15_val.txt"), &d).unwrap();
+    let entries = trainer::data::dataset::read_list(&out.join("kitti15_val.txt"), &d).unwrap();
     assert_eq!(entries[0].disp.as_deref(), Some(d.join("training/disp_occ_0/000000_10.png").as_path()));
 }
 

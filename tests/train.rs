@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use autograd::TensorFile;
-use scve::train::config::{TrainConfig, TrainOptions};
-use scve::train::run;
+use trainer::config::{TrainConfig, TrainOptions};
+use trainer::run::run;
 
 fn opts(out: &Path, epochs: usize) -> TrainOptions {
     TrainOptions {
@@ -31,11 +31,14 @@ fn dir(name: &str) -> PathBuf {
 #[test]
 fn resume_is_bit_identical() {
     let (a, b) = (dir("a"), dir("b"));
-    run(&TrainConfig::resolve(opts(&a, 2)).unwrap(), false, |_| {}).unwrap();
-    run(&TrainConfig::resolve(opts(&b, 1)).unwrap(), false, |_| {}).unwrap();
+    // with the command line's observer of the validations, which draws plots/
+    let cfg = TrainConfig::resolve(opts(&a, 2)).unwrap();
+    run(&cfg, false, |e| scve::train_plots::observe(&cfg, e)).unwrap();
+    run(&TrainConfig::resolve(opts(&b, 1)).unwrap(), false, |_| Ok(())).unwrap();
     let mut resumed = false;
     run(&TrainConfig::resolve(opts(&b, 2)).unwrap(), true, |e| {
-        resumed |= matches!(e, scve::train::Event::Resumed { .. })
+        resumed |= matches!(e, trainer::run::Event::Resumed { .. });
+        Ok(())
     })
     .unwrap();
     assert!(resumed);
@@ -66,18 +69,18 @@ fn resume_is_bit_identical() {
     assert!(a.join("config.toml").exists());
     for plot in ["curves.png", "val_left.png", "val_pred.png", "val_gt.png", "val_error.png", "val_superpixels.png"] {
         let p = a.join("plots").join(plot);
-        assert!(scve::data::image_io::read_rgb(&p).is_ok(), "{} missing or unreadable", p.display());
+        assert!(trainer::data::image_io::read_rgb(&p).is_ok(), "{} missing or unreadable", p.display());
     }
 }
 
 #[test]
 fn a_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint() {
     let d = dir("nan");
-    run(&TrainConfig::resolve(opts(&d, 1)).unwrap(), false, |_| {}).unwrap();
+    run(&TrainConfig::resolve(opts(&d, 1)).unwrap(), false, |_| Ok(())).unwrap();
     let good = std::fs::read(d.join("checkpoint_000001.safetensors")).unwrap();
     let mut o = opts(&d, 2);
     o.lr = Some(1e38);
-    let err = run(&TrainConfig::resolve(o).unwrap(), true, |_| {}).err().expect("must stop");
+    let err = run(&TrainConfig::resolve(o).unwrap(), true, |_| Ok(())).err().expect("must stop");
     assert!(err.contains("step") && err.contains("checkpoint_000001"), "{err}");
     assert_eq!(
         std::fs::read(d.join("checkpoint_000001.safetensors")).unwrap(),
@@ -104,8 +107,8 @@ fn first_step<T: autograd::Float>(
 ) -> (f64, std::collections::BTreeMap<String, autograd::ndarray::ArrayD<T>>) {
     use autograd::Graph;
     use models::{Ctx, Kind, Network, Preset};
-    let ds = scve::data::dataset::Dataset::synthetic(scve::data::synthetic::SynthConfig::new(32, 64, 16), 2, 3);
-    let batch = scve::data::loader::train_batches(ds, 2, (32, 64), (0, 0), 0).next().unwrap().unwrap();
+    let ds = trainer::data::dataset::Dataset::synthetic(trainer::data::synthetic::SynthConfig::new(32, 64, 16), 2, 3);
+    let batch = trainer::data::loader::train_batches(ds, 2, (32, 64), (0, 0), 0).next().unwrap().unwrap();
     let (net, mut store) = Network::new::<T>(Kind::Scve, &Preset::TINY, 16, 4);
     let head = losses::HeadConfig { kernels, ..losses::HeadConfig::scve(16) };
     let g = Graph::<T>::new();
@@ -114,7 +117,7 @@ fn first_step<T: autograd::Float>(
     let dgt = t(batch.disp.into_dyn());
     let mut c = Ctx::new(&g, &mut store, true).with_kernels(kernels);
     let out = net.forward(&mut c, &l, &r);
-    let parts = scve::train::step::network_loss(&head, &out, &l, &dgt, None);
+    let parts = trainer::step::network_loss(&head, &out, &l, &dgt, None);
     let grads = parts.total.backward();
     let named = c.params.iter().map(|(k, v)| (k.clone(), grads.get_or_zeros(v))).collect();
     (parts.total.item().as_f64(), named)
@@ -149,11 +152,11 @@ fn reference_ops_train_like_the_fused_kernels() {
     // by about 1e-3 in EPE per step after the second
     let tiny = |out: &Path| TrainOptions { synthetic_train: Some(4), ..opts(out, 1) };
     let (a, b) = (dir("fused"), dir("reference"));
-    run(&TrainConfig::resolve(tiny(&a)).unwrap(), false, |_| {}).unwrap();
+    run(&TrainConfig::resolve(tiny(&a)).unwrap(), false, |_| Ok(())).unwrap();
     let mut o = tiny(&b);
     o.reference_ops = true;
     let cfg = TrainConfig::resolve(o).unwrap();
-    run(&cfg, false, |_| {}).unwrap();
+    run(&cfg, false, |_| Ok(())).unwrap();
     assert!(std::fs::read_to_string(b.join("config.toml")).unwrap().contains("reference_ops = true"));
     let (ea, eb) = (last_val_epe(&a), last_val_epe(&b));
     // validation EPE, fused against --reference-ops: the drift is relative to the EPE
@@ -170,7 +173,7 @@ fn a_new_term_trains_and_is_logged() {
     o.term = vec!["smoothness=0.1".into()];
     let cfg = TrainConfig::resolve(o).unwrap();
     assert_eq!(cfg.head.weight("smoothness"), 0.1);
-    run(&cfg, false, |_| {}).unwrap();
+    run(&cfg, false, |_| Ok(())).unwrap();
     let log = std::fs::read_to_string(d.join("metrics.jsonl")).unwrap();
     let train: serde_json::Value =
         serde_json::from_str(log.lines().find(|l| l.contains("\"train\"")).unwrap()).unwrap();

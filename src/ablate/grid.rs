@@ -9,7 +9,7 @@
 //! has no CE to weigh): a row that no setting of a point applies to runs once, in its
 //! ordinary folder, and serves every such point.
 
-use crate::train::config::TrainOptions;
+use trainer::config::TrainOptions;
 
 /// One axis of the grid: an option and its values.
 #[derive(Clone, Debug, PartialEq)]

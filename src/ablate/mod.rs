@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
-use crate::train::config::{TrainConfig, TrainOptions};
+use trainer::config::{TrainConfig, TrainOptions};
 
 /// One row: its name, network and loss switches (`--ce`, `--recon`), and the paper's
 /// columns L_ce, L_sce, L_reconC, L_reconD.
@@ -180,8 +180,9 @@ fn cells(
 }
 
 /// Progress of the whole ablation: `(run index, of, the run's label, event)`; the label
-/// names the row, the grid point's settings that apply to it, and the seed.
-pub type Progress<'a> = dyn FnMut(usize, usize, &str, crate::train::Event<'_>) + 'a;
+/// names the row, the grid point's settings that apply to it, and the seed. Each run's
+/// `plots/` are drawn here, as `scve train` draws them.
+pub type Progress<'a> = dyn FnMut(usize, usize, &str, &trainer::run::Event<'_>) + 'a;
 
 /// Runs (or resumes, or skips) every (row, seed) and writes the results; returns them.
 pub fn run(
@@ -223,7 +224,10 @@ pub fn run(
                     let t = std::time::Instant::now();
                     let index = ci * seeds + s;
                     let name = label(row, &grid::label(&cell.applied), seed);
-                    crate::train::run(cfg, resume, |e| on(index, total, &name, e))?;
+                    trainer::run::run(cfg, resume, |e| {
+                        on(index, total, &name, &e);
+                        crate::train_plots::observe(cfg, e)
+                    })?;
                     let mut v = final_validation(&dir.join("metrics.jsonl"), cfg.epochs)?;
                     let keep: serde_json::Map<String, Value> =
                         METRICS.iter().map(|k| (k.to_string(), v[*k].clone())).collect();
@@ -282,7 +286,7 @@ pub fn run(
     write("results.json", serde_json::to_string_pretty(&results).expect("serialisable").as_bytes())?;
     write("table.md", table_md(&results).as_bytes())?;
     let img = chart(&results)?;
-    crate::data::image_io::write_rgb(&out.join("ablation.png"), &img).map_err(|e| e.to_string())?;
+    trainer::data::image_io::write_rgb(&out.join("ablation.png"), &img).map_err(|e| e.to_string())?;
     Ok(results)
 }
 

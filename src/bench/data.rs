@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use crate::data::synthetic::{generate, SynthConfig};
+use trainer::data::synthetic::{generate, SynthConfig};
 
 use super::{measure, Measurement};
 

@@ -7,11 +7,11 @@
 use models::{Kind, Network, Preset};
 
 use super::{measure, Measurement};
-use crate::data::dataset::Dataset;
-use crate::data::loader::{eval_batch, train_batches};
-use crate::data::synthetic::SynthConfig;
-use crate::optim::Adam;
-use crate::train::step::{predict, train_step};
+use trainer::data::dataset::Dataset;
+use trainer::data::loader::{eval_batch, train_batches};
+use trainer::data::synthetic::SynthConfig;
+use trainer::optim::Adam;
+use trainer::step::{predict, train_step};
 
 const H: usize = 128;
 const W: usize = 256;
@@ -33,7 +33,7 @@ fn step_workload(
     let mut opt = Adam::new(1e-3);
     let ds = Dataset::synthetic(SynthConfig::new(h, w, maxdisp), batch, 5);
     let batch = train_batches(ds, batch, (h, w), (0, 0), 0).next().expect("one batch").expect("synthetic data");
-    let head = crate::train::step::default_head(kind, maxdisp);
+    let head = trainer::step::default_head(kind, maxdisp);
     measure(name, None, || {
         train_step(&net, &mut store, &mut opt, &head, &batch).expect("finite step");
     })

@@ -15,7 +15,7 @@ use super::{as_f64, check, CaseResult, Rules};
 /// The head configuration a case's attributes describe (the paper's switches).
 fn head_config(kind: Kind, a: &Attrs<'_>, maxdisp: usize) -> Result<HeadConfig, String> {
     if !kind.has_superpixels() {
-        return Ok(crate::train::step::default_head(kind, maxdisp));
+        return Ok(trainer::step::default_head(kind, maxdisp));
     }
     let word = |k: &str| a.word(k).map(str::to_string);
     let mut cfg = HeadConfig { cell: a.usize("cell")?, ..HeadConfig::scve(maxdisp) };
@@ -79,7 +79,7 @@ pub fn run<T: Float>(
             }
             let cfg = head_config(kind, &attrs, maxdisp)?;
             let dgt = input("dgt")?;
-            let parts = crate::train::step::network_loss(&cfg, &out, &left, &dgt, None);
+            let parts = trainer::step::network_loss(&cfg, &out, &left, &dgt, None);
             outputs.insert("loss".to_string(), parts.total.clone());
             // every term by its name; one not computed (weight 0) is 0, as the reference has it
             for name in losses::registry::names() {

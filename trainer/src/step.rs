@@ -10,7 +10,7 @@ use models::{Ctx, Kind, Network, StereoModel, StereoOutputs};
 
 use crate::data::dataset::{unpad, Dataset};
 use crate::data::loader::Batch;
-use crate::optim::Adam;
+use crate::optim::Optimizer;
 
 /// What one step measured.
 #[derive(Clone, Debug)]
@@ -48,12 +48,12 @@ pub fn network_loss<T: Float>(
     losses::total_loss(head, out, labels, left, dgt)
 }
 
-/// Forward, Eq. 8, backward and one Adam update. A non-finite loss returns an error and
+/// Forward, Eq. 8, backward and one update of `opt`. A non-finite loss returns an error and
 /// leaves the parameters untouched.
 pub fn train_step<T: Float, M: StereoModel>(
     net: &M,
     store: &mut ParamStore<T>,
-    opt: &mut Adam<T>,
+    opt: &mut dyn Optimizer<T>,
     head: &HeadConfig,
     batch: &Batch,
 ) -> Result<StepStats, String> {

@@ -1,28 +1,22 @@
-//! `scve train`: the training loop. Adam over the network's parameters, GwcNet's
-//! learning-rate schedule, validation before training (epoch 0) and after every epoch,
-//! one checkpoint per epoch (atomic), `metrics.jsonl`, `config.toml`, exact resume.
+//! The training loop: the optimiser of the configuration over the network's parameters,
+//! GwcNet's learning-rate schedule, validation before training (epoch 0) and after every
+//! epoch, one checkpoint per epoch (atomic), `metrics.jsonl`, `config.toml`, exact resume.
+//! Everything a caller sees of a run comes as [`Event`]s.
 
-pub mod config;
-pub mod grad_stats;
-pub mod plots;
-pub mod record;
-pub mod schedule;
-pub mod step;
-
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use losses::Metrics;
 use models::Network;
-use serde_json::json;
 
 use crate::checkpoint::{self, Meta};
+use crate::config::{TrainConfig, TrainOptions};
 use crate::data::dataset::Dataset;
 use crate::data::loader::{train_batches_with, Prefetch};
 use crate::data::synthetic::SynthConfig;
-use crate::optim::Adam;
-use config::{TrainConfig, TrainOptions};
+pub use crate::events::{Event, Probe};
+use crate::record::{self, MetricsLog};
+use crate::{grad_stats, step};
 
 /// Seeds of the synthetic splits: fixed, so that validation is the same in every run.
 pub const SYNTH_TRAIN_SEED: u64 = 11;
@@ -65,48 +59,6 @@ pub fn datasets(cfg: &TrainConfig) -> Result<(Dataset, Dataset), String> {
     Ok((tr, va))
 }
 
-fn metrics_json(m: &Option<Metrics>) -> serde_json::Value {
-    match m {
-        Some(m) => json!({"epe": m.epe, "bad1": m.bad1, "bad2": m.bad2, "bad3": m.bad3, "d1": m.d1, "see": m.see}),
-        None => json!({"epe": null, "bad1": null, "bad2": null, "bad3": null, "d1": null, "see": null}),
-    }
-}
-
-/// Progress events for the caller to print.
-pub enum Event<'a> {
-    Resumed {
-        from: &'a Path,
-        epoch: usize,
-    },
-    FreshKeys(&'a [String]),
-    /// `terms`: the value of each term in use (nonzero weight), before its weight.
-    Step {
-        epoch: usize,
-        step: usize,
-        of: usize,
-        loss: f64,
-        terms: &'a [(&'static str, f64)],
-        epe: f64,
-        pairs_per_s: f64,
-    },
-    /// Validation of `epoch` has evaluated `done` of its `of` images.
-    Validating {
-        epoch: usize,
-        done: usize,
-        of: usize,
-    },
-    Validation {
-        epoch: usize,
-        mean: &'a Option<Metrics>,
-    },
-    Checkpoint(&'a Path),
-    EpochDone {
-        epoch: usize,
-        seconds: f64,
-        data_wait: f64,
-    },
-}
-
 /// What a run ended with.
 pub struct Outcome {
     /// Validation means by epoch (0 = before training).
@@ -117,82 +69,51 @@ pub struct Outcome {
     pub step_seconds: f64,
 }
 
-fn append(path: &Path, line: serde_json::Value) -> Result<(), String> {
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    writeln!(f, "{line}").map_err(|e| format!("{}: {e}", path.display()))
+/// The record first, then the caller: what the caller is told is already logged.
+fn tell(
+    log: &MetricsLog,
+    on: &mut impl FnMut(Event<'_>) -> Result<(), String>,
+    event: Event<'_>,
+) -> Result<(), String> {
+    log.observe(&event)?;
+    on(event)
 }
 
 /// Validation: per-image metrics, their mean logged as a `val` line.
+#[allow(clippy::too_many_arguments)]
 fn validate(
     net: &Network,
     store: &mut autograd::ParamStore<f32>,
     ds: &Dataset,
     (maxdisp, batch): (usize, usize),
-    log: &Path,
+    log: &MetricsLog,
     epoch: usize,
-    step: usize,
-    on: &mut impl FnMut(Event<'_>),
+    global: usize,
+    on: &mut impl FnMut(Event<'_>) -> Result<(), String>,
 ) -> Result<Option<Metrics>, String> {
     let of = ds.len();
-    let per =
-        step::evaluate(net, store, ds, maxdisp, batch, |i, _, _| on(Event::Validating { epoch, done: i + 1, of }))?;
+    // a failing observer of the progress stops the validation at its next image
+    let mut failed = Ok(());
+    let per = step::evaluate(net, store, ds, maxdisp, batch, |i, _, _| {
+        if failed.is_ok() {
+            failed = on(Event::Validating { epoch, done: i + 1, of });
+        }
+    })?;
+    failed?;
     let ms: Vec<Option<Metrics>> = per.iter().map(|(_, m)| *m).collect();
     let mean = losses::mean_over_images(&ms);
-    let mut line = metrics_json(&mean);
-    line["epoch"] = json!(epoch);
-    line["step"] = json!(step);
-    line["split"] = json!("val");
-    append(log, line)?;
+    tell(log, on, Event::Validation { epoch, global, mean: &mean, probe: Probe { net, store, val: ds } })?;
     Ok(mean)
 }
 
-/// Rewrites `plots/`: the curves, and the first validation image with its prediction, ground
-/// truth, error and superpixels.
-fn write_plots(
-    cfg: &TrainConfig,
-    net: &Network,
-    store: &mut autograd::ParamStore<f32>,
-    val: &Dataset,
-    log: &Path,
-) -> Result<(), String> {
-    let dir = cfg.out.join("plots");
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    // the curves come from the log itself, so the plots always match it
-    let name = cfg.out.file_name().map_or_else(|| "run".to_string(), |n| n.to_string_lossy().to_string());
-    let curves = crate::plot::RunCurves::from_log(log, &name)?;
-    plots::save(&dir, "curves.png", &crate::plot::curves_chart(&[curves])?)?;
-    if val.is_empty() {
-        return Ok(());
-    }
-    let b = crate::data::loader::eval_batch(val, 0).map_err(|e| e.to_string())?;
-    let cell = if cfg.model.has_superpixels() { cfg.head.cell } else { 0 };
-    let (pred, labels) = step::predict_with_labels(net, store, &b, cell);
-    let pred = pred.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]");
-    let gt = b.disp.index_axis(autograd::ndarray::Axis(0), 0).to_owned();
-    let (h, w) = gt.dim();
-    let left = b.left.index_axis(autograd::ndarray::Axis(0), 0).to_owned();
-    let (top, _) = b.pad;
-    let left = plots::denormalise(&left.slice(autograd::ndarray::s![.., top..top + h, 0..w]).to_owned());
-    let md = cfg.head.maxdisp as f32;
-    plots::save(&dir, "val_left.png", &left)?;
-    let bar = crate::plot::Bar::Disparity { max: md };
-    let disp = |d| crate::plot::with_colour_bar(&crate::data::colormap::disparity_colours(d, md), bar);
-    plots::save(&dir, "val_pred.png", &disp(&pred)?)?;
-    plots::save(&dir, "val_gt.png", &disp(&gt)?)?;
-    let error = plots::error_map(&pred, &gt, cfg.head.maxdisp);
-    plots::save(&dir, "val_error.png", &crate::plot::with_colour_bar(&error, crate::plot::Bar::Error)?)?;
-    if let Some(l) = labels {
-        plots::save(&dir, "val_superpixels.png", &plots::boundaries(&left, &l))?;
-    }
-    Ok(())
-}
-
 /// Runs training; `resume` continues from the newest checkpoint in the output folder.
-pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Result<Outcome, String> {
+/// `on` sees every event after the record has it; an error it returns stops the run (the
+/// checkpoints written so far stay).
+pub fn run(
+    cfg: &TrainConfig,
+    resume: bool,
+    mut on: impl FnMut(Event<'_>) -> Result<(), String>,
+) -> Result<Outcome, String> {
     std::fs::create_dir_all(&cfg.out).map_err(|e| format!("{}: {e}", cfg.out.display()))?;
     // one run at a time in a folder; released when this run ends, however it ends
     let _lock = record::RunLock::take(&cfg.out)?;
@@ -209,10 +130,10 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
     };
     net.check_input(smallest, cfg.crop.0, cfg.crop.1, true)
         .map_err(|e| format!("--crop {}x{} with batches of {smallest}: {e}", cfg.crop.0, cfg.crop.1))?;
-    let mut opt = Adam::<f32>::new(cfg.lr);
+    let mut opt = cfg.optimizer.build::<f32>(cfg.lr);
     let mut start_epoch = 0;
     let mut step = 0usize;
-    let log = cfg.out.join("metrics.jsonl");
+    let log = MetricsLog::new(&cfg.out);
     let mut last_checkpoint = None;
     let mut resumed_without_val = false;
     if resume {
@@ -251,17 +172,17 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         start_epoch = meta.epoch;
         step = meta.step;
         // each row once, nothing after the checkpoint (a killed run logged past it)
-        resumed_without_val = !record::repair_log(&log, start_epoch, step)?;
-        on(Event::Resumed { from: &path, epoch: start_epoch });
+        resumed_without_val = !record::repair_log(log.path(), start_epoch, step)?;
+        tell(&log, &mut on, Event::Resumed { from: &path, epoch: start_epoch })?;
         last_checkpoint = Some(path);
     } else {
-        if log.exists() {
-            std::fs::remove_file(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+        if log.path().exists() {
+            std::fs::remove_file(log.path()).map_err(|e| format!("{}: {e}", log.path().display()))?;
         }
         if let Some(init) = &cfg.loadckpt {
             let report = checkpoint::load_weights(&mut store, init, cfg.allow_fresh)?;
             if !report.missing.is_empty() {
-                on(Event::FreshKeys(&report.missing));
+                tell(&log, &mut on, Event::FreshKeys(&report.missing))?;
             }
         }
     }
@@ -279,12 +200,10 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             step,
             &mut on,
         )?;
-        on(Event::Validation { epoch: start_epoch, mean: &mean });
         validation.push((start_epoch, mean));
-        write_plots(cfg, &net, &mut store, &val_ds, &log)?;
     }
     for epoch in start_epoch..cfg.epochs {
-        opt.lr = cfg.schedule.lr(cfg.lr, epoch);
+        opt.set_lr(cfg.schedule.lr(cfg.lr, epoch));
         let t0 = Instant::now();
         let ds = train_ds.clone();
         let (batch, crop, seeds, augment) = (cfg.batch_size, cfg.crop, (cfg.seed, cfg.crop_seed), cfg.augment);
@@ -298,13 +217,12 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             // a started profiler (scve train --profile) collects the training steps only
             // --grad-stats: on the parameters before this step's update, on its batch
             if cfg.grad_stats > 0 && (step + 1) % cfg.grad_stats == 0 {
-                for row in grad_stats::grad_stats(&net, &store, &cfg.head, &b) {
-                    append(&log, row.json(epoch + 1, step + 1))?;
-                }
+                let rows = grad_stats::grad_stats(&net, &store, &cfg.head, &b);
+                tell(&log, &mut on, Event::GradStats { epoch: epoch + 1, global: step + 1, rows: &rows })?;
             }
             let t_step = Instant::now();
             autograd::profile::set_running(true);
-            let stats = step::train_step(&net, &mut store, &mut opt, &cfg.head, &b);
+            let stats = step::train_step(&net, &mut store, opt.as_mut(), &cfg.head, &b);
             autograd::profile::set_running(false);
             step_seconds += t_step.elapsed().as_secs_f64();
             steps_run += 1;
@@ -325,30 +243,22 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             }
             // --summary-freq: every N-th step and the epoch's last are logged (and plotted)
             let logged = step % cfg.summary_freq == 0 || i == of;
-            let mut line = metrics_json(&stats.metrics);
-            line["epoch"] = json!(epoch + 1);
-            line["step"] = json!(step);
-            line["split"] = json!("train");
-            line["loss"] = json!(stats.loss);
-            for (name, v) in &stats.terms {
-                line[format!("loss_{name}")] = json!(v);
-            }
-            line["lr"] = json!(opt.lr);
-            if logged {
-                append(&log, line)?;
-            }
             let rate = pairs as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-            let active: Vec<(&'static str, f64)> =
-                stats.terms.iter().copied().filter(|(n, _)| cfg.head.weight(n) != 0.0).collect();
-            on(Event::Step {
-                epoch: epoch + 1,
-                step: i,
-                of,
-                loss: stats.loss,
-                terms: &active,
-                epe: epe_sum / epe_n.max(1) as f64,
-                pairs_per_s: rate,
-            });
+            tell(
+                &log,
+                &mut on,
+                Event::Step {
+                    epoch: epoch + 1,
+                    step: i,
+                    of,
+                    global: step,
+                    stats: &stats,
+                    lr: opt.lr(),
+                    epe: epe_sum / epe_n.max(1) as f64,
+                    pairs_per_s: rate,
+                    logged,
+                },
+            )?;
         }
         let data_wait = batches.waited().as_secs_f64();
         drop(batches);
@@ -363,12 +273,12 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
         // --save-freq: every N-th epoch and the last get a checkpoint
         if (epoch + 1) % cfg.save_freq == 0 || epoch + 1 == cfg.epochs {
             let path = cfg.out.join(format!("checkpoint_{:06}.safetensors", epoch + 1));
-            checkpoint::save(&path, &store, Some(&opt), &meta)?;
+            checkpoint::save(&path, &store, Some(opt.as_ref()), &meta)?;
             autograd::io::test_hold("SCVE_TEST_HOLD_AFTER_CHECKPOINT_MS");
-            on(Event::Checkpoint(&path));
+            tell(&log, &mut on, Event::Checkpoint(&path))?;
             last_checkpoint = Some(path);
         }
-        on(Event::EpochDone { epoch: epoch + 1, seconds: t0.elapsed().as_secs_f64(), data_wait });
+        tell(&log, &mut on, Event::EpochDone { epoch: epoch + 1, seconds: t0.elapsed().as_secs_f64(), data_wait })?;
         let mean = validate(
             &net,
             &mut store,
@@ -379,9 +289,7 @@ pub fn run(cfg: &TrainConfig, resume: bool, mut on: impl FnMut(Event<'_>)) -> Re
             step,
             &mut on,
         )?;
-        on(Event::Validation { epoch: epoch + 1, mean: &mean });
         validation.push((epoch + 1, mean));
-        write_plots(cfg, &net, &mut store, &val_ds, &log)?;
     }
     Ok(Outcome { validation, last_checkpoint, steps: steps_run, step_seconds })
 }

@@ -160,7 +160,7 @@ impl Dataset {
     pub fn get(&self, i: usize) -> Result<RawSample, DataError> {
         match self {
             Dataset::Synthetic { cfg, seed, .. } => {
-                let p = generate(cfg, super::synth_cmd::pair_seed(*seed, i));
+                let p = generate(cfg, super::synth_files::pair_seed(*seed, i));
                 Ok(RawSample { left: p.left, right: p.right, disp: p.disp, name: format!("synthetic/{i:06}") })
             }
             Dataset::Files { kind, entries } => {

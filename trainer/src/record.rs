@@ -1,11 +1,79 @@
-//! What keeps a run folder's record clean across kills and resumes: a lock that lets one
-//! run at a time write there, the repair of `metrics.jsonl` on resume (each (split, epoch,
-//! step) row once, rows after the checkpoint dropped, a torn last line removed), and the
-//! check that a resume asks for the options its checkpoint was trained with.
+//! A run folder's record: `metrics.jsonl`, written by [`MetricsLog`] from the loop's
+//! events, and what keeps it clean across kills and resumes: a lock that lets one run at a
+//! time write there, the repair of the log on resume (each (split, epoch, step) row once,
+//! rows after the checkpoint dropped, a torn last line removed), and the check that a
+//! resume asks for the options its checkpoint was trained with.
+//!
+//! `metrics.jsonl` holds one JSON object per line, each with `split` ("train", "val" or
+//! "grad"), `epoch` and `step`: train rows the loss, `loss_TERM` for every term, `lr` and the
+//! batch's metrics (`epe`, `bad1`, `bad2`, `bad3`, `d1`, `see`); val rows the metrics' means
+//! over the validation images; grad rows [`crate::grad_stats::GradRow::json`].
 
-use std::path::Path;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
-use serde_json::Value;
+use losses::Metrics;
+use serde_json::{json, Value};
+
+use crate::events::Event;
+
+/// The metrics as a JSON object (`null`s where no pixel was valid).
+pub fn metrics_json(m: &Option<Metrics>) -> Value {
+    match m {
+        Some(m) => json!({"epe": m.epe, "bad1": m.bad1, "bad2": m.bad2, "bad3": m.bad3, "d1": m.d1, "see": m.see}),
+        None => json!({"epe": null, "bad1": null, "bad2": null, "bad3": null, "d1": null, "see": null}),
+    }
+}
+
+/// The writer of `metrics.jsonl`: an observer of the loop's events, appending a line per
+/// logged step, statistics row and validation.
+pub struct MetricsLog {
+    path: PathBuf,
+}
+
+impl MetricsLog {
+    /// The log of the run folder `dir`.
+    pub fn new(dir: &Path) -> MetricsLog {
+        MetricsLog { path: dir.join("metrics.jsonl") }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends what `event` adds to the record, if anything.
+    pub fn observe(&self, event: &Event<'_>) -> Result<(), String> {
+        match event {
+            Event::Step { epoch, global, stats, lr, logged: true, .. } => {
+                let mut line = metrics_json(&stats.metrics);
+                line["epoch"] = json!(epoch);
+                line["step"] = json!(global);
+                line["split"] = json!("train");
+                line["loss"] = json!(stats.loss);
+                for (name, v) in &stats.terms {
+                    line[format!("loss_{name}")] = json!(v);
+                }
+                line["lr"] = json!(lr);
+                self.append(line)
+            }
+            Event::GradStats { epoch, global, rows } => rows.iter().try_for_each(|r| self.append(r.json(*epoch, *global))),
+            Event::Validation { epoch, global, mean, .. } => {
+                let mut line = metrics_json(mean);
+                line["epoch"] = json!(epoch);
+                line["step"] = json!(global);
+                line["split"] = json!("val");
+                self.append(line)
+            }
+            _ => Ok(()),
+        }
+    }
+
+    fn append(&self, line: Value) -> Result<(), String> {
+        let at = |e: std::io::Error| format!("{}: {e}", self.path.display());
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&self.path).map_err(at)?;
+        writeln!(f, "{line}").map_err(at)
+    }
+}
 
 /// The lock of a run folder: an exclusive lock of the operating system on `.lock`
 /// (`File::try_lock`: `flock` on Unix, `LockFileEx` on Windows), held while the value

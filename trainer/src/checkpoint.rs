@@ -9,7 +9,7 @@ use std::path::Path;
 use autograd::{Float, LoadMode, LoadReport, ParamStore, TensorData, TensorFile};
 use models::{Kind, Network, Preset};
 
-use crate::optim::Adam;
+use crate::optim::Optimizer;
 use crate::torch::{strip_prefix, TorchCheckpoint};
 
 /// What a checkpoint says about itself.
@@ -55,7 +55,7 @@ impl Meta {
 }
 
 /// Writes the model state, the optimiser state (if any) and `meta` to `path` atomically.
-pub fn save<T: Float>(path: &Path, store: &ParamStore<T>, opt: Option<&Adam<T>>, meta: &Meta) -> Result<(), String> {
+pub fn save<T: Float>(path: &Path, store: &ParamStore<T>, opt: Option<&dyn Optimizer<T>>, meta: &Meta) -> Result<(), String> {
     let mut tensors = store.to_tensors("");
     if let Some(opt) = opt {
         tensors.extend(opt.to_tensors());

@@ -34,6 +34,8 @@
 //! such tensors are listed. The superpixel labels are computed once from the unperturbed
 //! Q and held fixed.
 
+mod report;
+
 use std::collections::HashMap;
 
 use autograd::kinks::{first_change, KinkEntry};
@@ -249,7 +251,7 @@ fn evaluate(
     let (l, r) = (graph.constant(pb.left.clone()), graph.constant(pb.right.clone()));
     let out = net.forward(&mut c, &l, &r);
     let q = out.q.as_ref().map(|q| q.value().clone());
-    let loss = crate::train::step::network_loss(&pb.head, &out, &l, &pb.dgt, pb.labels.as_ref()).total;
+    let loss = crate::step::network_loss(&pb.head, &out, &l, &pb.dgt, pb.labels.as_ref()).total;
     (loss, q, leaves)
 }
 
@@ -334,7 +336,7 @@ pub fn run(cfg: &NetCheckConfig, mut progress: impl FnMut(&TensorCheck)) -> NetC
         1 => d + 3.0,
         _ => rng.random_range(0.5..d - 0.5),
     });
-    let head = crate::train::step::default_head(cfg.kind, cfg.maxdisp);
+    let head = crate::step::default_head(cfg.kind, cfg.maxdisp);
     let mut pb = Problem { left, right, dgt, head, labels: None };
     // the base point: backprop gradients and labels, then the base kink record
     let g = Graph::new();

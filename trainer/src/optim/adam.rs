@@ -1,12 +1,14 @@
 //! Adam (Kingma & Ba), exactly as `torch.optim.Adam` without weight decay:
 //! `m = b1 m + (1-b1) g`, `v = b2 v + (1-b2) g^2`,
 //! `p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)`.
-//! Its state is saved under keys that begin with `optimizer.`.
+//! State keys: `optimizer.step`, `optimizer.exp_avg.NAME`, `optimizer.exp_avg_sq.NAME`.
 
 use std::collections::{BTreeMap, HashMap};
 
-use autograd::ndarray::{ArrayD, IxDyn, Zip};
+use autograd::ndarray::{ArrayD, Zip};
 use autograd::{Float, ParamStore, TensorData};
+
+use super::{check_shape, read_state, read_step, step_tensor, Optimizer};
 
 /// Adam's hyper-parameters and per-parameter moments.
 #[derive(Clone, Debug)]
@@ -26,9 +28,10 @@ impl<T: Float> Adam<T> {
     pub fn new(lr: f64) -> Self {
         Adam { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, step: 0, m: BTreeMap::new(), v: BTreeMap::new() }
     }
+}
 
-    /// One update of every parameter that has a gradient in `grads` (by name).
-    pub fn update(&mut self, store: &mut ParamStore<T>, grads: &HashMap<String, ArrayD<T>>) {
+impl<T: Float> Optimizer<T> for Adam<T> {
+    fn update(&mut self, store: &mut ParamStore<T>, grads: &HashMap<String, ArrayD<T>>) {
         self.step += 1;
         let t = self.step as i32;
         let (b1, b2) = (self.beta1, self.beta2);
@@ -39,13 +42,7 @@ impl<T: Float> Adam<T> {
         for name in store.param_names() {
             let Some(g) = grads.get(&name) else { continue };
             let p = store.param_mut(&name);
-            assert_eq!(
-                g.shape(),
-                p.shape(),
-                "Adam: gradient of '{name}' has shape {:?}, parameter {:?}",
-                g.shape(),
-                p.shape()
-            );
+            check_shape("Adam", &name, g, p);
             let m = self.m.entry(name.clone()).or_insert_with(|| ArrayD::zeros(p.raw_dim()));
             let v = self.v.entry(name).or_insert_with(|| ArrayD::zeros(p.raw_dim()));
             Zip::from(p).and(m).and(v).and(g).for_each(|p, m, v, &g| {
@@ -56,11 +53,17 @@ impl<T: Float> Adam<T> {
         }
     }
 
-    /// The state as file tensors: `optimizer.step`, `optimizer.exp_avg.NAME`,
-    /// `optimizer.exp_avg_sq.NAME`.
-    pub fn to_tensors(&self) -> BTreeMap<String, TensorData> {
+    fn lr(&self) -> f64 {
+        self.lr
+    }
+
+    fn set_lr(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
+    fn to_tensors(&self) -> BTreeMap<String, TensorData> {
         let mut out = BTreeMap::new();
-        out.insert("optimizer.step".into(), TensorData::I64(ArrayD::from_elem(IxDyn(&[]), self.step as i64)));
+        out.insert("optimizer.step".into(), step_tensor(self.step));
         for (k, m) in &self.m {
             out.insert(format!("optimizer.exp_avg.{k}"), TensorData::from_float(m));
         }
@@ -70,20 +73,13 @@ impl<T: Float> Adam<T> {
         out
     }
 
-    /// Restores the state from file tensors written by [`Adam::to_tensors`].
-    pub fn load_tensors(&mut self, tensors: &BTreeMap<String, TensorData>) -> Result<(), String> {
-        let step = tensors.get("optimizer.step").and_then(|t| t.as_i64()).ok_or("optimizer.step missing or not I64")?;
-        self.step = *step.iter().next().ok_or("optimizer.step is empty")? as u64;
-        self.m.clear();
-        self.v.clear();
-        for (k, t) in tensors {
-            let float = || t.to_float::<T>().ok_or_else(|| format!("{k}: not a float tensor"));
-            if let Some(name) = k.strip_prefix("optimizer.exp_avg.") {
-                self.m.insert(name.to_string(), float()?);
-            } else if let Some(name) = k.strip_prefix("optimizer.exp_avg_sq.") {
-                self.v.insert(name.to_string(), float()?);
-            }
+    fn load_tensors(&mut self, tensors: &BTreeMap<String, TensorData>) -> Result<(), String> {
+        if tensors.keys().any(|k| k.starts_with("optimizer.momentum_buffer.")) {
+            return Err("the optimiser state is SGD's (optimizer.momentum_buffer.*), not Adam's".into());
         }
+        self.step = read_step(tensors)?;
+        self.m = read_state(tensors, "optimizer.exp_avg.")?;
+        self.v = read_state(tensors, "optimizer.exp_avg_sq.")?;
         Ok(())
     }
 }

@@ -1,5 +1,7 @@
-//! The training configuration: defaults, then a TOML file (`--config`), then flags; every
-//! value checked with an error naming the flag.
+//! The training configuration as plain data: [`TrainOptions`] as given (a TOML file, the
+//! flags the command line maps onto it, a checkpoint's record), merged source over source
+//! ([`TrainOptions::over`]) and resolved with every default into a checked
+//! [`TrainConfig`]; an error names the option (as its flag, `--name`).
 
 use std::path::PathBuf;
 
@@ -10,134 +12,108 @@ use serde::{Deserialize, Serialize};
 use crate::data::augment::Augment;
 use crate::data::dataset::DatasetKind;
 use crate::data::synthetic::Style;
-use crate::train::schedule::LrSchedule;
+use crate::optim::Choice;
+use crate::schedule::LrSchedule;
 
-/// Every option, as given (flags or TOML keys of the same names, with `-` as `_`).
-#[derive(Clone, Debug, Default, Serialize, Deserialize, clap::Args)]
+/// Every option, as given: TOML keys, and the flags of the same names with `-` for `_`
+/// (the command line's help describes each). `None`: not given.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainOptions {
-    #[arg(long, help = format!("Network: {} (default scve)", models::Kind::stereo_names()))]
     pub model: Option<String>,
     /// Preset: small (default; official with --dataset sceneflow/kitti/middlebury), tiny,
     /// official.
-    #[arg(long)]
     pub preset: Option<String>,
     /// Maximum disparity, a multiple of 16 (default 64; 192 with a real --dataset).
-    #[arg(long)]
     pub maxdisp: Option<usize>,
     /// Dataset: synthetic (default), sceneflow, kitti, middlebury.
-    #[arg(long)]
     pub dataset: Option<String>,
     /// Folder the list files' paths are relative to.
-    #[arg(long)]
     pub datapath: Option<PathBuf>,
     /// Training list file (`left right disp` per line).
-    #[arg(long)]
     pub trainlist: Option<PathBuf>,
     /// Validation list file.
-    #[arg(long)]
     pub testlist: Option<PathBuf>,
     /// Synthetic training pairs (default 256).
-    #[arg(long, alias = "synthetic_train")]
     pub synthetic_train: Option<usize>,
     /// Synthetic validation pairs (default 32).
-    #[arg(long, alias = "synthetic_test")]
     pub synthetic_test: Option<usize>,
     /// Synthetic data style: natural (default; dead leaves, fine detail, curved surfaces,
     /// camera differences) or classic (the earlier smooth textures on planes).
-    #[arg(long, alias = "synth_style")]
     pub synth_style: Option<String>,
     /// Colour jitter per view, strength in [0, 1) (default 0: off): contrast and
     /// saturation 1 +- J, brightness +- J/4, gamma 1 +- J/2, drawn for each view.
-    #[arg(long, alias = "color_jitter")]
     pub color_jitter: Option<f64>,
     /// Random scale of each training pair, LO,HI (e.g. 0.8,1.25), the disparity scaled
     /// with it (default: none).
-    #[arg(long, alias = "scale_aug")]
     pub scale_aug: Option<String>,
     /// A named set of defaults under the other flags: pretrain (SCVE small, maxdisp 96,
     /// 64x256 crops, augmentation for real pairs; see the README).
-    #[arg(long)]
     pub recipe: Option<String>,
     /// Training crop HxW, multiples of 16 (default 64x128; synthetic training pairs are
     /// generated at this size plus a margin, validation pairs at this size).
-    #[arg(long)]
     pub crop: Option<String>,
     /// Batch size (default 4).
-    #[arg(long, alias = "batch_size")]
     pub batch_size: Option<usize>,
     /// Validation batch size (default 1; consecutive images of one size share a pass).
-    #[arg(long, alias = "test_batch_size")]
     pub test_batch_size: Option<usize>,
     /// Log a training row to metrics.jsonl every N steps (default 1; the last step of
     /// each epoch is always logged).
-    #[arg(long, alias = "summary_freq")]
     pub summary_freq: Option<usize>,
     /// Every N steps, each loss term's gradient alone against the regression term's (norm,
     /// cosine, sign disagreement; overall and per parameter group) as `split: "grad"` rows of
     /// metrics.jsonl (default 0: off). Costs one extra forward and backward per term on
     /// those steps.
-    #[arg(long, alias = "grad_stats", value_name = "N")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grad_stats: Option<usize>,
     /// Write a checkpoint every N epochs (default 1; the last epoch always gets one).
-    #[arg(long, alias = "save_freq")]
     pub save_freq: Option<usize>,
     /// Epochs (default 8).
-    #[arg(long)]
     pub epochs: Option<usize>,
     /// Learning rate (default 0.001).
-    #[arg(long)]
     pub lr: Option<f64>,
     /// Learning-rate schedule, GwcNet syntax "10,12,14,16:2" (default "6,7:2").
-    #[arg(long)]
     pub lrepochs: Option<String>,
+    /// The optimiser: adam (default) or sgd.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimizer: Option<String>,
+    /// SGD's momentum (default 0.9).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub momentum: Option<f64>,
     /// Seed of weights, data order and crops (default 1).
-    #[arg(long)]
     pub seed: Option<u64>,
     /// Seed of the random crops alone (default: --seed). Fixing it while --seed varies
     /// keeps every run on the same crops, as `scve ablate` does.
-    #[arg(long, alias = "crop_seed")]
     pub crop_seed: Option<u64>,
     /// Output folder (default runs/<model>-<preset>).
-    #[arg(long, alias = "logdir")]
     pub out: Option<PathBuf>,
     /// Initial weights (a checkpoint of ours or converted).
-    #[arg(long)]
     pub loadckpt: Option<PathBuf>,
     /// With --loadckpt: keys the file lacks keep their fresh initialisation (fine-tuning
     /// SCVE from GwcNet-GC); they are listed.
-    #[arg(long, alias = "allow_fresh")]
     #[serde(default)]
     pub allow_fresh: bool,
     /// A loss term's weight and options, NAME=WEIGHT[:KEY=VALUE...] or NAME:KEY=VALUE
     /// (repeatable; weight 0 switches it off; e.g. recon=0.1:feature=color). The terms,
     /// their defaults and options are listed below.
-    #[arg(long = "term", value_name = "NAME=WEIGHT[:KEY=VALUE]")]
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub term: Vec<String>,
     /// Shorthand: the ce term's cross-entropy (ce:kind): sce (default), pixel; none switches
     /// off ce and nll.
-    #[arg(long)]
     pub ce: Option<String>,
     /// Shorthand: the recon term's feature (recon:feature): disp (default), color; none
     /// switches it off.
-    #[arg(long)]
     pub recon: Option<String>,
     /// Shorthand: the weight of the ce and nll terms (default 1 with the head).
-    #[arg(long)]
     pub lambda: Option<f64>,
     /// Shorthand: the weight of the recon term (default 0.1 with the head).
-    #[arg(long)]
     pub mu: Option<f64>,
     /// Shorthand: the reconstruction's position weight (recon:pos; default 0.005 disp, 5
     /// color).
-    #[arg(long, alias = "pos_weight")]
     pub pos_weight: Option<f64>,
     /// Train with the tape-op references of the fused head ops (slower; the same values and
     /// gradients to rounding): a check of a changed loss before porting it to a kernel.
     /// Batch norm and its ReLU then run as two ops as well (the same bits either way).
-    #[arg(long, alias = "reference_ops")]
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub reference_ops: bool,
 }
@@ -237,6 +213,8 @@ impl TrainOptions {
             epochs,
             lr,
             lrepochs,
+            optimizer,
+            momentum,
             seed,
             crop_seed,
             out,
@@ -269,6 +247,7 @@ pub struct TrainConfig {
     pub epochs: usize,
     pub lr: f64,
     pub schedule: LrSchedule,
+    pub optimizer: Choice,
     pub seed: u64,
     /// Seed of the random crops (`seed` unless set).
     pub crop_seed: u64,
@@ -372,6 +351,7 @@ impl TrainConfig {
             return Err(bad("lr", format!("{lr} is not a positive number")));
         }
         let schedule = LrSchedule::parse(o.lrepochs.as_deref().unwrap_or("6,7:2"))?;
+        let optimizer = Choice::parse(o.optimizer.as_deref().unwrap_or("adam"), o.momentum)?;
         let with_head = model.has_superpixels();
         let mut head = HeadConfig::defaults(maxdisp, with_head);
         o.term_settings()?.apply(&mut head)?;
@@ -411,6 +391,7 @@ impl TrainConfig {
             epochs: o.epochs.unwrap_or(8),
             lr,
             schedule,
+            optimizer,
             seed: o.seed.unwrap_or(1),
             crop_seed: o.crop_seed.or(o.seed).unwrap_or(1),
             out,
@@ -451,6 +432,13 @@ impl TrainConfig {
             epochs: Some(self.epochs),
             lr: Some(self.lr),
             lrepochs: self.options.lrepochs.clone().or_else(|| Some("6,7:2".into())),
+            // Adam, the default, is not written: the records of runs from before the choice
+            // existed stay equal to a resume's
+            optimizer: (self.optimizer != Choice::Adam).then(|| self.optimizer.name().to_string()),
+            momentum: match self.optimizer {
+                Choice::Sgd { momentum } => Some(momentum),
+                Choice::Adam => None,
+            },
             seed: Some(self.seed),
             crop_seed: Some(self.crop_seed),
             out: Some(self.out.clone()),
@@ -471,54 +459,62 @@ impl TrainConfig {
     }
 }
 
-/// The options of a named recipe (`--recipe`), as flags would give them.
-pub fn recipe_flags(name: &str) -> Result<&'static [&'static str], String> {
+/// The named recipes (`--recipe`).
+pub const RECIPES: &str = "pretrain";
+
+/// The options of a named recipe (`--recipe`): defaults under the other options.
+pub fn recipe(name: &str) -> Result<TrainOptions, String> {
     match name {
         // SCVE to transfer to real pairs: disparities up to 96, crops wide enough for
         // them, the natural synthetic data, augmentation real pairs need. About 50 minutes
         // on 2 cores (7 epochs of 1024 pairs, 380-440 s each); resumable (`--resume`).
-        "pretrain" => Ok(&[
-            "--model",
-            "scve",
-            "--preset",
-            "small",
-            "--maxdisp",
-            "96",
-            "--crop",
-            "64x256",
-            "--synth-style",
-            "natural",
-            "--synthetic-train",
-            "1024",
-            "--synthetic-test",
-            "32",
-            "--batch-size",
-            "4",
-            "--epochs",
-            "7",
-            "--lrepochs",
-            "5,6:2",
-            "--color-jitter",
-            "0.2",
-            "--scale-aug",
-            "0.8,1.25",
-            "--out",
-            "runs/pretrain",
-        ]),
-        other => Err(bad("recipe", format!("unknown recipe '{other}' (known: pretrain)"))),
+        "pretrain" => Ok(TrainOptions {
+            model: Some("scve".into()),
+            preset: Some("small".into()),
+            maxdisp: Some(96),
+            crop: Some("64x256".into()),
+            synth_style: Some("natural".into()),
+            synthetic_train: Some(1024),
+            synthetic_test: Some(32),
+            batch_size: Some(4),
+            epochs: Some(7),
+            lrepochs: Some("5,6:2".into()),
+            color_jitter: Some(0.2),
+            scale_aug: Some("0.8,1.25".into()),
+            out: Some("runs/pretrain".into()),
+            ..TrainOptions::default()
+        }),
+        other => Err(bad("recipe", format!("unknown recipe '{other}' (known: {RECIPES})"))),
     }
 }
 
-/// [`recipe_flags`] parsed into options.
-fn recipe(name: &str) -> Result<TrainOptions, String> {
-    use clap::Parser;
-    #[derive(Parser)]
-    struct Flags {
-        #[command(flatten)]
-        o: TrainOptions,
+impl TrainOptions {
+    /// The options that are set, as the flags that would set them (`--batch-size 4`), in
+    /// the order of the fields.
+    pub fn as_flags(&self) -> Vec<String> {
+        let serde_json::Value::Object(map) = serde_json::to_value(self).expect("serialisable") else {
+            unreachable!("a struct serialises to an object")
+        };
+        let order: Vec<String> = toml::to_string(self)
+            .expect("serialisable")
+            .lines()
+            .filter_map(|l| l.split_once(" = ").map(|(k, _)| k.to_string()))
+            .collect();
+        let mut out = Vec::new();
+        for k in order {
+            let flag = format!("--{}", k.replace('_', "-"));
+            match &map[&k] {
+                serde_json::Value::Bool(true) => out.push(flag),
+                serde_json::Value::Array(items) => {
+                    for v in items {
+                        out.extend([flag.clone(), v.as_str().map_or_else(|| v.to_string(), str::to_string)]);
+                    }
+                }
+                serde_json::Value::String(v) => out.extend([flag, v.clone()]),
+                v @ serde_json::Value::Number(_) => out.extend([flag, v.to_string()]),
+                _ => {}
+            }
+        }
+        out
     }
-    let flags = recipe_flags(name)?;
-    Flags::try_parse_from(std::iter::once("recipe").chain(flags.iter().copied()))
-        .map(|f| f.o)
-        .map_err(|e| bad("recipe", format!("{name}: {e}")))
 }

@@ -1,14 +1,13 @@
-//! Data: the synthetic generator, image and disparity files (PFM, PNG), training
-//! augmentation, and errors that name the file at fault.
+//! Data: the synthetic generator, image and disparity files (PFM, PNG), list files and
+//! datasets, batches, training augmentation, and errors that name the file at fault.
 
 pub mod augment;
-pub mod colormap;
 pub mod dataset;
 pub mod image_io;
 pub mod lists;
 pub mod loader;
 pub mod pfm;
-pub mod synth_cmd;
+pub mod synth_files;
 pub mod synthetic;
 
 use std::fmt;

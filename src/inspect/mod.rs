@@ -7,13 +7,15 @@
 //! the true disparity and, for a model with confidence heads, its Laplace target at that
 //! pixel (`sigma = 3 (1 - conf) + 0.5`).
 
+pub mod command;
+
 use std::path::{Path, PathBuf};
 
 use autograd::ndarray::{s, Array2, Array3, Axis};
 use autograd::{Graph, ParamStore};
 use models::{Ctx, Network};
 
-use crate::data::dataset::{normalise, pad16};
+use trainer::data::dataset::{normalise, pad16};
 
 /// One model's view of a pair: its disparity, final-stage probabilities `[D, H, W]`,
 /// superpixel labels and confidences where it has the head (all unpadded).

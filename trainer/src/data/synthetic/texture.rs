@@ -165,7 +165,7 @@ pub fn hash(seed: u64, i: u64) -> u64 {
 }
 
 /// The texture families; `Classic` draws the first four only.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Family {
     /// Dead leaves: occluding shapes of random colours, power-law sizes.
     Leaves,
@@ -190,6 +190,13 @@ impl Family {
             Family::Text => "text",
             Family::Textureless => "textureless",
         }
+    }
+}
+
+impl std::str::FromStr for Family {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Family, String> {
+        super::by_name(s, &Family::ALL, |f| f.name(), "texture family")
     }
 }
 

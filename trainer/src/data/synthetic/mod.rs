@@ -33,7 +33,7 @@ pub use texture::Family;
 use texture::{Detail, Texture};
 
 /// The look of the generated scenes (see the module docs).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Style {
     /// Dead leaves, fine detail, sharp edges, curved surfaces, camera effects.
     #[default]
@@ -43,12 +43,36 @@ pub enum Style {
 }
 
 impl Style {
+    pub const ALL: [Style; 2] = [Style::Natural, Style::Classic];
+
     pub fn name(self) -> &'static str {
         match self {
             Style::Natural => "natural",
             Style::Classic => "classic",
         }
     }
+}
+
+impl std::str::FromStr for Style {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Style, String> {
+        by_name(s, &Style::ALL, |v| v.name(), "style")
+    }
+}
+
+impl std::str::FromStr for Condition {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Condition, String> {
+        by_name(s, &Condition::ALL, |v| v.name(), "photometric condition")
+    }
+}
+
+/// The value of `all` named `s`, or an error listing the names.
+fn by_name<T: Copy>(s: &str, all: &[T], name: impl Fn(T) -> &'static str, what: &str) -> Result<T, String> {
+    all.iter().copied().find(|v| name(*v) == s).ok_or_else(|| {
+        let names: Vec<&str> = all.iter().map(|v| name(*v)).collect();
+        format!("'{s}' is not a {what} ({})", names.join(", "))
+    })
 }
 
 /// What to generate.
@@ -122,7 +146,7 @@ impl SynthConfig {
 }
 
 /// How strongly the views' cameras differ, relative to the style's default.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Condition {
     /// Identical cameras, no noise.
     None,

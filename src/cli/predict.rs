@@ -1,0 +1,301 @@
+//! The commands that run a checkpoint on pictures: `eval` (metrics over a dataset),
+//! `infer` (one pair), `predict` (a list, in submission formats) and `inspect` (one pixel's
+//! distributions).
+
+use std::path::PathBuf;
+
+use clap::Args;
+use trainer::eval::{EvalData, Report};
+
+use super::parse_size;
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
+    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
+    #[arg(long, visible_alias = "loadckpt")]
+    weights: Option<PathBuf>,
+    /// Dataset: synthetic (the fixed validation split), sceneflow, kitti, middlebury.
+    #[arg(long, default_value = "synthetic")]
+    dataset: String,
+    /// Folder the list's paths are relative to.
+    #[arg(long)]
+    datapath: Option<PathBuf>,
+    /// List file (`left right disp` per line).
+    #[arg(long)]
+    testlist: Option<PathBuf>,
+    /// Synthetic pairs to evaluate (default: the checkpoint's run's --synthetic-test, else
+    /// 32, the default run's split).
+    #[arg(long)]
+    synthetic_test: Option<usize>,
+    /// Size of the synthetic pairs, HxW (default: the checkpoint's run's --crop, else
+    /// 64x128).
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(usize, usize)>,
+    /// Style of the synthetic pairs, natural or classic (default: the checkpoint's run's
+    /// --synth-style, else natural).
+    #[arg(long)]
+    synth_style: Option<trainer::data::synthetic::Style>,
+    /// Override the checkpoint's model.
+    #[arg(long)]
+    model: Option<models::Kind>,
+    /// Override the checkpoint's maxdisp.
+    #[arg(long)]
+    maxdisp: Option<usize>,
+    /// Images per forward pass (consecutive images of one size).
+    #[arg(long, alias = "test_batch_size", default_value_t = 1)]
+    test_batch_size: usize,
+    /// Print one JSON object (means and per-image metrics).
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+pub struct InferArgs {
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
+    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
+    #[arg(long, visible_alias = "loadckpt")]
+    weights: Option<PathBuf>,
+    /// Left view (PNG, JPEG, WebP or BMP).
+    left: PathBuf,
+    /// Right view.
+    right: PathBuf,
+    /// Colour-mapped disparity (PNG).
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Also the raw disparity as PFM.
+    #[arg(long)]
+    pfm: Option<PathBuf>,
+    /// Override the checkpoint's model.
+    #[arg(long)]
+    model: Option<models::Kind>,
+    /// Override the checkpoint's maxdisp.
+    #[arg(long)]
+    maxdisp: Option<usize>,
+}
+
+#[derive(Args)]
+pub struct PredictArgs {
+    /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
+    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
+    #[arg(long, visible_alias = "loadckpt")]
+    weights: Option<PathBuf>,
+    /// Dataset of the list: sceneflow, kitti, middlebury (only names the layout).
+    #[arg(long)]
+    dataset: Option<String>,
+    /// Folder the list's paths are relative to.
+    #[arg(long)]
+    datapath: Option<PathBuf>,
+    /// List file: `left right` or `left right disp` per line.
+    #[arg(long)]
+    testlist: Option<PathBuf>,
+    /// One pair instead of a list: LEFT RIGHT.
+    #[arg(num_args = 2, value_names = ["LEFT", "RIGHT"], conflicts_with = "testlist")]
+    pair: Vec<PathBuf>,
+    /// Output folder: disp_0/ (kitti), pfm/, color/.
+    #[arg(long)]
+    out: PathBuf,
+    /// Formats to write, comma-separated: kitti, pfm, color.
+    #[arg(long, value_delimiter = ',', default_value = "kitti,pfm,color")]
+    format: Vec<crate::predict::Format>,
+    /// Override the checkpoint's model (required for a PyTorch checkpoint).
+    #[arg(long)]
+    model: Option<models::Kind>,
+    /// Override the checkpoint's maxdisp (required for a PyTorch checkpoint).
+    #[arg(long)]
+    maxdisp: Option<usize>,
+}
+
+#[derive(Args)]
+pub struct InspectArgs {
+    /// The checkpoint (ours, or PyTorch's with --model and --maxdisp).
+    #[arg(long, visible_alias = "loadckpt")]
+    weights: PathBuf,
+    /// A second checkpoint whose curves are overlaid (e.g. GwcNet against SCVE).
+    #[arg(long)]
+    compare: Option<PathBuf>,
+    /// Left view.
+    left: PathBuf,
+    /// Right view.
+    right: PathBuf,
+    /// Ground-truth disparity (PFM): the true value, the Laplace target, valid pixels.
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// The pixel X,Y (default, with --gt: the first model's worst pixel on a ground-truth
+    /// discontinuity).
+    #[arg(long)]
+    pixel: Option<String>,
+    /// Square cells of this size when no model has a superpixel branch.
+    #[arg(long, default_value_t = 16)]
+    cell: usize,
+    /// The PNG to write.
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Also the numbers as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Override the checkpoint's model (required for a PyTorch checkpoint).
+    #[arg(long)]
+    model: Option<models::Kind>,
+    /// Override the checkpoint's maxdisp (required for a PyTorch checkpoint).
+    #[arg(long)]
+    maxdisp: Option<usize>,
+}
+
+/// `--weights`, else the shipped pretrained model, saying so.
+fn weights_or_shipped(weights: &Option<PathBuf>) -> Result<PathBuf, String> {
+    if let Some(w) = weights {
+        return Ok(w.clone());
+    }
+    let p = trainer::checkpoint::shipped_weights()?;
+    eprintln!(
+        "no --weights: using the shipped pretrained model {} (see README, \"The pretrained model\")",
+        p.display()
+    );
+    Ok(p)
+}
+
+pub fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
+    let weights = weights_or_shipped(&a.weights)?;
+    let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
+    let dataset = Some(a.dataset.parse().map_err(|e| format!("--dataset: {e}"))?);
+    let data = EvalData {
+        dataset,
+        datapath: a.datapath,
+        testlist: a.testlist,
+        size: a.size,
+        count: a.synthetic_test,
+        style: a.synth_style,
+    };
+    let (ds, split) = data.dataset(&meta)?;
+    if let Some(s) = split {
+        eprintln!("synthetic validation split: {} pairs of {}x{}, {} style", s.count, s.size.0, s.size.1, s.style.name());
+    }
+    // rows are printed as each image finishes (the table) or collected (--json)
+    let bar = crate::progress::bar(ds.len(), "eval", quiet);
+    let row = |name: &str, m: &Option<losses::Metrics>| metrics_row(name, 40, m);
+    if !a.json {
+        crate::progress::say(
+            &bar,
+            format!("{:<40} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7}", "image", "epe", "bad1", "bad2", "bad3", "d1", "see"),
+        );
+    }
+    let per = trainer::step::evaluate(&net, &mut store, &ds, meta.maxdisp, a.test_batch_size, |_, name, m| {
+        if !a.json {
+            crate::progress::say(&bar, row(name, m));
+        }
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let report = Report::new(per);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report.json()).expect("serialisable"));
+    } else {
+        println!("{}", row("mean", &report.mean));
+    }
+    Ok(())
+}
+
+pub fn run_infer(a: InferArgs) -> Result<(), String> {
+    use crate::colormap;
+    use trainer::data::{image_io, pfm};
+    let weights = weights_or_shipped(&a.weights)?;
+    let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
+    let d = crate::predict::disparity(&net, &mut store, &a.left, &a.right)?;
+    image_io::write_rgb(&a.out, &colormap::disparity_colours(&d, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
+    if let Some(p) = &a.pfm {
+        pfm::write_pfm(p, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
+    }
+    println!(
+        "{} ({}x{}, {} maxdisp {}) -> {}",
+        a.left.display(),
+        d.dim().0,
+        d.dim().1,
+        meta.model,
+        meta.maxdisp,
+        a.out.display()
+    );
+    Ok(())
+}
+
+pub fn run_inspect(a: InspectArgs) -> Result<(), String> {
+    let pixel = match &a.pixel {
+        None => None,
+        Some(p) => {
+            let bad = || format!("--pixel {p}: expected X,Y (two pixel coordinates)");
+            let (x, y) = p.split_once(',').ok_or_else(bad)?;
+            Some((x.trim().parse::<usize>().map_err(|_| bad())?, y.trim().parse::<usize>().map_err(|_| bad())?))
+        }
+    };
+    // the overrides describe the first checkpoint only
+    let mut models = vec![(a.weights, a.model, a.maxdisp)];
+    models.extend(a.compare.map(|c| (c, None, None)));
+    crate::inspect::command::run(&crate::inspect::command::Request {
+        models,
+        left: a.left,
+        right: a.right,
+        gt: a.gt,
+        pixel,
+        cell: a.cell,
+        out: a.out,
+        json: a.json,
+    })
+}
+
+pub fn run_predict(a: PredictArgs, quiet: bool) -> Result<(), String> {
+    use trainer::data::dataset::{read_list, DatasetKind, Entry};
+    if let Some(d) = &a.dataset {
+        let kind: DatasetKind = d.parse().map_err(|e| format!("--dataset: {e}"))?;
+        if kind == DatasetKind::Synthetic {
+            return Err("--dataset synthetic has no files to predict; write some with scve synth".into());
+        }
+    }
+    let (entries, root) = match (&a.testlist, a.pair.as_slice()) {
+        (Some(list), []) => {
+            let root = a.datapath.clone().unwrap_or_default();
+            (read_list(list, &root).map_err(|e| e.to_string())?, root)
+        }
+        (None, [l, r]) => (vec![Entry { left: l.clone(), right: r.clone(), disp: None }], PathBuf::new()),
+        _ => return Err("give --testlist (with --datapath) or the two views LEFT RIGHT".into()),
+    };
+    if a.format.is_empty() {
+        return Err("--format names no output (kitti, pfm, color)".into());
+    }
+    let weights = weights_or_shipped(&a.weights)?;
+    let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
+    let names = crate::predict::output_names(&entries, &root);
+    let bar = crate::progress::bar(entries.len(), "predict", quiet);
+    let t = std::time::Instant::now();
+    let all = crate::predict::run(&net, &mut store, meta.maxdisp, &entries, &names, &a.out, &a.format, |_, p| {
+        crate::progress::say(&bar, format!("{:<40} {}x{}  {:>8.1} ms", p.name, p.size.0, p.size.1, p.seconds * 1e3));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let mean = all.iter().map(|p| p.seconds).sum::<f64>() / all.len().max(1) as f64;
+    println!(
+        "{} pairs ({} maxdisp {}) in {:.1} s, {:.1} ms per pair -> {}",
+        all.len(),
+        meta.model,
+        meta.maxdisp,
+        t.elapsed().as_secs_f64(),
+        mean * 1e3,
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// One table row: a label padded to `width`, then EPE, bad-1/2/3, D1 and SEE.
+pub fn metrics_row(label: &str, width: usize, m: &Option<losses::Metrics>) -> String {
+    match m {
+        Some(m) => format!(
+            "{label:<width$}  {:>8.3} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7}",
+            m.epe,
+            m.bad1,
+            m.bad2,
+            m.bad3,
+            m.d1,
+            m.see.map_or("-".into(), |v| format!("{v:.3}"))
+        ),
+        None => format!("{label:<width$}  (no valid pixel)"),
+    }
+}
