@@ -4,6 +4,18 @@
 //! and the contract between a network and the training loss: [`StereoOutputs`], what a
 //! network hands the loss, and [`Kernels`], whether the head's fused ops or their tape-op
 //! references run.
+//!
+//! | module | holds |
+//! |---|---|
+//! | [`network`] | the table of networks (one line each): names, build, forward |
+//! | [`stereo`] | [`CostNet`], the one interface between a cost-volume network and what follows |
+//! | [`gwcnet`], [`psmnet`], [`spixelnet`] | the networks, under the published key names |
+//! | [`head`] | the SCVE training head, attachable to any [`CostNet`] |
+//! | [`layers`], [`init`], [`preset`] | layers under PyTorch's names, the published initialisation, the sizes |
+//! | [`ctx`] | what a forward reads and writes: graph, parameters, buffers, mode |
+//! | [`outputs`], [`kernels`] | the model -> loss contract: [`StereoOutputs`], [`Kernels`] |
+//!
+//! Depends on `autograd` and `ops`; `losses` reads this crate's contract, never the reverse.
 
 pub mod ctx;
 pub mod gwcnet;

@@ -1,6 +1,19 @@
 //! Stereo-network ops with forward and backward kernels side by side (convolutions,
 //! normalisation, pooling, resampling, cost volumes, regression, superpixel ops), built on
 //! `autograd`.
+//!
+//! | module | holds |
+//! |---|---|
+//! | [`conv`] | 2-D/3-D (transposed) convolutions: `plan.rs` decides which kernel runs each pass (its doc has the table), `engine.rs` matches on the plan, `geometry.rs` the shapes, `winograd/` the Winograd kernels, `phase.rs`, `lanes.rs`, `dilated.rs` and the GEMM micro-kernels, `simd/` the AVX2/AVX-512 layer, `knobs.rs` the test switches (`test-hooks`), `tests/` the kernels' own tests |
+//! | [`batch_norm`] | batch norm in train and eval mode, fused with ReLU |
+//! | [`pool`], [`interpolate`] | average pooling; nearest, bilinear and trilinear resampling |
+//! | [`cost_volume`] | GwcNet's group-wise correlation and concatenation volumes |
+//! | [`regression`] | soft-argmin and top-k disparity regression |
+//! | [`laplace`] | the training head's Laplace ground truth |
+//! | [`superpixel`] | superpixel labels, pooling and up-sampling (SpixelNet's ops) |
+//! | [`layout`], [`parallel`] | contiguous views, and the deterministic parallel loops |
+//!
+//! Depends on `autograd` alone; `models` and everything above it build on this crate.
 
 pub mod batch_norm;
 pub mod conv;

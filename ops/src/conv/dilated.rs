@@ -1,4 +1,4 @@
-//! Dilated stride-1 3x3(x3) f32 convolutions by Winograd (`winograd.rs`), through their
+//! Dilated stride-1 3x3(x3) f32 convolutions by Winograd (`winograd/`), through their
 //! phases.
 //!
 //! Along an axis of dilation `d`, output `o = d a + r` (`0 <= r < d`) under tap `t` reads

@@ -15,8 +15,8 @@
 //! That general path is f64's (so f64 parity stays exact) and f32's without AVX2. In
 //! f32 on AVX-512 or AVX2 (`simd/`) the passes skip im2col and col2im, on the kernel that
 //! `plan.rs` picks (its table says which runs for which shape and pass): Winograd
-//! (`winograd.rs`, `winograd_f43.rs`), dilated Winograd (`dilated.rs`), the stride-2
-//! Winograd (`winograd_s2/`), the lane kernel (`lanes.rs`) or the phase kernels
+//! (`winograd/`), dilated Winograd (`dilated.rs`), the stride-2
+//! Winograd (`winograd/s2/`), the lane kernel (`lanes.rs`) or the phase kernels
 //! (`phase.rs`); the general path's tiles then still run on the tile kernel
 //! (`kernel.rs`). This file matches on the plan.
 
@@ -100,7 +100,7 @@ pub fn forward_relu<T: Float>(g: &Geom, batch: usize, x: &[T], w: &[T], bias: Op
                 return into_t(super::winograd::forward_relu(g, batch, x32, w32, bias32, true))
             }
             Plan::Run(Route::WinogradS2) => {
-                return into_t(super::winograd_s2::forward(g, batch, x32, w32, bias32, true))
+                return into_t(super::winograd::s2::forward(g, batch, x32, w32, bias32, true))
             }
             _ => {}
         }
@@ -137,7 +137,7 @@ fn forward_on(route: Route, g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: 
     Some(match route {
         Route::Winograd => super::winograd::forward(g, batch, x, w, bias),
         Route::Dilated => super::dilated::forward(g, batch, x, w, bias),
-        Route::WinogradS2 => super::winograd_s2::forward(g, batch, x, w, bias, false),
+        Route::WinogradS2 => super::winograd::s2::forward(g, batch, x, w, bias, false),
         Route::Lanes => super::lanes::forward(g, batch, x, w, bias),
         Route::Phase => super::phase::forward(g, batch, x, w, bias),
         Route::Tiles => return None,
@@ -255,7 +255,7 @@ pub fn forward_and_weight_grad<T: Float>(
     if let (true, true, Some(x32), Some(w32), Some(dy32)) = (need_y, need_dw, as_f32(x), as_f32(w), as_f32(dy)) {
         let both = match plan(g, Pass::ForwardAndWeightGrad, Dtype::F32, Isa::here()) {
             // both from one input transform of x
-            Plan::Run(Route::WinogradS2) => Some(super::winograd_s2::forward_and_weight_grad(g, batch, x32, w32, dy32)),
+            Plan::Run(Route::WinogradS2) => Some(super::winograd::s2::forward_and_weight_grad(g, batch, x32, w32, dy32)),
             // both read x where it lies, by the same calls, each call's two together
             Plan::Run(Route::Lanes) => Some(super::lanes::forward_and_weight_grad(g, batch, x32, w32, dy32)),
             Plan::Run(Route::Phase) => {
@@ -282,7 +282,7 @@ fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Opti
     Some(into_t(match route {
         Route::Winograd => super::winograd::weight_grad(g, batch, x32, dy32),
         Route::Dilated => super::dilated::weight_grad(g, batch, x32, dy32),
-        Route::WinogradS2 => super::winograd_s2::weight_grad(g, batch, x32, dy32),
+        Route::WinogradS2 => super::winograd::s2::weight_grad(g, batch, x32, dy32),
         Route::Lanes => super::lanes::weight_grad(g, batch, x32, dy32),
         Route::Phase => super::phase::weight_grad(g, batch, x32, dy32),
         Route::Tiles => return None,
@@ -299,7 +299,7 @@ fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Opti
 fn input_grad_fast<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Option<Vec<T>> {
     let (w32, dy32) = (as_f32(w)?, as_f32(dy)?);
     let route = match plan(g, Pass::InputGrad, Dtype::F32, Isa::here()) {
-        Plan::Run(Route::WinogradS2) => return Some(into_t(super::winograd_s2::input_grad(g, batch, w32, dy32))),
+        Plan::Run(Route::WinogradS2) => return Some(into_t(super::winograd::s2::input_grad(g, batch, w32, dy32))),
         Plan::Run(Route::Phase) => return Some(into_t(super::phase::input_grad(g, batch, w32, dy32))),
         Plan::Flipped(route) => route,
         _ => return None,

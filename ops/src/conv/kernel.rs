@@ -4,7 +4,7 @@
 //! - the forward of any convolution on its phase-split input (`src_s` = the line of the
 //!   split input under kernel tap s; see `phase.rs`), which also runs stride-1 input
 //!   gradients (a stride-1 convolution of `dy`), and the strided ones phase by phase;
-//! - Winograd's per-point products (`winograd.rs`);
+//! - Winograd's per-point products (`winograd/`);
 //! - with the phase kernels off, the forward on an im2col tile (`src_s` = the tile's rows)
 //!   and the input gradients' `w^T dy` (`src_s` = the rows of `dy`), before col2im.
 //!

@@ -52,7 +52,7 @@ impl Default for Knobs {
     }
 }
 
-#[cfg(feature = "test-hooks")]
+#[cfg(any(test, feature = "test-hooks"))]
 mod hooks {
     use std::cell::Cell;
     use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -117,36 +117,36 @@ mod hooks {
     }
 }
 
-#[cfg(feature = "test-hooks")]
+#[cfg(any(test, feature = "test-hooks"))]
 pub use hooks::{set, set_avx2_only, set_stream_test, set_streaming, tweak, with};
 
 /// The switches in force for convolutions called from this thread.
 #[inline]
-#[cfg(not(feature = "test-hooks"))]
+#[cfg(not(any(test, feature = "test-hooks")))]
 pub(crate) fn get() -> Knobs {
     Knobs::DEFAULT
 }
 
-#[cfg(feature = "test-hooks")]
+#[cfg(any(test, feature = "test-hooks"))]
 pub use hooks::get;
 
 /// Whether the kernels are held to AVX2 on an AVX-512 CPU.
 #[inline]
 pub(crate) fn avx2_only() -> bool {
-    #[cfg(feature = "test-hooks")]
+    #[cfg(any(test, feature = "test-hooks"))]
     return hooks::AVX2_ONLY.load(std::sync::atomic::Ordering::Relaxed);
-    #[cfg(not(feature = "test-hooks"))]
+    #[cfg(not(any(test, feature = "test-hooks")))]
     false
 }
 
 /// Whether large outputs are streamed, from how many bytes, and whether broken.
 #[inline]
 pub(crate) fn streaming() -> (bool, usize, bool) {
-    #[cfg(feature = "test-hooks")]
+    #[cfg(any(test, feature = "test-hooks"))]
     {
         use std::sync::atomic::Ordering::Relaxed;
         return (hooks::STREAMING.load(Relaxed), hooks::STREAM_MIN.load(Relaxed), hooks::STREAM_BROKEN.load(Relaxed));
     }
-    #[cfg(not(feature = "test-hooks"))]
+    #[cfg(not(any(test, feature = "test-hooks")))]
     (true, super::simd::STREAM_BYTES, false)
 }

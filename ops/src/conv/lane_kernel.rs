@@ -201,7 +201,7 @@ impl Block<'_> {
 /// `dst[c * pitch + i] = rows[i * ldo + c]` for `i < n`, `c < channels`: a call's outputs
 /// (positions outer, `n` of them consecutive in the destination) written channel by
 /// channel, 16 x 16 blocks transposed in registers; also the Winograd weight transforms'
-/// moves between `[cout, cin, k]` and their `[tap][co]` blocks (`winograd.rs`). Only the
+/// moves between `[cout, cin, k]` and their `[tap][co]` blocks (`winograd/transforms.rs`). Only the
 /// values named are read: a block's columns past `channels` are masked out.
 ///
 /// # Safety

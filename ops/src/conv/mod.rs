@@ -11,9 +11,9 @@
 //! route by shape, pass, dtype and CPU); `engine.rs` matches on the plan. The routes:
 //! im2col tiles and GEMM (`engine.rs`, `im2col.rs`; f64 and CPUs without AVX2), and in f32
 //! on AVX-512 or AVX2 (`simd/`): Winograd F(2x2x2, 3x3x3), F(2x4x4, 3x3x3), F(2x2, 3x3)
-//! and F(4x4, 3x3) (`winograd.rs`, `winograd_f43.rs`; which of them by [`Accuracy`] and
+//! and F(4x4, 3x3) (`winograd/`; which of them by [`Accuracy`] and
 //! shape), dilated Winograd on the input's phases (`dilated.rs`), the stride-2 Winograd
-//! (`winograd_s2/`), the lane kernel (`lanes.rs`, `lane_kernel.rs`) and the phase kernels
+//! (`winograd/s2/`), the lane kernel (`lanes.rs`, `lane_kernel.rs`) and the phase kernels
 //! (`phase.rs`, on the tile kernel `kernel.rs`, the dot kernel `dot_kernel.rs` and the
 //! outer-product kernel `outer_kernel.rs`). The test switches (routes off, the broken
 //! variants) are `knobs.rs`, behind the `test-hooks` feature.
@@ -34,9 +34,8 @@ pub mod phase;
 pub mod plan;
 pub mod simd;
 pub mod winograd;
-#[cfg(target_arch = "x86_64")]
-mod winograd_f43;
-pub mod winograd_s2;
+#[cfg(test)]
+mod tests;
 
 use std::cell::Cell;
 

@@ -16,7 +16,7 @@
 //!
 //! Inside a route the second-level choice stays with the route's kernel: Winograd
 //! F(4x4, 3x3) or F(2x2, 3x3) in 2-D and F(2x4x4, 3x3x3) or F(2x2x2, 3x3x3) in 3-D by
-//! [`super::Accuracy`] and shape (`winograd.rs`, `winograd_f43.rs`).
+//! [`super::Accuracy`] and shape (`winograd/`).
 //!
 //! The forward with ReLU takes the forward's route; Winograd and the stride-2 Winograd
 //! apply the ReLU in their output transforms, the others in one pass after.
@@ -66,11 +66,11 @@ impl Isa {
 pub enum Route {
     /// im2col in tiles and GEMM (`engine.rs`): f64 and CPUs without AVX2.
     Tiles,
-    /// Winograd F(2, 3) / F(4, 3) per axis (`winograd.rs`, `winograd_f43.rs`).
+    /// Winograd F(2, 3) / F(4, 3) per axis (`winograd/`).
     Winograd,
     /// Winograd on the input's dilation phases (`dilated.rs`).
     Dilated,
-    /// The stride-2 Winograd (`winograd_s2/`).
+    /// The stride-2 Winograd (`winograd/s2/`).
     WinogradS2,
     /// The lane kernel on the strided input in place (`lanes.rs`).
     Lanes,

@@ -19,7 +19,7 @@
 //! Winograd convolution for deep neural networks", 2020) found most accurate for F(4, 3):
 //! on the parity op cases they bring the f32 error of the 2-D forward from 21x PyTorch's
 //! direct f32 convolution's to 7.4x (docs/testing.md), at a few more additions in the
-//! transforms and the same speed. Depth takes F(2, 3) of `winograd.rs`. Per 4x4 output tile and channel pair the plane takes 36
+//! transforms and the same speed. Depth takes F(2, 3) of `f23.rs`. Per 4x4 output tile and channel pair the plane takes 36
 //! multiplies where the direct convolution takes 144 (4x fewer) and F(2x2, 3x3) 64; per
 //! 2x4x4 tile F(2x4x4, 3x3x3) takes 144 where the direct one takes 864 and F(2x2x2,
 //! 3x3x3) 256. The per-point GEMMs, the bulk of the work, shrink 1.78x against F(2, 3) on
@@ -27,10 +27,10 @@
 //!
 //! The rounding is larger than F(2, 3)'s (coefficients up to 5 in `B^T` and 8 in `A^T`
 //! against 1), still within the f32 checks against the direct f64 convolution (`tests/`).
-//! The weight gradients keep F(2, 3) on every axis (`winograd.rs`): F(4, 3) for them is
+//! The weight gradients keep F(2, 3) on every axis (`f23.rs`): F(4, 3) for them is
 //! not built, so whether it would pay there is not measured.
 //!
-//! Tiles are grouped by rows of whole tile lines as in `winograd.rs`; the transforms take
+//! Tiles are grouped by rows of whole tile lines as in `f23.rs`; the transforms take
 //! 16 tiles of a row at once, one vector lane each: the six input columns of every tile
 //! come from two runs of 64 values of a line split four ways (two levels of even and odd
 //! splits), and the four outputs of every tile are interleaved back by two levels of
@@ -38,9 +38,10 @@
 
 use std::mem::MaybeUninit;
 
-use super::geometry::Geom;
-use super::simd::{self, Isa, Kernel};
-use super::winograd::{at, bt, line_masks, weight_transform, RowPoints, Scheme, Tiling};
+use super::scheme::{RowPoints, Scheme, Tiling};
+use super::transforms::{at, bt, line_masks, weight_transform};
+use crate::conv::geometry::Geom;
+use crate::conv::simd::{self, Isa, Kernel};
 
 /// `G` of F(4, 3): six points from three taps.
 const G43: [[f32; 3]; 6] = [
@@ -58,6 +59,11 @@ const G43: [[f32; 3]; 6] = [
 /// with dilation 2 (its phases' short rows).
 const CHUNK_TILES: usize = 32;
 
+/// Whether every 3x3x3 forward is to take F(2x4x4, 3x3x3) (a test switch, `knobs.rs`).
+pub(super) fn f244_forced() -> bool {
+    crate::conv::knobs::get().f244_forced
+}
+
 /// Whether a 3x3x3 forward takes F(2x4x4, 3x3x3) rather than F(2x2x2, 3x3x3): output lines
 /// of 64 or more (16 tiles a row, every lane of the transforms busy) and 512 tiles or more
 /// (a guard for its weight transform, 2.25x F(2x2x2)'s, to be spread over enough tiles:
@@ -67,11 +73,11 @@ const CHUNK_TILES: usize = 32;
 /// at 48x32x64 1.55x, 64 -> 32 1.40x, 64 -> 64 1.41x, 32 -> 1 1.31x, 64 -> 64 at 24x16x64
 /// 1.23x; with lines of 32, 64 channels at 24x16x32 1.00x; 128 at 12x8x16 0.73x.
 pub(super) fn f244_pays(g: &Geom, batch: usize) -> bool {
-    if super::accuracy() == super::Accuracy::Accurate {
+    if crate::conv::accuracy() == crate::conv::Accuracy::Accurate {
         return false;
     }
     let tiles = batch * g.out[0].div_ceil(2) * g.out[1].div_ceil(4) * g.out[2].div_ceil(4);
-    super::winograd::f244_forced() || (g.out[2] >= 64 && tiles >= 512)
+    f244_forced() || (g.out[2] >= 64 && tiles >= 512)
 }
 
 /// F(4x4, 3x3) in the plane with `AD` points along depth: 1 for a kernel of depth 1, 4 for

@@ -25,15 +25,13 @@
 
 use std::mem::MaybeUninit;
 
-use super::super::geometry::Geom;
-use super::super::simd::{self, first, Isa, Kernel};
-use super::super::winograd::{line_masks, Tiling};
+use crate::conv::geometry::Geom;
+use crate::conv::simd::{self, first, Isa, Kernel};
+use super::super::scheme::Tiling;
+use super::super::transforms::line_masks;
 use super::weight_grad::{Grad, GradState};
-use super::{run_with, ChunkV, Product, Side};
+use super::{run_with, weight_point, ChunkV, Product, Side};
 
-/// Per axis: the weight point ([`super::weight_points`]: `w2, w0 + w2, w0, w1`) of each
-/// input point `P0 .. P4`.
-const WEIGHT: [usize; 5] = [2, 3, 1, 0, 3];
 /// Per axis: the input points each of the three sums `S0, S1, S2` adds.
 const SUMS: [&[usize]; 3] = [&[0, 1], &[2], &[3, 4]];
 
@@ -174,12 +172,6 @@ pub(super) fn merged_products_for(cin: usize, cout: usize) -> Vec<Product> {
             pr
         })
         .collect()
-}
-
-/// The weight point (`(u_d 4 + u_h) 4 + u_w` of [`super::weight_transform`]) of input point
-/// `v = (P_d 5 + P_h) 5 + P_w`.
-pub(super) fn weight_point(v: usize) -> usize {
-    (WEIGHT[v / 25] * 4 + WEIGHT[(v / 5) % 5]) * 4 + WEIGHT[v % 5]
 }
 
 /// The merged products' weights: for each product in turn, its points' `U[u, ci, co]`
@@ -386,7 +378,7 @@ mod tests {
         let (e, w) = ([0.7f32, -1.3, 2.1, 0.4, -0.9], [0.5f32, -0.25, 1.5]);
         let p = [e[0] - e[2], e[1], e[2], e[4] - e[2], e[3]];
         let u = super::super::weight_points(w[0], w[1], w[2]);
-        let s: Vec<f32> = SUMS.iter().map(|ps| ps.iter().map(|&q| p[q] * u[WEIGHT[q]]).sum()).collect();
+        let s: Vec<f32> = SUMS.iter().map(|ps| ps.iter().map(|&q| p[q] * u[super::super::FORWARD_WEIGHT[q]]).sum()).collect();
         let got = [s[0] + s[1], s[1] + s[2]];
         let want = [w[0] * e[0] + w[1] * e[1] + w[2] * e[2], w[0] * e[2] + w[1] * e[3] + w[2] * e[4]];
         for (g, w) in got.iter().zip(&want) {

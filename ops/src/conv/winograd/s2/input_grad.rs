@@ -19,9 +19,10 @@
 
 use std::mem::MaybeUninit;
 
-use super::super::geometry::Geom;
-use super::super::simd::{self, first, Isa, Kernel};
-use super::super::winograd::{line_phases, Tiling};
+use crate::conv::geometry::Geom;
+use crate::conv::simd::{self, first, Isa, Kernel};
+use super::super::scheme::Tiling;
+use super::super::transforms::line_phases;
 use super::{run_with, Side};
 
 /// Per axis: the input point each product reads (A, B, C, D = 0..4) and the weight point
@@ -35,7 +36,7 @@ const OUTPUTS: [&[usize]; 4] = [&[3], &[0, 1], &[4], &[1, 2]];
 /// The input gradient `dx [B, cin, inp]` from `dy [B, cout, out]` of a geometry that
 /// `plan.rs`'s stride-2 shape (the forward of the transposed convolution with the same weight).
 pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
-    assert!(crate::conv::plan::s2_shape(g), "winograd_s2::input_grad on {g:?}");
+    assert!(crate::conv::plan::s2_shape(g), "winograd::s2::input_grad on {g:?}");
     assert!(w.len() == g.cout * g.ck() && dy.len() == batch * g.cout * g.pout());
     let (cin, cout) = (g.cin, g.cout);
     let [od_n, oh_n, ow_n] = g.out;

@@ -48,7 +48,7 @@ mod input_grad;
 mod weight_grad;
 
 #[cfg(target_arch = "x86_64")]
-use super::winograd::Tiling;
+use super::scheme::Tiling;
 #[cfg(target_arch = "x86_64")]
 use crate::parallel::{for_groups, Scratch, SharedMut};
 
@@ -60,7 +60,7 @@ pub use input_grad::input_grad;
 /// Whether the broken variant is on (a test switch, `knobs.rs`).
 #[cfg(target_arch = "x86_64")]
 fn broken() -> bool {
-    super::knobs::get().broken_winograd_s2
+    crate::conv::knobs::get().broken_winograd_s2
 }
 
 /// Bytes of a chunk's `V` and `M` together, about: they should stay in L2 beside the
@@ -168,7 +168,7 @@ unsafe fn run_with<R: Send>(
                 // tiles each, the product's weights are its `offs.len() x to.channels`,
                 // M's rows of product p (`to.channels`, ms apart) t each, all this group's
                 // own
-                super::kernel::tile_gemm(
+                crate::conv::kernel::tile_gemm(
                     t,
                     v.as_ptr(),
                     offs,
@@ -188,7 +188,7 @@ unsafe fn run_with<R: Send>(
             }
         }
         // the output transforms may have streamed their stores
-        super::simd::fence();
+        crate::conv::simd::fence();
         st
     })
 }
@@ -214,6 +214,16 @@ fn products(point: &[usize; 5], points: usize, weight: &[usize; 5], block: usize
         .collect();
     ps.sort_by_key(|&(p, _, u)| (u, p));
     ps.into_iter().map(|(p, v, u)| Product { p, points: vec![v], u: u * block }).collect()
+}
+
+/// Per axis: the forward's weight point ([`weight_points`]: `w2, w0 + w2, w0, w1`) of each
+/// input point `P0 .. P4` (its weight gradient's too: the same products).
+const FORWARD_WEIGHT: [usize; 5] = [2, 3, 1, 0, 3];
+
+/// The weight point (`(u_d 4 + u_h) 4 + u_w` of [`weight_transform`]) of the forward's input
+/// point `v = (P_d 5 + P_h) 5 + P_w`.
+fn weight_point(v: usize) -> usize {
+    (FORWARD_WEIGHT[v / 25] * 4 + FORWARD_WEIGHT[(v / 5) % 5]) * 4 + FORWARD_WEIGHT[v % 5]
 }
 
 /// The weight points of one axis from its taps: `(w2, w0 + w2, w0, w1)`.
