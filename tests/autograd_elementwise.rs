@@ -49,6 +49,21 @@ proptest! {
     }
 
     #[test]
+    fn relu6(s in shape(4, 4), seed in any::<u64>(), strided in any::<bool>()) {
+        // values in (-6, 10), over both kinks (0 and 6) and kept away from them
+        let data = away_from(seed, &s, &[-2.0, 4.0], 0.05, 8.0).mapv(|v| v + 2.0);
+        assert_grad(|_, v| logical(&v[0], strided).relu6(), &[storage(&data, strided)]);
+    }
+
+    #[test]
+    fn mish(s in shape(4, 4), seed in any::<u64>(), scale in 1.0f64..30.0) {
+        // out to past the softplus threshold (20), where the op switches branches; the
+        // switch itself is a kink of the derivative's derivative only
+        let data = away_from(seed, &s, &[20.0, -20.0], 0.05, scale);
+        assert_grad(|_, v| v[0].mish(), &[data]);
+    }
+
+    #[test]
     fn powf(s in shape(4, 4), seed in any::<u64>(), p in -2.0f64..3.0) {
         let data = rand_range(seed, &s, 0.3, 2.0);
         assert_grad(|_, v| v[0].powf(p), &[data]);

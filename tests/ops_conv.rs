@@ -45,6 +45,27 @@ proptest! {
         );
     }
 
+    /// Grouped convolutions, depthwise ones (one input channel per group, a channel
+    /// multiplier of 1-3) in half the cases, any strides, paddings and dilations.
+    #[test]
+    fn conv2d_grouped(c in case(2), groups in 1usize..=4, cin_g in 1usize..=3, cout_g in 1usize..=3,
+                      depthwise in any::<bool>()) {
+        prop_assume!(fits(&c));
+        let cin_g = if depthwise { 1 } else { cin_g };
+        let (cin, cout) = (groups * cin_g, groups * cout_g);
+        let mut inputs = vec![
+            rand_arr(c.seed, &[c.batch, cin, c.size[0], c.size[1]]),
+            rand_arr(c.seed ^ 1, &[cout, cin_g, c.k[0], c.k[1]]),
+        ];
+        if c.bias {
+            inputs.push(rand_arr(c.seed ^ 2, &[cout]));
+        }
+        assert_grad(
+            |_, v| ops::conv2d_grouped(&v[0], &v[1], v.get(2), a2(&c.stride), a2(&c.pad), a2(&c.dil), groups),
+            &inputs,
+        );
+    }
+
     /// Strided (non-contiguous) input and weight views give the same gradients.
     #[test]
     fn conv2d_strided_inputs(c in case(2)) {

@@ -112,3 +112,72 @@ fn spixel_labels_clamp_to_the_grid() {
     let l = ops::spixel_labels(&flat, 2);
     assert_eq!(l[[0, 3, 3]], 0, "a tie picks channel 0: cell (1,1) + (-1,-1) = cell 0");
 }
+
+/// A disparity map `[b, 1, h, w]` whose sampling points `x - d` keep at least 0.1 from every
+/// integer (the warp's floor and its mask change only there), reaching past both borders.
+fn warp_disp(seed: u64, b: usize, h: usize, w: usize) -> ArrayD<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    ArrayD::from_shape_fn(IxDyn(&[b, 1, h, w]), |_| rng.random_range(-2..=w as i64 + 1) as f64 + rng.random_range(0.1..0.9))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn warp_x(b in 1usize..=2, c in 1usize..=3, h in 1usize..=3, w in 1usize..=7, seed in any::<u64>()) {
+        let inputs = [rand_arr(seed, &[b, c, h, w]), warp_disp(seed ^ 1, b, h, w)];
+        assert_grad(|_, v| ops::warp_x(&v[0], &v[1]), &inputs);
+    }
+
+    #[test]
+    fn corr_window(b in 1usize..=2, c in 1usize..=3, h in 1usize..=3, w in 1usize..=7, radius in 0usize..=8,
+                   seed in any::<u64>()) {
+        let inputs = [rand_arr(seed, &[b, c, h, w]), rand_arr(seed ^ 1, &[b, c, h, w])];
+        assert_grad(|_, v| ops::corr_window(&v[0], &v[1], radius), &inputs);
+    }
+
+    /// The interlaced volume with a matching network of a depth-spanning 3-D convolution,
+    /// train-mode batch norm (its statistics per call) and tanh.
+    #[test]
+    fn interlaced_volume(b in 1usize..=2, c in 1usize..=2, h in 1usize..=3, w in 2usize..=6, nd in 1usize..=6,
+                         seed in any::<u64>()) {
+        // train-mode batch norm wants two values behind each call, the last on width W - nd + 1
+        let nd = nd.min(if b * h > 1 { w } else { w - 1 });
+        let inputs = [
+            rand_arr(seed, &[b, c, h, w]),
+            rand_arr(seed ^ 1, &[b, c, h, w]),
+            rand_arr(seed ^ 2, &[1, 1, 2 * c, 3, 3]),
+            rand_range(seed ^ 3, &[1], 0.5, 1.5),
+            rand_arr(seed ^ 4, &[1]),
+        ];
+        assert_grad(
+            |_, v| {
+                let (mut rm, mut rv) = (ArrayD::zeros(IxDyn(&[1])), ArrayD::ones(IxDyn(&[1])));
+                ops::interlaced_volume(&v[0], &v[1], nd, |pair| {
+                    let y = ops::conv3d(&pair.unsqueeze(1), &v[2], None, [2 * c, 1, 1], [0, 1, 1], [1; 3]).squeeze(2);
+                    ops::batch_norm(&y, Some(&v[3]), Some(&v[4]), &mut rm, &mut rv, true, 0.1, 1e-5).tanh()
+                })
+                .unwrap()
+            },
+            &inputs,
+        );
+    }
+}
+
+#[test]
+fn interlaced_volume_refuses_a_width_below_its_disparities() {
+    let g = autograd::Graph::<f64>::new();
+    let x = g.constant(ArrayD::zeros(IxDyn(&[1, 2, 3, 4])));
+    let err = ops::interlaced_volume(&x, &x, 5, |p| p.narrow(1, 0, 1)).unwrap_err();
+    assert!(err.contains("at least 5") && err.contains("got 4"), "{err}");
+    // the matching network runs once per disparity, d = 0, 1, .. in that order, on the
+    // width cropped to W - d
+    let mut widths = Vec::new();
+    let v = ops::interlaced_volume(&x, &x, 3, |p| {
+        widths.push(p.shape()[3]);
+        p.narrow(1, 0, 1)
+    })
+    .unwrap();
+    assert_eq!(widths, [4, 3, 2]);
+    assert_eq!(v.shape(), [1, 3, 3, 4]);
+}

@@ -43,12 +43,12 @@ fn op_cases_pass_in_f32() {
 
 #[test]
 fn random_shape_cases_pass_in_f64() {
-    check(&sweep(), Precision::F64, 119);
+    check(&sweep(), Precision::F64, 147);
 }
 
 #[test]
 fn random_shape_cases_pass_in_f32() {
-    check(&sweep(), Precision::F32, 119);
+    check(&sweep(), Precision::F32, 147);
 }
 
 /// Our f32 error within 2x of PyTorch's own f32 error on every op case

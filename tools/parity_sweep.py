@@ -25,6 +25,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "..", "shared", "reference"))
 from torchref import ops  # noqa: E402
 from torchref import models as M  # noqa: E402
+from torchref import msnet as MS  # noqa: E402
+from torchref import pcwnet as PC  # noqa: E402
 from safetensors.torch import save_file  # noqa: E402
 
 
@@ -207,6 +209,81 @@ def stereo_cases(c, R):
         c.add("metrics", {"maxdisp": md}, {"pred": pred, "gt": gt}, metrics, [])
 
 
+def table3_cases(c, R):
+    """The ops MobileStereoNet and PCW-Net add: grouped and depthwise convolutions, ReLU6,
+    Mish, the interlaced volume with its per-disparity batch norm, the warp, the correlation
+    window, and 3-D kernels anisotropic in size and stride (depth only)."""
+    for i in range(8):
+        depthwise = i < 4
+        cin = R(1, 6) if depthwise else R(1, 3) * R(1, 3)
+        groups = cin if depthwise else random.choice([g for g in range(1, cin + 1) if cin % g == 0])
+        cout = groups * (R(1, 2) if depthwise else R(1, 3))
+        s, d = [R(1, 2) for _ in range(2)], [R(1, 2) for _ in range(2)]
+        k = [R(1, 3) for _ in range(2)]
+        p = [R(0, 2) for _ in range(2)]
+        size = [max(d[j] * (k[j] - 1) + 1 - 2 * p[j], 1) + R(0, 9) for j in range(2)]
+        x = torch.randn(R(1, 2), cin, *size)
+        w = torch.randn(cout, cin // groups, *k)
+        inp = {"x": x, "w": w, **({"b": torch.randn(cout)} if i % 2 == 0 else {})}
+        c.add("conv2d", {"stride": s, "padding": p, "dilation": d, "groups": groups}, inp,
+              lambda x, w, b=None: {"y": F.conv2d(x, w, b, stride=s, padding=p, dilation=d, groups=groups)}, list(inp))
+    for i in range(3):
+        # the matching net's kernels: the depth (the interlaced channels) reduced by a
+        # kernel and stride of equal length, 3x3 in the plane
+        kd = random.choice([2, 4, 8])
+        x = torch.randn(R(1, 2), R(1, 3), kd * R(1, 3), R(1, 5), R(3, 9))
+        w = torch.randn(R(1, 4), x.shape[1], kd, 3, 3)
+        inp = {"x": x, "w": w, "b": torch.randn(w.shape[0])}
+        st, pd = [kd, 1, 1], [0, 1, 1]
+        c.add("conv3d", {"stride": st, "padding": pd, "dilation": [1, 1, 1]}, inp,
+              lambda x, w, b: {"y": F.conv3d(x, w, b, stride=st, padding=pd)}, list(inp))
+    for i in range(3):
+        x = torch.randn(R(1, 2), R(1, 3), R(1, 5), R(1, 6)) * 5 + 3
+        flat = x.view(-1)
+        flat[0], flat[-1] = 0.0, 6.0  # the kinks themselves: gradient 0 there
+        c.add("relu6", {}, {"x": x}, lambda x: {"y": F.relu6(x)}, ["x"])
+        y = torch.randn(R(1, 2), R(1, 3), R(1, 5), R(1, 6)) * 8
+        y.view(-1)[:3] = torch.tensor([20.0, 20.5, -30.0])  # at and past the softplus threshold
+        c.add("mish", {}, {"x": y}, lambda x: {"y": PC.mish(x)}, ["x"])
+    for i in range(4):
+        B, C, H, W = R(1, 2), R(1, 3), R(1, 4), R(2, 9)
+        right = torch.randn(B, C, H, W)
+        disp = torch.rand(B, 1, H, W) * (W + 2) - 1.5
+        if i == 3:
+            disp = disp.round()  # integer sampling points: the one-sided derivative
+        c.add("warp_x", {}, {"right": right, "disp": disp}, lambda right, disp: {"y": PC.warp_x(right, disp)},
+              ["right", "disp"])
+        r = R(1, 6)
+        left, rt = torch.randn(B, R(1, 4), H, W), None
+        rt = torch.randn_like(left)
+        c.add("corr_window", {"radius": r}, {"left": left, "right": rt},
+              lambda left, right: {"y": PC.corr_window(left, right, r)}, ["left", "right"])
+    for i in range(3):
+        B, C, H, W = R(1, 2), R(1, 3), R(1, 4), R(3, 9)
+        nd = R(1, W)
+        inp = {"left": torch.randn(B, C, H, W), "right": torch.randn(B, C, H, W),
+               "w": torch.randn(1, 1, 2 * C, 3, 3), "weight": torch.randn(1), "bias": torch.randn(1),
+               "running_mean": torch.randn(1), "running_var": torch.rand(1) + 0.5}
+
+        a = {"num_disp": nd, "momentum": 0.1, "eps": 1e-5}
+        c.add("interlaced_volume", a, inp, interlaced_volume_case(a),
+              ["left", "right", "w", "weight", "bias"], ("running_mean", "running_var"))
+
+
+def interlaced_volume_case(a):
+    """The interlaced volume of an op case: its matching network a 3-D convolution whose
+    kernel and stride span the 2C interlaced channels as depth, train-mode batch norm, ReLU."""
+    def volume(left, right, w, weight, bias, running_mean, running_var):
+        rm, rv = running_mean.clone(), running_var.clone()
+        depth = 2 * left.shape[1]
+
+        def match(pair):
+            y = F.conv3d(pair.unsqueeze(1), w, stride=(depth, 1, 1), padding=(0, 1, 1)).squeeze(2)
+            return F.relu(F.batch_norm(y, rm, rv, weight, bias, True, a["momentum"], a["eps"]))
+        return {"y": MS.interlaced_volume(left, right, a["num_disp"], match), "running_mean": rm, "running_var": rv}
+    return volume
+
+
 def build(model, a):
     return {
         "gwcnet-g": lambda: M.GwcNet(a["maxdisp"], concat=False),
@@ -296,6 +373,7 @@ def main():
         conv_cases(c, R)
         layer_cases(c, R)
         stereo_cases(c, R)
+        table3_cases(c, R)
     else:
         torch.set_default_dtype(torch.float32)
         os.makedirs(a.out, exist_ok=True)

@@ -28,7 +28,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "..", "shared", "reference"))
 from torchref import ops  # noqa: E402
 from torchref import models as M  # noqa: E402
-from parity_sweep import build  # noqa: E402  (the networks by the names the cases use)
+from torchref import pcwnet as PC  # noqa: E402
+from parity_sweep import build, interlaced_volume_case  # noqa: E402  (the networks and composite ops by the names the cases use)
 
 
 def _ints(v):
@@ -53,7 +54,8 @@ def _metrics(a):
 
 # op name -> attrs -> function of the case's inputs returning its outputs by name
 OPS = {
-    "conv2d": lambda a: lambda x, w, b=None: {"y": F.conv2d(x, w, b, a["stride"], a["padding"], a["dilation"])},
+    "conv2d": lambda a: lambda x, w, b=None: {
+        "y": F.conv2d(x, w, b, a["stride"], a["padding"], a["dilation"], a.get("groups", 1))},
     "conv3d": lambda a: lambda x, w, b=None: {"y": F.conv3d(x, w, b, a["stride"], a["padding"], a["dilation"])},
     "conv_transpose2d": lambda a: lambda x, w, b=None: {
         "y": F.conv_transpose2d(x, w, b, a["stride"], a["padding"], a["output_padding"])},
@@ -70,6 +72,11 @@ OPS = {
     "log_softmax": lambda a: lambda x: {"y": F.log_softmax(x, a["dim"])},
     "leaky_relu": lambda a: lambda x: {"y": F.leaky_relu(x, a["slope"])},
     "sigmoid": lambda a: lambda x: {"y": torch.sigmoid(x)},
+    "relu6": lambda a: lambda x: {"y": F.relu6(x)},
+    "mish": lambda a: lambda x: {"y": PC.mish(x)},
+    "warp_x": lambda a: lambda right, disp: {"y": PC.warp_x(right, disp)},
+    "corr_window": lambda a: lambda left, right: {"y": PC.corr_window(left, right, a["radius"])},
+    "interlaced_volume": interlaced_volume_case,
     "smooth_l1": lambda a: lambda pred, target, mask: {"loss": ops.smooth_l1(pred, target, mask)},
     "gwc_volume": lambda a: lambda left, right: {"y": ops.gwc_volume(left, right, a["maxdisp"], a["groups"])},
     "concat_volume": lambda a: lambda left, right: {"y": ops.concat_volume(left, right, a["maxdisp"])},

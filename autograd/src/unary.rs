@@ -105,6 +105,28 @@ impl<T: Float> Var<T> {
         )
     }
 
+    /// ReLU6, `min(max(x, 0), 6)` (MobileNet's); the gradient is 1 strictly inside
+    /// `(0, 6)` and 0 at exactly 0 and 6, as PyTorch's (`hardtanh`'s) backward.
+    pub fn relu6(&self) -> Var<T> {
+        let six = c::<T>(6.0);
+        note_regions(self, "relu6", move |v| u32::from(v > T::zero()) + u32::from(v >= six));
+        unary(
+            self,
+            "relu6",
+            From::Output,
+            move |v| if v > T::zero() { v.min(six) } else { T::zero() },
+            move |y| if y > T::zero() && y < six { T::one() } else { T::zero() },
+        )
+    }
+
+    /// Mish, `x tanh(softplus(x))` (PCW-Net's activation), with PyTorch's softplus
+    /// threshold: `softplus(x) = x` for `x > 20`, else `ln(1 + e^x)`. The derivative is
+    /// the one PyTorch's autograd takes through that composition:
+    /// `tanh(sp) + x (1 - tanh(sp)^2) sp'`, `sp' = e^x / (e^x + 1)` (1 above 20).
+    pub fn mish(&self) -> Var<T> {
+        unary(self, "mish", From::Input, |v| v * softplus20(v).tanh(), mish_grad)
+    }
+
     /// `x` for x > 0, `slope * x` otherwise (the gradient at 0 is `slope`, as PyTorch).
     pub fn leaky_relu(&self, slope: T) -> Var<T> {
         note_regions(self, "leaky_relu", |v| u32::from(v > T::zero()));
@@ -150,6 +172,28 @@ impl<T: Float> Var<T> {
             },
         )
     }
+}
+
+/// PyTorch's softplus with threshold 20: `x` above it, `ln(1 + e^x)` (as PyTorch computes
+/// it) at and below.
+fn softplus20<T: Float>(x: T) -> T {
+    if x > c::<T>(20.0) {
+        x
+    } else {
+        x.exp().ln_1p()
+    }
+}
+
+/// The derivative of Mish at `x` (see [`Var::mish`]).
+fn mish_grad<T: Float>(x: T) -> T {
+    let th = softplus20(x).tanh();
+    let dsp = if x > c::<T>(20.0) {
+        T::one()
+    } else {
+        let z = x.exp();
+        z / (z + T::one())
+    };
+    th + x * (T::one() - th * th) * dsp
 }
 
 /// Sign with `sign(0) = 0`.

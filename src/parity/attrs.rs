@@ -58,6 +58,15 @@ impl<'a> Attrs<'a> {
         self.get(key)?.as_u64().map(|v| v as usize).ok_or_else(|| self.bad(key, "a non-negative integer"))
     }
 
+    /// A non-negative integer attribute that may be absent (then `default`).
+    pub fn usize_or(&self, key: &str, default: usize) -> Result<usize, String> {
+        if self.map.contains_key(key) {
+            self.usize(key)
+        } else {
+            Ok(default)
+        }
+    }
+
     /// A boolean attribute.
     pub fn bool(&self, key: &str) -> Result<bool, String> {
         self.get(key)?.as_bool().ok_or_else(|| self.bad(key, "a boolean"))

@@ -51,6 +51,11 @@ pub fn eval_op<T: Float>(
         }
         "leaky_relu" => one("y", inp.var("x")?.leaky_relu(T::from_f64(attrs.f64("slope")?))),
         "sigmoid" => one("y", inp.var("x")?.sigmoid()),
+        "relu6" => one("y", inp.var("x")?.relu6()),
+        "mish" => one("y", inp.var("x")?.mish()),
+        "warp_x" => one("y", ops::warp_x(inp.var("right")?, inp.var("disp")?)),
+        "corr_window" => one("y", ops::corr_window(inp.var("left")?, inp.var("right")?, attrs.usize("radius")?)),
+        "interlaced_volume" => interlaced_case(attrs, inp),
         "conv2d" | "conv3d" | "conv_transpose2d" | "conv_transpose3d" => one("y", conv_case(op, attrs, inp)?),
         "batch_norm" => {
             let mut rm = inp.var("running_mean")?.value().clone();
@@ -156,19 +161,42 @@ fn arr<const N: usize>(v: Vec<usize>, case: &str, what: &str) -> Result<[usize; 
     v.try_into().map_err(|v: Vec<usize>| format!("case {case}: {what} has {} values, expected {N}", v.len()))
 }
 
+/// The interlaced volume with the sweep's matching network: a 3-D convolution whose kernel
+/// and stride span the `2C` interlaced channels as depth, train-mode batch norm, ReLU.
+fn interlaced_case<T: Float>(attrs: &Attrs<'_>, inp: &Inputs<T>) -> Result<Option<BTreeMap<String, Out<T>>>, String> {
+    let (left, w) = (inp.var("left")?, inp.var("w")?);
+    let depth = 2 * left.shape()[1];
+    let (momentum, eps) = (attrs.f64("momentum")?, attrs.f64("eps")?);
+    let mut rm = inp.var("running_mean")?.value().clone();
+    let mut rv = inp.var("running_var")?.value().clone();
+    let (weight, bias) = (inp.var("weight")?, inp.var("bias")?);
+    let y = ops::interlaced_volume(left, inp.var("right")?, attrs.usize("num_disp")?, |pair| {
+        let y = ops::conv3d(&pair.unsqueeze(1), w, None, [depth, 1, 1], [0, 1, 1], [1, 1, 1]).squeeze(2);
+        ops::batch_norm(&y, Some(weight), Some(bias), &mut rm, &mut rv, true, momentum, eps).relu()
+    })
+    .map_err(|e| format!("case {}: {e}", attrs.case))?;
+    let g = y.graph().clone();
+    Ok(Some(BTreeMap::from([
+        ("y".to_string(), Out::Var(y)),
+        ("running_mean".to_string(), Out::Var(g.constant(rm))),
+        ("running_var".to_string(), Out::Var(g.constant(rv))),
+    ])))
+}
+
 fn conv_case<T: Float>(op: &str, attrs: &Attrs<'_>, inp: &Inputs<T>) -> Result<Var<T>, String> {
     let (x, w, b) = (inp.var("x")?, inp.var("w")?, inp.vars.get("b"));
     let c = attrs.case;
     let s = attrs.usizes("stride")?;
     let p = attrs.usizes("padding")?;
     Ok(match op {
-        "conv2d" => ops::conv2d(
+        "conv2d" => ops::conv2d_grouped(
             x,
             w,
             b,
             arr(s, c, "stride")?,
             arr(p, c, "padding")?,
             arr(attrs.usizes("dilation")?, c, "dilation")?,
+            attrs.usize_or("groups", 1)?,
         ),
         "conv3d" => ops::conv3d(
             x,

@@ -18,11 +18,13 @@
 //! outer-product kernel `outer_kernel.rs`). The test switches (routes off, the broken
 //! variants) are `knobs.rs`, behind the `test-hooks` feature.
 
+mod depthwise;
 #[cfg(target_arch = "x86_64")]
 mod dilated;
 mod dot_kernel;
 mod engine;
 pub mod geometry;
+mod grouped;
 mod im2col;
 pub mod kernel;
 pub mod knobs;
@@ -152,19 +154,36 @@ fn conv_nd<T: Float>(
     stride: &[usize],
     padding: &[usize],
     dilation: &[usize],
+    groups: usize,
     relu: Option<&'static str>,
 ) -> Var<T> {
-    if relu.is_some() && x.graph().is_recording() {
-        return conv_nd(op, x, w, b, stride, padding, dilation, None).relu();
+    if relu.is_some() && (x.graph().is_recording() || groups > 1) {
+        return conv_nd(op, x, w, b, stride, padding, dilation, groups, None).relu();
     }
     let n = stride.len();
     let batch = check_ranks(op, n, x, w, b, w.shape().first().copied().unwrap_or(0));
     let (xs, ws) = (x.shape(), w.shape());
-    assert_eq!(xs[1], ws[1], "{op}: input {xs:?} has {} channels, weight {ws:?} expects {}", xs[1], ws[1]);
+    assert!(groups > 0, "{op}: groups must be positive");
+    assert!(
+        xs[1] % groups == 0 && ws[0] % groups == 0,
+        "{op}: {groups} groups must divide the input's {} channels (input {xs:?}) and the weight's {} output \
+         channels (weight {ws:?})",
+        xs[1],
+        ws[0]
+    );
+    assert_eq!(
+        xs[1],
+        ws[1] * groups,
+        "{op}: input {xs:?} has {} channels, weight {ws:?} with {groups} groups expects {}",
+        xs[1],
+        ws[1] * groups
+    );
     assert!(stride.iter().chain(dilation).all(|&v| v > 0), "{op}: stride and dilation must be positive");
+    let cout = ws[0];
+    // one group's geometry: the whole convolution when `groups` is 1
     let mut g = Geom {
-        cin: xs[1],
-        cout: ws[0],
+        cin: ws[1],
+        cout: cout / groups,
         inp: to3(op, "input size", &xs[2..], n, 1),
         out: [1; 3],
         k: to3(op, "kernel size", &ws[2..], n, 1),
@@ -177,16 +196,20 @@ fn conv_nd<T: Float>(
             panic!("{op}: kernel {ws:?} (dilation {dilation:?}) does not fit input {xs:?} with padding {padding:?}")
         });
     }
-    let mut out_shape = vec![batch, g.cout];
+    let mut out_shape = vec![batch, cout];
     out_shape.extend_from_slice(&g.out[3 - n..]);
     let bias = b.map(|b| standard_slice(b.value()).into_owned());
-    let macs = batch * g.macs();
+    let macs = batch * groups * g.macs();
     let y = if counted(macs) {
-        vec![T::zero(); batch * g.cout * g.pout()]
+        vec![T::zero(); batch * cout * g.pout()]
     } else {
         let (xs, ws) = (standard_slice(x.value()), standard_slice(w.value()));
-        let forward = if relu.is_some() { engine::forward_relu } else { engine::forward };
-        forward(&g, batch, &xs, &ws, bias.as_deref())
+        if groups > 1 {
+            grouped::forward(&g, groups, batch, &xs, &ws, bias.as_deref())
+        } else {
+            let forward = if relu.is_some() { engine::forward_relu } else { engine::forward };
+            forward(&g, batch, &xs, &ws, bias.as_deref())
+        }
     };
     let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
     if let Some(name) = relu {
@@ -204,12 +227,14 @@ fn conv_nd<T: Float>(
         let (dx, dw) = if counted(macs * (usize::from(need[0]) + usize::from(need[1]))) {
             let zeros = |n: usize, on: bool| on.then(|| vec![T::zero(); n]);
             (zeros(xv.len(), need[0]), zeros(wv.len(), need[1]))
+        } else if groups > 1 {
+            grouped::backward(&g, groups, batch, &standard_slice(&xv), &standard_slice(&wv), &dy, need[0], need[1])
         } else {
             engine::backward(&g, batch, Some(&standard_slice(&xv)), &standard_slice(&wv), &dy, need[0], need[1])
         };
         let mut grads = vec![dx.map(|d| array(xv.shape(), d)), dw.map(|d| array(wv.shape(), d))];
         if need.len() == 3 {
-            grads.push(need[2].then(|| array(&[g.cout], engine::bias_grad(&dy, batch, g.cout, g.pout()))));
+            grads.push(need[2].then(|| array(&[cout], engine::bias_grad(&dy, batch, cout, g.pout()))));
         }
         grads
     })
@@ -302,7 +327,24 @@ pub fn conv2d<T: Float>(
     padding: [usize; 2],
     dilation: [usize; 2],
 ) -> Var<T> {
-    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation, None)
+    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation, 1, None)
+}
+
+/// Grouped 2-D convolution (PyTorch's `groups`): `x [B, cin, H, W]`,
+/// `w [cout, cin / groups, kh, kw]`, `b [cout]` -> `[B, cout, H', W']`; output channels
+/// `j cout/groups ..` see input channels `j cin/groups ..` alone. `groups = cin` (and
+/// `cout` a multiple of it) is the depthwise convolution, on its own direct kernels.
+/// `groups = 1` is [`conv2d`].
+pub fn conv2d_grouped<T: Float>(
+    x: &Var<T>,
+    w: &Var<T>,
+    b: Option<&Var<T>>,
+    stride: [usize; 2],
+    padding: [usize; 2],
+    dilation: [usize; 2],
+    groups: usize,
+) -> Var<T> {
+    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation, groups, None)
 }
 
 /// `relu(conv2d(x, w, b, ..))`: on a graph that records nothing (inference), one op whose
@@ -317,7 +359,7 @@ pub fn conv2d_relu<T: Float>(
     padding: [usize; 2],
     dilation: [usize; 2],
 ) -> Var<T> {
-    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation, Some("conv2d_relu"))
+    conv_nd("conv2d", x, w, b, &stride, &padding, &dilation, 1, Some("conv2d_relu"))
 }
 
 /// 3-D convolution: `x [B, cin, D, H, W]`, `w [cout, cin, kd, kh, kw]`, `b [cout]` ->
@@ -330,7 +372,7 @@ pub fn conv3d<T: Float>(
     padding: [usize; 3],
     dilation: [usize; 3],
 ) -> Var<T> {
-    conv_nd("conv3d", x, w, b, &stride, &padding, &dilation, None)
+    conv_nd("conv3d", x, w, b, &stride, &padding, &dilation, 1, None)
 }
 
 /// `relu(conv3d(x, w, b, ..))`, fused where nothing records (see [`conv2d_relu`]).
@@ -342,7 +384,7 @@ pub fn conv3d_relu<T: Float>(
     padding: [usize; 3],
     dilation: [usize; 3],
 ) -> Var<T> {
-    conv_nd("conv3d", x, w, b, &stride, &padding, &dilation, Some("conv3d_relu"))
+    conv_nd("conv3d", x, w, b, &stride, &padding, &dilation, 1, Some("conv3d_relu"))
 }
 
 /// 2-D transposed convolution: `x [B, cin, H, W]`, `w [cin, cout, kh, kw]`, `b [cout]` ->
