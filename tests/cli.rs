@@ -230,6 +230,12 @@ fn psmnet_th_trains_then_evaluates_and_infers_from_the_checkpoint() {
     train_then_eval_and_infer("psmnet-th");
 }
 
+/// And through MobileStereoNet-2D-TH (depthwise convolutions, the interlaced volume).
+#[test]
+fn msnet2d_th_trains_then_evaluates_and_infers_from_the_checkpoint() {
+    train_then_eval_and_infer("msnet2d-th");
+}
+
 /// PSMNet's input limits are errors naming the size and the rule, before any work.
 #[test]
 fn psmnet_input_limits_are_clear_errors() {
@@ -262,6 +268,32 @@ fn psmnet_input_limits_are_clear_errors() {
         ]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success() && err.contains(crop) && err.contains(want), "{crop}: {err}");
+    }
+}
+
+/// MobileStereoNet-2D's limits name the size and the rule: its volume's 48 disparities at
+/// 1/4 need an input width of 192, and train-mode batch norm at 1/16 two values.
+#[test]
+fn msnet2d_input_limits_are_clear_errors() {
+    let out = scve(&["info", "--model", "msnet2d", "--size", "64x128"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("64x128") && err.contains("48 disparities") && err.contains("at least 192"), "{err}");
+    let dir = std::env::temp_dir().join(format!("scve-cli-ms-{}", std::process::id()));
+    let args = |crop: &'static str| {
+        let d = dir.to_str().unwrap().to_string();
+        let mut v: Vec<String> = ["train", "--model", "msnet2d-th", "--preset", "tiny", "--maxdisp", "16", "--crop", crop]
+            .map(String::from)
+            .to_vec();
+        v.extend(["--batch-size", "1", "--synthetic-train", "2", "--synthetic-test", "1", "--epochs", "1", "--out"].map(String::from));
+        v.push(d);
+        v
+    };
+    for (crop, want) in [("16x16", "at least 2 values per channel"), ("24x64", "multiples of 16")] {
+        let a = args(crop);
+        let out = scve(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(want), "{crop}: {err}");
     }
 }
 

@@ -57,13 +57,13 @@ fn random_shape_cases_pass_in_f32() {
 /// 5-9x PyTorch's error, inside the f32 rule; every other op is the same at both.
 #[test]
 fn op_cases_f32_error_within_2x_of_pytorch() {
-    common::f32_within_torch(&fixture(), "ops.json", ops::conv::Accuracy::Accurate);
+    common::f32_within_torch(&fixture(), "ops.json", ops::conv::Accuracy::Accurate, None);
 }
 
 #[test]
 fn random_shape_cases_f32_error_within_2x_of_pytorch() {
-    common::f32_within_torch(&sweep(), "sweep.json", ops::conv::Accuracy::Fast);
-    common::f32_within_torch(&sweep(), "sweep.json", ops::conv::Accuracy::Accurate);
+    common::f32_within_torch(&sweep(), "sweep.json", ops::conv::Accuracy::Fast, None);
+    common::f32_within_torch(&sweep(), "sweep.json", ops::conv::Accuracy::Accurate, None);
 }
 
 #[test]

@@ -293,6 +293,8 @@ def build(model, a):
         "spixelnet": M.SpixelNet,
         "psmnet": lambda: M.PSMNet(a["maxdisp"]),
         "psmnet-th": lambda: M.PSMNetTH(a["maxdisp"], a["top_k"], a["cell"]),
+        "msnet2d": lambda: MS.MSNet2D(a["maxdisp"]),
+        "msnet2d-th": lambda: MS.MSNet2DTH(a["maxdisp"], a["top_k"], a["cell"]),
     }[model]()
 
 

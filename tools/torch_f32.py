@@ -28,6 +28,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "..", "shared", "reference"))
 from torchref import ops  # noqa: E402
 from torchref import models as M  # noqa: E402
+from torchref import msnet as MS  # noqa: E402
 from torchref import pcwnet as PC  # noqa: E402
 from parity_sweep import build, interlaced_volume_case  # noqa: E402  (the networks and composite ops by the names the cases use)
 
@@ -157,13 +158,13 @@ def model_case(case, T, base):
     outs = {}
     if case["model"] == "spixelnet":
         outs["q"] = net(ins["image"])[0]
-    elif case["model"] in ("gwcnet-g", "gwcnet-gc", "psmnet"):
+    elif case["model"] in ("gwcnet-g", "gwcnet-gc", "psmnet", "msnet2d"):
         disps = M.gwcnet_disparities(net(ins["left"], ins["right"]))
         if not train:
             outs["disp"] = disps[0]
         else:
             outs.update({f"disp{i}": v for i, v in enumerate(disps)})
-            loss = M.psmnet_loss if case["model"] == "psmnet" else M.gwcnet_loss
+            loss = {"psmnet": M.psmnet_loss, "msnet2d": MS.msnet_loss}.get(case["model"], M.gwcnet_loss)
             outs["loss"] = loss(disps, ins["dgt"], a["maxdisp"])
     else:
         out = net(ins["left"], ins["right"])
@@ -209,7 +210,7 @@ def main():
             continue
         if case["op"] == "model":
             if case["model"] not in ("gwcnet-g", "gwcnet-gc", "scve", "gwcnet-gc-th", "spixelnet", "psmnet",
-                                     "psmnet-th"):
+                                     "psmnet-th", "msnet2d", "msnet2d-th"):
                 print(f"{case['name']}: SKIP model {case['model']} has no reference runner here", file=sys.stderr)
                 continue
             errs = model_case(case, T, base)

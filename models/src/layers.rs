@@ -25,6 +25,19 @@ pub struct Conv {
     pub bias: bool,
     /// Transposed, with this output padding.
     pub transpose: Option<usize>,
+    /// Channel groups (PyTorch's `groups`; 1 for a plain convolution).
+    pub groups: usize,
+    /// Per-axis kernel, stride and padding of a 3-D convolution that is not the same on
+    /// every axis (`stride` and `pad` are then unused).
+    pub axes: Option<Axes>,
+}
+
+/// A 3-D convolution's kernel, stride and padding per axis (depth, height, width).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Axes {
+    pub k: [usize; 3],
+    pub stride: [usize; 3],
+    pub pad: [usize; 3],
 }
 
 /// Everything that describes a convolution to build.
@@ -39,13 +52,15 @@ pub struct ConvSpec {
     pub dil: usize,
     pub bias: bool,
     pub transpose: Option<usize>,
+    pub groups: usize,
+    pub axes: Option<Axes>,
     pub init: Init,
 }
 
 impl ConvSpec {
     /// A plain convolution without bias, dilation 1.
     pub fn new(dims: usize, cin: usize, cout: usize, k: usize, stride: usize, pad: usize, init: Init) -> Self {
-        ConvSpec { dims, cin, cout, k, stride, pad, dil: 1, bias: false, transpose: None, init }
+        ConvSpec { dims, cin, cout, k, stride, pad, dil: 1, bias: false, transpose: None, groups: 1, axes: None, init }
     }
     pub fn dilation(self, dil: usize) -> Self {
         ConvSpec { dil, ..self }
@@ -56,13 +71,32 @@ impl ConvSpec {
     pub fn transposed(self, output_padding: usize) -> Self {
         ConvSpec { transpose: Some(output_padding), ..self }
     }
+    /// `groups` channel groups (`groups = cin`: depthwise); a 2-D convolution only.
+    pub fn grouped(self, groups: usize) -> Self {
+        assert!(
+            self.dims == 2 && self.transpose.is_none() && self.cin % groups == 0 && self.cout % groups == 0,
+            "grouped convolution: {groups} groups of a {}-D {} -> {} convolution",
+            self.dims,
+            self.cin,
+            self.cout
+        );
+        ConvSpec { groups, ..self }
+    }
+    /// A 3-D convolution with kernel, stride and padding given per axis.
+    pub fn anisotropic(self, axes: Axes) -> Self {
+        assert!(self.dims == 3 && self.transpose.is_none(), "anisotropic kernels are for 3-D convolutions");
+        ConvSpec { axes: Some(axes), ..self }
+    }
 }
 
 impl Conv {
     /// Registers `{name}.weight` (and `{name}.bias`) in `store`.
     pub fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, s: ConvSpec) -> Conv {
-        let mut shape = if s.transpose.is_some() { vec![s.cin, s.cout] } else { vec![s.cout, s.cin] };
-        shape.extend(std::iter::repeat_n(s.k, s.dims));
+        let mut shape = if s.transpose.is_some() { vec![s.cin, s.cout] } else { vec![s.cout, s.cin / s.groups] };
+        match s.axes {
+            Some(a) => shape.extend(a.k),
+            None => shape.extend(std::iter::repeat_n(s.k, s.dims)),
+        }
         store.add_param(join(name, "weight"), init::weight::<T>(s.init, &shape, s.cout, rng));
         if s.bias {
             store.add_param(join(name, "bias"), init::bias::<T>(s.init, s.cout, &shape, rng));
@@ -75,6 +109,8 @@ impl Conv {
             dil: s.dil,
             bias: s.bias,
             transpose: s.transpose,
+            groups: s.groups,
+            axes: s.axes,
         }
     }
 
@@ -87,7 +123,11 @@ impl Conv {
     /// The convolution of `x` with weight `w` and bias `b` in this layer's geometry.
     pub fn apply<T: Float>(&self, x: &Var<T>, w: &Var<T>, b: Option<&Var<T>>) -> Var<T> {
         let (s, p, d) = (self.stride, self.pad, self.dil);
+        if let Some(a) = self.axes {
+            return ops::conv3d(x, w, b, a.stride, a.pad, [d; 3]);
+        }
         match (self.dims, self.transpose) {
+            (2, None) if self.groups > 1 => ops::conv2d_grouped(x, w, b, [s; 2], [p; 2], [d; 2], self.groups),
             (2, None) => ops::conv2d(x, w, b, [s; 2], [p; 2], [d; 2]),
             (3, None) => ops::conv3d(x, w, b, [s; 3], [p; 3], [d; 3]),
             (2, Some(op)) => ops::conv_transpose2d(x, w, b, [s; 2], [p; 2], [op; 2], [d; 2]),
@@ -101,6 +141,7 @@ impl Conv {
     pub fn apply_relu<T: Float>(&self, x: &Var<T>, w: &Var<T>, b: Option<&Var<T>>) -> Var<T> {
         let (s, p, d) = (self.stride, self.pad, self.dil);
         match (self.dims, self.transpose) {
+            _ if self.groups > 1 || self.axes.is_some() => self.apply(x, w, b).relu(),
             (2, None) => ops::conv2d_relu(x, w, b, [s; 2], [p; 2], [d; 2]),
             (3, None) => ops::conv3d_relu(x, w, b, [s; 3], [p; 3], [d; 3]),
             _ => self.apply(x, w, b).relu(),

@@ -9,7 +9,7 @@
 //! |---|---|
 //! | [`network`] | the table of networks (one line each): names, build, forward |
 //! | [`stereo`] | [`CostNet`], the one interface between a cost-volume network and what follows |
-//! | [`gwcnet`], [`psmnet`], [`spixelnet`] | the networks, under the published key names |
+//! | [`gwcnet`], [`psmnet`], [`msnet`], [`spixelnet`] | the networks, under the published key names |
 //! | [`head`] | the SCVE training head, attachable to any [`CostNet`] |
 //! | [`layers`], [`init`], [`preset`] | layers under PyTorch's names, the published initialisation, the sizes |
 //! | [`ctx`] | what a forward reads and writes: graph, parameters, buffers, mode |
@@ -23,6 +23,7 @@ pub mod head;
 pub mod init;
 pub mod kernels;
 pub mod layers;
+pub mod msnet;
 pub mod network;
 pub mod outputs;
 pub mod preset;

@@ -13,6 +13,7 @@ use crate::ctx::Ctx;
 use crate::gwcnet::GwcNet;
 use crate::head::TrainingHead;
 use crate::init;
+use crate::msnet::MsNet2D;
 use crate::preset::Preset;
 use crate::psmnet::PsmNet;
 use crate::spixelnet::SpixelNet;
@@ -89,6 +90,8 @@ networks! {
     Scve       "scve":         GwcNet::gc,  HeadSgce;
     PsmNet     "psmnet":       PsmNet::new, None;
     PsmNetTh   "psmnet-th":    PsmNet::new, Head;
+    MsNet2D    "msnet2d":      MsNet2D::new, None;
+    MsNet2DTh  "msnet2d-th":   MsNet2D::new, Head;
 }
 
 /// A computation over whichever cost network a [`Network`] holds (generic methods keep

@@ -35,6 +35,25 @@ pub struct Preset {
     pub spp: usize,
     /// PSMNet: channels of the features (the concatenation volume has twice as many).
     pub psm_features: usize,
+    /// MobileStereoNet-2D's own sizes (its trunk takes `first`, `planes` and `blocks`).
+    pub msnet: MobileSizes,
+}
+
+/// MobileStereoNet-2D's sizes beyond the shared trunk.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MobileSizes {
+    /// `preconv11`'s 1x1 convolutions from the trunk's `planes` summed: three widths, then
+    /// the feature channels `F` (the interlaced pair has `2F`).
+    pub preconv: [usize; 4],
+    /// Disparities of the interlaced volume at 1/4, which are also the channels of the whole
+    /// 2-D aggregation (official 48, whatever maxdisp is; logits are upsampled from them to
+    /// maxdisp).
+    pub volume: usize,
+    /// Output channels of the matching network's three 3-D convolutions.
+    pub match_ch: [usize; 3],
+    /// Their kernels (and strides) along the interlaced channels; their product is `2F`, so
+    /// that the depth ends at 1.
+    pub match_depth: [usize; 3],
 }
 
 impl Preset {
@@ -52,6 +71,7 @@ impl Preset {
         pools: [64, 32, 16, 8],
         spp: 32,
         psm_features: 32,
+        msnet: MobileSizes { preconv: [256, 128, 64, 32], volume: 48, match_ch: [16, 32, 16], match_depth: [8, 4, 2] },
     };
     /// About a quarter of the channels, fewer blocks.
     pub const SMALL: Preset = Preset {
@@ -67,6 +87,7 @@ impl Preset {
         pools: [8, 4, 2, 1],
         spp: 8,
         psm_features: 16,
+        msnet: MobileSizes { preconv: [64, 32, 32, 16], volume: 16, match_ch: [8, 16, 8], match_depth: [8, 2, 2] },
     };
     /// The least that keeps every layer: for tests and whole-network gradchecks.
     pub const TINY: Preset = Preset {
@@ -82,6 +103,7 @@ impl Preset {
         pools: [8, 4, 2, 1],
         spp: 2,
         psm_features: 4,
+        msnet: MobileSizes { preconv: [8, 8, 8, 4], volume: 4, match_ch: [2, 2, 2], match_depth: [2, 2, 2] },
     };
     /// All presets by name.
     pub const ALL: [&'static Preset; 3] = [&Self::OFFICIAL, &Self::SMALL, &Self::TINY];

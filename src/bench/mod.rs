@@ -94,7 +94,7 @@ pub fn measure(name: &str, flop: Option<f64>, mut run: impl FnMut()) -> Option<M
 }
 
 /// The suites `scve bench` knows.
-pub const SUITES: &[&str] = &["matmul", "conv", "stereo", "data", "train", "psmnet"];
+pub const SUITES: &[&str] = &["matmul", "conv", "stereo", "data", "train", "psmnet", "table3"];
 
 /// Runs a suite by name, only the workloads whose name contains `filter` if given; with
 /// `profile`, each measurement carries the per-op profile of its timed runs.
@@ -108,6 +108,7 @@ pub fn run_suite(suite: &str, filter: Option<&str>, profile: bool) -> Result<Vec
         "data" => Ok(data::suite()),
         "train" => Ok(train::suite()),
         "psmnet" => Ok(train::psmnet_suite()),
+        "table3" => Ok(train::table3_suite()),
         other => Err(format!("unknown bench suite '{other}' (known: {})", SUITES.join(", "))),
     }
 }

@@ -3,6 +3,7 @@
 //! main job (`scve train` with its defaults: SCVE small, batch 4, 64x128, maxdisp 64).
 //! The `psmnet` suite: the same for official PSMNet-TH at 256x512 (its pyramid pooling
 //! needs a 1/4 map of at least 64x64, and batch norm two values behind the 64x64 pool).
+//! The `table3` suite: MobileStereoNet-2D-TH at 128x256.
 
 use models::{Kind, Network, Preset};
 
@@ -72,6 +73,19 @@ pub fn psmnet_suite() -> Vec<Measurement> {
     [
         step_workload("train_step_psmnet_th", Kind::PsmNetTh, &Preset::OFFICIAL, 1, size, MAXDISP),
         infer_workload("infer_psmnet_th", Kind::PsmNetTh, size, MAXDISP),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// The other networks of the paper's Table 3 with the training head: official, maxdisp 192,
+/// 128x256, batch 1 (`torch_bench.py table3`'s workloads).
+pub fn table3_suite() -> Vec<Measurement> {
+    let official = |name, kind| step_workload(name, kind, &Preset::OFFICIAL, 1, (H, W), MAXDISP);
+    [
+        official("train_step_msnet2d_th", Kind::MsNet2DTh),
+        infer_workload("infer_msnet2d_th", Kind::MsNet2DTh, (H, W), MAXDISP),
     ]
     .into_iter()
     .flatten()

@@ -117,8 +117,8 @@ pub struct SynthArgs {
 
 #[derive(Args)]
 pub struct InfoArgs {
-    #[arg(long, help = format!("Network: {}", models::Kind::names()))]
-    model: models::Kind,
+    #[arg(long, help = format!("Network: {}. Without it, every network's parameter count at this preset and maxdisp", models::Kind::names()))]
+    model: Option<models::Kind>,
     /// Preset: official, small or tiny.
     #[arg(long, default_value = "official")]
     preset: models::Preset,
@@ -143,11 +143,15 @@ pub struct GradcheckArgs {
     /// Decided checks wanted per parameter tensor (at least 3, or the tensor's size).
     #[arg(long, default_value_t = 3)]
     per_tensor: usize,
+    /// Input size HxW (default: the network's smallest square input from 32 up whose half is
+    /// a valid input too).
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(usize, usize)>,
 }
 
 #[derive(Args)]
 pub struct BenchArgs {
-    /// The suite to run: matmul, conv, stereo, data, train or psmnet.
+    /// The suite to run: matmul, conv, stereo, data, train, psmnet or table3.
     suite: String,
     /// Print one JSON array of {"name", "ms", "gflops", "peak_rss_mb", "runs"}.
     #[arg(long)]
@@ -263,8 +267,16 @@ pub fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
         eprintln!("scve gradcheck: --model {} has no training loss; choose a stereo network", a.model);
         return ExitCode::from(2);
     }
-    let mut cfg = NetCheckConfig::new(a.model, a.preset, a.seed);
+    let mut cfg = NetCheckConfig::new(a.model, a.preset.clone(), a.seed);
     cfg.per_tensor = a.per_tensor.max(3);
+    if let Some((h, w)) = a.size {
+        let (net, _) = models::Network::new::<f32>(a.model, &a.preset, cfg.maxdisp, a.seed);
+        if let Err(e) = net.check_input(1, h, w, true) {
+            eprintln!("scve gradcheck: --size {h}x{w}: {e}");
+            return ExitCode::from(2);
+        }
+        (cfg.height, cfg.width) = (h, w);
+    }
     println!("{}", cfg.header());
     let report = run(&cfg, |t| println!("{}", t.line()));
     for line in report.summary() {
@@ -318,11 +330,20 @@ pub fn run_convert(a: ConvertArgs, quiet: bool) -> ExitCode {
 
 pub fn run_info(a: InfoArgs) -> ExitCode {
     let (h, w) = a.size;
-    if a.model.is_stereo() && a.maxdisp % 16 != 0 || h % 16 != 0 || w % 16 != 0 || h == 0 || w == 0 {
+    let Some(model) = a.model else {
+        println!("{} preset, maxdisp {}", a.preset, a.maxdisp);
+        println!("{:<14} {:>12}", "network", "parameters");
+        for &kind in models::Kind::ALL {
+            let (_, store) = models::Network::new::<f32>(kind, &a.preset, a.maxdisp, 0);
+            println!("{:<14} {:>12}", kind.name(), group_digits(store.num_parameters()));
+        }
+        return ExitCode::SUCCESS;
+    };
+    if model.is_stereo() && a.maxdisp % 16 != 0 || h % 16 != 0 || w % 16 != 0 || h == 0 || w == 0 {
         eprintln!("scve info: --maxdisp ({}) and --size ({h}x{w}) must be multiples of 16", a.maxdisp);
         return ExitCode::from(2);
     }
-    let i = match crate::info::measure(a.model, &a.preset, a.maxdisp, h, w, 1) {
+    let i = match crate::info::measure(model, &a.preset, a.maxdisp, h, w, 1) {
         Ok(i) => i,
         Err(e) => {
             eprintln!("scve info: --size {h}x{w}: {e}");
@@ -330,7 +351,7 @@ pub fn run_info(a: InfoArgs) -> ExitCode {
         }
     };
     let g = |m: u64| 2.0 * m as f64 / 1e9;
-    println!("model {} ({} preset), maxdisp {}", a.model, a.preset, a.maxdisp);
+    println!("model {model} ({} preset), maxdisp {}", a.preset, a.maxdisp);
     println!("parameters: {} ({} buffers)", group_digits(i.parameters), i.buffers);
     println!(
         "training step at {h}x{w}, batch 1: {:.1} GFLOP forward + {:.1} GFLOP backward = {:.1} GFLOP (convolutions)",

@@ -58,6 +58,9 @@ pub struct TrainFlags {
     #[arg(long)]
     pub preset: Option<String>,
     /// Maximum disparity, a multiple of 16 (default 64; 192 with a real --dataset).
+    /// msnet2d(-th) keeps its volume's disparities at 1/4 whatever this is (48 official, 16
+    /// small, 4 tiny) and stretches them over maxdisp, as published: official 192 maps them
+    /// one to one.
     #[arg(long)]
     pub maxdisp: Option<usize>,
     /// Dataset: synthetic (default), sceneflow, kitti, middlebury.

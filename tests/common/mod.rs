@@ -108,11 +108,11 @@ pub fn with_png_size(mut png: Vec<u8>, w: u32, h: u32) -> Vec<u8> {
 /// worst gradient error within 2x of PyTorch's own f32 errors on it (the report
 /// `tests/fixtures/parity/torch_f32/REPORT` of `tools/torch_f32.py`, plus the floor of
 /// `scve::parity::torch_f32`). Prints every tensor's ratio and each case's verdict.
-pub fn f32_within_torch(file: &std::path::Path, report: &str, acc: ops::conv::Accuracy) {
+pub fn f32_within_torch(file: &std::path::Path, report: &str, acc: ops::conv::Accuracy, filter: Option<&str>) {
     use scve::parity::torch_f32::{by_case, versus, TorchF32};
     let rp = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/parity/torch_f32").join(report);
     let report = TorchF32::read(&rp).unwrap_or_else(|e| panic!("{e}"));
-    let results = ops::conv::with_accuracy(acc, || scve::parity::run_file(file, scve::parity::Precision::F32, None));
+    let results = ops::conv::with_accuracy(acc, || scve::parity::run_file(file, scve::parity::Precision::F32, filter));
     let results = results.unwrap_or_else(|e| panic!("{}: {e}", file.display()));
     let rows = versus(&results, &report).unwrap_or_else(|e| panic!("{}: {e}", rp.display()));
     assert!(!rows.is_empty(), "{}: no tensor compared", file.display());
