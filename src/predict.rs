@@ -12,8 +12,8 @@ use autograd::ndarray::{Array2, Array3, Axis};
 use autograd::ParamStore;
 use models::Network;
 
-use trainer::data::dataset::{normalise, pad16, Entry};
 use crate::colormap;
+use trainer::data::dataset::{normalise, pad16, Entry};
 use trainer::data::{image_io, pfm};
 
 /// An output format.

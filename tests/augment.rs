@@ -5,10 +5,10 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use trainer::config::{TrainConfig, TrainOptions};
 use trainer::data::augment::{crop, Augment};
 use trainer::data::synthetic::stats::{median, photometric_errors};
 use trainer::data::synthetic::{generate, SynthConfig};
-use trainer::config::{TrainConfig, TrainOptions};
 
 #[test]
 fn a_scaled_crop_keeps_the_ground_truth_true() {

@@ -282,10 +282,14 @@ fn msnet2d_input_limits_are_clear_errors() {
     let dir = std::env::temp_dir().join(format!("scve-cli-ms-{}", std::process::id()));
     let args = |crop: &'static str| {
         let d = dir.to_str().unwrap().to_string();
-        let mut v: Vec<String> = ["train", "--model", "msnet2d-th", "--preset", "tiny", "--maxdisp", "16", "--crop", crop]
-            .map(String::from)
-            .to_vec();
-        v.extend(["--batch-size", "1", "--synthetic-train", "2", "--synthetic-test", "1", "--epochs", "1", "--out"].map(String::from));
+        let mut v: Vec<String> =
+            ["train", "--model", "msnet2d-th", "--preset", "tiny", "--maxdisp", "16", "--crop", crop]
+                .map(String::from)
+                .to_vec();
+        v.extend(
+            ["--batch-size", "1", "--synthetic-train", "2", "--synthetic-test", "1", "--epochs", "1", "--out"]
+                .map(String::from),
+        );
         v.push(d);
         v
     };

@@ -66,8 +66,10 @@ fn huge_headers_allocate_little() {
     for (w, h) in [(1u32 << 20, 1u32 << 20), (8193, 8193), (60000, 60000)] {
         let b = common::with_png_size(std::fs::read(&src).unwrap(), w, h);
         peaks.push(("png view", peak_of("huge.png", &b, |p| trainer::data::image_io::read_rgb(p).is_err())));
-        peaks
-            .push(("png disparity", peak_of("huge.png", &b, |p| trainer::data::image_io::read_disparity_u16(p).is_err())));
+        peaks.push((
+            "png disparity",
+            peak_of("huge.png", &b, |p| trainer::data::image_io::read_disparity_u16(p).is_err()),
+        ));
     }
 
     // safetensors whose header length, or one tensor's shape, claims terabytes
@@ -192,9 +194,7 @@ fn huge_headers_allocate_little() {
             Reader::List => trainer::data::dataset::read_list(&p, std::path::Path::new("/data")).is_ok(),
             Reader::Toml => trainer::config::TrainOptions::read_toml(&p)
                 .map_err(|e| e.to_string())
-                .and_then(|o| {
-                    o.over(Default::default()).and_then(trainer::config::TrainConfig::resolve).map(|_| ())
-                })
+                .and_then(|o| o.over(Default::default()).and_then(trainer::config::TrainConfig::resolve).map(|_| ()))
                 .is_err(),
         };
         assert!(failed, "{what}: the 100-byte file must be rejected (a list must read)");

@@ -94,7 +94,8 @@ fn distributions_at_the_worst_boundary_pixel() {
 
     // the superpixel distribution, recomputed from the model's volume
     let (net, mut store, meta) = trainer::checkpoint::load_network(&scve_ck, None, None).unwrap();
-    let (l, r) = (trainer::data::image_io::read_rgb(&left).unwrap(), trainer::data::image_io::read_rgb(&right).unwrap());
+    let (l, r) =
+        (trainer::data::image_io::read_rgb(&left).unwrap(), trainer::data::image_io::read_rgb(&right).unwrap());
     let cell = trainer::step::default_head(meta.model, meta.maxdisp).cell;
     let view = scve::inspect::view(&net, &mut store, &scve_ck, meta.maxdisp, &l, &r, cell).unwrap();
     let labels = view.labels.as_ref().unwrap();

@@ -3,9 +3,9 @@
 //! batch above 1, with and without bias. The tests of each f32 kernel (every route on and
 //! off against f64, the broken variants) sit beside the kernels, in `ops/src/conv/tests/`.
 
-mod common;
 #[path = "../ops/src/conv/tests/cases.rs"]
 mod cases;
+mod common;
 
 use cases::{a2, a3, case, conv_inputs, fits, fits_transpose};
 use common::*;

@@ -117,7 +117,9 @@ fn spixel_labels_clamp_to_the_grid() {
 /// integer (the warp's floor and its mask change only there), reaching past both borders.
 fn warp_disp(seed: u64, b: usize, h: usize, w: usize) -> ArrayD<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    ArrayD::from_shape_fn(IxDyn(&[b, 1, h, w]), |_| rng.random_range(-2..=w as i64 + 1) as f64 + rng.random_range(0.1..0.9))
+    ArrayD::from_shape_fn(IxDyn(&[b, 1, h, w]), |_| {
+        rng.random_range(-2..=w as i64 + 1) as f64 + rng.random_range(0.1..0.9)
+    })
 }
 
 proptest! {

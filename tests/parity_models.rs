@@ -1,4 +1,4 @@
-//! The whole-network PyTorch cases (../shared/parity/models.json and universality.json, with
+//! The whole-network PyTorch cases (../shared/parity/models.json, universality.json and table3.json, with
 //! the official weights) pass in f64 with the cases' tolerance and in f32 by the f32 rule.
 //! The files are large and stay in ../shared: outside CI a missing file skips with a
 //! notice, in CI it fails. Any case the runner skips fails the test.
@@ -60,19 +60,22 @@ fn universality_f32_error_within_2x_of_pytorch() {
     common::f32_within_torch(&path, "universality.json", ops::conv::Accuracy::Accurate, None);
 }
 
-/// MobileStereoNet-2D and MSNet2D-TH (eval and train, 32x192, maxdisp 192) of Table 3.
+/// Table 3's other networks, eval and train: MobileStereoNet-2D and MSNet2D-TH (32x192,
+/// maxdisp 192), PCW-Net and PCW-Net-TH (Mish, 64x64, maxdisp 64; most of their weights
+/// computed by the case's weights rule).
 #[test]
-fn msnet2d_cases_pass_in_f64() {
-    check_some("parity/table3.json", Some("msnet2d"), 4, Precision::F64);
+fn table3_cases_pass_in_f64() {
+    check("parity/table3.json", 8, Precision::F64);
 }
 
-/// In f32 the deep MobileNet trunk drifts in PyTorch too (its gradients to 6e-2 relative
-/// L2, parity README), so the f32 rule does not decide these cases: our f32 error within
-/// 2x of PyTorch's own on each case does, at both convolution settings.
+/// In f32 the deep networks drift in PyTorch too (MSNet2D's gradients to 6e-2 relative L2,
+/// PCW-Net-TH's refinement after a top-k swap; parity README), so the f32 rule does not
+/// decide these cases: our f32 error within 2x of PyTorch's own on each case does. At the
+/// accurate convolution setting for all; MSNet2D's at the fast one too (PCW-Net's 3-D
+/// volumes reach 3.5-5x there, and one top-k swap of PCW-Net-TH's eval case 196x).
 #[test]
-fn msnet2d_f32_error_within_2x_of_pytorch() {
+fn table3_f32_error_within_2x_of_pytorch() {
     let Some(path) = common::shared_file("parity/table3.json") else { return };
-    for acc in [ops::conv::Accuracy::Fast, ops::conv::Accuracy::Accurate] {
-        common::f32_within_torch(&path, "table3.json", acc, Some("msnet2d"));
-    }
+    common::f32_within_torch(&path, "table3.json", ops::conv::Accuracy::Accurate, None);
+    common::f32_within_torch(&path, "table3.json", ops::conv::Accuracy::Fast, Some("msnet2d"));
 }

@@ -295,6 +295,8 @@ def build(model, a):
         "psmnet-th": lambda: M.PSMNetTH(a["maxdisp"], a["top_k"], a["cell"]),
         "msnet2d": lambda: MS.MSNet2D(a["maxdisp"]),
         "msnet2d-th": lambda: MS.MSNet2DTH(a["maxdisp"], a["top_k"], a["cell"]),
+        "pcwnet": lambda: PC.PCWNet(a["maxdisp"], a.get("act", "mish")),
+        "pcwnet-th": lambda: PC.PCWNetTH(a["maxdisp"], a["top_k"], a["cell"], a.get("act", "mish")),
     }[model]()
 
 

@@ -148,10 +148,36 @@ def op_case(case, T):
     return errs
 
 
+def weights_rule(sd, net, threshold):
+    """Completes a state_dict by the parity README's fnv1a-splitmix-uniform-fanin rule
+    (numpy's uint64 arithmetic wraps modulo 2^64, as the rule's does)."""
+    import numpy as np
+    for k, v in net.state_dict().items():
+        if k in sd or not v.is_floating_point() or v.numel() <= threshold:
+            continue
+        h = 0xcbf29ce484222325
+        for b in k.encode():
+            h = ((h ^ b) * 0x100000001b3) & ((1 << 64) - 1)
+        with np.errstate(over="ignore"):
+            z = np.uint64(h) + np.arange(1, v.numel() + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+            z ^= z >> np.uint64(30)
+            z *= np.uint64(0xBF58476D1CE4E5B9)
+            z ^= z >> np.uint64(27)
+            z *= np.uint64(0x94D049BB133111EB)
+            z ^= z >> np.uint64(31)
+        u = (z >> np.uint64(11)).astype(np.float64) / float(1 << 53)
+        fan_in = v.numel() // v.shape[0] if v.dim() > 1 else v.numel()
+        sd[k] = torch.from_numpy(((2 * u - 1) * math.sqrt(3 / fan_in)).astype(np.float32)).reshape(v.shape)
+    return sd
+
+
 def model_case(case, T, base):
     a = case["attrs"]
     net = build(case["model"], a)
-    net.load_state_dict(load_file(os.path.join(base, case["weights"])), strict=True)
+    sd = load_file(os.path.join(base, case["weights"]))
+    if "weights_rule" in a:
+        sd = weights_rule(sd, net, a["weights_rule_threshold"])
+    net.load_state_dict(sd, strict=True)
     train = a["mode"] == "train"
     net = net.float().train(train)
     ins = {k: f32(T[v]) for k, v in case["inputs"].items()}
@@ -166,6 +192,21 @@ def model_case(case, T, base):
             outs.update({f"disp{i}": v for i, v in enumerate(disps)})
             loss = {"psmnet": M.psmnet_loss, "msnet2d": MS.msnet_loss}.get(case["model"], M.gwcnet_loss)
             outs["loss"] = loss(disps, ins["dgt"], a["maxdisp"])
+    elif case["model"] in ("pcwnet", "pcwnet-th"):
+        out = net(ins["left"], ins["right"]) if train else None
+        if not train:
+            # the TH variant's eval dict has no "init": the same pass by run()
+            _, disps = net.run(ins["left"], ins["right"])
+            outs["disp"], outs["init"] = disps[-1], disps[0]
+        else:
+            outs.update({f"disp{i}": v for i, v in enumerate(out["disp"])})
+            if case["model"] == "pcwnet":
+                outs["loss"] = PC.pcwnet_loss(out["disp"], ins["dgt"], a["maxdisp"])
+            else:
+                total, parts = PC.pcwnet_th_loss(out, ins["left"], ins["dgt"], a["maxdisp"], a["cell"], a["lambda"],
+                                                 a["mu"], a["pos_weight"], a["ce"], a["recon"])
+                outs.update({f"conf{i}": v for i, v in enumerate(out["conf"])})
+                outs.update({"q": out["q"], "loss": total, **{f"loss_{k}": v for k, v in parts.items()}})
     else:
         out = net(ins["left"], ins["right"])
         if not train:
@@ -210,7 +251,7 @@ def main():
             continue
         if case["op"] == "model":
             if case["model"] not in ("gwcnet-g", "gwcnet-gc", "scve", "gwcnet-gc-th", "spixelnet", "psmnet",
-                                     "psmnet-th", "msnet2d", "msnet2d-th"):
+                                     "psmnet-th", "msnet2d", "msnet2d-th", "pcwnet", "pcwnet-th"):
                 print(f"{case['name']}: SKIP model {case['model']} has no reference runner here", file=sys.stderr)
                 continue
             errs = model_case(case, T, base)

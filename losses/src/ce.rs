@@ -61,7 +61,7 @@ impl<T: Float> Term<T> for Ce {
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T> {
         let (cfg, out) = (x.cfg, x.out);
         assert!(
-            out.prob.len() == out.disp.len() && out.conf.len() == out.disp.len(),
+            out.prob.len() == out.conf.len() && out.prob.len() <= out.disp.len(),
             "loss term ce needs a probability volume and a confidence per stage"
         );
         let s = x.dgt.shape();
@@ -90,6 +90,6 @@ impl<T: Float> Term<T> for Ce {
                 }
             })
             .collect();
-        crate::stages::weighted_sum(ces, &out.weights)
+        crate::stages::weighted_sum(ces, &out.weights[..out.prob.len()])
     }
 }

@@ -40,7 +40,7 @@ impl<T: Float> Term<T> for Nll {
     }
     fn value(&self, x: &TermInputs<'_, T>) -> Var<T> {
         let out = x.out;
-        assert!(out.conf.len() == out.disp.len(), "loss term nll needs a confidence per stage");
+        assert!(out.conf.len() <= out.disp.len(), "loss term nll needs a confidence per cost stage");
         let nlls = out
             .conf
             .iter()
@@ -50,6 +50,6 @@ impl<T: Float> Term<T> for Nll {
                 None => conf_nll(c, x.mask),
             })
             .collect();
-        crate::stages::weighted_sum(nlls, &out.weights)
+        crate::stages::weighted_sum(nlls, &out.weights[..out.conf.len()])
     }
 }

@@ -9,20 +9,53 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::ctx::Ctx;
 use crate::init::Init;
-use crate::layers::{convbn_2d, convbn_3d, Conv, ConvBn, ConvSpec};
+use crate::layers::{convbn_2d, convbn_3d, Act, Conv, ConvBn, ConvSpec};
 use crate::preset::Preset;
 use crate::stereo::{last_stage_weights, upsample_logits, CostNet, Excite};
 
-/// A residual block: `conv2(relu(conv1(x))) + downsample(x)`.
-struct BasicBlock {
+/// A residual block: `conv2(act(conv1(x))) + downsample(x)`.
+pub struct BasicBlock {
     conv1: ConvBn,
     conv2: ConvBn,
     downsample: Option<ConvBn>,
 }
 
+/// `blocks` residual blocks under `{name}.{i}` from `inplanes` to `planes` channels, the
+/// first with `stride` (and a 1x1 convbn downsample where the stride or width changes), all
+/// with dilation `dil` (GwcNet's `_make_layer`).
+pub fn res_layer<T: Float>(
+    store: &mut ParamStore<T>,
+    rng: &mut ChaCha8Rng,
+    name: &str,
+    (inplanes, planes, blocks, stride, dil): (usize, usize, usize, usize, usize),
+) -> Vec<BasicBlock> {
+    (0..blocks)
+        .map(|bi| {
+            let bname = join(name, &bi.to_string());
+            let (cin, s) = if bi == 0 { (inplanes, stride) } else { (planes, 1) };
+            let downsample = (bi == 0 && (stride != 1 || inplanes != planes)).then(|| {
+                ConvBn::new(
+                    store,
+                    rng,
+                    &join(&bname, "downsample"),
+                    ConvSpec::new(2, cin, planes, 1, s, 0, Init::Official),
+                )
+            });
+            let conv1 = convbn_2d(store, rng, &join(&bname, "conv1.0"), (cin, planes, 3, s, 1, dil), Init::Official);
+            let conv2 = convbn_2d(store, rng, &join(&bname, "conv2"), (planes, planes, 3, 1, 1, dil), Init::Official);
+            BasicBlock { conv1, conv2, downsample }
+        })
+        .collect()
+}
+
+/// Runs a [`res_layer`]'s blocks with activation `act`.
+pub fn run_layer<T: Float>(c: &mut Ctx<'_, T>, layer: &[BasicBlock], x: &Var<T>, act: Act) -> Var<T> {
+    layer.iter().fold(x.clone(), |h, b| b.forward(c, &h, act))
+}
+
 impl BasicBlock {
-    fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        let h = self.conv1.forward_relu(c, x);
+    fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>, act: Act) -> Var<T> {
+        let h = self.conv1.forward_act(c, x, act);
         let out = self.conv2.forward(c, &h);
         let skip = match &self.downsample {
             Some(d) => d.forward(c, x),
@@ -38,6 +71,8 @@ pub struct FeatureExtraction {
     firstconv: [ConvBn; 3],
     layers: Vec<Vec<BasicBlock>>,
     lastconv: Option<(ConvBn, Conv)>,
+    /// The activation after every convbn that has one (ReLU; PCW-Net's trunk: Mish).
+    pub act: Act,
 }
 
 impl FeatureExtraction {
@@ -55,36 +90,18 @@ impl FeatureExtraction {
             convbn_2d(store, rng, &n("firstconv.2"), (f, f, 3, 1, 1, 1), Init::Official),
             convbn_2d(store, rng, &n("firstconv.4"), (f, f, 3, 1, 1, 1), Init::Official),
         ];
-        let mut inplanes = f;
         let specs = [
             (f, p.blocks[0], 1, 1),
             (p.planes[0], p.blocks[1], 2, 1),
             (p.planes[1], p.blocks[2], 1, 1),
             (p.planes[2], p.blocks[3], 1, 2),
         ];
+        let mut inplanes = f;
         let mut layers = Vec::new();
         for (li, &(planes, blocks, stride, dil)) in specs.iter().enumerate() {
             let lname = n(&format!("layer{}", li + 1));
-            let mut layer = Vec::new();
-            for bi in 0..blocks {
-                let bname = join(&lname, &bi.to_string());
-                let (cin, s) = if bi == 0 { (inplanes, stride) } else { (planes, 1) };
-                let downsample = (bi == 0 && (stride != 1 || inplanes != planes)).then(|| {
-                    ConvBn::new(
-                        store,
-                        rng,
-                        &join(&bname, "downsample"),
-                        ConvSpec::new(2, cin, planes, 1, s, 0, Init::Official),
-                    )
-                });
-                let conv1 =
-                    convbn_2d(store, rng, &join(&bname, "conv1.0"), (cin, planes, 3, s, 1, dil), Init::Official);
-                let conv2 =
-                    convbn_2d(store, rng, &join(&bname, "conv2"), (planes, planes, 3, 1, 1, dil), Init::Official);
-                layer.push(BasicBlock { conv1, conv2, downsample });
-            }
+            layers.push(res_layer(store, rng, &lname, (inplanes, planes, blocks, stride, dil)));
             inplanes = planes;
-            layers.push(layer);
         }
         let lastconv = (concat > 0).then(|| {
             let a = convbn_2d(store, rng, &n("lastconv.0"), (p.gwc_channels(), p.lastconv, 3, 1, 1, 1), Init::Official);
@@ -92,7 +109,7 @@ impl FeatureExtraction {
                 Conv::new(store, rng, &n("lastconv.2"), ConvSpec::new(2, p.lastconv, concat, 1, 1, 0, Init::Official));
             (a, b)
         });
-        FeatureExtraction { firstconv, layers, lastconv }
+        FeatureExtraction { firstconv, layers, lastconv, act: Act::Relu }
     }
 
     /// The residual trunk: `x [B, 3, H, W]` -> the outputs of `layer1..4` (`layer1` at 1/2
@@ -100,13 +117,11 @@ impl FeatureExtraction {
     pub fn trunk<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Vec<Var<T>> {
         let mut h = x.clone();
         for cb in &self.firstconv {
-            h = cb.forward_relu(c, &h);
+            h = cb.forward_act(c, &h, self.act);
         }
         let mut outs = Vec::new();
         for layer in &self.layers {
-            for block in layer {
-                h = block.forward(c, &h);
-            }
+            h = run_layer(c, layer, &h, self.act);
             outs.push(h.clone());
         }
         outs
@@ -131,6 +146,8 @@ pub struct Hourglass {
     conv6: ConvBn,
     redir1: ConvBn,
     redir2: ConvBn,
+    /// ReLU (PCW-Net's: its network activation).
+    pub act: Act,
 }
 
 impl Hourglass {
@@ -149,16 +166,18 @@ impl Hourglass {
             conv6: ConvBn::new(store, rng, &n("conv6"), up(2 * ch, ch)),
             redir1: convbn_3d(store, rng, &n("redir1"), (ch, ch, 1, 1, 0)),
             redir2: convbn_3d(store, rng, &n("redir2"), (2 * ch, 2 * ch, 1, 1, 0)),
+            act: Act::Relu,
         }
     }
 
     pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        let c1 = self.conv[0].forward_relu(c, x);
-        let c2 = self.conv[1].forward_relu(c, &c1);
-        let c3 = self.conv[2].forward_relu(c, &c2);
-        let c4 = self.conv[3].forward_relu(c, &c3);
-        let c5 = self.conv5.forward(c, &c4).add(&self.redir2.forward(c, &c2)).relu();
-        self.conv6.forward(c, &c5).add(&self.redir1.forward(c, x)).relu()
+        let a = self.act;
+        let c1 = self.conv[0].forward_act(c, x, a);
+        let c2 = self.conv[1].forward_act(c, &c1, a);
+        let c3 = self.conv[2].forward_act(c, &c2, a);
+        let c4 = self.conv[3].forward_act(c, &c3, a);
+        let c5 = a.apply(&self.conv5.forward(c, &c4).add(&self.redir2.forward(c, &c2)));
+        a.apply(&self.conv6.forward(c, &c5).add(&self.redir1.forward(c, x)))
     }
 }
 
@@ -167,6 +186,7 @@ impl Hourglass {
 pub(crate) struct Dres {
     dres0: [ConvBn; 2],
     dres1: [ConvBn; 2],
+    pub(crate) act: Act,
 }
 
 impl Dres {
@@ -175,13 +195,14 @@ impl Dres {
             |store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, n: &str, cin| convbn_3d(store, rng, n, (cin, c, 3, 1, 1));
         let dres0 = [cb(store, rng, "dres0.0", cin), cb(store, rng, "dres0.2", c)];
         let dres1 = [cb(store, rng, "dres1.0", c), cb(store, rng, "dres1.2", c)];
-        Dres { dres0, dres1 }
+        Dres { dres0, dres1, act: Act::Relu }
     }
 
     pub(crate) fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, vol: &Var<T>) -> Var<T> {
-        let h = self.dres0[0].forward_relu(c, vol);
-        let cost0 = self.dres0[1].forward_relu(c, &h);
-        let h = self.dres1[0].forward_relu(c, &cost0);
+        let a = self.act;
+        let h = self.dres0[0].forward_act(c, vol, a);
+        let cost0 = self.dres0[1].forward_act(c, &h, a);
+        let h = self.dres1[0].forward_act(c, &cost0, a);
         self.dres1[1].forward(c, &h).add(&cost0)
     }
 }
@@ -191,17 +212,18 @@ impl Dres {
 pub(crate) struct Classif {
     hidden: ConvBn,
     out: Conv,
+    pub(crate) act: Act,
 }
 
 impl Classif {
     pub(crate) fn new<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, c: usize) -> Self {
         let hidden = convbn_3d(store, rng, &join(name, "0"), (c, c, 3, 1, 1));
         let out = Conv::new(store, rng, &join(name, "2"), ConvSpec::new(3, c, 1, 3, 1, 1, Init::Official));
-        Classif { hidden, out }
+        Classif { hidden, out, act: Act::Relu }
     }
 
     pub(crate) fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        let h = self.hidden.forward_relu(c, x);
+        let h = self.hidden.forward_act(c, x, self.act);
         self.out.forward(c, &h)
     }
 }

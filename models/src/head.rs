@@ -22,7 +22,7 @@ use crate::init::Init;
 use crate::layers::{convbn_2d, Conv, ConvBn, ConvSpec};
 use crate::preset::Preset;
 use crate::spixelnet::SpixelNet;
-use crate::stereo::{CostNet, Excite, StereoModel};
+use crate::stereo::{with_refinement, CostNet, Excite, StereoModel};
 
 /// The guide layers of the superpixel branch (`branch.conv0/conv1/smooth`).
 struct Guide {
@@ -66,7 +66,7 @@ impl TrainingHead {
         sgce: bool,
     ) -> Self {
         let maxdisp = net.maxdisp();
-        let stages = net.stage_weights().len();
+        let stages = net.cost_stages();
         let mid = (maxdisp / 4).max(1);
         let conf = (0..stages)
             .map(|i| {
@@ -132,15 +132,15 @@ impl TrainingHead {
                     // Eq. 1: broadcast over the disparities of C [B, ch, D, H, W]
                     cost.mul(&att.unsqueeze(2))
                 };
-                net.logits(c, left, right, Some(&excite as &Excite<'_, T>))
+                net.logits_and_saved(c, left, right, Some(&excite as &Excite<'_, T>))
             }
-            None => net.logits(c, left, right, None),
+            None => net.logits_and_saved(c, left, right, None),
         };
-        let weights = net.returned_weights(c.train);
+        let (logits, saved) = logits;
         let topk: fn(&Var<T>, usize) -> Var<T> =
             c.kernels.pick(ops::topk_regression, ops::regression::topk_regression_reference);
         let disp = logits.iter().map(|l| topk(l, self.top_k)).collect();
-        let mut out = StereoOutputs { q: Some(sp.q), ..StereoOutputs::plain(disp, logits, weights) };
+        let mut out = StereoOutputs { q: Some(sp.q), ..with_refinement(net, c, &saved, disp, logits) };
         if c.train {
             for (i, l) in out.logits.iter().enumerate() {
                 let (prob, logit) = self.confidence_logit(c, i, l);

@@ -14,6 +14,43 @@ use crate::init::{self, Init};
 pub const BN_MOMENTUM: f64 = 0.1;
 pub const BN_EPS: f64 = 1e-5;
 
+/// A network's activation: ReLU everywhere but in PCW-Net, whose published default is Mish
+/// (`x tanh(softplus(x))`, [`autograd::Var::mish`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Act {
+    #[default]
+    Relu,
+    Mish,
+}
+
+impl Act {
+    pub fn apply<T: Float>(self, x: &Var<T>) -> Var<T> {
+        match self {
+            Act::Relu => x.relu(),
+            Act::Mish => x.mish(),
+        }
+    }
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Act::Relu => "relu",
+            Act::Mish => "mish",
+        }
+    }
+}
+
+impl std::str::FromStr for Act {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "relu" => Ok(Act::Relu),
+            "mish" => Ok(Act::Mish),
+            other => Err(format!("activation '{other}' (mish or relu)")),
+        }
+    }
+}
+
 /// A convolution (or transposed convolution) over 2 or 3 spatial axes.
 #[derive(Clone, Debug)]
 pub struct Conv {
@@ -244,6 +281,14 @@ impl ConvBn {
             return self.bn.forward_relu(c, &y);
         }
         self.folded(c, x, true)
+    }
+
+    /// `act(forward(x))`: [`ConvBn::forward_relu`] for ReLU (fused), the two ops for Mish.
+    pub fn forward_act<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>, act: Act) -> Var<T> {
+        match act {
+            Act::Relu => self.forward_relu(c, x),
+            Act::Mish => self.forward(c, x).mish(),
+        }
     }
 
     /// The convolution with the batch norm folded in (eval mode, nothing recorded), through

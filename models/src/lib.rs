@@ -9,7 +9,7 @@
 //! |---|---|
 //! | [`network`] | the table of networks (one line each): names, build, forward |
 //! | [`stereo`] | [`CostNet`], the one interface between a cost-volume network and what follows |
-//! | [`gwcnet`], [`psmnet`], [`msnet`], [`spixelnet`] | the networks, under the published key names |
+//! | [`gwcnet`], [`psmnet`], [`msnet`], [`pcwnet`], [`spixelnet`] | the networks, under the published key names |
 //! | [`head`] | the SCVE training head, attachable to any [`CostNet`] |
 //! | [`layers`], [`init`], [`preset`] | layers under PyTorch's names, the published initialisation, the sizes |
 //! | [`ctx`] | what a forward reads and writes: graph, parameters, buffers, mode |
@@ -26,6 +26,7 @@ pub mod layers;
 pub mod msnet;
 pub mod network;
 pub mod outputs;
+pub mod pcwnet;
 pub mod preset;
 pub mod psmnet;
 pub mod spixelnet;

@@ -58,11 +58,8 @@ impl InvertedResidual {
         let n = join(name, "conv");
         let hidden = inp * expand;
         let spec = |cin, cout, k, s, p| ConvSpec::new(2, cin, cout, k, s, p, Init::Official);
-        let (expand_layer, at) = if expand == 1 {
-            (None, 0)
-        } else {
-            (Some(seq_convbn(store, rng, &n, 0, spec(inp, hidden, 1, 1, 0))), 3)
-        };
+        let (expand_layer, at) =
+            if expand == 1 { (None, 0) } else { (Some(seq_convbn(store, rng, &n, 0, spec(inp, hidden, 1, 1, 0))), 3) };
         let dw = spec(hidden, hidden, 3, stride, dilation).dilation(dilation).grouped(hidden);
         let depthwise = seq_convbn(store, rng, &n, at, dw);
         let project = seq_convbn(store, rng, &n, at + 3, spec(hidden, oup, 1, 1, 0));
@@ -280,7 +277,13 @@ impl MsNet2D {
         let mut cin = p.gwc_channels();
         let convs = (0..3)
             .map(|i| {
-                let cb = convbn_2d(store, rng, &format!("preconv11.{}", 2 * i), (cin, m.preconv[i], 1, 1, 0, 1), Init::Official);
+                let cb = convbn_2d(
+                    store,
+                    rng,
+                    &format!("preconv11.{}", 2 * i),
+                    (cin, m.preconv[i], 1, 1, 0, 1),
+                    Init::Official,
+                );
                 cin = m.preconv[i];
                 cb
             })

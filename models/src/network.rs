@@ -14,6 +14,7 @@ use crate::gwcnet::GwcNet;
 use crate::head::TrainingHead;
 use crate::init;
 use crate::msnet::MsNet2D;
+use crate::pcwnet::PcwNet;
 use crate::preset::Preset;
 use crate::psmnet::PsmNet;
 use crate::spixelnet::SpixelNet;
@@ -92,6 +93,8 @@ networks! {
     PsmNetTh   "psmnet-th":    PsmNet::new, Head;
     MsNet2D    "msnet2d":      MsNet2D::new, None;
     MsNet2DTh  "msnet2d-th":   MsNet2D::new, Head;
+    PcwNet     "pcwnet":       PcwNet::build, None;
+    PcwNetTh   "pcwnet-th":    PcwNet::build, Head;
 }
 
 /// A computation over whichever cost network a [`Network`] holds (generic methods keep

@@ -37,6 +37,31 @@ pub struct Preset {
     pub psm_features: usize,
     /// MobileStereoNet-2D's own sizes (its trunk takes `first`, `planes` and `blocks`).
     pub msnet: MobileSizes,
+    /// PCW-Net's own sizes (its trunk is GwcNet's; its volumes take `groups` and `concat`,
+    /// its aggregation `c3d`).
+    pub pcw: PcwSizes,
+    /// PCW-Net's activation where not its default (Mish); `None` in every named preset.
+    pub act: Option<crate::layers::Act>,
+}
+
+/// PCW-Net's sizes beyond GwcNet's trunk.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PcwSizes {
+    /// Widths of `layer5`, `layer7`, `layer9` (1/8, 1/16, 1/32), each of `deep_blocks`
+    /// residual blocks.
+    pub deep: [usize; 3],
+    pub deep_blocks: usize,
+    /// Channels of the correlation features of every scale (`layer11`, `gw2..4`; divisible by
+    /// `groups`), also their heads' hidden width.
+    pub gw: usize,
+    /// Hidden width of the concatenation heads (`lastconv`, `concat2..4`).
+    pub cat_mid: usize,
+    /// `layer_refine`: hidden and output channels (the refinement features `F`).
+    pub refine_feat: [usize; 2],
+    /// `refinenet3`: the width of `conv1..4`, then the outputs of `conv5`, `conv6`, `conv7`.
+    pub refine: [usize; 4],
+    /// Half width of the refinement's correlation window (`2 r + 1` shifts).
+    pub radius: usize,
 }
 
 /// MobileStereoNet-2D's sizes beyond the shared trunk.
@@ -72,6 +97,16 @@ impl Preset {
         spp: 32,
         psm_features: 32,
         msnet: MobileSizes { preconv: [256, 128, 64, 32], volume: 48, match_ch: [16, 32, 16], match_depth: [8, 4, 2] },
+        pcw: PcwSizes {
+            deep: [192, 256, 512],
+            deep_blocks: 3,
+            gw: 320,
+            cat_mid: 128,
+            refine_feat: [128, 32],
+            refine: [128, 96, 64, 32],
+            radius: 24,
+        },
+        act: None,
     };
     /// About a quarter of the channels, fewer blocks.
     pub const SMALL: Preset = Preset {
@@ -88,6 +123,16 @@ impl Preset {
         spp: 8,
         psm_features: 16,
         msnet: MobileSizes { preconv: [64, 32, 32, 16], volume: 16, match_ch: [8, 16, 8], match_depth: [8, 2, 2] },
+        pcw: PcwSizes {
+            deep: [64, 96, 128],
+            deep_blocks: 1,
+            gw: 128,
+            cat_mid: 48,
+            refine_feat: [48, 16],
+            refine: [48, 32, 24, 16],
+            radius: 8,
+        },
+        act: None,
     };
     /// The least that keeps every layer: for tests and whole-network gradchecks.
     pub const TINY: Preset = Preset {
@@ -104,6 +149,16 @@ impl Preset {
         spp: 2,
         psm_features: 4,
         msnet: MobileSizes { preconv: [8, 8, 8, 4], volume: 4, match_ch: [2, 2, 2], match_depth: [2, 2, 2] },
+        pcw: PcwSizes {
+            deep: [8, 8, 8],
+            deep_blocks: 1,
+            gw: 16,
+            cat_mid: 8,
+            refine_feat: [8, 4],
+            refine: [8, 8, 8, 4],
+            radius: 2,
+        },
+        act: None,
     };
     /// All presets by name.
     pub const ALL: [&'static Preset; 3] = [&Self::OFFICIAL, &Self::SMALL, &Self::TINY];

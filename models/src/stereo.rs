@@ -62,6 +62,32 @@ pub trait CostNet {
         excite: Option<&Excite<'_, T>>,
     ) -> Vec<Var<T>>;
 
+    /// [`CostNet::logits`] and what the network's [`CostNet::refine`] needs of that pass
+    /// (PCW-Net's refinement features); networks without a refinement keep the default.
+    fn logits_and_saved<T: Float>(
+        &self,
+        c: &mut Ctx<'_, T>,
+        left: &Var<T>,
+        right: &Var<T>,
+        excite: Option<&Excite<'_, T>>,
+    ) -> (Vec<Var<T>>, Vec<Var<T>>) {
+        (self.logits(c, left, right, excite), Vec::new())
+    }
+
+    /// A stage after the regression that refines the last cost stage's disparity `[B, H, W]`
+    /// into a final one (PCW-Net's warping refinement, a disparity residual rather than a
+    /// cost volume), from what [`CostNet::logits_and_saved`] saved. `None`: no such stage.
+    fn refine<T: Float>(&self, c: &mut Ctx<'_, T>, saved: &[Var<T>], disp: &Var<T>) -> Option<Var<T>> {
+        let _ = (c, saved, disp);
+        None
+    }
+
+    /// Stages with cost logits (each gets a confidence head under the training head); the
+    /// stage weights beyond them belong to the refinement.
+    fn cost_stages(&self) -> usize {
+        self.stage_weights().len()
+    }
+
     /// The weights of the stages [`CostNet::logits`] returns in this mode.
     fn returned_weights(&self, train: bool) -> Vec<f64> {
         let w = self.stage_weights();
@@ -82,11 +108,33 @@ pub trait StereoModel {
 /// Regression as GwcNet and PSMNet publish it: softmax over disparities, then soft-argmin,
 /// per stage.
 pub fn regress<N: CostNet, T: Float>(net: &N, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>) -> StereoOutputs<T> {
-    let logits = net.logits(c, left, right, None);
+    let (logits, saved) = net.logits_and_saved(c, left, right, None);
     let regress: fn(&Var<T>) -> Var<T> =
         c.kernels.pick(ops::disparity_regression, ops::regression::disparity_regression_reference);
     let disp = logits.iter().map(|l| regress(&l.softmax(1))).collect();
-    StereoOutputs::plain(disp, logits, net.returned_weights(c.train))
+    with_refinement(net, c, &saved, disp, logits)
+}
+
+/// The outputs of `disp` (regressed from `logits`), with the network's refinement of the
+/// last disparity appended where it has one: in train mode after the cost stages, in eval
+/// in place of the last, which is kept as [`StereoOutputs::init`].
+pub fn with_refinement<N: CostNet, T: Float>(
+    net: &N,
+    c: &mut Ctx<'_, T>,
+    saved: &[Var<T>],
+    mut disp: Vec<Var<T>>,
+    logits: Vec<Var<T>>,
+) -> StereoOutputs<T> {
+    let weights = net.returned_weights(c.train);
+    let last = disp.last().expect("a stereo network returns at least one stage").clone();
+    let Some(refined) = net.refine(c, saved, &last) else {
+        return StereoOutputs::plain(disp, logits, weights);
+    };
+    if !c.train {
+        disp.clear();
+    }
+    disp.push(refined);
+    StereoOutputs { init: Some(last), ..StereoOutputs::plain(disp, logits, weights) }
 }
 
 /// Head logits `[B, 1, D/4, H/4, W/4]` upsampled to `[B, maxdisp, H, W]` (trilinear,

@@ -33,7 +33,9 @@ pub mod warp;
 
 pub use autograd;
 pub use batch_norm::{batch_norm, batch_norm_relu};
-pub use conv::{conv2d, conv2d_grouped, conv2d_relu, conv3d, conv3d_relu, conv_transpose2d, conv_transpose3d, count_macs};
+pub use conv::{
+    conv2d, conv2d_grouped, conv2d_relu, conv3d, conv3d_relu, conv_transpose2d, conv_transpose3d, count_macs,
+};
 pub use correlation::corr_window;
 pub use cost_volume::{concat_volume, gwc_volume};
 pub use interlace::{interlace, interlaced_volume};

@@ -134,4 +134,3 @@ pub fn main() -> ExitCode {
         Command::Demo(a) => tools::run_demo(a),
     }
 }
-

@@ -169,7 +169,13 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
     };
     let (ds, split) = data.dataset(&meta)?;
     if let Some(s) = split {
-        eprintln!("synthetic validation split: {} pairs of {}x{}, {} style", s.count, s.size.0, s.size.1, s.style.name());
+        eprintln!(
+            "synthetic validation split: {} pairs of {}x{}, {} style",
+            s.count,
+            s.size.0,
+            s.size.1,
+            s.style.name()
+        );
     }
     // rows are printed as each image finishes (the table) or collected (--json)
     let bar = crate::progress::bar(ds.len(), "eval", quiet);

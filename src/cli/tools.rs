@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::Args;
 use crate::parity::{self, Precision, Summary};
+use clap::Args;
 
 use super::parse_size;
 

@@ -183,11 +183,84 @@ pub struct TrainFlags {
     pub reference_ops: bool,
 }
 
-
 impl From<TrainFlags> for TrainOptions {
     fn from(f: TrainFlags) -> TrainOptions {
-        let TrainFlags { model, preset, maxdisp, dataset, datapath, trainlist, testlist, synthetic_train, synthetic_test, synth_style, color_jitter, scale_aug, recipe, crop, batch_size, test_batch_size, summary_freq, grad_stats, save_freq, epochs, lr, lrepochs, optimizer, momentum, seed, crop_seed, out, loadckpt, allow_fresh, term, ce, recon, lambda, mu, pos_weight, reference_ops } = f;
-        TrainOptions { model, preset, maxdisp, dataset, datapath, trainlist, testlist, synthetic_train, synthetic_test, synth_style, color_jitter, scale_aug, recipe, crop, batch_size, test_batch_size, summary_freq, grad_stats, save_freq, epochs, lr, lrepochs, optimizer, momentum, seed, crop_seed, out, loadckpt, allow_fresh, term, ce, recon, lambda, mu, pos_weight, reference_ops }
+        let TrainFlags {
+            model,
+            preset,
+            maxdisp,
+            dataset,
+            datapath,
+            trainlist,
+            testlist,
+            synthetic_train,
+            synthetic_test,
+            synth_style,
+            color_jitter,
+            scale_aug,
+            recipe,
+            crop,
+            batch_size,
+            test_batch_size,
+            summary_freq,
+            grad_stats,
+            save_freq,
+            epochs,
+            lr,
+            lrepochs,
+            optimizer,
+            momentum,
+            seed,
+            crop_seed,
+            out,
+            loadckpt,
+            allow_fresh,
+            term,
+            ce,
+            recon,
+            lambda,
+            mu,
+            pos_weight,
+            reference_ops,
+        } = f;
+        TrainOptions {
+            model,
+            preset,
+            maxdisp,
+            dataset,
+            datapath,
+            trainlist,
+            testlist,
+            synthetic_train,
+            synthetic_test,
+            synth_style,
+            color_jitter,
+            scale_aug,
+            recipe,
+            crop,
+            batch_size,
+            test_batch_size,
+            summary_freq,
+            grad_stats,
+            save_freq,
+            epochs,
+            lr,
+            lrepochs,
+            optimizer,
+            momentum,
+            seed,
+            crop_seed,
+            out,
+            loadckpt,
+            allow_fresh,
+            term,
+            ce,
+            recon,
+            lambda,
+            mu,
+            pos_weight,
+            reference_ops,
+        }
     }
 }
 
@@ -353,4 +426,3 @@ pub fn run_ablate(a: AblateArgs, quiet: bool) -> Result<(), String> {
     println!("{} runs in {:.0} s -> {}", rows.len() * points * a.seeds, t.elapsed().as_secs_f64(), out.display());
     Ok(())
 }
-

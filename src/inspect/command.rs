@@ -108,4 +108,3 @@ pub fn run(req: &Request) -> Result<(), String> {
     }
     Ok(())
 }
-

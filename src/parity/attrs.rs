@@ -58,6 +58,16 @@ impl<'a> Attrs<'a> {
         self.get(key)?.as_u64().map(|v| v as usize).ok_or_else(|| self.bad(key, "a non-negative integer"))
     }
 
+    /// Whether the case has attribute `key` (reading nothing).
+    pub fn has(&self, key: &str) -> bool {
+        self.map.contains_key(key)
+    }
+
+    /// An attribute as JSON, for structured ones.
+    pub fn json(&self, key: &str) -> Result<&Value, String> {
+        self.get(key)
+    }
+
     /// A non-negative integer attribute that may be absent (then `default`).
     pub fn usize_or(&self, key: &str, default: usize) -> Result<usize, String> {
         if self.map.contains_key(key) {

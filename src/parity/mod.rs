@@ -8,6 +8,7 @@ mod attrs;
 mod model_cases;
 mod op_cases;
 pub mod torch_f32;
+pub mod weights_rule;
 
 use std::collections::BTreeMap;
 use std::fmt;

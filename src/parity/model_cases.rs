@@ -39,8 +39,15 @@ pub fn run<T: Float>(
     };
     let maxdisp = if kind.is_stereo() { attrs.usize("maxdisp")? } else { 16 };
     let weights = file.dir().join(case.weights.as_deref().ok_or("model case without 'weights'")?);
-    let tensors = TensorFile::read(&weights).map_err(|e| e.to_string())?;
-    let (net, mut store) = Network::new::<T>(kind, &Preset::OFFICIAL, maxdisp, 0);
+    let mut tensors = TensorFile::read(&weights).map_err(|e| e.to_string())?;
+    let mut preset = Preset::OFFICIAL;
+    if attrs.has("act") {
+        preset.act = Some(attrs.word("act")?.parse().map_err(|e| format!("case {}: {e}", case.name))?);
+    }
+    let (net, mut store) = Network::new::<T>(kind, &preset, maxdisp, 0);
+    if attrs.has("weights_rule") {
+        apply_weights_rule(&attrs, &mut tensors.tensors, &store, &weights.display().to_string())?;
+    }
     store.load_tensors(&tensors.tensors, LoadMode::Strict, &weights).map_err(|e| e.to_string())?;
     let mut net = net;
     if let Some(head) = net.head_mut() {
@@ -65,6 +72,9 @@ pub fn run<T: Float>(
     } else {
         let (left, right) = (g.constant(input("left")?), g.constant(input("right")?));
         let out = net.forward(&mut ctx, &left, &right);
+        if let Some(init) = &out.init {
+            outputs.insert("init".to_string(), init.clone());
+        }
         if !train {
             outputs.insert("disp".to_string(), out.disp[0].clone());
         } else {
@@ -109,4 +119,45 @@ pub fn run<T: Float>(
     }
     attrs.check_all_used()?;
     Ok(Some(()))
+}
+
+/// Completes a weights file by the case's weights rule ([`super::weights_rule`]), after
+/// checking the rule's name and its sample values against our implementation of it.
+fn apply_weights_rule<T: Float>(
+    attrs: &Attrs<'_>,
+    tensors: &mut BTreeMap<String, autograd::TensorData>,
+    store: &autograd::ParamStore<T>,
+    file: &str,
+) -> Result<(), String> {
+    use super::weights_rule::{complete, tensor, NAME};
+    let rule = attrs.word("weights_rule")?;
+    if !rule.starts_with(NAME) {
+        return Err(format!(
+            "case {}: weights rule '{}' (known: {NAME})",
+            attrs.case,
+            rule.split('.').next().unwrap_or(rule)
+        ));
+    }
+    let threshold = attrs.usize("weights_rule_threshold")?;
+    if attrs.has("weights_rule_samples") {
+        let samples = attrs.json("weights_rule_samples")?.as_object().ok_or("weights_rule_samples is not a map")?;
+        for (key, s) in samples {
+            let shape: Vec<usize> = serde_json::from_value(s["shape"].clone()).map_err(|e| format!("{key}: {e}"))?;
+            let index: Vec<usize> = serde_json::from_value(s["index"].clone()).map_err(|e| format!("{key}: {e}"))?;
+            let want: Vec<f64> = serde_json::from_value(s["value"].clone()).map_err(|e| format!("{key}: {e}"))?;
+            let t = tensor(key, &shape);
+            let flat = t.as_slice().expect("standard layout");
+            for (&i, &v) in index.iter().zip(&want) {
+                // the case writes the float32 value in decimal: compare as float32
+                if flat[i] != v as f32 {
+                    return Err(format!(
+                        "case {}: weights rule sample {key}[{i}] is {} here, {v} in the case",
+                        attrs.case, flat[i]
+                    ));
+                }
+            }
+        }
+    }
+    complete(tensors, store, threshold, file)?;
+    Ok(())
 }

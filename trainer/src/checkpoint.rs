@@ -55,7 +55,12 @@ impl Meta {
 }
 
 /// Writes the model state, the optimiser state (if any) and `meta` to `path` atomically.
-pub fn save<T: Float>(path: &Path, store: &ParamStore<T>, opt: Option<&dyn Optimizer<T>>, meta: &Meta) -> Result<(), String> {
+pub fn save<T: Float>(
+    path: &Path,
+    store: &ParamStore<T>,
+    opt: Option<&dyn Optimizer<T>>,
+    meta: &Meta,
+) -> Result<(), String> {
     let mut tensors = store.to_tensors("");
     if let Some(opt) = opt {
         tensors.extend(opt.to_tensors());

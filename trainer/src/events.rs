@@ -15,11 +15,18 @@ use crate::step::StepStats;
 /// One event of a run, in the order they happen.
 pub enum Event<'a> {
     /// A resume from the checkpoint `from`, written after `epoch`.
-    Resumed { from: &'a Path, epoch: usize },
+    Resumed {
+        from: &'a Path,
+        epoch: usize,
+    },
     /// `--loadckpt` with `--allow-fresh`: the keys the file lacked, left at initialisation.
     FreshKeys(&'a [String]),
     /// `--grad-stats`: the rows of a statistics step, measured before step `global` ran.
-    GradStats { epoch: usize, global: usize, rows: &'a [GradRow] },
+    GradStats {
+        epoch: usize,
+        global: usize,
+        rows: &'a [GradRow],
+    },
     /// Training step `step` of `of` in `epoch` (1-based), run-wide step `global`.
     Step {
         epoch: usize,
@@ -37,12 +44,25 @@ pub enum Event<'a> {
         logged: bool,
     },
     /// Validation of `epoch` has evaluated `done` of its `of` images.
-    Validating { epoch: usize, done: usize, of: usize },
+    Validating {
+        epoch: usize,
+        done: usize,
+        of: usize,
+    },
     /// The validation of `epoch` (0: before training), after run-wide step `global`.
-    Validation { epoch: usize, global: usize, mean: &'a Option<Metrics>, probe: Probe<'a> },
+    Validation {
+        epoch: usize,
+        global: usize,
+        mean: &'a Option<Metrics>,
+        probe: Probe<'a>,
+    },
     /// A checkpoint was written (atomically).
     Checkpoint(&'a Path),
-    EpochDone { epoch: usize, seconds: f64, data_wait: f64 },
+    EpochDone {
+        epoch: usize,
+        seconds: f64,
+        data_wait: f64,
+    },
 }
 
 /// The model as it was validated, for observers that look at its predictions (pictures).

@@ -56,7 +56,9 @@ impl MetricsLog {
                 line["lr"] = json!(lr);
                 self.append(line)
             }
-            Event::GradStats { epoch, global, rows } => rows.iter().try_for_each(|r| self.append(r.json(*epoch, *global))),
+            Event::GradStats { epoch, global, rows } => {
+                rows.iter().try_for_each(|r| self.append(r.json(*epoch, *global)))
+            }
             Event::Validation { epoch, global, mean, .. } => {
                 let mut line = metrics_json(mean);
                 line["epoch"] = json!(epoch);

@@ -51,7 +51,11 @@ fn axpy_line<T: Float>(y: &mut [T], x: &[T], w: T, (lo, hi, off): (usize, usize,
 /// output line of one plane whose column span is not empty, taps in row-major order within
 /// each line.
 #[inline(always)]
-fn for_taps(g: &Geom, sp: &[Vec<(usize, usize, isize)>; 3], mut f: impl FnMut(usize, usize, usize, (usize, usize, isize))) {
+fn for_taps(
+    g: &Geom,
+    sp: &[Vec<(usize, usize, isize)>; 3],
+    mut f: impl FnMut(usize, usize, usize, (usize, usize, isize)),
+) {
     let [_, hn, wn] = g.inp;
     let [od_n, oh_n, ow_n] = g.out;
     for od in 0..od_n {
@@ -99,9 +103,7 @@ pub fn forward<T: Float>(g: &Geom, batch: usize, cin: usize, x: &[T], w: &[T], b
                 yp.fill(bias[co]);
             }
             let ow_n = g.out[2];
-            for_taps(g, &sp, |xl, yl, t, col| {
-                axpy_line(&mut yp[yl..yl + ow_n], &xp[xl..], wk[t], col, g.stride[2])
-            });
+            for_taps(g, &sp, |xl, yl, t, col| axpy_line(&mut yp[yl..yl + ow_n], &xp[xl..], wk[t], col, g.stride[2]));
         }
     });
     y

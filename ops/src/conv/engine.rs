@@ -255,7 +255,9 @@ pub fn forward_and_weight_grad<T: Float>(
     if let (true, true, Some(x32), Some(w32), Some(dy32)) = (need_y, need_dw, as_f32(x), as_f32(w), as_f32(dy)) {
         let both = match plan(g, Pass::ForwardAndWeightGrad, Dtype::F32, Isa::here()) {
             // both from one input transform of x
-            Plan::Run(Route::WinogradS2) => Some(super::winograd::s2::forward_and_weight_grad(g, batch, x32, w32, dy32)),
+            Plan::Run(Route::WinogradS2) => {
+                Some(super::winograd::s2::forward_and_weight_grad(g, batch, x32, w32, dy32))
+            }
             // both read x where it lies, by the same calls, each call's two together
             Plan::Run(Route::Lanes) => Some(super::lanes::forward_and_weight_grad(g, batch, x32, w32, dy32)),
             Plan::Run(Route::Phase) => {

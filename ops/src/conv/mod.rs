@@ -35,9 +35,9 @@ mod outer_kernel;
 pub mod phase;
 pub mod plan;
 pub mod simd;
-pub mod winograd;
 #[cfg(test)]
 mod tests;
+pub mod winograd;
 
 use std::cell::Cell;
 

@@ -18,7 +18,10 @@
 //!
 //! **Kinks.** Every evaluation records its piecewise ops' regions ([`autograd::kinks`]: a
 //! ReLU's input signs, a top-k set, ...); an evaluation whose record differs from the base
-//! point's crossed a kink, named by the first op that changed. When one side crossed, the
+//! point's crossed a kink, named by the first op that changed. A changed top-k set is no
+//! kink but a jump (top-k regression renormalises over the set it selects), which no
+//! difference quotient spans: a step that changes one is retried smaller, and an element
+//! whose smallest step still changes one is redrawn (counted). When one side crossed, the
 //! estimate comes from the other side alone (one-sided Richardson, all its points in the
 //! base point's smooth piece, so a miss there is a real miss). A miss is retried with a
 //! 10x smaller step, down to 1e-6. A miss that remains is allowed only when both sides
@@ -150,6 +153,8 @@ pub struct TensorCheck {
     pub retried: usize,
     /// Elements estimated from one side, the other having crossed a kink.
     pub one_sided: usize,
+    /// Elements redrawn because even the smallest step changed a top-k selection.
+    pub redrawn: usize,
     /// Decided misses away from any detected kink: each fails the check.
     pub misses: usize,
     pub kink_misses: Vec<KinkMiss>,
@@ -219,6 +224,9 @@ impl NetCheckReport {
     }
     pub fn retried(&self) -> usize {
         self.sum(|t| t.retried)
+    }
+    pub fn redrawn(&self) -> usize {
+        self.sum(|t| t.redrawn)
     }
     pub fn worst(&self) -> f64 {
         self.tensors.iter().map(|t| t.worst).fold(0.0, f64::max)
@@ -306,6 +314,12 @@ fn estimate(f: [f64; 4], crossed: [Option<(usize, &'static str)>; 4], f0: f64, h
     }
 }
 
+/// Whether an evaluation's record changed a top-k selection of the base point's (a jump of
+/// the loss, see the module doc).
+fn topk_changed(base: &[KinkEntry], other: &[KinkEntry]) -> bool {
+    base.len() != other.len() || base.iter().zip(other).any(|(b, o)| b != o && b.0.starts_with("topk"))
+}
+
 /// Sets element `i` of parameter `name`.
 fn set(store: &mut ParamStore<f64>, name: &str, i: usize, v: f64) {
     store.param_mut(name).as_slice_mut().expect("contiguous")[i] = v;
@@ -388,26 +402,36 @@ pub fn run(cfg: &NetCheckConfig, mut progress: impl FnMut(&TensorCheck)) -> NetC
             // the largest step that decides the element: a miss is retried with a 10x
             // smaller step, down to `min_step`
             let mut step = cfg.step;
-            let (est, decision, pass) = loop {
+            let outcome = loop {
                 let mut f = [0.0; 4];
                 let mut crossed = [None; 4];
+                let mut jump = false;
                 for (slot, delta) in [step, -step, step / 2.0, -step / 2.0].into_iter().enumerate() {
                     set(&mut store, &name, i, orig + delta);
                     let (v, record) = value(&net, &mut store, &pb);
                     f[slot] = v;
                     crossed[slot] = first_change(&base_record, &record);
+                    jump |= topk_changed(&base_record, &record);
+                }
+                let last = step / 10.0 < cfg.min_step * 0.999;
+                if jump && last {
+                    break None;
                 }
                 let est = estimate(f, crossed, base_loss, step, rounding);
                 let (decision, pass) = decide(a, est.value, est.floor);
-                if pass || step / 10.0 < cfg.min_step * 0.999 {
-                    break (est, decision, pass);
+                if !jump && (pass || last) {
+                    break Some((est, decision, pass));
                 }
                 step /= 10.0;
                 t.retried += 1;
             };
+            set(&mut store, &name, i, orig);
+            let Some((est, decision, pass)) = outcome else {
+                t.redrawn += 1;
+                continue;
+            };
             let (num, kink) = (est.value, est.kink);
             t.one_sided += usize::from(est.one_sided);
-            set(&mut store, &name, i, orig);
             match decision {
                 Decision::Relative => t.relative += 1,
                 Decision::Floor => t.floor += 1,

@@ -102,5 +102,11 @@ pub(crate) fn read_state<T: Float>(
 
 /// `grad`'s shape against its parameter's, before any update.
 pub(crate) fn check_shape<T: Float>(who: &str, name: &str, g: &ArrayD<T>, p: &ArrayD<T>) {
-    assert_eq!(g.shape(), p.shape(), "{who}: gradient of '{name}' has shape {:?}, parameter {:?}", g.shape(), p.shape());
+    assert_eq!(
+        g.shape(),
+        p.shape(),
+        "{who}: gradient of '{name}' has shape {:?}, parameter {:?}",
+        g.shape(),
+        p.shape()
+    );
 }

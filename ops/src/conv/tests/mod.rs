@@ -20,7 +20,7 @@ use proptest::prelude::*;
 
 use cases::*;
 use compare::*;
-use relu::*;
 use phase::*;
+use relu::*;
 use transposed::*;
 use winograd::*;

@@ -56,9 +56,9 @@ mod driver;
 mod f23;
 #[cfg(target_arch = "x86_64")]
 mod f43;
+pub mod s2;
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod scheme;
-pub mod s2;
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod transforms;
 #[cfg(target_arch = "x86_64")]

@@ -7,8 +7,8 @@ use std::mem::MaybeUninit;
 use super::f23::{input_chunk, out_lines};
 use super::scheme::Tiling;
 use super::transforms::{block_ld, BLOCK_CHANNELS, G};
-use crate::conv::lane_kernel::store_transposed;
 use crate::conv::geometry::Geom;
+use crate::conv::lane_kernel::store_transposed;
 use crate::conv::simd::{self, Isa, Kernel};
 use crate::parallel::{for_groups, Scratch, SharedMut};
 

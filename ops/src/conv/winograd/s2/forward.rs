@@ -25,12 +25,12 @@
 
 use std::mem::MaybeUninit;
 
-use crate::conv::geometry::Geom;
-use crate::conv::simd::{self, first, Isa, Kernel};
 use super::super::scheme::Tiling;
 use super::super::transforms::line_masks;
 use super::weight_grad::{Grad, GradState};
 use super::{run_with, weight_point, ChunkV, Product, Side};
+use crate::conv::geometry::Geom;
+use crate::conv::simd::{self, first, Isa, Kernel};
 
 /// Per axis: the input points each of the three sums `S0, S1, S2` adds.
 const SUMS: [&[usize]; 3] = [&[0, 1], &[2], &[3, 4]];
@@ -378,7 +378,8 @@ mod tests {
         let (e, w) = ([0.7f32, -1.3, 2.1, 0.4, -0.9], [0.5f32, -0.25, 1.5]);
         let p = [e[0] - e[2], e[1], e[2], e[4] - e[2], e[3]];
         let u = super::super::weight_points(w[0], w[1], w[2]);
-        let s: Vec<f32> = SUMS.iter().map(|ps| ps.iter().map(|&q| p[q] * u[super::super::FORWARD_WEIGHT[q]]).sum()).collect();
+        let s: Vec<f32> =
+            SUMS.iter().map(|ps| ps.iter().map(|&q| p[q] * u[super::super::FORWARD_WEIGHT[q]]).sum()).collect();
         let got = [s[0] + s[1], s[1] + s[2]];
         let want = [w[0] * e[0] + w[1] * e[1] + w[2] * e[2], w[0] * e[2] + w[1] * e[3] + w[2] * e[4]];
         for (g, w) in got.iter().zip(&want) {

@@ -19,11 +19,11 @@
 
 use std::mem::MaybeUninit;
 
-use crate::conv::geometry::Geom;
-use crate::conv::simd::{self, first, Isa, Kernel};
 use super::super::scheme::Tiling;
 use super::super::transforms::line_phases;
 use super::{run_with, Side};
+use crate::conv::geometry::Geom;
+use crate::conv::simd::{self, first, Isa, Kernel};
 
 /// Per axis: the input point each product reads (A, B, C, D = 0..4) and the weight point
 /// it multiplies (`w2, w0 + w2, w0, w1` = 0..4).

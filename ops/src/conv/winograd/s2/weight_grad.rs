@@ -12,11 +12,11 @@
 
 use std::mem::MaybeUninit;
 
+use super::super::scheme::Tiling;
+use super::{weight_point, ChunkV, Product};
 use crate::conv::geometry::Geom;
 use crate::conv::outer_kernel::{outer_gemm, padded};
 use crate::conv::simd::{self, first, Isa, Kernel};
-use super::super::scheme::Tiling;
-use super::{weight_point, ChunkV, Product};
 use crate::parallel::for_groups;
 
 /// The weight gradient's part of a pass: `dy [B, cout, out]` and the layout of `dU`.
