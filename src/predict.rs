@@ -13,7 +13,7 @@ use autograd::ParamStore;
 use models::Network;
 
 use crate::colormap;
-use trainer::data::dataset::{normalise, pad16, Entry};
+use trainer::data::dataset::{normalise, pad_to, Entry};
 use trainer::data::{image_io, pfm};
 
 /// An output format.
@@ -67,8 +67,8 @@ pub fn disparity_of(
     if l.dim() != r.dim() {
         return Err(format!("{} is {:?} but {} is {:?}", left.display(), l.dim(), right.display(), r.dim()));
     }
-    let (lp, top, pad_right) = pad16(&normalise(l));
-    let (rp, _, _) = pad16(&normalise(r));
+    let (lp, top, pad_right) = pad_to(&normalise(l), net.pad_rule());
+    let (rp, _, _) = pad_to(&normalise(r), net.pad_rule());
     let batch = trainer::data::loader::Batch {
         left: lp.insert_axis(Axis(0)),
         right: rp.insert_axis(Axis(0)),

@@ -79,6 +79,7 @@ fn our_checkpoint_round_trips_with_optimizer_state_and_metadata() {
         epoch: 2,
         step: 17,
         config: "{\"lr\":0.001}".into(),
+        act: None,
     };
     let path = tmp("run.safetensors");
     save(&path, &store, Some(&opt as &dyn Optimizer<f32>), &meta).unwrap();
@@ -138,8 +139,15 @@ fn published_psmnet_checkpoints_convert_with_zero_batch_counts() {
 #[test]
 fn non_finite_weights_fail_naming_the_tensor() {
     let (_, store) = Network::new::<f32>(Kind::GwcNetGc, &Preset::TINY, 16, 0);
-    let meta =
-        Meta { model: Kind::GwcNetGc, preset: "tiny".into(), maxdisp: 16, epoch: 1, step: 1, config: String::new() };
+    let meta = Meta {
+        model: Kind::GwcNetGc,
+        preset: "tiny".into(),
+        maxdisp: 16,
+        epoch: 1,
+        step: 1,
+        config: String::new(),
+        act: None,
+    };
     let path = tmp("nan.safetensors");
     let mut store = store;
     store.param_mut("classif3.2.weight").as_slice_mut().unwrap()[2] = f32::INFINITY;

@@ -143,7 +143,9 @@ fn train_rejects_bad_flags_by_name() {
 /// `scve train` for one tiny epoch (tiny preset, maxdisp 16, 32x64 crops, 4 synthetic
 /// pairs) into `out`, with `extra` flags.
 fn tiny_train(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
-    let mut args = vec!["train", "--preset", "tiny", "--maxdisp", "16", "--crop", "32x64", "--synthetic-train", "4"];
+    // PCW-Net's maxdisp is a multiple of 32
+    let maxdisp = if extra.iter().any(|a| a.starts_with("pcwnet")) { "32" } else { "16" };
+    let mut args = vec!["train", "--preset", "tiny", "--maxdisp", maxdisp, "--crop", "32x64", "--synthetic-train", "4"];
     args.extend(["--epochs", "1", "--out", out.to_str().unwrap()]);
     args.extend(extra);
     scve(&args)
@@ -230,10 +232,16 @@ fn psmnet_th_trains_then_evaluates_and_infers_from_the_checkpoint() {
     train_then_eval_and_infer("psmnet-th");
 }
 
-/// And through MobileStereoNet-2D-TH (depthwise convolutions, the interlaced volume).
+/// And through MobileStereoNet-2D-TH (depthwise convolutions, the interlaced volume) and
+/// PCW-Net-TH (its refinement; the 37x61 pair padded to its multiples of 32).
 #[test]
 fn msnet2d_th_trains_then_evaluates_and_infers_from_the_checkpoint() {
     train_then_eval_and_infer("msnet2d-th");
+}
+
+#[test]
+fn pcwnet_th_trains_then_evaluates_and_infers_from_the_checkpoint() {
+    train_then_eval_and_infer("pcwnet-th");
 }
 
 /// PSMNet's input limits are errors naming the size and the rule, before any work.

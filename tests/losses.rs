@@ -132,6 +132,7 @@ proptest! {
                 conf: v[8..12].iter().map(|c| c.sigmoid()).collect(),
                 conf_logit: v[8..12].to_vec(),
                 q: Some(v[12].softmax(1)),
+                init: None,
             };
             losses::total_loss(&cfg, &out, None, &v[13], &dgt).total
         };
@@ -208,4 +209,40 @@ fn conf_nll_from_logits_stays_finite_where_the_sigmoid_underflows() {
     let l = losses::conf_nll_logits(&x, &m);
     let grads = l.backward();
     assert!(l.item().is_finite() && grads.get(&x).unwrap().iter().all(|v| v.is_finite()));
+}
+
+/// A refinement stage's disparity (PCW-Net's sixth output: one disparity and weight more
+/// than the network has probability volumes) enters the regression term alone: the total
+/// grows by its weight times its SmoothL1 and by nothing else.
+#[test]
+fn a_refined_disparity_enters_the_regression_term_alone() {
+    let (b, d, h, w) = (1, 8, 16, 16);
+    let g = Graph::<f64>::new();
+    let c = |seed: u64, shape: &[usize]| g.constant(rand_arr(seed, shape));
+    let logits: Vec<Var<f64>> = (0..2).map(|i| c(i, &[b, d, h, w]).mul_scalar(3.0)).collect();
+    let disp: Vec<Var<f64>> = (0..3).map(|i| c(10 + i, &[b, h, w]).add_scalar(1.0).mul_scalar(3.0)).collect();
+    let conf: Vec<Var<f64>> = (0..2).map(|i| c(20 + i, &[b, h, w])).collect();
+    let q = g.constant(q_logits(30, b, h, w)).softmax(1);
+    let left = c(31, &[b, 3, h, w]);
+    let dgt = rand_arr(32, &[b, h, w]).mapv(|v| (v + 1.0) * 3.0);
+    let outputs = |n: usize| StereoOutputs {
+        disp: disp[..n].to_vec(),
+        logits: logits.clone(),
+        weights: [0.5, 1.0, 1.3][..n].to_vec(),
+        prob: logits.iter().map(|l| l.softmax(1)).collect(),
+        conf: conf.iter().map(|x| x.sigmoid()).collect(),
+        conf_logit: conf.clone(),
+        q: Some(q.clone()),
+        init: None,
+    };
+    let cfg = HeadConfig { cell: 8, ..HeadConfig::scve(d) };
+    let with = losses::total_loss(&cfg, &outputs(3), None, &left, &dgt);
+    let without = losses::total_loss(&cfg, &outputs(2), None, &left, &dgt);
+    let m = dgt.mapv(|v| if v > 0.0 && v < d as f64 { 1.0 } else { 0.0 });
+    let dm = g.constant(&dgt * &m);
+    let extra = 1.3 * losses::smooth_l1(&disp[2], &dm, &m).item();
+    approx::assert_relative_eq!(with.total.item(), without.total.item() + extra, max_relative = 1e-12);
+    for term in ["ce", "nll", "recon"] {
+        assert_eq!(with.get(term).map(|v| v.item()), without.get(term).map(|v| v.item()), "{term}");
+    }
 }

@@ -358,6 +358,11 @@ impl CostNet for MsNet2D {
         self.volume
     }
 
+    /// The volume's disparities at 1/4 need this width.
+    fn min_width(&self) -> usize {
+        4 * self.volume
+    }
+
     fn check_input(&self, batch: usize, h: usize, w: usize, train: bool) -> Result<(), String> {
         check_multiple_of_16(h, w)?;
         let values = batch * (h / 16) * (w / 16);

@@ -149,6 +149,15 @@ impl Visit for CheckInput {
     }
 }
 
+struct PadRule;
+
+impl Visit for PadRule {
+    type Out = (usize, usize);
+    fn visit<N: CostNet>(self, net: &N) -> (usize, usize) {
+        (net.input_multiple(), net.min_width())
+    }
+}
+
 struct StageWeights;
 
 impl Visit for StageWeights {
@@ -256,6 +265,15 @@ impl Network {
                 body.visit(CheckInput { batch, h, w, train }).map_err(|e| format!("{kind}: {e}"))
             }
             Inner::Spixel(_) => check_multiple_of_16(h, w).map_err(|e| format!("spixelnet: {e}")),
+        }
+    }
+
+    /// How an arbitrary input is padded for this network: sides to a multiple of `.0`,
+    /// the width to at least `.1` (16 and 0 but for PCW-Net's 32 and MSNet2D's volume width).
+    pub fn pad_rule(&self) -> (usize, usize) {
+        match &self.0 {
+            Inner::Stereo { body, .. } => body.visit(PadRule),
+            Inner::Spixel(_) => (16, 0),
         }
     }
 

@@ -316,6 +316,10 @@ impl CostNet for PcwNet {
         self.channels
     }
 
+    fn input_multiple(&self) -> usize {
+        32
+    }
+
     fn check_input(&self, batch: usize, h: usize, w: usize, train: bool) -> Result<(), String> {
         if h == 0 || w == 0 || !h.is_multiple_of(32) || !w.is_multiple_of(32) {
             return Err(format!(

@@ -51,6 +51,16 @@ pub trait CostNet {
         check_multiple_of_16(h, w)
     }
 
+    /// The padding an arbitrary input takes before inference: sides to a multiple of this
+    /// and the width to at least [`CostNet::min_width`].
+    fn input_multiple(&self) -> usize {
+        16
+    }
+
+    fn min_width(&self) -> usize {
+        0
+    }
+
     /// Full-resolution cost logits `[B, maxdisp, H, W]` of `left, right [B, 3, H, W]`: every
     /// stage in train mode, the last in eval. `excite` (when given) is applied to each
     /// aggregation output before its classification head.

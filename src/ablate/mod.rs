@@ -29,8 +29,9 @@ pub struct Row {
     pub columns: [bool; 4],
 }
 
-/// The rows, in the paper's order (the first six), then PSMNet without and with the head.
-pub const ROWS: [Row; 8] = [
+/// The rows, in the paper's order (the first six), then the other networks of Table 3
+/// without and with the head: PSMNet, MobileStereoNet-2D, PCW-Net.
+pub const ROWS: [Row; 12] = [
     Row { name: "gwcnet", model: "gwcnet-gc", ce: "none", recon: "none", columns: [false, false, false, false] },
     Row {
         name: "gwcnet+sce+recond",
@@ -45,6 +46,10 @@ pub const ROWS: [Row; 8] = [
     Row { name: "sgce+sce+recond", model: "scve", ce: "sce", recon: "disp", columns: [false, true, false, true] },
     Row { name: "psmnet", model: "psmnet", ce: "none", recon: "none", columns: [false, false, false, false] },
     Row { name: "psmnet-th", model: "psmnet-th", ce: "sce", recon: "disp", columns: [false, true, false, true] },
+    Row { name: "msnet2d", model: "msnet2d", ce: "none", recon: "none", columns: [false, false, false, false] },
+    Row { name: "msnet2d-th", model: "msnet2d-th", ce: "sce", recon: "disp", columns: [false, true, false, true] },
+    Row { name: "pcwnet", model: "pcwnet", ce: "none", recon: "none", columns: [false, false, false, false] },
+    Row { name: "pcwnet-th", model: "pcwnet-th", ce: "sce", recon: "disp", columns: [false, true, false, true] },
 ];
 
 /// Every row's name, comma-separated (for `--help`).

@@ -3,7 +3,7 @@
 //! main job (`scve train` with its defaults: SCVE small, batch 4, 64x128, maxdisp 64).
 //! The `psmnet` suite: the same for official PSMNet-TH at 256x512 (its pyramid pooling
 //! needs a 1/4 map of at least 64x64, and batch norm two values behind the 64x64 pool).
-//! The `table3` suite: MobileStereoNet-2D-TH at 128x256.
+//! The `table3` suite: MobileStereoNet-2D-TH and PCW-Net-TH at 128x256.
 
 use models::{Kind, Network, Preset};
 
@@ -86,6 +86,8 @@ pub fn table3_suite() -> Vec<Measurement> {
     [
         official("train_step_msnet2d_th", Kind::MsNet2DTh),
         infer_workload("infer_msnet2d_th", Kind::MsNet2DTh, (H, W), MAXDISP),
+        official("train_step_pcwnet_th", Kind::PcwNetTh),
+        infer_workload("infer_pcwnet_th", Kind::PcwNetTh, (H, W), MAXDISP),
     ]
     .into_iter()
     .flatten()

@@ -129,6 +129,10 @@ pub struct TrainFlags {
     /// Learning-rate schedule, GwcNet syntax "10,12,14,16:2" (default "6,7:2").
     #[arg(long)]
     pub lrepochs: Option<String>,
+    /// PCW-Net's activation: mish (default, as published) or relu (the published relu/
+    /// copy). Only pcwnet and pcwnet-th take it; checkpoints record it.
+    #[arg(long)]
+    pub act: Option<String>,
     /// Optimiser: adam (default; betas 0.9, 0.999, eps 1e-8, as GwcNet) or sgd (with
     /// --momentum).
     #[arg(long)]
@@ -208,6 +212,7 @@ impl From<TrainFlags> for TrainOptions {
             epochs,
             lr,
             lrepochs,
+            act,
             optimizer,
             momentum,
             seed,
@@ -246,6 +251,7 @@ impl From<TrainFlags> for TrainOptions {
             epochs,
             lr,
             lrepochs,
+            act,
             optimizer,
             momentum,
             seed,

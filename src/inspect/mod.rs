@@ -15,7 +15,7 @@ use autograd::ndarray::{s, Array2, Array3, Axis};
 use autograd::{Graph, ParamStore};
 use models::{Ctx, Network};
 
-use trainer::data::dataset::{normalise, pad16};
+use trainer::data::dataset::{normalise, pad_to};
 
 /// One model's view of a pair: its disparity, final-stage probabilities `[D, H, W]`,
 /// superpixel labels and confidences where it has the head (all unpadded).
@@ -38,9 +38,9 @@ pub fn view(
     r: &Array3<f32>,
     cell: usize,
 ) -> Result<ModelView, String> {
-    // pad16 pads on top and on the right: crops take rows from `top`, columns from 0
-    let (lp, top, _) = pad16(&normalise(l));
-    let (rp, _, _) = pad16(&normalise(r));
+    // the padding goes on top and on the right: crops take rows from `top`, columns from 0
+    let (lp, top, _) = pad_to(&normalise(l), net.pad_rule());
+    let (rp, _, _) = pad_to(&normalise(r), net.pad_rule());
     let (h, w) = (lp.dim().1, lp.dim().2);
     net.check_input(1, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", weights.display()))?;
     let g = Graph::<f32>::inference();

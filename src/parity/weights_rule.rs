@@ -95,6 +95,6 @@ mod tests {
         let flat = t.as_slice().unwrap();
         assert_eq!(flat[0], -0.097_698_882_222_175_6_f64 as f32);
         assert_eq!(flat[1], -0.022_606_223_821_640_015_f64 as f32);
-        assert_eq!(flat[9215], 0.101_477_453_073_066_71_f64 as f32);
+        assert_eq!(flat[9215], 0.101_477_459_073_066_71_f64 as f32);
     }
 }

@@ -22,6 +22,8 @@ pub struct Meta {
     pub step: usize,
     /// The run's configuration as JSON (empty for converted files).
     pub config: String,
+    /// PCW-Net's activation where it is not the published default (Mish).
+    pub act: Option<String>,
 }
 
 impl Meta {
@@ -35,6 +37,18 @@ impl Meta {
             ("step".into(), self.step.to_string()),
             ("config".into(), self.config.clone()),
         ])
+        .into_iter()
+        .chain(self.act.clone().map(|a| ("act".to_string(), a)))
+        .collect()
+    }
+
+    /// The preset this file's network was built at: its sizes and activation.
+    pub fn preset(&self) -> Result<Preset, String> {
+        let mut p: Preset = self.preset.parse()?;
+        if let Some(a) = &self.act {
+            p.act = Some(a.parse().map_err(|e| format!("metadata act: {e}"))?);
+        }
+        Ok(p)
     }
 
     /// Reads the metadata of a checkpoint file; `None` where a key is absent (a plain
@@ -50,6 +64,7 @@ impl Meta {
             epoch: num("epoch")?,
             step: num("step")?,
             config: m.get("config").cloned().unwrap_or_default(),
+            act: m.get("act").cloned(),
         }))
     }
 }
@@ -219,7 +234,15 @@ pub struct Converted {
 pub fn convert(src: &Path, out: &Path, kind: Kind, maxdisp: usize, key: Option<&str>) -> Result<Converted, String> {
     let (tensors, (format, stripped_prefix, filled_batch_counts)) = torch_state_dict(src, key)?;
     let preset = detect_preset(kind, maxdisp, &tensors, src)?;
-    let meta = Meta { model: kind, preset: preset.name.to_string(), maxdisp, epoch: 0, step: 0, config: String::new() };
+    let meta = Meta {
+        model: kind,
+        preset: preset.name.to_string(),
+        maxdisp,
+        epoch: 0,
+        step: 0,
+        config: String::new(),
+        act: None,
+    };
     let n = tensors.len();
     TensorFile { tensors, metadata: meta.to_map() }.write(out).map_err(|e| e.to_string())?;
     Ok(Converted { format, tensors: n, preset, stripped_prefix, filled_batch_counts })
@@ -266,7 +289,7 @@ pub fn load_network(
     }
     let kind = model.or(meta.as_ref().map(|m| m.model)).expect("checked");
     let maxdisp = maxdisp.or(meta.as_ref().map(|m| m.maxdisp)).expect("checked");
-    let preset = match meta.as_ref().map(|m| m.preset.parse::<Preset>()) {
+    let preset = match meta.as_ref().map(Meta::preset) {
         Some(Ok(p)) if model.is_none() => p,
         _ => detect_preset(kind, maxdisp, &tensors, path)?,
     };
@@ -279,6 +302,8 @@ pub fn load_network(
         epoch: 0,
         step: 0,
         config: String::new(),
+        act: None,
     });
-    Ok((net, store, Meta { model: kind, maxdisp, preset: preset.name.to_string(), ..meta }))
+    let act = preset.act.map(|a| a.name().to_string());
+    Ok((net, store, Meta { model: kind, maxdisp, preset: preset.name.to_string(), act, ..meta }))
 }

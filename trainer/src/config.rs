@@ -74,6 +74,9 @@ pub struct TrainOptions {
     pub lr: Option<f64>,
     /// Learning-rate schedule, GwcNet syntax "10,12,14,16:2" (default "6,7:2").
     pub lrepochs: Option<String>,
+    /// PCW-Net's activation: mish (default, as published) or relu.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub act: Option<String>,
     /// The optimiser: adam (default) or sgd.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub optimizer: Option<String>,
@@ -213,6 +216,7 @@ impl TrainOptions {
             epochs,
             lr,
             lrepochs,
+            act,
             optimizer,
             momentum,
             seed,
@@ -281,12 +285,18 @@ impl TrainConfig {
         // a real dataset defaults to the published configuration, synthetic data to a CPU one
         let dataset_name = o.dataset.as_deref().unwrap_or("synthetic");
         let real = dataset_name != "synthetic";
-        let preset: Preset = o
+        let mut preset: Preset = o
             .preset
             .as_deref()
             .unwrap_or(if real { "official" } else { "small" })
             .parse()
             .map_err(|e| bad("preset", e))?;
+        if let Some(act) = &o.act {
+            if !matches!(model, Kind::PcwNet | Kind::PcwNetTh) {
+                return Err(bad("act", format!("{act}: the activation is PCW-Net's choice, {model} has ReLU")));
+            }
+            preset.act = Some(act.parse().map_err(|e| bad("act", e))?);
+        }
         let maxdisp = o.maxdisp.unwrap_or(if real { 192 } else { 64 });
         if maxdisp == 0 || maxdisp % 16 != 0 {
             return Err(bad("maxdisp", format!("{maxdisp} is not a positive multiple of 16")));
@@ -432,6 +442,7 @@ impl TrainConfig {
             epochs: Some(self.epochs),
             lr: Some(self.lr),
             lrepochs: self.options.lrepochs.clone().or_else(|| Some("6,7:2".into())),
+            act: self.preset.act.map(|a| a.name().to_string()),
             // Adam, the default, is not written: the records of runs from before the choice
             // existed stay equal to a resume's
             optimizer: (self.optimizer != Choice::Adam).then(|| self.optimizer.name().to_string()),

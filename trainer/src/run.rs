@@ -269,6 +269,7 @@ pub fn run(
             epoch: epoch + 1,
             step,
             config: config_json.clone(),
+            act: cfg.preset.act.map(|a| a.name().to_string()),
         };
         // --save-freq: every N-th epoch and the last get a checkpoint
         if (epoch + 1) % cfg.save_freq == 0 || epoch + 1 == cfg.epochs {

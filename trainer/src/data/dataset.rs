@@ -221,8 +221,14 @@ pub fn crop3(img: &Array3<f32>, y0: usize, x0: usize, h: usize, w: usize) -> Arr
 /// Zero padding on top and right to multiples of 16 (after normalisation, as GwcNet's
 /// test-time transform); returns the padded image and the (top, right) pads.
 pub fn pad16(img: &Array3<f32>) -> (Array3<f32>, usize, usize) {
+    pad_to(img, (16, 0))
+}
+
+/// [`pad16`] for a network's own rule ([`models::Network::pad_rule`]): height and width
+/// padded to multiples of `multiple`, the width to at least `min_width`.
+pub fn pad_to(img: &Array3<f32>, (multiple, min_width): (usize, usize)) -> (Array3<f32>, usize, usize) {
     let (c, h, w) = img.dim();
-    let (ph, pw) = (h.div_ceil(16) * 16, w.div_ceil(16) * 16);
+    let (ph, pw) = (h.div_ceil(multiple) * multiple, w.max(min_width).div_ceil(multiple) * multiple);
     let mut out = Array3::zeros((c, ph, pw));
     out.slice_mut(s![.., ph - h.., ..w]).assign(img);
     (out, ph - h, pw - w)
