@@ -11,7 +11,7 @@ use crate::ctx::Ctx;
 use crate::init::Init;
 use crate::layers::{convbn_2d, convbn_3d, Act, Conv, ConvBn, ConvSpec};
 use crate::preset::Preset;
-use crate::stereo::{last_stage_weights, upsample_logits, CostNet, Excite};
+use crate::stereo::{excited, last_stage_weights, upsample_logits, CostNet, Excite};
 
 /// A residual block: `conv2(act(conv1(x))) + downsample(x)`.
 pub struct BasicBlock {
@@ -333,10 +333,7 @@ impl CostNet for GwcNet {
         let which = if c.train { 0..4 } else { 3..4 };
         which
             .map(|i| {
-                let stage = match excite {
-                    Some(e) => e(c, i, &stages[i]),
-                    None => stages[i].clone(),
-                };
+                let stage = excited(excite, c, i, &stages[i]);
                 self.head_logits(c, i, &stage, h, w)
             })
             .collect()

@@ -29,7 +29,7 @@ use crate::ctx::Ctx;
 use crate::init::Init;
 use crate::layers::{convbn_2d, Axes, BatchNorm, Conv, ConvBn, ConvSpec};
 use crate::preset::{MobileSizes, Preset};
-use crate::stereo::{check_multiple_of_16, CostNet, Excite, STAGE_WEIGHTS};
+use crate::stereo::{check_multiple_of_16, excited, CostNet, Excite, STAGE_WEIGHTS};
 
 /// A convbn without ReLU under `{name}.{i}` / `{name}.{i+1}` of a Sequential.
 fn seq_convbn<T: Float>(store: &mut ParamStore<T>, rng: &mut ChaCha8Rng, name: &str, i: usize, s: ConvSpec) -> ConvBn {
@@ -412,10 +412,7 @@ impl CostNet for MsNet2D {
         let first = if c.train { 0 } else { 3 };
         (first..4)
             .map(|i| {
-                let stage = match excite {
-                    Some(e) => e(c, i, &stages[i]),
-                    None => stages[i].clone(),
-                };
+                let stage = excited(excite, c, i, &stages[i]);
                 let (cb, conv) = &self.classif[i];
                 let h = cb.forward_relu(c, &stage);
                 let cost = conv.forward(c, &h);

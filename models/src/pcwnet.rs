@@ -33,7 +33,7 @@ use crate::gwcnet::{res_layer, run_layer, BasicBlock, Classif, Dres, FeatureExtr
 use crate::init::Init;
 use crate::layers::{convbn_2d, convbn_3d, Act, Conv, ConvBn, ConvSpec};
 use crate::preset::Preset;
-use crate::stereo::{CostNet, Excite};
+use crate::stereo::{excited, CostNet, Excite};
 
 /// Weights of the six supervised outputs (cost0, fused, out1, out2, out3, refined).
 pub const PCW_WEIGHTS: [f64; 6] = [0.5, 0.5, 0.5, 0.7, 1.0, 1.3];
@@ -378,10 +378,7 @@ impl CostNet for PcwNet {
         let first = if c.train { 0 } else { 4 };
         let logits = (first..5)
             .map(|i| {
-                let stage = match excite {
-                    Some(e) => e(c, i, &stages[i]),
-                    None => stages[i].clone(),
-                };
+                let stage = excited(excite, c, i, &stages[i]);
                 let cost = self.classif[i].forward(c, &stage);
                 ops::interpolate_trilinear(&cost.squeeze(1), [self.maxdisp, s[2], s[3]], true)
             })

@@ -19,7 +19,7 @@ use crate::gwcnet::{Classif, Dres, FeatureExtraction};
 use crate::init::Init;
 use crate::layers::{convbn_2d, convbn_3d, Conv, ConvBn, ConvSpec};
 use crate::preset::Preset;
-use crate::stereo::{check_multiple_of_16, last_stage_weights, upsample_logits, CostNet, Excite};
+use crate::stereo::{check_multiple_of_16, excited, last_stage_weights, upsample_logits, CostNet, Excite};
 
 /// PSMNet's hourglass: `forward(x, presqu, postsqu) -> (out, pre, post)`.
 struct Hourglass {
@@ -207,10 +207,7 @@ impl CostNet for PsmNet {
         let out3 = out3.add(&cost0);
         let mut costs: Vec<Var<T>> = Vec::with_capacity(3);
         for (i, out) in [out1, out2, out3].iter().enumerate() {
-            let stage = match excite {
-                Some(e) => e(c, i, out),
-                None => out.clone(),
-            };
+            let stage = excited(excite, c, i, out);
             let cost = self.classif[i].forward(c, &stage);
             let cost = match costs.last() {
                 Some(prev) => cost.add(prev),

@@ -32,6 +32,14 @@ pub fn last_stage_weights(n: usize) -> Vec<f64> {
 /// of the same shape (SCVE's SGCE, Eq. 1).
 pub type Excite<'e, T> = dyn Fn(&mut Ctx<'_, T>, usize, &Var<T>) -> Var<T> + 'e;
 
+/// Aggregation output `i` as its head sees it: through `excite` where one is given.
+pub fn excited<T: Float>(excite: Option<&Excite<'_, T>>, c: &mut Ctx<'_, T>, i: usize, stage: &Var<T>) -> Var<T> {
+    match excite {
+        Some(e) => e(c, i, stage),
+        None => stage.clone(),
+    }
+}
+
 /// A network that produces cost logits over disparities.
 pub trait CostNet {
     /// Disparities of the logits (`D` of `[B, D, H, W]`).
