@@ -65,6 +65,7 @@ pub trait CostNet {
         16
     }
 
+    /// The smallest input width the network takes (MSNet2D: its volume's disparities x 4).
     fn min_width(&self) -> usize {
         0
     }
