@@ -130,6 +130,12 @@ fn train_rejects_bad_flags_by_name() {
         (vec!["--term", "nope=1"], "unknown loss term 'nope' (known: regression, ce, nll, recon, smoothness)"),
         (vec!["--testlist", "val.txt"], "--testlist needs --dataset sceneflow, kitti or middlebury"),
         (vec!["--datapath", "/data", "--trainlist", "t.txt"], "--datapath needs --dataset"),
+        (
+            vec!["--model", "pcwnet", "--maxdisp", "48"],
+            "--maxdisp: pcwnet: maxdisp 48 is not a positive multiple of 32",
+        ),
+        (vec!["--act", "relu"], "--act: relu: the activation is PCW-Net's choice"),
+        (vec!["--model", "pcwnet", "--act", "gelu"], "--act: activation 'gelu' (mish or relu)"),
     ] {
         let mut a = vec!["train"];
         a.extend(args);

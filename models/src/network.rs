@@ -173,6 +173,25 @@ impl Kind {
         matches!(self.head(), Some(HeadKind::Head | HeadKind::HeadSgce))
     }
 
+    /// Whether the network can be built with `maxdisp`, with an error naming the rule:
+    /// a positive multiple of 16, and of 32 for PCW-Net (its volumes reach 1/32).
+    pub fn check_maxdisp(self, maxdisp: usize) -> Result<(), String> {
+        let step = if matches!(self, Kind::PcwNet | Kind::PcwNetTh) { 32 } else { 16 };
+        if self.is_stereo() && (maxdisp == 0 || !maxdisp.is_multiple_of(step)) {
+            return Err(format!("{self}: maxdisp {maxdisp} is not a positive multiple of {step}"));
+        }
+        Ok(())
+    }
+
+    /// The smallest maxdisp [`Kind::check_maxdisp`] accepts.
+    pub fn min_maxdisp(self) -> usize {
+        if matches!(self, Kind::PcwNet | Kind::PcwNetTh) {
+            32
+        } else {
+            16
+        }
+    }
+
     /// Whether it is a stereo network (takes a pair and a maxdisp).
     pub fn is_stereo(self) -> bool {
         self.head().is_some()

@@ -297,6 +297,10 @@ pub fn run_convert(a: ConvertArgs, quiet: bool) -> ExitCode {
         }
         (_, m) => m.unwrap_or(0),
     };
+    if let Err(e) = a.model.check_maxdisp(maxdisp) {
+        eprintln!("scve convert: --maxdisp: {e}");
+        return ExitCode::from(2);
+    }
     let spinner = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new_spinner() };
     spinner.set_message(format!("converting {}", a.ckpt.display()));
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -334,11 +338,19 @@ pub fn run_info(a: InfoArgs) -> ExitCode {
         println!("{} preset, maxdisp {}", a.preset, a.maxdisp);
         println!("{:<14} {:>12}", "network", "parameters");
         for &kind in models::Kind::ALL {
+            if let Err(e) = kind.check_maxdisp(a.maxdisp) {
+                println!("{:<14} {:>12}  ({e})", kind.name(), "-");
+                continue;
+            }
             let (_, store) = models::Network::new::<f32>(kind, &a.preset, a.maxdisp, 0);
             println!("{:<14} {:>12}", kind.name(), group_digits(store.num_parameters()));
         }
         return ExitCode::SUCCESS;
     };
+    if let Err(e) = model.check_maxdisp(a.maxdisp) {
+        eprintln!("scve info: --maxdisp: {e}");
+        return ExitCode::from(2);
+    }
     if model.is_stereo() && a.maxdisp % 16 != 0 || h % 16 != 0 || w % 16 != 0 || h == 0 || w == 0 {
         eprintln!("scve info: --maxdisp ({}) and --size ({h}x{w}) must be multiples of 16", a.maxdisp);
         return ExitCode::from(2);

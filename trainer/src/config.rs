@@ -301,6 +301,7 @@ impl TrainConfig {
         if maxdisp == 0 || maxdisp % 16 != 0 {
             return Err(bad("maxdisp", format!("{maxdisp} is not a positive multiple of 16")));
         }
+        model.check_maxdisp(maxdisp).map_err(|e| bad("maxdisp", e))?;
         let dataset: DatasetKind =
             o.dataset.as_deref().unwrap_or("synthetic").parse().map_err(|e| bad("dataset", e))?;
         let crop_s = o.crop.clone().unwrap_or_else(|| "64x128".into());

@@ -93,11 +93,12 @@ pub struct NetCheckConfig {
 }
 
 impl NetCheckConfig {
-    /// The defaults for a preset: maxdisp 16, 3 checks a tensor, and square images of the
+    /// The defaults for a preset: the smallest maxdisp (16; PCW-Net 32), 3 checks a tensor, and square images of the
     /// smallest size from 32 up on which no pool degenerates: half of it must be a valid
     /// input, so PSMNet's largest pyramid pool yields 2x2 values (64x64 for the tiny preset).
     pub fn new(kind: Kind, preset: Preset, seed: u64) -> Self {
-        let (net, _) = Network::new::<f32>(kind, &preset, 16, seed);
+        let maxdisp = kind.min_maxdisp();
+        let (net, _) = Network::new::<f32>(kind, &preset, maxdisp, seed);
         let mut size = 32;
         while net.check_input(1, size / 2, size / 2, false).is_err() && size < 4096 {
             size *= 2;
@@ -109,7 +110,7 @@ impl NetCheckConfig {
             per_tensor: 3,
             height: size,
             width: size,
-            maxdisp: 16,
+            maxdisp,
             step: 1e-4,
             min_step: 1e-6,
             corrupt: None,
