@@ -158,3 +158,52 @@ proptest! {
         }, &[a, b]);
     }
 }
+
+/// Mish's one-exponential form (`x n / (n + 2)`, `n = e^x (e^x + 2)`) against its
+/// definition `x tanh(softplus20(x))` and the derivative PyTorch's autograd takes through
+/// it: f64 to 1e-14 relative, f32 to a few ulps, from deep underflow to past the
+/// softplus threshold and at the special values (f32 flushes below e^-87.3, values
+/// under 1e-34).
+#[test]
+fn mish_equals_its_definition_in_f32_and_f64() {
+    use autograd::ndarray::{Array1, IxDyn};
+    let sp = |x: f64| if x > 20.0 { x } else { x.exp().ln_1p() };
+    let value = |x: f64| x * sp(x).tanh();
+    let grad = |x: f64| {
+        let (t, dsp) = (sp(x).tanh(), if x > 20.0 { 1.0 } else { 1.0 / (1.0 + (-x).exp()) });
+        t + x * (1.0 - t * t) * dsp
+    };
+    let mut xs: Vec<f64> = (-12_000..=12_000).map(|i| i as f64 / 100.0).collect();
+    xs.extend([0.0, -0.0, 1e-30, -1e-30, 20.0, 20.000_001, 19.999_999, 1e30, -1e30]);
+    let run = |xs: &[f64], f32_path: bool| -> (Vec<f64>, Vec<f64>) {
+        if f32_path {
+            let g = autograd::Graph::<f32>::new();
+            let x = g.param(Array1::from_iter(xs.iter().map(|&v| v as f32)).into_dyn());
+            let y = x.mish();
+            let d = y.sum_all().backward().get(&x).unwrap().clone();
+            (y.value().iter().map(|&v| v as f64).collect(), d.iter().map(|&v| v as f64).collect())
+        } else {
+            let g = autograd::Graph::<f64>::new();
+            let x = g.param(Array1::from(xs.to_vec()).into_shape_with_order(IxDyn(&[xs.len()])).unwrap());
+            let y = x.mish();
+            let d = y.sum_all().backward().get(&x).unwrap().clone();
+            (y.value().iter().copied().collect(), d.iter().copied().collect())
+        }
+    };
+    for (f32_path, rel, abs) in [(false, 1e-14, 1e-300), (true, 6e-7, 1e-34)] {
+        let (ys, ds) = run(&xs, f32_path);
+        for ((&x, &y), &d) in xs.iter().zip(&ys).zip(&ds) {
+            // the f32 path sees x rounded to f32
+            let x = if f32_path { x as f32 as f64 } else { x };
+            let (want, want_d) = (value(x), grad(x));
+            assert!((y - want).abs() <= rel * want.abs() + abs, "mish({x}) = {y}, want {want} (f32: {f32_path})");
+            // the derivative is a sum of two terms of order 1 with a zero near -1.19:
+            // its error is relative to the terms, not to the sum
+            assert!((d - want_d).abs() <= rel * 4.0 * want_d.abs().max(1.0) + abs, "mish'({x}) = {d}, want {want_d} (f32: {f32_path})");
+        }
+    }
+    let (y, _) = run(&[f64::NAN], false);
+    assert!(y[0].is_nan(), "NaN in, NaN out");
+    let (y, _) = run(&[f64::NAN], true);
+    assert!(y[0].is_nan(), "NaN in, NaN out (f32)");
+}

@@ -122,9 +122,10 @@ impl<T: Float> Var<T> {
     /// Mish, `x tanh(softplus(x))` (PCW-Net's activation), with PyTorch's softplus
     /// threshold: `softplus(x) = x` for `x > 20`, else `ln(1 + e^x)`. The derivative is
     /// the one PyTorch's autograd takes through that composition:
-    /// `tanh(sp) + x (1 - tanh(sp)^2) sp'`, `sp' = e^x / (e^x + 1)` (1 above 20).
+    /// `tanh(sp) + x (1 - tanh(sp)^2) sp'`, `sp' = e^x / (e^x + 1)` (1 above 20). Both are
+    /// computed from one exponential ([`mish_value`], [`mish_grad`]).
     pub fn mish(&self) -> Var<T> {
-        unary(self, "mish", From::Input, |v| v * softplus20(v).tanh(), mish_grad)
+        unary(self, "mish", From::Input, mish_value, mish_grad)
     }
 
     /// `x` for x > 0, `slope * x` otherwise (the gradient at 0 is `slope`, as PyTorch).
@@ -174,26 +175,39 @@ impl<T: Float> Var<T> {
     }
 }
 
-/// PyTorch's softplus with threshold 20: `x` above it, `ln(1 + e^x)` (as PyTorch computes
-/// it) at and below.
-fn softplus20<T: Float>(x: T) -> T {
-    if x > c::<T>(20.0) {
+/// Mish at `x` from one exponential: with `e = e^x` and `n = e (e + 2)`,
+/// `tanh(ln(1 + e)) = ((1 + e)^2 - 1) / ((1 + e)^2 + 1) = n / (n + 2)`, so
+/// `mish(x) = x n / (n + 2)` (no cancellation: every term is positive). Above the softplus
+/// threshold 20, `tanh(x)` rounds to 1 in f32 and f64, so `mish(x) = x`.
+#[inline(always)]
+fn mish_value<T: Float>(x: T) -> T {
+    let twenty = c::<T>(20.0);
+    // clamped, so that e^x cannot overflow on the branch-free path (NaN stays NaN: y is)
+    let e = x.min(twenty).exp_fast();
+    let n = e * (e + c(2.0));
+    let y = x * n / (n + c(2.0));
+    if x > twenty {
         x
     } else {
-        x.exp().ln_1p()
+        y
     }
 }
 
-/// The derivative of Mish at `x` (see [`Var::mish`]).
+/// The derivative of Mish at `x` (see [`Var::mish`]) from the same exponential: with
+/// `t = n / (n + 2)`, `1 - t^2 = 4 (1 + e)^2 / (n + 2)^2` and `sp' = e / (1 + e)`, so
+/// `mish'(x) = t + 4 x e (1 + e) / (n + 2)^2`; 1 above the threshold.
+#[inline(always)]
 fn mish_grad<T: Float>(x: T) -> T {
-    let th = softplus20(x).tanh();
-    let dsp = if x > c::<T>(20.0) {
+    let twenty = c::<T>(20.0);
+    let e = x.min(twenty).exp_fast();
+    let n = e * (e + c(2.0));
+    let d = n + c(2.0);
+    let g = n / d + c::<T>(4.0) * x * e * (e + T::one()) / (d * d);
+    if x > twenty {
         T::one()
     } else {
-        let z = x.exp();
-        z / (z + T::one())
-    };
-    th + x * (T::one() - th * th) * dsp
+        g
+    }
 }
 
 /// Sign with `sign(0) = 0`.
