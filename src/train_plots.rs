@@ -73,7 +73,7 @@ pub fn write(cfg: &TrainConfig, probe: Probe<'_>) -> Result<(), String> {
     if val.is_empty() {
         return Ok(());
     }
-    let b = trainer::data::loader::eval_batch(val, 0).map_err(|e| e.to_string())?;
+    let b = trainer::data::loader::eval_batch(val, 0, net.pad_rule()).map_err(|e| e.to_string())?;
     let cell = if cfg.model.has_superpixels() { cfg.head.cell } else { 0 };
     let (pred, labels) = trainer::step::predict_with_labels(net, store, &b, cell);
     let pred = pred.into_dimensionality::<Ix2>().expect("[H, W]");

@@ -47,7 +47,7 @@ fn infer_workload(name: &str, kind: Kind, (h, w): (usize, usize), maxdisp: usize
     }
     let (net, mut store) = Network::new::<f32>(kind, &Preset::OFFICIAL, maxdisp, 0);
     let ds = Dataset::synthetic(SynthConfig::new(h, w, maxdisp), 1, 5);
-    let batch = eval_batch(&ds, 0).expect("synthetic data");
+    let batch = eval_batch(&ds, 0, net.pad_rule()).expect("synthetic data");
     measure(name, None, || {
         std::hint::black_box(predict(&net, &mut store, &batch));
     })

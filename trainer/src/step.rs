@@ -141,7 +141,7 @@ pub fn evaluate<T: Float>(
     let mut out = Vec::with_capacity(ds.len());
     let mut i = 0;
     while i < ds.len() {
-        let b = crate::data::loader::eval_batch_of(ds, i, batch.max(1)).map_err(|e| e.to_string())?;
+        let b = crate::data::loader::eval_batch_of(ds, i, batch.max(1), net.pad_rule()).map_err(|e| e.to_string())?;
         let (n, h, w) = (b.names.len(), b.left.dim().2, b.left.dim().3);
         net.check_input(n, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", b.names[0]))?;
         for (k, pred) in predict_all(net, store, &b).into_iter().enumerate() {

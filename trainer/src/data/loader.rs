@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::augment::Augment;
-use super::dataset::{crop3, normalise, pad16, Dataset};
+use super::dataset::{crop3, normalise, pad_to, Dataset};
 use super::DataError;
 
 /// A batch: `left, right [B, 3, H, W]` (normalised), `disp [B, H, W]` (0 invalid).
@@ -111,24 +111,26 @@ pub fn train_batches_with(
     })
 }
 
-/// The evaluation batch of sample `i`: the full image, padded to multiples of 16.
-pub fn eval_batch(ds: &Dataset, i: usize) -> Result<Batch, DataError> {
+/// The evaluation batch of sample `i`: the full image, padded (top and right) by the
+/// network's rule `(multiple, min_width)` ([`models::Network::pad_rule`]: multiples of 16
+/// for most, 32 for PCW-Net).
+pub fn eval_batch(ds: &Dataset, i: usize, rule: (usize, usize)) -> Result<Batch, DataError> {
     let s = ds.get(i)?;
-    let (l, top, right) = pad16(&normalise(&s.left));
-    let (r, _, _) = pad16(&normalise(&s.right));
+    let (l, top, right) = pad_to(&normalise(&s.left), rule);
+    let (r, _, _) = pad_to(&normalise(&s.right), rule);
     Ok(assemble(vec![(l, r, s.disp, s.name)], (top, right)))
 }
 
 /// The evaluation batch that starts at sample `i`: up to `n` consecutive samples of one
 /// size (a sample of another size starts the next batch).
-pub fn eval_batch_of(ds: &Dataset, i: usize, n: usize) -> Result<Batch, DataError> {
-    let first = eval_batch(ds, i)?;
+pub fn eval_batch_of(ds: &Dataset, i: usize, n: usize, rule: (usize, usize)) -> Result<Batch, DataError> {
+    let first = eval_batch(ds, i, rule)?;
     if n <= 1 {
         return Ok(first);
     }
     let mut items = vec![unbatch(first)];
     for j in i + 1..(i + n).min(ds.len()) {
-        let b = eval_batch(ds, j)?;
+        let b = eval_batch(ds, j, rule)?;
         if b.left.dim() != (1, items[0].0.dim().0, items[0].0.dim().1, items[0].0.dim().2) || b.pad != items[0].4 {
             break;
         }
