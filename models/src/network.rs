@@ -53,6 +53,22 @@ macro_rules! networks {
                 }
             }
 
+            /// maxdisp must be a positive multiple of this ([`CostNet::MAXDISP_MULTIPLE`]).
+            pub fn maxdisp_multiple(self) -> usize {
+                match self {
+                    Kind::SpixelNet => 16,
+                    $(Kind::$kind => <$net as CostNet>::MAXDISP_MULTIPLE,)+
+                }
+            }
+
+            /// Whether `--act` applies ([`CostNet::CHOOSES_ACT`]).
+            pub fn chooses_act(self) -> bool {
+                match self {
+                    Kind::SpixelNet => false,
+                    $(Kind::$kind => <$net as CostNet>::CHOOSES_ACT,)+
+                }
+            }
+
             /// What the network carries after its logits (`None` for SpixelNet).
             pub fn head(self) -> Option<HeadKind> {
                 match self {
@@ -174,9 +190,9 @@ impl Kind {
     }
 
     /// Whether the network can be built with `maxdisp`, with an error naming the rule:
-    /// a positive multiple of 16, and of 32 for PCW-Net (its volumes reach 1/32).
+    /// a positive multiple of [`Kind::maxdisp_multiple`] (16; 32 for PCW-Net).
     pub fn check_maxdisp(self, maxdisp: usize) -> Result<(), String> {
-        let step = if matches!(self, Kind::PcwNet | Kind::PcwNetTh) { 32 } else { 16 };
+        let step = self.maxdisp_multiple();
         if self.is_stereo() && (maxdisp == 0 || !maxdisp.is_multiple_of(step)) {
             return Err(format!("{self}: maxdisp {maxdisp} is not a positive multiple of {step}"));
         }
@@ -185,11 +201,7 @@ impl Kind {
 
     /// The smallest maxdisp [`Kind::check_maxdisp`] accepts.
     pub fn min_maxdisp(self) -> usize {
-        if matches!(self, Kind::PcwNet | Kind::PcwNetTh) {
-            32
-        } else {
-            16
-        }
+        self.maxdisp_multiple()
     }
 
     /// Whether it is a stereo network (takes a pair and a maxdisp).

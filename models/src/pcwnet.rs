@@ -289,6 +289,9 @@ impl PcwNet {
 }
 
 impl CostNet for PcwNet {
+    const MAXDISP_MULTIPLE: usize = 32;
+    const CHOOSES_ACT: bool = true;
+
     fn maxdisp(&self) -> usize {
         self.maxdisp
     }

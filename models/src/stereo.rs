@@ -42,6 +42,13 @@ pub fn excited<T: Float>(excite: Option<&Excite<'_, T>>, c: &mut Ctx<'_, T>, i: 
 
 /// A network that produces cost logits over disparities.
 pub trait CostNet {
+    /// maxdisp must be a positive multiple of this (PCW-Net's volumes reach 1/32).
+    const MAXDISP_MULTIPLE: usize = 16;
+
+    /// Whether the activation is the user's choice ([`crate::Preset::act`]: PCW-Net's Mish
+    /// or ReLU); the other networks have theirs fixed.
+    const CHOOSES_ACT: bool = false;
+
     /// Disparities of the logits (`D` of `[B, D, H, W]`).
     fn maxdisp(&self) -> usize;
 

@@ -292,7 +292,7 @@ impl TrainConfig {
             .parse()
             .map_err(|e| bad("preset", e))?;
         if let Some(act) = &o.act {
-            if !matches!(model, Kind::PcwNet | Kind::PcwNetTh) {
+            if !model.chooses_act() {
                 return Err(bad("act", format!("{act}: the activation is PCW-Net's choice, {model} has ReLU")));
             }
             preset.act = Some(act.parse().map_err(|e| bad("act", e))?);
