@@ -101,3 +101,61 @@ fn a_wrong_gradient_in_psmnet_th_fails() {
     let name = "classif3.2.weight";
     assert_caught(&corrupted(Kind::PsmNetTh, 0, name, 1.5, &[]), name);
 }
+
+/// The tensors a Table 3 network's check covers in the suite (the whole check takes
+/// minutes; `scve gradcheck` runs it, docs/testing.md records it): every tensor of the
+/// first feature stage, where steps change top-k sets most often and the gradients are
+/// largest, the tensors named by `always`, and every `every`-th of the rest in name order.
+fn sampled(kind: Kind, always: &[&str], every: usize) -> Vec<String> {
+    let cfg = NetCheckConfig::new(kind, Preset::TINY, 0);
+    let (_, store) = models::Network::new::<f32>(kind, &cfg.preset, cfg.maxdisp, 0);
+    let names = store.param_names();
+    let picked: Vec<String> = names
+        .iter()
+        .enumerate()
+        .filter(|(k, n)| n.contains("firstconv") || always.iter().any(|a| n.starts_with(a)) || k % every == 0)
+        .map(|(_, n)| n.clone())
+        .collect();
+    assert!(picked.len() * 3 < names.len(), "{kind}: a sample, not the whole network ({} of {})", picked.len(), names.len());
+    picked
+}
+
+fn assert_passes(kind: Kind, only: Vec<String>) -> NetCheckReport {
+    let mut cfg = NetCheckConfig::new(kind, Preset::TINY, 0);
+    cfg.only = only;
+    let report = run(&cfg, |_| {});
+    assert!(report.passed(), "{kind}: {}", report.summary().join("\n"));
+    assert_eq!(report.tensors.len(), cfg.only.len());
+    assert!(report.relative() * 2 > report.decided() + report.undecided(), "{}", report.summary().join("\n"));
+    report
+}
+
+/// MobileStereoNet-2D with the head (32x32, maxdisp 16): the depthwise trunk, the
+/// interlaced volume's matcher, the 2-D aggregation and the head's branches.
+#[test]
+fn msnet2d_th_gradients_match_finite_differences() {
+    let only = sampled(Kind::MsNet2DTh, &["conv3d.", "feature_extraction.layer1.0."], 7);
+    assert_passes(Kind::MsNet2DTh, only);
+}
+
+/// PCW-Net with the head (64x64, maxdisp 32, so that batch norm has 2x2 values behind
+/// the 1/32 scale): the trunk, the four volumes' fusion, the refinement at full resolution.
+#[test]
+fn pcwnet_th_gradients_match_finite_differences() {
+    let cfg = NetCheckConfig::new(Kind::PcwNetTh, Preset::TINY, 0);
+    assert_eq!((cfg.height, cfg.maxdisp), (64, 32));
+    let only = sampled(Kind::PcwNetTh, &["dispupsample.", "refinenet3.conv8", "refinenet3.conv1."], 11);
+    assert_passes(Kind::PcwNetTh, only);
+}
+
+#[test]
+fn a_wrong_gradient_in_msnet2d_th_depthwise_trunk_fails() {
+    let name = "feature_extraction.layer1.0.conv1.3.weight";
+    assert_caught(&corrupted(Kind::MsNet2DTh, 0, name, 1.02, &["feature_extraction.layer1.0.conv1.0.weight"]), name);
+}
+
+#[test]
+fn a_wrong_gradient_in_pcwnet_th_refinement_fails() {
+    let name = "refinenet3.conv8.weight";
+    assert_caught(&corrupted(Kind::PcwNetTh, 0, name, -1.0, &["dispupsample.0.0.weight"]), name);
+}

@@ -147,6 +147,14 @@ pub struct GradcheckArgs {
     /// a valid input too).
     #[arg(long, value_parser = parse_size)]
     size: Option<(usize, usize)>,
+    /// Check only this parameter tensor (repeatable; the names of the checkpoint keys, as the
+    /// full check prints them).
+    #[arg(long = "tensor", value_name = "NAME")]
+    tensors: Vec<String>,
+    /// Print every evaluation to stderr: each element's step, estimate, decision, and the
+    /// kink or top-k change it met.
+    #[arg(long)]
+    trace: bool,
 }
 
 #[derive(Args)]
@@ -269,6 +277,7 @@ pub fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
     }
     let mut cfg = NetCheckConfig::new(a.model, a.preset.clone(), a.seed);
     cfg.per_tensor = a.per_tensor.max(3);
+    cfg.trace = a.trace;
     if let Some((h, w)) = a.size {
         let (net, _) = models::Network::new::<f32>(a.model, &a.preset, cfg.maxdisp, a.seed);
         if let Err(e) = net.check_input(1, h, w, true) {
@@ -276,6 +285,16 @@ pub fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
             return ExitCode::from(2);
         }
         (cfg.height, cfg.width) = (h, w);
+    }
+    if !a.tensors.is_empty() {
+        let (_, store) = models::Network::new::<f32>(a.model, &a.preset, cfg.maxdisp, a.seed);
+        let names = store.param_names();
+        if let Some(bad) = a.tensors.iter().find(|t| !names.contains(t)) {
+            let near: Vec<&String> = names.iter().filter(|n| n.starts_with(bad.split('.').next().unwrap_or(""))).take(8).collect();
+            eprintln!("scve gradcheck: --tensor {bad}: {} ({}) has no such parameter; some it has: {near:?}", a.model, a.preset);
+            return ExitCode::from(2);
+        }
+        cfg.only = a.tensors;
     }
     println!("{}", cfg.header());
     let report = run(&cfg, |t| println!("{}", t.line()));

@@ -24,7 +24,11 @@
 //! whose smallest step still changes one is redrawn (counted). When one side crossed, the
 //! estimate comes from the other side alone (one-sided Richardson, all its points in the
 //! base point's smooth piece, so a miss there is a real miss). A miss is retried with a
-//! 10x smaller step, down to 1e-6. A miss that remains is allowed only when both sides
+//! 10x smaller step, down to 1e-6 (and further, to 1e-8 at most, for a gradient large enough
+//! that the relative rule can still decide it there). An element both of whose
+//! gradients lie below the first step's floor is retried with 10x larger steps, up to
+//! 1e-2, while they cross no kink and their two central differences agree (counted as
+//! widened). A miss that remains is allowed only when both sides
 //! crossed a kink; each is listed, at most 1% of the decided checks. Any other miss fails
 //! the check.
 //!
@@ -59,6 +63,11 @@ pub const KINK_SHARE: f64 = 0.01;
 /// A tensor whose largest backprop |gradient| is below this many ulps of the network's
 /// largest is zero by construction (when no candidate is decided either).
 pub const ZERO_ULPS: f64 = 64.0;
+/// The smallest step ever taken: `orig + h` rounds to within `eps |orig|` of itself, a
+/// relative error of the step below 1e-7 for parameters up to 4 in size.
+pub const STEP_LIMIT: f64 = 1e-8;
+/// The largest step an element too flat for the first step's floor is widened to.
+pub const MAX_STEP: f64 = 1e-2;
 /// Candidates drawn per wanted check.
 const POOL_FACTOR: usize = 8;
 
@@ -85,11 +94,15 @@ pub struct NetCheckConfig {
     pub maxdisp: usize,
     /// The larger Richardson step `h` tried first.
     pub step: f64,
-    /// The smallest step a kink makes the check retry with.
+    /// The smallest step a kink makes the check retry with (a large gradient may go below
+    /// it, see the module doc).
     pub min_step: f64,
     pub corrupt: Option<Corruption>,
     /// Check only these tensors (all when empty).
     pub only: Vec<String>,
+    /// Print every evaluation of every element to stderr (step, estimate, decision, the
+    /// kink or top-k change it met): what a miss or a redraw came from.
+    pub trace: bool,
 }
 
 impl NetCheckConfig {
@@ -115,6 +128,7 @@ impl NetCheckConfig {
             min_step: 1e-6,
             corrupt: None,
             only: Vec::new(),
+            trace: false,
         }
     }
 }
@@ -156,6 +170,8 @@ pub struct TensorCheck {
     pub one_sided: usize,
     /// Elements redrawn because even the smallest step changed a top-k selection.
     pub redrawn: usize,
+    /// Elements undecided at the first step and decided at a wider one.
+    pub widened: usize,
     /// Decided misses away from any detected kink: each fails the check.
     pub misses: usize,
     pub kink_misses: Vec<KinkMiss>,
@@ -228,6 +244,9 @@ impl NetCheckReport {
     }
     pub fn redrawn(&self) -> usize {
         self.sum(|t| t.redrawn)
+    }
+    pub fn widened(&self) -> usize {
+        self.sum(|t| t.widened)
     }
     pub fn worst(&self) -> f64 {
         self.tensors.iter().map(|t| t.worst).fold(0.0, f64::max)
@@ -321,6 +340,30 @@ fn topk_changed(base: &[KinkEntry], other: &[KinkEntry]) -> bool {
     base.len() != other.len() || base.iter().zip(other).any(|(b, o)| b != o && b.0.starts_with("topk"))
 }
 
+/// The losses at `orig + step, orig - step, orig + step/2, orig - step/2` of element `i`
+/// of parameter `name`, the kink each crossed, and whether any changed a top-k set.
+#[allow(clippy::type_complexity)]
+fn probe(
+    net: &Network,
+    store: &mut ParamStore<f64>,
+    pb: &Problem,
+    base_record: &[KinkEntry],
+    (name, i, orig): (&str, usize, f64),
+    step: f64,
+) -> ([f64; 4], [Option<(usize, &'static str)>; 4], bool) {
+    let mut f = [0.0; 4];
+    let mut crossed = [None; 4];
+    let mut jump = false;
+    for (slot, delta) in [step, -step, step / 2.0, -step / 2.0].into_iter().enumerate() {
+        set(store, name, i, orig + delta);
+        let (v, record) = value(net, store, pb);
+        f[slot] = v;
+        crossed[slot] = first_change(base_record, &record);
+        jump |= topk_changed(base_record, &record);
+    }
+    (f, crossed, jump)
+}
+
 /// Sets element `i` of parameter `name`.
 fn set(store: &mut ParamStore<f64>, name: &str, i: usize, v: f64) {
     store.param_mut(name).as_slice_mut().expect("contiguous")[i] = v;
@@ -401,31 +444,63 @@ pub fn run(cfg: &NetCheckConfig, mut progress: impl FnMut(&TensorCheck)) -> NetC
             let orig = store.param(&name).as_slice().expect("contiguous")[i];
             let a = grad[i];
             // the largest step that decides the element: a miss is retried with a 10x
-            // smaller step, down to `min_step`
+            // smaller step, down to `min_step`, or for a large gradient further, while the
+            // relative rule can still decide its central estimate (a one-sided one is then
+            // decided by a floor below 3 REL_TOL |a|)
+            // (an early layer whose every step of 1e-6 changes a top-k set); never below
+            // `STEP_LIMIT`, where the rounding of `orig + step` would blur the step itself
+            let smallest = cfg.min_step.min(CENTRAL_GAIN * rounding / (REL_TOL * a.abs())).max(STEP_LIMIT);
             let mut step = cfg.step;
-            let outcome = loop {
-                let mut f = [0.0; 4];
-                let mut crossed = [None; 4];
-                let mut jump = false;
-                for (slot, delta) in [step, -step, step / 2.0, -step / 2.0].into_iter().enumerate() {
-                    set(&mut store, &name, i, orig + delta);
-                    let (v, record) = value(&net, &mut store, &pb);
-                    f[slot] = v;
-                    crossed[slot] = first_change(&base_record, &record);
-                    jump |= topk_changed(&base_record, &record);
+            let trace = |step: f64, est: &Estimate, decision: Decision, pass: bool, kink: &str, jump: bool| {
+                if cfg.trace {
+                    eprintln!(
+                        "{name}[{i}] step {step:.0e}: backprop {a:.9e} estimate {:.9e} ({decision:?}, {}){}{}{}",
+                        est.value,
+                        if pass { "pass" } else { "miss" },
+                        if est.one_sided { ", one-sided" } else { "" },
+                        if kink.is_empty() { String::new() } else { format!(", crossed {kink}") },
+                        if jump { ", top-k changed" } else { "" },
+                    );
                 }
-                let last = step / 10.0 < cfg.min_step * 0.999;
+            };
+            let mut outcome = loop {
+                let (f, crossed, jump) = probe(&net, &mut store, &pb, &base_record, (&name, i, orig), step);
+                let last = step / 10.0 < smallest * 0.999;
                 if jump && last {
                     break None;
                 }
                 let est = estimate(f, crossed, base_loss, step, rounding);
                 let (decision, pass) = decide(a, est.value, est.floor);
+                trace(step, &est, decision, pass, crossed.iter().flatten().next().map_or("", |k| k.1), jump);
                 if !jump && (pass || last) {
                     break Some((est, decision, pass));
                 }
                 step /= 10.0;
                 t.retried += 1;
             };
+            // an element too flat for the first step's floor: larger steps lower the floor,
+            // taken while they stay in the base point's smooth piece (no kink, no top-k
+            // change) and the two central differences agree to the tolerance (or the
+            // floor), so that the truncation error cannot decide it
+            if matches!(outcome, Some((_, Decision::Undecided, _))) && step == cfg.step {
+                while step * 10.0 <= MAX_STEP * 1.001 {
+                    step *= 10.0;
+                    let (f, crossed, jump) = probe(&net, &mut store, &pb, &base_record, (&name, i, orig), step);
+                    let (wide, narrow) = ((f[0] - f[1]) / (2.0 * step), (f[2] - f[3]) / step);
+                    let est = estimate(f, crossed, base_loss, step, rounding);
+                    let agree = (wide - narrow).abs() <= (REL_TOL * wide.abs().max(narrow.abs())).max(est.floor);
+                    if jump || crossed.iter().any(Option::is_some) || !agree {
+                        break;
+                    }
+                    let (decision, pass) = decide(a, est.value, est.floor);
+                    trace(step, &est, decision, pass, "", false);
+                    if decision != Decision::Undecided {
+                        t.widened += 1;
+                        outcome = Some((est, decision, pass));
+                        break;
+                    }
+                }
+            }
             set(&mut store, &name, i, orig);
             let Some((est, decision, pass)) = outcome else {
                 t.redrawn += 1;

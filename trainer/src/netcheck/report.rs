@@ -64,7 +64,7 @@ impl NetCheckReport {
             "{verdict}: loss {:.6}, {} tensors, {} decided checks ({} by the relative rule 1e-5, {} by the noise floor \
              {:.1e}), {} undecided (both gradients below the floor), {} misses away from kinks (allowed 0), {} at \
              kinks (allowed {}; {} estimates one-sided beside a kink, {} retries with a smaller step), {} redrawn \
-             for a top-k change, {} tensors short of decided checks, worst rel {:.2e}",
+             for a top-k change, {} decided at a wider step, {} tensors short of decided checks, worst rel {:.2e}",
             self.loss,
             self.tensors.len(),
             self.decided(),
@@ -78,6 +78,7 @@ impl NetCheckReport {
             self.one_sided(),
             self.retried(),
             self.redrawn(),
+            self.widened(),
             self.uncovered().len(),
             self.worst()
         ));
