@@ -1,6 +1,6 @@
 //! The `conv` suite: forward plus input and weight gradients of the convolutions that
 //! dominate training, in f32 (sizes as in GwcNet's 3-D aggregation and 2-D features, a
-//! strided and a 1x1 2-D convolution); and
+//! strided and a 1x1 2-D convolution, PCW-Net's dilated full-resolution refinement); and
 //! the 3-D forward alone, by Winograd (the default), by the direct tile kernel, and by the
 //! general GEMM (rates count the direct convolution's multiply-adds throughout).
 
@@ -77,6 +77,22 @@ fn fwd3d(name: &str, winograd: bool, kernel: bool) -> Option<Measurement> {
     }
 }
 
+/// Times the forward `conv2d` (3x3, stride 1, padding = dilation) of PCW-Net's full-resolution
+/// refinement at 128x256: `[1, cin, 128, 256]` to `cout` channels.
+fn fwd2d(name: &str, cin: usize, cout: usize, dil: usize) -> Option<Measurement> {
+    if !super::wanted(name) {
+        return None;
+    }
+    let (xs, ws) = ([1, cin, 128, 256], [cout, cin, 3, 3]);
+    let (x, w) = (random(&xs, 1), random(&ws, 2));
+    let macs = 128 * 256 * ws.iter().product::<usize>();
+    measure(name, Some(2.0 * macs as f64), || {
+        let g = Graph::<f32>::inference();
+        let y = ops::conv2d(&g.constant_shared(x.clone()), &g.constant_shared(w.clone()), None, [1; 2], [dil; 2], [dil; 2]);
+        std::hint::black_box(y.len());
+    })
+}
+
 pub fn suite() -> Vec<Measurement> {
     [
         fwd3d("conv3d_fwd", true, true),
@@ -98,6 +114,13 @@ pub fn suite() -> Vec<Measurement> {
         }),
         fwd_bwd("conv2d_1x1_fwd_bwd", &[1, 128, 64, 128], &[32, 128, 1, 1], |x, w| {
             ops::conv2d(x, w, None, [1; 2], [0; 2], [1; 2])
+        }),
+        // PCW-Net's refinement: full resolution, dilations 1 to 16
+        fwd2d("conv2d_refine_fwd", 146, 128, 1),
+        fwd2d("conv2d_refine_dil4_fwd", 128, 128, 4),
+        fwd2d("conv2d_refine_dil16_fwd", 96, 64, 16),
+        fwd_bwd("conv2d_refine_dil2_fwd_bwd", &[1, 128, 128, 256], &[128, 128, 3, 3], |x, w| {
+            ops::conv2d(x, w, None, [1; 2], [2; 2], [2; 2])
         }),
     ]
     .into_iter()

@@ -16,8 +16,8 @@
 //! f32 on AVX-512 or AVX2 (`simd/`) the passes skip im2col and col2im, on the kernel that
 //! `plan.rs` picks (its table says which runs for which shape and pass): Winograd
 //! (`winograd/`), dilated Winograd (`dilated.rs`), the stride-2
-//! Winograd (`winograd/s2/`), the lane kernel (`lanes.rs`) or the phase kernels
-//! (`phase.rs`); the general path's tiles then still run on the tile kernel
+//! Winograd (`winograd/s2/`), the lane kernel (`lanes.rs`), the phase kernels
+//! (`phase.rs`) or, for few output positions, whole-batch GEMMs (`gemm.rs`); the general path's tiles then still run on the tile kernel
 //! (`kernel.rs`). This file matches on the plan.
 
 use autograd::ndarray::{ArrayView2, ArrayViewMut2, ShapeBuilder};
@@ -140,6 +140,7 @@ fn forward_on(route: Route, g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: 
         Route::WinogradS2 => super::winograd::s2::forward(g, batch, x, w, bias, false),
         Route::Lanes => super::lanes::forward(g, batch, x, w, bias),
         Route::Phase => super::phase::forward(g, batch, x, w, bias),
+        Route::Gemm => super::gemm::forward(g, batch, x, w, bias),
         Route::Tiles => return None,
     })
 }
@@ -287,6 +288,7 @@ fn weight_grad_fast<T: Float>(g: &Geom, batch: usize, x: &[T], dy: &[T]) -> Opti
         Route::WinogradS2 => super::winograd::s2::weight_grad(g, batch, x32, dy32),
         Route::Lanes => super::lanes::weight_grad(g, batch, x32, dy32),
         Route::Phase => super::phase::weight_grad(g, batch, x32, dy32),
+        Route::Gemm => super::gemm::weight_grad(g, batch, x32, dy32),
         Route::Tiles => return None,
     }))
 }
@@ -303,6 +305,7 @@ fn input_grad_fast<T: Float>(g: &Geom, batch: usize, w: &[T], dy: &[T]) -> Optio
     let route = match plan(g, Pass::InputGrad, Dtype::F32, Isa::here()) {
         Plan::Run(Route::WinogradS2) => return Some(into_t(super::winograd::s2::input_grad(g, batch, w32, dy32))),
         Plan::Run(Route::Phase) => return Some(into_t(super::phase::input_grad(g, batch, w32, dy32))),
+        Plan::Run(Route::Gemm) => return Some(into_t(super::gemm::input_grad(g, batch, w32, dy32))),
         Plan::Flipped(route) => route,
         _ => return None,
     };

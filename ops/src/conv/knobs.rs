@@ -21,6 +21,8 @@ pub struct Knobs {
     pub lanes: bool,
     /// The phase kernels (and the lane kernel, which needs them).
     pub phase: bool,
+    /// The whole-batch GEMMs for few output positions.
+    pub gemm: bool,
     /// Every 3x3x3 Winograd forward on F(2x4x4, 3x3x3), whatever its shape.
     pub f244_forced: bool,
     /// One sign of Winograd's `A^T` (and `A`) flipped.
@@ -39,6 +41,7 @@ impl Knobs {
         winograd_s2: true,
         lanes: true,
         phase: true,
+        gemm: true,
         f244_forced: false,
         broken_winograd: false,
         broken_winograd_s2: false,

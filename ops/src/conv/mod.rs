@@ -13,9 +13,10 @@
 //! on AVX-512 or AVX2 (`simd/`): Winograd F(2x2x2, 3x3x3), F(2x4x4, 3x3x3), F(2x2, 3x3)
 //! and F(4x4, 3x3) (`winograd/`; which of them by [`Accuracy`] and
 //! shape), dilated Winograd on the input's phases (`dilated.rs`), the stride-2 Winograd
-//! (`winograd/s2/`), the lane kernel (`lanes.rs`, `lane_kernel.rs`) and the phase kernels
+//! (`winograd/s2/`), the lane kernel (`lanes.rs`, `lane_kernel.rs`), the phase kernels
 //! (`phase.rs`, on the tile kernel `kernel.rs`, the dot kernel `dot_kernel.rs` and the
-//! outer-product kernel `outer_kernel.rs`). The test switches (routes off, the broken
+//! outer-product kernel `outer_kernel.rs`) and whole-batch GEMMs for few output positions
+//! (`gemm.rs`). The test switches (routes off, the broken
 //! variants) are `knobs.rs`, behind the `test-hooks` feature.
 
 mod depthwise;
@@ -23,6 +24,8 @@ mod depthwise;
 mod dilated;
 mod dot_kernel;
 mod engine;
+#[cfg(target_arch = "x86_64")]
+mod gemm;
 pub mod geometry;
 mod grouped;
 mod im2col;

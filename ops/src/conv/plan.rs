@@ -7,6 +7,7 @@
 //!
 //! | route | forward (and forward + ReLU) | input gradient | weight gradient |
 //! |---|---|---|---|
+//! | [`Route::Gemm`] | at most 128 output positions an image and `cin cout >= 128^2`, any kernel | strided: the same; stride 1: (flipped forward) | as the forward |
 //! | [`Route::Winograd`] | stride 1, dilation 1, 3x3x3 or 1x3x3, `cin >= 4` | stride 1: the forward of the flipped kernel on the transposed geometry, so this row with `cout >= 4` | stride 1, dilation 1, 3x3x3 or 1x3x3 |
 //! | [`Route::Dilated`] | stride 1, dilation above 1, 3x3x3 or 1x3x3 | (flipped forward) | as the forward |
 //! | [`Route::WinogradS2`] | 3x3x3, stride 2, padding 1, dilation 1, `min(cin, cout) >= 8`, `cout >= 64`, 31 output columns or more | the same shape without the last two conditions | as the forward |
@@ -76,6 +77,8 @@ pub enum Route {
     Lanes,
     /// The phase kernels (`phase.rs`).
     Phase,
+    /// Whole-batch GEMMs split by rows, for few output positions (`gemm.rs`).
+    Gemm,
 }
 
 /// The decision for one pass.
@@ -114,7 +117,9 @@ pub fn plan(g: &Geom, pass: Pass, dtype: Dtype, isa: Isa) -> Plan {
         Pass::Forward => Plan::Run(forward_route(g, k)),
         // the weight gradient has no channel bound for Winograd
         Pass::WeightGrad => Plan::Run(route(g, k, 0)),
-        Pass::InputGrad if g.stride != [1; 3] => Plan::Run(if s2(g, k) {
+        Pass::InputGrad if g.stride != [1; 3] => Plan::Run(if gemm(g, k) {
+            Route::Gemm
+        } else if s2(g, k) {
             Route::WinogradS2
         } else if k.phase {
             Route::Phase
@@ -126,7 +131,9 @@ pub fn plan(g: &Geom, pass: Pass, dtype: Dtype, isa: Isa) -> Plan {
             Some(r) => Plan::Flipped(r),
         },
         Pass::ForwardAndWeightGrad => {
-            if s2_forward(g, k) {
+            if gemm(g, k) {
+                Plan::Apart
+            } else if s2_forward(g, k) {
                 Plan::Run(Route::WinogradS2)
             } else if k.phase && !(k.winograd && (winograd_shape(g) || dilated_shape(g))) {
                 Plan::Run(if lanes(g, k) { Route::Lanes } else { Route::Phase })
@@ -144,7 +151,9 @@ fn forward_route(g: &Geom, k: super::knobs::Knobs) -> Route {
 
 /// The forward's and the weight gradient's route, Winograd from `min_cin` input channels.
 fn route(g: &Geom, k: super::knobs::Knobs, min_cin: usize) -> Route {
-    if winograd_shape(g) && k.winograd && g.cin >= min_cin {
+    if gemm(g, k) {
+        Route::Gemm
+    } else if winograd_shape(g) && k.winograd && g.cin >= min_cin {
         Route::Winograd
     } else if dilated_shape(g) && k.winograd {
         Route::Dilated
@@ -168,6 +177,7 @@ fn route(g: &Geom, k: super::knobs::Knobs, min_cin: usize) -> Route {
 /// weight gradient has no such bound.)
 const MIN_WINOGRAD_CHANNELS: usize = 4;
 
+
 /// Fewest channels on either side for the stride-2 Winograd: the transforms cost per
 /// channel, the products they save per channel pair. Against the phase kernels at
 /// 48x32x64 (`dy` channels -> `dx` channels, one thread, median of 10 paired runs): 8 -> 8
@@ -178,6 +188,27 @@ const S2_MIN_CHANNELS: usize = 8;
 /// input transform costs per input channel and the merged products save per channel pair
 /// (32 -> 32 ran slower than the lane kernel, 32 -> 64 faster).
 const S2_FORWARD_MIN_OUT: usize = 64;
+
+/// Most output positions per image for [`Route::Gemm`]: up to it, one image is too few
+/// work items for the other routes' split by image and tile (see `gemm.rs`). PCW-Net-TH's
+/// inference at 128x256 (one image, two threads), per call of its trunk's 3x3
+/// convolutions: 512 -> 512 channels at 4x8, 13.6 ms by Winograd, 25 ms by the phase
+/// kernels and by the tiles; 256 -> 256 at 8x16 3.8 ms by Winograd; 256 -> 512 of
+/// stride 2 to 4x8 12 ms by the lane kernel.
+const GEMM_MAX_POSITIONS: usize = 128;
+
+/// Fewest channel pairs (`cin cout`) for [`Route::Gemm`]: its GEMMs are efficient only
+/// with long rows and columns, and with fewer channels the other routes are fast anyway.
+const GEMM_MIN_PAIRS: usize = 128 * 128;
+
+/// The GEMM route's shape: few positions, many channels (any kernel, stride, dilation).
+pub(super) fn gemm_shape(g: &Geom) -> bool {
+    g.pout() <= GEMM_MAX_POSITIONS && g.cin * g.cout >= GEMM_MIN_PAIRS
+}
+
+fn gemm(g: &Geom, k: super::knobs::Knobs) -> bool {
+    k.gemm && gemm_shape(g)
+}
 
 /// Winograd's shape: stride 1, dilation 1, a kernel of 3x3x3 or 1x3x3 (2-D).
 pub(super) fn winograd_shape(g: &Geom) -> bool {

@@ -7,6 +7,7 @@
 mod cases;
 mod compare;
 mod direct;
+mod gemm;
 mod lanes;
 mod phase;
 mod relu;
