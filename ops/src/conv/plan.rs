@@ -7,7 +7,7 @@
 //!
 //! | route | forward (and forward + ReLU) | input gradient | weight gradient |
 //! |---|---|---|---|
-//! | [`Route::Gemm`] | at most 128 output positions an image and `cin cout >= 128^2`, any kernel | strided: the same; stride 1: (flipped forward) | as the forward |
+//! | [`Route::Gemm`] | at most 128 output positions an image and `cin cout >= 128^2`, any kernel | the same shape: `w^T dy` and col2im | as the forward |
 //! | [`Route::Winograd`] | stride 1, dilation 1, 3x3x3 or 1x3x3, `cin >= 4` | stride 1: the forward of the flipped kernel on the transposed geometry, so this row with `cout >= 4` | stride 1, dilation 1, 3x3x3 or 1x3x3 |
 //! | [`Route::Dilated`] | stride 1, dilation above 1, 3x3x3 or 1x3x3 | (flipped forward) | as the forward |
 //! | [`Route::WinogradS2`] | 3x3x3, stride 2, padding 1, dilation 1, `min(cin, cout) >= 8`, `cout >= 64`, 31 output columns or more | the same shape without the last two conditions | as the forward |
@@ -117,9 +117,9 @@ pub fn plan(g: &Geom, pass: Pass, dtype: Dtype, isa: Isa) -> Plan {
         Pass::Forward => Plan::Run(forward_route(g, k)),
         // the weight gradient has no channel bound for Winograd
         Pass::WeightGrad => Plan::Run(route(g, k, 0)),
-        Pass::InputGrad if g.stride != [1; 3] => Plan::Run(if gemm(g, k) {
-            Route::Gemm
-        } else if s2(g, k) {
+        // few positions: `dcol = w^T dy` and col2im, without flipping the (large) weight
+        Pass::InputGrad if gemm(g, k) => Plan::Run(Route::Gemm),
+        Pass::InputGrad if g.stride != [1; 3] => Plan::Run(if s2(g, k) {
             Route::WinogradS2
         } else if k.phase {
             Route::Phase

@@ -29,6 +29,7 @@ fn gemm_matches_f64(c: &Case) -> Result<(), TestCaseError> {
     if crate::conv::kernel::enabled() {
         prop_assert_eq!(plan(&g, Pass::Forward, Dtype::F32, Isa::here()), Plan::Run(Route::Gemm));
         prop_assert_eq!(plan(&g, Pass::WeightGrad, Dtype::F32, Isa::here()), Plan::Run(Route::Gemm));
+        prop_assert_eq!(plan(&g, Pass::InputGrad, Dtype::F32, Isa::here()), Plan::Run(Route::Gemm));
     }
     f32_in_both_settings(c, |on| tweak(|k| k.gemm = on), || tweak(|k| k.gemm = true), 1.0, "gemm")
 }
@@ -62,7 +63,7 @@ fn the_plan_takes_gemm_for_few_positions_and_many_channels() {
     assert_eq!(route(&g2(512, 512, 4, 8, 1)), Plan::Run(Route::Gemm));
     assert_eq!(route(&g2(256, 512, 8, 16, 2)), Plan::Run(Route::Gemm));
     assert_eq!(plan(&g2(256, 512, 8, 16, 2), Pass::InputGrad, Dtype::F32, on), Plan::Run(Route::Gemm));
-    assert_eq!(plan(&g2(512, 512, 4, 8, 1), Pass::InputGrad, Dtype::F32, on), Plan::Flipped(Route::Gemm));
+    assert_eq!(plan(&g2(512, 512, 4, 8, 1), Pass::InputGrad, Dtype::F32, on), Plan::Run(Route::Gemm));
     assert_eq!(plan(&g2(512, 512, 4, 8, 1), Pass::ForwardAndWeightGrad, Dtype::F32, on), Plan::Apart);
     assert_eq!(route(&g2(256, 256, 1, 129, 1)), Plan::Run(Route::Winograd));
     assert_eq!(route(&g2(127, 128, 4, 8, 1)), Plan::Run(Route::Winograd));
