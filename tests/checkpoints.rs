@@ -135,6 +135,40 @@ fn published_psmnet_checkpoints_convert_with_zero_batch_counts() {
     assert_eq!((net.kind(), meta.maxdisp, meta.preset.as_str()), (Kind::PsmNet, 16, "tiny"));
 }
 
+/// The Table 3 networks' checkpoints as their published training scripts save them
+/// (GwcNet's layout: zip format, `{'epoch', 'model', 'optimizer'}`, DataParallel's
+/// `module.` keys), of the tiny presets (`tools/table3_checkpoints.py`): each converts to
+/// exactly its weights, is read directly as well (`--loadckpt`, `eval --loadckpt`), and as
+/// the other network, or with a maxdisp PCW-Net cannot take, fails naming the mismatch.
+#[test]
+fn published_msnet2d_and_pcwnet_checkpoints_convert_and_load_directly() {
+    let fixtures = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    for (name, kind, other) in [("msnet2d_tiny", Kind::MsNet2D, Kind::PcwNet), ("pcwnet_tiny", Kind::PcwNet, Kind::MsNet2D)] {
+        let src = fixtures.join(format!("{name}_zip.ckpt"));
+        let out = tmp(&format!("{name}.safetensors"));
+        let done = convert(&src, &out, kind, 32, None).unwrap();
+        assert_eq!((done.format, done.stripped_prefix, done.preset.name), ("zip", true, "tiny"), "{name}");
+        let got = TensorFile::read(&out).unwrap();
+        let want = TensorFile::read(fixtures.join(format!("{name}.safetensors"))).unwrap();
+        assert_eq!(got.tensors, want.tensors, "{name}");
+        let (net, store, meta) = trainer::checkpoint::load_network(&out, None, None).unwrap();
+        assert_eq!((net.kind(), meta.maxdisp, meta.preset.as_str()), (kind, 32, "tiny"));
+        let (direct, direct_store, _) = trainer::checkpoint::load_network(&src, Some(kind), Some(32)).unwrap();
+        assert_eq!(direct.kind(), kind);
+        for k in store.param_names() {
+            assert_eq!(direct_store.param(&k), store.param(&k), "{name}: {k} read directly");
+        }
+        let e = convert(&src, &tmp("other.out"), other, 32, None).err().unwrap();
+        assert!(e.contains(&format!("do not match {other}")) && e.contains(name), "{e}");
+        assert!(!tmp("other.out").exists(), "nothing is written on a failed conversion");
+    }
+    let src = fixtures.join("pcwnet_tiny_zip.ckpt");
+    let e = trainer::checkpoint::load_network(&src, Some(Kind::PcwNet), Some(48)).err().unwrap();
+    assert!(e.contains("pcwnet_tiny_zip.ckpt") && e.contains("maxdisp 48") && e.contains("multiple of 32"), "{e}");
+    let e = convert(&src, &tmp("pcw48.out"), Kind::PcwNet, 48, None).err().unwrap();
+    assert!(e.contains("maxdisp 48") && e.contains("multiple of 32"), "{e}");
+}
+
 /// A checkpoint holding a NaN or an infinity does not load; the error names the tensor.
 #[test]
 fn non_finite_weights_fail_naming_the_tensor() {

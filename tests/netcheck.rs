@@ -1,5 +1,5 @@
 //! Whole-network gradient checks: `scve gradcheck` passes for every network with a training
-//! loss (tiny presets), by the rules of `src/netcheck.rs`: Richardson estimates decided by
+//! loss (tiny presets), by the rules of `trainer/src/netcheck/`: Richardson estimates decided by
 //! the relative rule for most elements, at least 3 decided checks per tensor, misses only
 //! at detected kinks. And the check fails on a wrong gradient: a sign flip, a zeroed
 //! gradient, a 2% error.

@@ -232,6 +232,7 @@ pub struct Converted {
 /// bare state dict, with or without `module.`), checks it against `kind`, and writes our
 /// safetensors with the metadata.
 pub fn convert(src: &Path, out: &Path, kind: Kind, maxdisp: usize, key: Option<&str>) -> Result<Converted, String> {
+    kind.check_maxdisp(maxdisp).map_err(|e| format!("{}: {e}", src.display()))?;
     let (tensors, (format, stripped_prefix, filled_batch_counts)) = torch_state_dict(src, key)?;
     let preset = detect_preset(kind, maxdisp, &tensors, src)?;
     let meta = Meta {
@@ -289,6 +290,7 @@ pub fn load_network(
     }
     let kind = model.or(meta.as_ref().map(|m| m.model)).expect("checked");
     let maxdisp = maxdisp.or(meta.as_ref().map(|m| m.maxdisp)).expect("checked");
+    kind.check_maxdisp(maxdisp).map_err(|e| format!("{}: {e}", path.display()))?;
     let preset = match meta.as_ref().map(Meta::preset) {
         Some(Ok(p)) if model.is_none() => p,
         _ => detect_preset(kind, maxdisp, &tensors, path)?,
