@@ -134,6 +134,36 @@ proptest! {
         prop_assert!(grads.get(&yp).is_some_and(|d| d.iter().all(|&v| v == 1.0)));
     }
 
+    /// `into_relu6` is `relu6`: clamped in place when the value is its own (f32, both sides
+    /// of the parallel split, values past 0 and 6 and at them), a new array when something
+    /// else holds it, the recorded op with its gradient on a recording graph.
+    #[test]
+    fn into_relu6_is_relu6(c in 1usize..70_000, seed in any::<u64>()) {
+        let a = rand_arr(seed, &[c]).mapv(|v| (v * 9.0 - 1.5) as f32);
+        let mut a = a;
+        a[0] = 0.0;
+        a[c / 2] = 6.0;
+        let g = autograd::Graph::<f32>::inference();
+        let want = g.constant(a.clone()).relu6().value().clone();
+        let x = g.constant(a.clone()).mul_scalar(1.0);
+        let at = x.value().as_ptr();
+        let y = x.into_relu6();
+        prop_assert_eq!(y.value(), &want);
+        prop_assert_eq!(y.value().as_ptr(), at, "clamped in place");
+        let x = g.constant(a.clone());
+        let keep = x.clone();
+        let y = x.into_relu6();
+        prop_assert_eq!(y.value(), &want);
+        prop_assert_eq!(keep.value(), &a);
+        let rec = autograd::Graph::<f32>::new();
+        let xp = rec.param(a.clone());
+        let y = xp.clone().into_relu6();
+        prop_assert_eq!(y.value(), &want);
+        let d = y.sum_all().backward().get(&xp).unwrap().clone();
+        let inside = |v: f32| if v > 0.0 && v < 6.0 { 1.0 } else { 0.0 };
+        prop_assert!(d.iter().zip(a.iter()).all(|(&d, &v)| d == inside(v)), "gradient 1 strictly inside (0, 6)");
+    }
+
     /// A value used several times accumulates its gradient contributions.
     #[test]
     fn reuse_accumulates(s in shape(3, 4), seed in any::<u64>()) {

@@ -57,6 +57,22 @@ pub fn map<T: Float>(x: &ArrayD<T>, f: impl Fn(T) -> T + Sync) -> ArrayD<T> {
     ArrayD::from_shape_vec(x.raw_dim(), out).expect("x's shape")
 }
 
+/// `x[i] = f(x[i])` in place, in parallel like [`map`] when `x` is in standard layout.
+pub fn map_in_place<T: Float>(x: &mut ArrayD<T>, f: impl Fn(T) -> T + Sync) {
+    match x.as_slice_mut() {
+        Some(d) if d.len() >= MIN_PARALLEL => {
+            let len = chunk(d.len());
+            d.par_chunks_mut(len).for_each(|a| {
+                crate::simd::vectorised(
+                    #[inline(always)]
+                    || a.iter_mut().for_each(|v| *v = f(*v)),
+                )
+            });
+        }
+        _ => x.mapv_inplace(f),
+    }
+}
+
 /// `g[i] = f(g[i], s[i])` for arrays of one shape, `g` in place.
 pub fn zip_in_place<T: Float>(g: &mut ArrayD<T>, s: &ArrayD<T>, f: impl Fn(T, T) -> T + Sync) {
     assert_eq!(g.shape(), s.shape(), "zip_in_place: shapes differ");

@@ -109,14 +109,28 @@ impl<T: Float> Var<T> {
     /// `(0, 6)` and 0 at exactly 0 and 6, as PyTorch's (`hardtanh`'s) backward.
     pub fn relu6(&self) -> Var<T> {
         let six = c::<T>(6.0);
-        note_regions(self, "relu6", move |v| u32::from(v > T::zero()) + u32::from(v >= six));
+        note_regions(self, "relu6", relu6_region);
         unary(
             self,
             "relu6",
             From::Output,
-            move |v| if v > T::zero() { v.min(six) } else { T::zero() },
+            relu6_value,
             move |y| if y > T::zero() && y < six { T::one() } else { T::zero() },
         )
+    }
+
+    /// [`Var::relu6`] taking `self`: where no gradient is asked through it and nothing else
+    /// holds its value (a convolution's output in inference, as in MobileStereoNet's
+    /// blocks), the value is clamped in place, without a new array and its page faults;
+    /// elsewhere it is [`Var::relu6`]. The same values either way.
+    pub fn into_relu6(mut self) -> Var<T> {
+        if self.unique_value_mut().is_none() {
+            return self.relu6();
+        }
+        note_regions(&self, "relu6", relu6_region);
+        crate::par::map_in_place(self.unique_value_mut().expect("checked above"), relu6_value);
+        crate::profile::forward_done("relu6");
+        self.into_constant()
     }
 
     /// Mish, `x tanh(softplus(x))` (PCW-Net's activation), with PyTorch's softplus
@@ -173,6 +187,21 @@ impl<T: Float> Var<T> {
             },
         )
     }
+}
+
+/// ReLU6 at `x` (0 for NaN, as `max(x, 0)` with the comparison false).
+#[inline(always)]
+fn relu6_value<T: Float>(x: T) -> T {
+    if x > T::zero() {
+        x.min(c(6.0))
+    } else {
+        T::zero()
+    }
+}
+
+/// ReLU6's kink regions: below or at 0, inside, at or above 6.
+fn relu6_region<T: Float>(x: T) -> u32 {
+    u32::from(x > T::zero()) + u32::from(x >= c(6.0))
 }
 
 /// Mish at `x` from one exponential: with `e = e^x` and `n = e (e + 2)`,

@@ -68,13 +68,13 @@ impl InvertedResidual {
 
     pub fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
         let h = match &self.expand {
-            Some(e) => e.forward(c, x).relu6(),
+            Some(e) => e.forward(c, x).into_relu6(),
             None => x.clone(),
         };
-        let h = self.depthwise.forward(c, &h).relu6();
+        let h = self.depthwise.forward(c, &h).into_relu6();
         let y = self.project.forward(c, &h);
         if self.residual {
-            x.add(&y)
+            y.into_add(x)
         } else {
             y
         }
@@ -109,10 +109,10 @@ impl Separable {
     }
 
     fn forward<T: Float>(&self, c: &mut Ctx<'_, T>, x: &Var<T>) -> Var<T> {
-        let h = self.depthwise.forward(c, x).relu6();
+        let h = self.depthwise.forward(c, x).into_relu6();
         let y = self.pointwise.forward(c, &h);
         if self.relu_out {
-            y.relu6()
+            y.into_relu6()
         } else {
             y
         }
