@@ -1,5 +1,5 @@
 //! The `smoothness` term: an edge-aware smoothness of the final stage's disparity (the
-//! worked example of "Changing the loss math" in the README),
+//! worked example of docs/losses.md),
 //!
 //! `L_smooth = mean_p |dx d*| e^{-|dx I|} + mean_p |dy d*| e^{-|dy I|}`,
 //!

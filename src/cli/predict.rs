@@ -149,7 +149,7 @@ fn weights_or_shipped(weights: &Option<PathBuf>) -> Result<PathBuf, String> {
     }
     let p = trainer::checkpoint::shipped_weights()?;
     eprintln!(
-        "no --weights: using the shipped pretrained model {} (see README, \"The pretrained model\")",
+        "no --weights: using the shipped pretrained model {} (see docs/results.md, \"The pretrained model\")",
         p.display()
     );
     Ok(p)

@@ -94,7 +94,7 @@ pub struct TrainFlags {
     #[arg(long, alias = "scale_aug")]
     pub scale_aug: Option<String>,
     /// A named set of defaults under the other flags: pretrain (SCVE small, maxdisp 96,
-    /// 64x256 crops, augmentation for real pairs; see the README).
+    /// 64x256 crops, augmentation for real pairs; see docs/results.md, "The pretrained model").
     #[arg(long)]
     pub recipe: Option<String>,
     /// Training crop HxW, multiples of 16 (default 64x128; synthetic training pairs are

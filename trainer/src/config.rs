@@ -48,7 +48,7 @@ pub struct TrainOptions {
     /// with it (default: none).
     pub scale_aug: Option<String>,
     /// A named set of defaults under the other flags: pretrain (SCVE small, maxdisp 96,
-    /// 64x256 crops, augmentation for real pairs; see the README).
+    /// 64x256 crops, augmentation for real pairs; see docs/results.md, "The pretrained model").
     pub recipe: Option<String>,
     /// Training crop HxW, multiples of 16 (default 64x128; synthetic training pairs are
     /// generated at this size plus a margin, validation pairs at this size).

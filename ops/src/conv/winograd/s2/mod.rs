@@ -27,8 +27,8 @@
 //! F(4x4x4, 2x2x2) on the input's eight parity phases (a stride-1 2x2x2 convolution over
 //! `8 cin` phase channels, each per-point GEMM summing over all of them) lost to the lane
 //! kernel too: 24-31 ms against 18-23 at 32 -> 64 channels, its 8 MB of transformed
-//! weights read from beyond the cache for every chunk of tiles (see the README's speed
-//! section).
+//! weights read from beyond the cache for every chunk of tiles (see docs/perf-log.md's
+//! rounds).
 //!
 //! Per chunk of tiles ([`run_with`]): the input transform `V[c_in, v, t]` of the source, one
 //! GEMM per product `M[c_out, p, t] = sum_{v in p, c_in} U[.., c_in, c_out] V[c_in, v, t]` on
