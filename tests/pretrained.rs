@@ -52,6 +52,19 @@ fn infer_and_predict_default_to_the_shipped_model() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("using the shipped pretrained model"));
     assert!(png.is_file());
+    // -o by its extension: a .pfm holds the raw disparity, equal to --pfm's
+    let (raw, side) = (dir.join("d.pfm"), dir.join("side.pfm"));
+    let args = ["-q", "infer", l.to_str().unwrap(), r.to_str().unwrap(), "-o", raw.to_str().unwrap()];
+    let out = scve(&[&args[..], &["--pfm", side.to_str().unwrap()]].concat(), 2);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let d = trainer::data::pfm::read_pfm(&raw).unwrap();
+    assert_eq!((d.dim(), &d), ((1, 48, 96), &trainer::data::pfm::read_pfm(&side).unwrap()));
+    // an extension it cannot write is an error before any work, and nothing is written
+    let jpg = dir.join("d.jpg");
+    let out = scve(&["-q", "infer", l.to_str().unwrap(), r.to_str().unwrap(), "-o", jpg.to_str().unwrap()], 2);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("d.jpg") && err.contains(".png") && err.contains(".pfm"), "{err}");
+    assert!(!jpg.exists());
     let pred = dir.join("pred");
     let out = scve(&["-q", "predict", l.to_str().unwrap(), r.to_str().unwrap(), "--out", pred.to_str().unwrap()], 2);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -60,7 +60,8 @@ pub struct InferArgs {
     left: PathBuf,
     /// Right view.
     right: PathBuf,
-    /// Colour-mapped disparity (PNG).
+    /// The output, by its extension: .png (the disparity colour-mapped over [0, maxdisp]) or
+    /// .pfm (the raw disparity in px).
     #[arg(short, long)]
     out: PathBuf,
     /// Also the raw disparity as PFM.
@@ -205,10 +206,28 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
 pub fn run_infer(a: InferArgs) -> Result<(), String> {
     use crate::colormap;
     use trainer::data::{image_io, pfm};
+    // the output's kind comes from its extension, checked before any work: a picture
+    // written under a name that promises another format would mislead whoever opens it
+    let ext = a.out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let as_pfm = match ext.as_deref() {
+        Some("png") => false,
+        Some("pfm") => true,
+        _ => {
+            return Err(format!(
+                "-o {}: the extension names the output: .png (colour map) or .pfm (the raw disparity)",
+                a.out.display()
+            ))
+        }
+    };
     let weights = weights_or_shipped(&a.weights)?;
     let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
     let d = crate::predict::disparity(&net, &mut store, &a.left, &a.right)?;
-    image_io::write_rgb(&a.out, &colormap::disparity_colours(&d, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
+    if as_pfm {
+        pfm::write_pfm(&a.out, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
+    } else {
+        image_io::write_rgb(&a.out, &colormap::disparity_colours(&d, meta.maxdisp as f32))
+            .map_err(|e| e.to_string())?;
+    }
     if let Some(p) = &a.pfm {
         pfm::write_pfm(p, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
     }
