@@ -79,6 +79,8 @@ fn distributions_at_the_worst_boundary_pixel() {
     assert!(v["labels_from"].as_str().unwrap().contains("superpixels of"), "{v}");
     let models = v["models"].as_array().unwrap();
     assert_eq!(models.len(), 2);
+    // the legend names the runs, not two files both called checkpoint_000001
+    assert_eq!((models[0]["label"].as_str(), models[1]["label"].as_str()), (Some("scve, epoch 1"), Some("gwcnet-gc, epoch 1")));
     for m in models {
         let p: Vec<f64> = m["prob"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
         assert_eq!(p.len(), 16);

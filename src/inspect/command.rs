@@ -24,6 +24,27 @@ pub struct Request {
 }
 
 /// Runs the inspection of `req`, saying what it picked and wrote.
+/// The legend's name of each checkpoint: the run, not the file. A training run's
+/// `DIR/checkpoint_000008.safetensors` reads `DIR, epoch 8`; another file its stem. Names
+/// that still coincide are replaced by the whole paths.
+pub fn run_labels(paths: &[PathBuf]) -> Vec<String> {
+    let label = |p: &PathBuf| {
+        let stem = p.file_stem().map_or_else(String::new, |s| s.to_string_lossy().to_string());
+        let run = p.parent().and_then(|d| d.file_name()).map(|d| d.to_string_lossy().to_string());
+        match (stem.strip_prefix("checkpoint_").and_then(|n| n.parse::<usize>().ok()), run) {
+            (Some(epoch), Some(run)) => format!("{run}, epoch {epoch}"),
+            _ => stem,
+        }
+    };
+    let labels: Vec<String> = paths.iter().map(label).collect();
+    let unique = labels.iter().enumerate().all(|(i, l)| !labels[..i].contains(l));
+    if unique {
+        labels
+    } else {
+        paths.iter().map(|p| p.display().to_string()).collect()
+    }
+}
+
 pub fn run(req: &Request) -> Result<(), String> {
     let (l, r) = (read_rgb(&req.left).map_err(|e| e.to_string())?, read_rgb(&req.right).map_err(|e| e.to_string())?);
     if l.dim() != r.dim() {
@@ -75,8 +96,8 @@ pub fn run(req: &Request) -> Result<(), String> {
     let mut curves = Vec::new();
     let mut targets = Vec::new();
     let mut models_json = Vec::new();
-    for v in &views {
-        let name = v.weights.file_stem().map_or_else(String::new, |s| s.to_string_lossy().to_string());
+    let names = run_labels(&views.iter().map(|v| v.weights.clone()).collect::<Vec<_>>());
+    for (v, name) in views.iter().zip(names) {
         let prob: Vec<f64> = (0..v.prob.dim().0).map(|d| v.prob[[d, pixel.1, pixel.0]]).collect();
         let sp = inspect::superpixel_prob(&v.prob, &labels, label, valid.as_ref());
         let target = match (true_d, &v.conf) {
@@ -84,6 +105,7 @@ pub fn run(req: &Request) -> Result<(), String> {
             _ => None,
         };
         models_json.push(serde_json::json!({
+            "label": name,
             "weights": v.weights.display().to_string(),
             "disp": v.disp[[pixel.1, pixel.0]],
             "prob": prob,
@@ -107,4 +129,24 @@ pub fn run(req: &Request) -> Result<(), String> {
         println!("wrote {}", p.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn legends_name_the_run_and_epoch() {
+        let p = |s: &str| PathBuf::from(s);
+        assert_eq!(
+            run_labels(&[p("runs/scve-small/checkpoint_000008.safetensors"), p("runs/gwc/checkpoint_000001.safetensors")]),
+            ["scve-small, epoch 8", "gwc, epoch 1"]
+        );
+        assert_eq!(run_labels(&[p("weights/scve-pretrain.safetensors")]), ["scve-pretrain"]);
+        // the same run and epoch in two places: the paths tell them apart
+        assert_eq!(
+            run_labels(&[p("a/run/checkpoint_000002.safetensors"), p("b/run/checkpoint_000002.safetensors")]),
+            ["a/run/checkpoint_000002.safetensors", "b/run/checkpoint_000002.safetensors"]
+        );
+    }
 }
