@@ -13,6 +13,7 @@ use std::sync::Once;
 use autograd::ndarray::Array3;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::colormap::{disparity_colour, ERROR_BINS};
 
@@ -129,6 +130,56 @@ fn span(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The largest EPE the axis shows, and how many values lie above it: all of them, unless
+/// some exceed 5 times the median (an untrained PCW-Net's refinement validates thousands
+/// of px off, which would flatten every other point onto the axis); those stay off it.
+fn epe_top(v: &[f64]) -> (f64, usize) {
+    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if s.is_empty() {
+        return (f64::INFINITY, 0);
+    }
+    s.sort_by(f64::total_cmp);
+    let bound = 5.0 * s[s.len() / 2];
+    let top = s.iter().copied().filter(|x| *x <= bound).fold(f64::NEG_INFINITY, f64::max);
+    (top, s.iter().filter(|x| **x > top).count())
+}
+
+/// Round ticks of a log axis over `[10^lo, 10^hi]`: 1, 2 and 5 times the powers of ten
+/// inside it, only the powers of ten where those would be more than 8, and where the span
+/// is less than one of those steps, 1-9 times the powers of ten.
+pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let inside = |mults: &[f64]| -> Vec<f64> {
+        let mut out = Vec::new();
+        for k in (lo.floor() as i32 - 1)..=(hi.ceil() as i32 + 1) {
+            for m in mults {
+                let v = m * 10f64.powi(k);
+                if v.log10() >= lo && v.log10() <= hi {
+                    out.push(v);
+                }
+            }
+        }
+        out
+    };
+    let ticks = inside(&[1.0, 2.0, 5.0]);
+    if ticks.len() > 8 {
+        inside(&[1.0])
+    } else if ticks.len() < 3 {
+        inside(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
+    } else {
+        ticks
+    }
+}
+
+/// A tick's label: no more digits than it has (`200`, `5`, `0.02`).
+fn tick_label(v: f64) -> String {
+    if v >= 1.0 {
+        format!("{v:.0}")
+    } else {
+        let digits = (-v.log10()).ceil().max(1.0) as usize;
+        format!("{v:.digits$}")
+    }
+}
+
 /// The curves of `runs` side by side: training loss (log scale) and EPE, against epochs.
 pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
     render(1100, 420, |root| {
@@ -152,24 +203,27 @@ pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
             .y_label_area_size(60)
             .build_cartesian_2d(x0..x1, lo..hi)
             .map_err(err)?;
+        // round ticks (1, 2, 5 x 10^k) drawn by hand: plotters would space them evenly in
+        // log10, at values like 79.43 and 63.10
         chart
             .configure_mesh()
             .x_desc("epoch")
             .y_desc("loss (log scale)")
-            .y_label_formatter(&|v| {
-                let l = 10f64.powf(*v);
-                if l >= 100.0 {
-                    format!("{l:.0}")
-                } else if l >= 1.0 {
-                    format!("{l:.2}")
-                } else {
-                    format!("{l:.3}")
-                }
-            })
+            .y_labels(0)
+            .disable_y_mesh()
             .label_style((FAMILY, 13))
             .axis_desc_style((FAMILY, 15))
             .draw()
             .map_err(err)?;
+        let (ox, oy) = left.get_base_pixel();
+        let style = (FAMILY, 13).into_font().color(&BLACK).pos(Pos::new(HPos::Right, VPos::Center));
+        for t in log_ticks(lo, hi) {
+            let y = t.log10();
+            chart.draw_series(LineSeries::new([(x0, y), (x1, y)], RGBColor(210, 210, 210).stroke_width(1))).map_err(err)?;
+            // right-aligned just left of the axis, at the tick's height
+            let (px, py) = chart.backend_coord(&(x0, y));
+            left.draw(&Text::new(tick_label(t), (px - ox - 5, py - oy), style.clone())).map_err(err)?;
+        }
         for (i, r) in runs.iter().enumerate() {
             let col = Palette99::pick(i).to_rgba();
             let pts: Vec<(f64, f64)> =
@@ -182,9 +236,15 @@ pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
         }
         legend(&mut chart, 13)?;
 
-        let (e0, e1) = span(runs.iter().flat_map(|r| r.val_epe.iter().chain(&r.train_epe).map(|p| p.1)));
+        let epes: Vec<f64> = runs.iter().flat_map(|r| r.val_epe.iter().chain(&r.train_epe).map(|p| p.1)).collect();
+        let (top, above) = epe_top(&epes);
+        let (e0, e1) = span(epes.iter().copied().filter(|v| *v <= top));
+        let caption = match above {
+            0 => "end-point error".to_string(),
+            n => format!("end-point error ({n} above the axis, up to {:.0} px)", epes.iter().fold(0f64, |m, v| m.max(*v))),
+        };
         let mut chart = ChartBuilder::on(&right)
-            .caption("end-point error", (FAMILY, 20))
+            .caption(caption, (FAMILY, 20))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
@@ -280,6 +340,17 @@ pub fn with_colour_bar(img: &Array3<f32>, bar: Bar) -> Result<Array3<f32>, Strin
     Ok(out)
 }
 
+/// A run folder's legend name: the folder's, and for an ablation's `ROW/seed-N` the row and
+/// the seed (`pcwnet-th seed 2`), which the folder name alone would not tell apart.
+pub fn run_name(dir: &Path) -> String {
+    let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().to_string());
+    let row = dir.parent().and_then(|p| p.file_name()).map(|p| p.to_string_lossy().to_string());
+    match (name.strip_prefix("seed-"), row) {
+        (Some(seed), Some(row)) if seed.parse::<u64>().is_ok() => format!("{row} seed {seed}"),
+        _ => name,
+    }
+}
+
 /// The curves of each run folder (named after the folder) in one chart, written to `out`.
 pub fn plot_runs(runs: &[std::path::PathBuf], out: &Path) -> Result<(), String> {
     let mut curves = Vec::new();
@@ -288,8 +359,7 @@ pub fn plot_runs(runs: &[std::path::PathBuf], out: &Path) -> Result<(), String> 
         if !log.is_file() {
             return Err(format!("{}: no metrics.jsonl (not a run folder)", dir.display()));
         }
-        let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().to_string());
-        curves.push(RunCurves::from_log(&log, &name)?);
+        curves.push(RunCurves::from_log(&log, &run_name(dir))?);
     }
     let img = curves_chart(&curves)?;
     trainer::data::image_io::write_rgb(out, &img).map_err(|e| e.to_string())?;
@@ -311,4 +381,32 @@ pub fn grad_path(out: &Path) -> std::path::PathBuf {
     let stem = out.file_stem().map_or_else(|| "plot".into(), |s| s.to_string_lossy().to_string());
     let ext = out.extension().map_or_else(|| "png".into(), |e| e.to_string_lossy().to_string());
     out.with_file_name(format!("{stem}-grad.{ext}"))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn log_ticks_are_round() {
+        use super::log_ticks;
+        let l = |a: f64, b: f64| log_ticks(a.log10(), b.log10());
+        assert_eq!(l(17.0, 120.0), [20.0, 50.0, 100.0]);
+        assert_eq!(l(0.3, 30.0), [0.5, 1.0, 2.0, 5.0, 10.0, 20.0]);
+        assert_eq!(l(1e-3, 1e3), [1e-3, 1e-2, 0.1, 1.0, 10.0, 100.0, 1000.0]);
+        assert_eq!(l(31.0, 45.0), [40.0]);
+        assert_eq!(super::tick_label(0.02), "0.02");
+        assert_eq!(super::tick_label(200.0), "200");
+    }
+
+    #[test]
+    fn an_outlying_epe_stays_off_the_axis() {
+        assert_eq!(super::epe_top(&[6951.0, 22.9, 12.0, 10.0, 9.0]), (22.9, 1));
+        assert_eq!(super::epe_top(&[17.3, 10.3, 8.7, 7.3]), (17.3, 0));
+    }
+
+    #[test]
+    fn ablation_runs_are_named_by_row_and_seed() {
+        use std::path::Path;
+        assert_eq!(super::run_name(Path::new("runs/table3/pcwnet-th/seed-2")), "pcwnet-th seed 2");
+        assert_eq!(super::run_name(Path::new("runs/scve-small")), "scve-small");
+    }
 }

@@ -66,7 +66,7 @@ pub fn write(cfg: &TrainConfig, probe: Probe<'_>) -> Result<(), String> {
     let dir = cfg.out.join("plots");
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     // the curves come from the log itself, so the plots always match it
-    let name = cfg.out.file_name().map_or_else(|| "run".to_string(), |n| n.to_string_lossy().to_string());
+    let name = crate::plot::run_name(&cfg.out);
     let log = trainer::record::MetricsLog::new(&cfg.out);
     let curves = crate::plot::RunCurves::from_log(log.path(), &name)?;
     save(&dir, "curves.png", &crate::plot::curves_chart(&[curves])?)?;
