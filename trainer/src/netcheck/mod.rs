@@ -444,11 +444,11 @@ pub fn run(cfg: &NetCheckConfig, mut progress: impl FnMut(&TensorCheck)) -> NetC
             let orig = store.param(&name).as_slice().expect("contiguous")[i];
             let a = grad[i];
             // the largest step that decides the element: a miss is retried with a 10x
-            // smaller step, down to `min_step`, or for a large gradient further, while the
-            // relative rule can still decide its central estimate (a one-sided one is then
-            // decided by a floor below 3 REL_TOL |a|)
-            // (an early layer whose every step of 1e-6 changes a top-k set); never below
-            // `STEP_LIMIT`, where the rounding of `orig + step` would blur the step itself
+            // smaller step, down to `min_step`; a large gradient (an early layer, whose
+            // every step of 1e-6 may change a top-k set) further, while the relative rule
+            // can still decide its central estimate (a one-sided one is then decided by a
+            // floor below 3 REL_TOL |a|); never below `STEP_LIMIT`, where the rounding of
+            // `orig + step` would blur the step itself
             let smallest = cfg.min_step.min(CENTRAL_GAIN * rounding / (REL_TOL * a.abs())).max(STEP_LIMIT);
             let mut step = cfg.step;
             let trace = |step: f64, est: &Estimate, decision: Decision, pass: bool, kink: &str, jump: bool| {
