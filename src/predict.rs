@@ -64,6 +64,28 @@ pub fn disparity_of(
     left: &Path,
     right: &Path,
 ) -> Result<Array2<f32>, String> {
+    let batch = batch_of(net, l, r, left, right)?;
+    let d = trainer::step::predict(net, store, &batch);
+    Ok(d.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]"))
+}
+
+/// [`disparity_of`] and the superpixel labels `[H, W]` of cell `cell` (from the network's
+/// Q; `None` for a network without the superpixel branch).
+pub fn disparity_and_superpixels(
+    net: &Network,
+    store: &mut ParamStore<f32>,
+    l: &Array3<f32>,
+    r: &Array3<f32>,
+    (left, right): (&Path, &Path),
+    cell: usize,
+) -> Result<(Array2<f32>, Option<Array2<i64>>), String> {
+    let batch = batch_of(net, l, r, left, right)?;
+    let (d, labels) = trainer::step::predict_with_labels(net, store, &batch, cell);
+    Ok((d.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]"), labels))
+}
+
+/// The one-pair batch of two views, padded by the network's rule and checked against it.
+fn batch_of(net: &Network, l: &Array3<f32>, r: &Array3<f32>, left: &Path, right: &Path) -> Result<trainer::data::loader::Batch, String> {
     if l.dim() != r.dim() {
         return Err(format!("{} is {:?} but {} is {:?}", left.display(), l.dim(), right.display(), r.dim()));
     }
@@ -78,8 +100,19 @@ pub fn disparity_of(
     };
     let (h, w) = (batch.left.dim().2, batch.left.dim().3);
     net.check_input(1, h, w, false).map_err(|e| format!("{} (padded to {h}x{w}): {e}", left.display()))?;
-    let d = trainer::step::predict(net, store, &batch);
-    Ok(d.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]"))
+    Ok(batch)
+}
+
+/// The top of a colour map's range for `d`: its 99th percentile of positive values, so
+/// that a scene of 13 px under a maxdisp of 96 fills the map (a few outliers saturate),
+/// at least 1 px.
+pub fn auto_range(d: &Array2<f32>) -> f32 {
+    let mut v: Vec<f32> = d.iter().copied().filter(|x| *x > 0.0 && x.is_finite()).collect();
+    if v.is_empty() {
+        return 1.0;
+    }
+    v.sort_by(f32::total_cmp);
+    v[(v.len() - 1) * 99 / 100].max(1.0)
 }
 
 /// Output names after the left views: the file stem where stems are unique (KITTI), else

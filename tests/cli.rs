@@ -209,7 +209,7 @@ fn train_then_eval_and_infer(model: &str) {
     assert!(scve(&["synth", "--out", syn.to_str().unwrap(), "--count", "1", "--size", "37x61", "--maxdisp", "16"])
         .status
         .success());
-    let (png, pfm) = (dir.join("d.png"), dir.join("d.pfm"));
+    let (png, pfm, sp) = (dir.join("d.png"), dir.join("d.pfm"), dir.join("sp.png"));
     let out = scve(&[
         "infer",
         "--weights",
@@ -220,11 +220,16 @@ fn train_then_eval_and_infer(model: &str) {
         png.to_str().unwrap(),
         "--pfm",
         pfm.to_str().unwrap(),
+        "--superpixels",
+        sp.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let d = trainer::data::pfm::read_pfm(&pfm).unwrap();
     assert_eq!(d.dim(), (1, 37, 61));
-    assert_eq!(trainer::data::image_io::read_rgb(&png).unwrap().dim(), (3, 37, 61));
+    // the colour map with its bar (130 px wide, the canvas at least 200 px high)
+    assert_eq!(trainer::data::image_io::read_rgb(&png).unwrap().dim(), (3, 200, 61 + 130));
+    // the superpixel boundaries over the left view, at its size
+    assert_eq!(trainer::data::image_io::read_rgb(&sp).unwrap().dim(), (3, 37, 61));
 }
 
 #[test]

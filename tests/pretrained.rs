@@ -65,6 +65,19 @@ fn infer_and_predict_default_to_the_shipped_model() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("d.jpg") && err.contains(".png") && err.contains(".pfm"), "{err}");
     assert!(!jpg.exists());
+    // a network without the superpixel branch has no boundaries to draw
+    let msnet = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/msnet2d_tiny.safetensors");
+    let (l_, r_) = (l.to_str().unwrap(), r.to_str().unwrap());
+    let sp = dir.join("sp.png");
+    let args = ["-q", "infer", "--weights", msnet.to_str().unwrap(), "--model", "msnet2d", "--maxdisp", "32", l_, r_];
+    let out = scve(&[&args[..], &["-o", png.to_str().unwrap(), "--superpixels", sp.to_str().unwrap()]].concat(), 2);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--superpixels") && err.contains("msnet2d"), "{err}");
+    assert!(!sp.exists());
+    // the colour map spans the prediction: its top is the 99th percentile, not maxdisp
+    let d = autograd::ndarray::Array2::from_shape_fn((10, 10), |(y, x)| (y * 10 + x) as f32);
+    assert_eq!(scve::predict::auto_range(&d), 98.0);
+    assert_eq!(scve::predict::auto_range(&autograd::ndarray::Array2::zeros((2, 2))), 1.0);
     let pred = dir.join("pred");
     let out = scve(&["-q", "predict", l.to_str().unwrap(), r.to_str().unwrap(), "--out", pred.to_str().unwrap()], 2);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -60,10 +60,14 @@ pub struct InferArgs {
     left: PathBuf,
     /// Right view.
     right: PathBuf,
-    /// The output, by its extension: .png (the disparity colour-mapped over [0, maxdisp]) or
-    /// .pfm (the raw disparity in px).
+    /// The output, by its extension: .png (the disparity colour-mapped from 0 to its 99th
+    /// percentile, with a colour bar in px) or .pfm (the raw disparity in px).
     #[arg(short, long)]
     out: PathBuf,
+    /// The superpixel boundaries of the network's Q over the left view (PNG; scve and the
+    /// -th networks).
+    #[arg(long, value_name = "OUT.png")]
+    superpixels: Option<PathBuf>,
     /// Also the raw disparity as PFM.
     #[arg(long)]
     pfm: Option<PathBuf>,
@@ -219,14 +223,36 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
             ))
         }
     };
+    if let Some(sp) = &a.superpixels {
+        if !sp.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+            return Err(format!("--superpixels {}: the boundaries are a picture: give a .png", sp.display()));
+        }
+    }
     let weights = weights_or_shipped(&a.weights)?;
     let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
-    let d = crate::predict::disparity(&net, &mut store, &a.left, &a.right)?;
+    let cell = match &a.superpixels {
+        Some(_) if !meta.model.has_superpixels() => {
+            return Err(format!("--superpixels: {} has no superpixel branch (scve and the -th networks do)", meta.model))
+        }
+        Some(_) => trainer::step::default_head(meta.model, meta.maxdisp).cell,
+        None => 0,
+    };
+    let (l, r) = (
+        image_io::read_rgb(&a.left).map_err(|e| e.to_string())?,
+        image_io::read_rgb(&a.right).map_err(|e| e.to_string())?,
+    );
+    let (d, labels) =
+        crate::predict::disparity_and_superpixels(&net, &mut store, &l, &r, (&a.left, &a.right), cell)?;
     if as_pfm {
         pfm::write_pfm(&a.out, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
     } else {
-        image_io::write_rgb(&a.out, &colormap::disparity_colours(&d, meta.maxdisp as f32))
-            .map_err(|e| e.to_string())?;
+        // the colours span the prediction itself (its 99th percentile), with a bar in px
+        let top = crate::predict::auto_range(&d);
+        let img = crate::plot::with_colour_bar(&colormap::disparity_colours(&d, top), crate::plot::Bar::Disparity { max: top })?;
+        image_io::write_rgb(&a.out, &img).map_err(|e| e.to_string())?;
+    }
+    if let (Some(sp), Some(labels)) = (&a.superpixels, &labels) {
+        image_io::write_rgb(sp, &crate::train_plots::boundaries(&l, labels)).map_err(|e| e.to_string())?;
     }
     if let Some(p) = &a.pfm {
         pfm::write_pfm(p, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
