@@ -74,6 +74,19 @@ fn infer_and_predict_default_to_the_shipped_model() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("--superpixels") && err.contains("msnet2d"), "{err}");
     assert!(!sp.exists());
+    let args = ["-q", "infer", "--weights", msnet.to_str().unwrap(), "--model", "msnet2d", "--maxdisp", "32", l_, r_];
+    let out = scve(&[&args[..], &["-o", png.to_str().unwrap(), "--confidence", raw.to_str().unwrap()]].concat(), 2);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--confidence") && err.contains("no confidence head"), "{err}");
+    // the head's confidence as raw values in [0, 1], at the view's size; a .jpg is refused
+    let conf = dir.join("conf.pfm");
+    let out = scve(&["-q", "infer", l_, r_, "-o", png.to_str().unwrap(), "--confidence", conf.to_str().unwrap()], 2);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let c = trainer::data::pfm::read_pfm(&conf).unwrap();
+    assert_eq!(c.dim(), (1, 48, 96));
+    assert!(c.iter().all(|v| (0.0..=1.0).contains(v)));
+    let out = scve(&["-q", "infer", l_, r_, "-o", png.to_str().unwrap(), "--confidence", jpg.to_str().unwrap()], 2);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains(".pfm"));
     // the colour map spans the prediction: its top is the 99th percentile, not maxdisp
     let d = autograd::ndarray::Array2::from_shape_fn((10, 10), |(y, x)| (y * 10 + x) as f32);
     assert_eq!(scve::predict::auto_range(&d), 98.0);

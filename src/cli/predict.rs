@@ -68,6 +68,10 @@ pub struct InferArgs {
     /// -th networks).
     #[arg(long, value_name = "OUT.png")]
     superpixels: Option<PathBuf>,
+    /// The head's confidence of the final stage, by extension: .png (grey, white =
+    /// confident) or .pfm (values in [0, 1]; scve and the -th networks).
+    #[arg(long, value_name = "OUT")]
+    confidence: Option<PathBuf>,
     /// Also the raw disparity as PFM.
     #[arg(long)]
     pfm: Option<PathBuf>,
@@ -223,6 +227,19 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
             ))
         }
     };
+    let conf_as_pfm = match &a.confidence {
+        None => false,
+        Some(p) => match p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+            Some("png") => false,
+            Some("pfm") => true,
+            _ => {
+                return Err(format!(
+                    "--confidence {}: .png (grey, white = confident) or .pfm (the raw confidence in [0, 1])",
+                    p.display()
+                ))
+            }
+        },
+    };
     if let Some(sp) = &a.superpixels {
         if !sp.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
             return Err(format!("--superpixels {}: the boundaries are a picture: give a .png", sp.display()));
@@ -241,8 +258,26 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
         image_io::read_rgb(&a.left).map_err(|e| e.to_string())?,
         image_io::read_rgb(&a.right).map_err(|e| e.to_string())?,
     );
-    let (d, labels) =
-        crate::predict::disparity_and_superpixels(&net, &mut store, &l, &r, (&a.left, &a.right), cell)?;
+    let (d, labels, conf) = if a.confidence.is_some() {
+        if net.head().is_none() {
+            return Err(format!("--confidence: {} has no confidence head (scve and the -th networks do)", meta.model));
+        }
+        let cell = if meta.model.has_superpixels() { trainer::step::default_head(meta.model, meta.maxdisp).cell } else { 0 };
+        let v = crate::inspect::view(&net, &mut store, &weights, meta.maxdisp, &l, &r, cell)?;
+        (v.disp, v.labels, v.conf)
+    } else {
+        let (d, labels) =
+            crate::predict::disparity_and_superpixels(&net, &mut store, &l, &r, (&a.left, &a.right), cell)?;
+        (d, labels, None)
+    };
+    if let (Some(path), Some(conf)) = (&a.confidence, conf) {
+        let conf = conf.mapv(|v| v as f32);
+        if conf_as_pfm {
+            pfm::write_pfm(path, &conf.into_dyn()).map_err(|e| e.to_string())?;
+        } else {
+            image_io::write_rgb(path, &conf.insert_axis(autograd::ndarray::Axis(0))).map_err(|e| e.to_string())?;
+        }
+    }
     if as_pfm {
         pfm::write_pfm(&a.out, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
     } else {
