@@ -1,5 +1,6 @@
-//! The whole-batch GEMM route (`gemm.rs`) on and off against the direct f64 convolution,
-//! and the plan taking it exactly for its shapes.
+//! The whole-batch GEMM route (`gemm.rs`) against the direct f64 convolution (forward,
+//! input gradient, transposed forward, weight gradient), and the plan taking it exactly for
+//! its shapes and not with its switch off.
 
 use super::*;
 use crate::conv::geometry::{conv_out, Geom};
@@ -31,7 +32,20 @@ fn gemm_matches_f64(c: &Case) -> Result<(), TestCaseError> {
         prop_assert_eq!(plan(&g, Pass::WeightGrad, Dtype::F32, Isa::here()), Plan::Run(Route::Gemm));
         prop_assert_eq!(plan(&g, Pass::InputGrad, Dtype::F32, Isa::here()), Plan::Run(Route::Gemm));
     }
-    f32_in_both_settings(c, |on| tweak(|k| k.gemm = on), || tweak(|k| k.gemm = true), 1.0, "gemm")
+    // the route against f64 at the tightest bound (the other routes, which these channel
+    // counts would take with it off, are held to their own bounds in their own tests:
+    // Winograd's weight gradient at 139 channels needs more than this one)
+    let inputs = conv_inputs(c, false);
+    let want = {
+        let g = autograd::Graph::<f64>::new();
+        let v: Vec<_> = inputs.iter().map(|a| g.param(a.clone())).collect();
+        run_n(&g, &v, c)
+    };
+    let g = autograd::Graph::<f32>::new();
+    let v: Vec<_> = inputs.iter().map(|a| g.param(a.mapv(|x| x as f32))).collect();
+    let got = run_n(&g, &v, c);
+    let ck = (c.cin.max(c.cout) * c.k.iter().product::<usize>()) as f64;
+    outputs_close(&got, &want, ck, 1.0, "gemm")
 }
 
 proptest! {
