@@ -36,8 +36,14 @@ impl MyNet {
         MyNet {
             maxdisp,
             features: conv("features", ConvSpec::new(2, 3, 8, 5, 4, 2, i).with_bias()),
-            stages: [conv("stage0", ConvSpec::new(3, 16, 8, 3, 1, 1, i)), conv("stage1", ConvSpec::new(3, 8, 8, 3, 1, 1, i))],
-            classifiers: [conv("classif0", ConvSpec::new(3, 8, 1, 3, 1, 1, i)), conv("classif1", ConvSpec::new(3, 8, 1, 3, 1, 1, i))],
+            stages: [
+                conv("stage0", ConvSpec::new(3, 16, 8, 3, 1, 1, i)),
+                conv("stage1", ConvSpec::new(3, 8, 8, 3, 1, 1, i)),
+            ],
+            classifiers: [
+                conv("classif0", ConvSpec::new(3, 8, 1, 3, 1, 1, i)),
+                conv("classif1", ConvSpec::new(3, 8, 1, 3, 1, 1, i)),
+            ],
         }
     }
 }
@@ -59,7 +65,13 @@ impl CostNet for MyNet {
 
     /// Full-resolution cost logits `[B, maxdisp, H, W]`: both stages in train mode, the
     /// last in eval; each stage through `excite` (the head's SGCE) where given.
-    fn logits<T: Float>(&self, c: &mut Ctx<'_, T>, left: &Var<T>, right: &Var<T>, excite: Option<&Excite<'_, T>>) -> Vec<Var<T>> {
+    fn logits<T: Float>(
+        &self,
+        c: &mut Ctx<'_, T>,
+        left: &Var<T>,
+        right: &Var<T>,
+        excite: Option<&Excite<'_, T>>,
+    ) -> Vec<Var<T>> {
         let (h, w) = (left.shape()[2], left.shape()[3]);
         let (fl, fr) = (self.features.forward(c, left).relu(), self.features.forward(c, right).relu());
         let volume = scve::ops::concat_volume(&fl, &fr, self.maxdisp / 4);

@@ -35,6 +35,14 @@ fn main() -> Result<(), String> {
     let max = disp.iter().fold(0f32, |m, &v| m.max(v));
     // colours over [0, maxdisp] (dark: far, bright: near)
     write_rgb(&out, &scve::colormap::disparity_colours(&disp, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
-    println!("{} ({}x{}, {} maxdisp {}): disparities up to {max:.1} px -> {}", left.display(), h, w, meta.model, meta.maxdisp, out.display());
+    println!(
+        "{} ({}x{}, {} maxdisp {}): disparities up to {max:.1} px -> {}",
+        left.display(),
+        h,
+        w,
+        meta.model,
+        meta.maxdisp,
+        out.display()
+    );
     Ok(())
 }

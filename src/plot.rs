@@ -219,7 +219,9 @@ pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
         let style = (FAMILY, 13).into_font().color(&BLACK).pos(Pos::new(HPos::Right, VPos::Center));
         for t in log_ticks(lo, hi) {
             let y = t.log10();
-            chart.draw_series(LineSeries::new([(x0, y), (x1, y)], RGBColor(210, 210, 210).stroke_width(1))).map_err(err)?;
+            chart
+                .draw_series(LineSeries::new([(x0, y), (x1, y)], RGBColor(210, 210, 210).stroke_width(1)))
+                .map_err(err)?;
             // right-aligned just left of the axis, at the tick's height
             let (px, py) = chart.backend_coord(&(x0, y));
             left.draw(&Text::new(tick_label(t), (px - ox - 5, py - oy), style.clone())).map_err(err)?;
@@ -241,7 +243,10 @@ pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
         let (e0, e1) = span(epes.iter().copied().filter(|v| *v <= top));
         let caption = match above {
             0 => "end-point error".to_string(),
-            n => format!("end-point error ({n} above the axis, up to {:.0} px)", epes.iter().fold(0f64, |m, v| m.max(*v))),
+            n => format!(
+                "end-point error ({n} above the axis, up to {:.0} px)",
+                epes.iter().fold(0f64, |m, v| m.max(*v))
+            ),
         };
         let mut chart = ChartBuilder::on(&right)
             .caption(caption, (FAMILY, 20))

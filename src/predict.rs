@@ -85,7 +85,13 @@ pub fn disparity_and_superpixels(
 }
 
 /// The one-pair batch of two views, padded by the network's rule and checked against it.
-fn batch_of(net: &Network, l: &Array3<f32>, r: &Array3<f32>, left: &Path, right: &Path) -> Result<trainer::data::loader::Batch, String> {
+fn batch_of(
+    net: &Network,
+    l: &Array3<f32>,
+    r: &Array3<f32>,
+    left: &Path,
+    right: &Path,
+) -> Result<trainer::data::loader::Batch, String> {
     if l.dim() != r.dim() {
         return Err(format!("{} is {:?} but {} is {:?}", left.display(), l.dim(), right.display(), r.dim()));
     }

@@ -229,7 +229,10 @@ fn mish_equals_its_definition_in_f32_and_f64() {
             assert!((y - want).abs() <= rel * want.abs() + abs, "mish({x}) = {y}, want {want} (f32: {f32_path})");
             // the derivative is a sum of two terms of order 1 with a zero near -1.19:
             // its error is relative to the terms, not to the sum
-            assert!((d - want_d).abs() <= rel * 4.0 * want_d.abs().max(1.0) + abs, "mish'({x}) = {d}, want {want_d} (f32: {f32_path})");
+            assert!(
+                (d - want_d).abs() <= rel * 4.0 * want_d.abs().max(1.0) + abs,
+                "mish'({x}) = {d}, want {want_d} (f32: {f32_path})"
+            );
         }
     }
     let (y, _) = run(&[f64::NAN], false);

@@ -143,7 +143,9 @@ fn published_psmnet_checkpoints_convert_with_zero_batch_counts() {
 #[test]
 fn published_msnet2d_and_pcwnet_checkpoints_convert_and_load_directly() {
     let fixtures = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
-    for (name, kind, other) in [("msnet2d_tiny", Kind::MsNet2D, Kind::PcwNet), ("pcwnet_tiny", Kind::PcwNet, Kind::MsNet2D)] {
+    for (name, kind, other) in
+        [("msnet2d_tiny", Kind::MsNet2D, Kind::PcwNet), ("pcwnet_tiny", Kind::PcwNet, Kind::MsNet2D)]
+    {
         let src = fixtures.join(format!("{name}_zip.ckpt"));
         let out = tmp(&format!("{name}.safetensors"));
         let done = convert(&src, &out, kind, 32, None).unwrap();

@@ -133,7 +133,10 @@ fn test_time_padding_is_top_and_right_and_undone_exactly() {
     assert_eq!(b.disp.shape(), [1, 40, 70]);
     // PCW-Net's rule: multiples of 32; MSNet2D's adds a smallest width
     let b = eval_batch(&ds, 0, (32, 0)).unwrap();
-    assert_eq!((b.left.shape(), b.right.shape(), b.pad), ([1, 3, 64, 96].as_slice(), [1, 3, 64, 96].as_slice(), (24, 26)));
+    assert_eq!(
+        (b.left.shape(), b.right.shape(), b.pad),
+        ([1, 3, 64, 96].as_slice(), [1, 3, 64, 96].as_slice(), (24, 26))
+    );
     let b = eval_batch(&ds, 0, (16, 192)).unwrap();
     assert_eq!((b.left.shape(), b.pad), ([1, 3, 48, 192].as_slice(), (8, 122)));
     assert_eq!(b.disp.shape(), [1, 40, 70], "the ground truth keeps its size");

@@ -74,7 +74,8 @@ fn every_quoted_command_names_real_subcommands_and_flags() {
     for (file, line, cmd) in &commands {
         let tokens: Vec<&str> = cmd.split_whitespace().collect();
         // the first word after `scve` that is not a flag or a flag's value names the command
-        let Some(sub) = tokens[1..].iter().find(|t| t.chars().all(|c| c.is_ascii_lowercase() || c == '-') && !t.starts_with('-'))
+        let Some(sub) =
+            tokens[1..].iter().find(|t| t.chars().all(|c| c.is_ascii_lowercase() || c == '-') && !t.starts_with('-'))
         else {
             continue;
         };

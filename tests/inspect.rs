@@ -80,7 +80,10 @@ fn distributions_at_the_worst_boundary_pixel() {
     let models = v["models"].as_array().unwrap();
     assert_eq!(models.len(), 2);
     // the legend names the runs, not two files both called checkpoint_000001
-    assert_eq!((models[0]["label"].as_str(), models[1]["label"].as_str()), (Some("scve, epoch 1"), Some("gwcnet-gc, epoch 1")));
+    assert_eq!(
+        (models[0]["label"].as_str(), models[1]["label"].as_str()),
+        (Some("scve, epoch 1"), Some("gwcnet-gc, epoch 1"))
+    );
     for m in models {
         let p: Vec<f64> = m["prob"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
         assert_eq!(p.len(), 16);

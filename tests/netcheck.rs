@@ -116,7 +116,12 @@ fn sampled(kind: Kind, always: &[&str], every: usize) -> Vec<String> {
         .filter(|(k, n)| n.contains("firstconv") || always.iter().any(|a| n.starts_with(a)) || k % every == 0)
         .map(|(_, n)| n.clone())
         .collect();
-    assert!(picked.len() * 3 < names.len(), "{kind}: a sample, not the whole network ({} of {})", picked.len(), names.len());
+    assert!(
+        picked.len() * 3 < names.len(),
+        "{kind}: a sample, not the whole network ({} of {})",
+        picked.len(),
+        names.len()
+    );
     picked
 }
 

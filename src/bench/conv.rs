@@ -88,7 +88,8 @@ fn fwd2d(name: &str, cin: usize, cout: usize, dil: usize) -> Option<Measurement>
     let macs = 128 * 256 * ws.iter().product::<usize>();
     measure(name, Some(2.0 * macs as f64), || {
         let g = Graph::<f32>::inference();
-        let y = ops::conv2d(&g.constant_shared(x.clone()), &g.constant_shared(w.clone()), None, [1; 2], [dil; 2], [dil; 2]);
+        let y =
+            ops::conv2d(&g.constant_shared(x.clone()), &g.constant_shared(w.clone()), None, [1; 2], [dil; 2], [dil; 2]);
         std::hint::black_box(y.len());
     })
 }

@@ -249,7 +249,10 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
     let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
     let cell = match &a.superpixels {
         Some(_) if !meta.model.has_superpixels() => {
-            return Err(format!("--superpixels: {} has no superpixel branch (scve and the -th networks do)", meta.model))
+            return Err(format!(
+                "--superpixels: {} has no superpixel branch (scve and the -th networks do)",
+                meta.model
+            ))
         }
         Some(_) => trainer::step::default_head(meta.model, meta.maxdisp).cell,
         None => 0,
@@ -262,7 +265,8 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
         if net.head().is_none() {
             return Err(format!("--confidence: {} has no confidence head (scve and the -th networks do)", meta.model));
         }
-        let cell = if meta.model.has_superpixels() { trainer::step::default_head(meta.model, meta.maxdisp).cell } else { 0 };
+        let cell =
+            if meta.model.has_superpixels() { trainer::step::default_head(meta.model, meta.maxdisp).cell } else { 0 };
         let v = crate::inspect::view(&net, &mut store, &weights, meta.maxdisp, &l, &r, cell)?;
         (v.disp, v.labels, v.conf)
     } else {
@@ -283,7 +287,10 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
     } else {
         // the colours span the prediction itself (its 99th percentile), with a bar in px
         let top = crate::predict::auto_range(&d);
-        let img = crate::plot::with_colour_bar(&colormap::disparity_colours(&d, top), crate::plot::Bar::Disparity { max: top })?;
+        let img = crate::plot::with_colour_bar(
+            &colormap::disparity_colours(&d, top),
+            crate::plot::Bar::Disparity { max: top },
+        )?;
         image_io::write_rgb(&a.out, &img).map_err(|e| e.to_string())?;
     }
     if let (Some(sp), Some(labels)) = (&a.superpixels, &labels) {

@@ -290,8 +290,12 @@ pub fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
         let (_, store) = models::Network::new::<f32>(a.model, &a.preset, cfg.maxdisp, a.seed);
         let names = store.param_names();
         if let Some(bad) = a.tensors.iter().find(|t| !names.contains(t)) {
-            let near: Vec<&String> = names.iter().filter(|n| n.starts_with(bad.split('.').next().unwrap_or(""))).take(8).collect();
-            eprintln!("scve gradcheck: --tensor {bad}: {} ({}) has no such parameter; some it has: {near:?}", a.model, a.preset);
+            let near: Vec<&String> =
+                names.iter().filter(|n| n.starts_with(bad.split('.').next().unwrap_or(""))).take(8).collect();
+            eprintln!(
+                "scve gradcheck: --tensor {bad}: {} ({}) has no such parameter; some it has: {near:?}",
+                a.model, a.preset
+            );
             return ExitCode::from(2);
         }
         cfg.only = a.tensors;

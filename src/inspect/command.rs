@@ -139,7 +139,10 @@ mod tests {
     fn legends_name_the_run_and_epoch() {
         let p = |s: &str| PathBuf::from(s);
         assert_eq!(
-            run_labels(&[p("runs/scve-small/checkpoint_000008.safetensors"), p("runs/gwc/checkpoint_000001.safetensors")]),
+            run_labels(&[
+                p("runs/scve-small/checkpoint_000008.safetensors"),
+                p("runs/gwc/checkpoint_000001.safetensors")
+            ]),
             ["scve-small, epoch 8", "gwc, epoch 1"]
         );
         assert_eq!(run_labels(&[p("weights/scve-pretrain.safetensors")]), ["scve-pretrain"]);

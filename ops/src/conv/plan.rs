@@ -177,7 +177,6 @@ fn route(g: &Geom, k: super::knobs::Knobs, min_cin: usize) -> Route {
 /// weight gradient has no such bound.)
 const MIN_WINOGRAD_CHANNELS: usize = 4;
 
-
 /// Fewest channels on either side for the stride-2 Winograd: the transforms cost per
 /// channel, the products they save per channel pair. Against the phase kernels at
 /// 48x32x64 (`dy` channels -> `dx` channels, one thread, median of 10 paired runs): 8 -> 8

@@ -18,8 +18,10 @@ fn gemm_case(n: usize) -> impl Strategy<Value = Case> {
 /// The geometry of case `c` (one image).
 fn geom_of(c: &Case) -> Geom {
     let n = c.size.len();
-    let pad3 = |v: &[usize], fill| -> [usize; 3] { std::array::from_fn(|a| if a + n < 3 { fill } else { v[a + n - 3] }) };
-    let (inp, k, stride, pad, dil) = (pad3(&c.size, 1), pad3(&c.k, 1), pad3(&c.stride, 1), pad3(&c.pad, 0), pad3(&c.dil, 1));
+    let pad3 =
+        |v: &[usize], fill| -> [usize; 3] { std::array::from_fn(|a| if a + n < 3 { fill } else { v[a + n - 3] }) };
+    let (inp, k, stride, pad, dil) =
+        (pad3(&c.size, 1), pad3(&c.k, 1), pad3(&c.stride, 1), pad3(&c.pad, 0), pad3(&c.dil, 1));
     let out = std::array::from_fn(|a| conv_out(inp[a], k[a], stride[a], pad[a], dil[a]).expect("fits"));
     Geom { cin: c.cin, cout: c.cout, inp, out, k, stride, pad, dil }
 }
@@ -70,7 +72,16 @@ proptest! {
 fn the_plan_takes_gemm_for_few_positions_and_many_channels() {
     let g2 = |cin, cout, h, w, stride| {
         let out = |n: usize| (n + 2 - 3) / stride + 1;
-        Geom { cin, cout, inp: [1, h, w], out: [1, out(h), out(w)], k: [1, 3, 3], stride: [1, stride, stride], pad: [0, 1, 1], dil: [1; 3] }
+        Geom {
+            cin,
+            cout,
+            inp: [1, h, w],
+            out: [1, out(h), out(w)],
+            k: [1, 3, 3],
+            stride: [1, stride, stride],
+            pad: [0, 1, 1],
+            dil: [1; 3],
+        }
     };
     let on = Isa { tile_kernel: true, knobs: crate::conv::knobs::Knobs::DEFAULT };
     let route = |g: &Geom| plan(g, Pass::Forward, Dtype::F32, on);
