@@ -42,6 +42,20 @@ impl Meta {
         .collect()
     }
 
+    /// The metadata of a network built at `preset` outside a training run (a converted
+    /// file): epoch and step 0, no configuration.
+    pub fn converted(model: Kind, preset: &Preset, maxdisp: usize) -> Meta {
+        Meta {
+            model,
+            preset: preset.name.to_string(),
+            maxdisp,
+            epoch: 0,
+            step: 0,
+            config: String::new(),
+            act: preset.act.map(|a| a.name().to_string()),
+        }
+    }
+
     /// The preset this file's network was built at: its sizes and activation.
     pub fn preset(&self) -> Result<Preset, String> {
         let mut p: Preset = self.preset.parse()?;
@@ -235,15 +249,7 @@ pub fn convert(src: &Path, out: &Path, kind: Kind, maxdisp: usize, key: Option<&
     kind.check_maxdisp(maxdisp).map_err(|e| format!("{}: {e}", src.display()))?;
     let (tensors, (format, stripped_prefix, filled_batch_counts)) = torch_state_dict(src, key)?;
     let preset = detect_preset(kind, maxdisp, &tensors, src)?;
-    let meta = Meta {
-        model: kind,
-        preset: preset.name.to_string(),
-        maxdisp,
-        epoch: 0,
-        step: 0,
-        config: String::new(),
-        act: None,
-    };
+    let meta = Meta::converted(kind, &preset, maxdisp);
     let n = tensors.len();
     TensorFile { tensors, metadata: meta.to_map() }.write(out).map_err(|e| e.to_string())?;
     Ok(Converted { format, tensors: n, preset, stripped_prefix, filled_batch_counts })
@@ -297,15 +303,11 @@ pub fn load_network(
     };
     let (net, mut store) = Network::new::<f32>(kind, &preset, maxdisp, 0);
     store.load_tensors(&tensors, LoadMode::Strict, path).map_err(|e| e.to_string())?;
-    let meta = meta.unwrap_or(Meta {
-        model: kind,
-        preset: preset.name.to_string(),
-        maxdisp,
-        epoch: 0,
-        step: 0,
-        config: String::new(),
-        act: None,
-    });
-    let act = preset.act.map(|a| a.name().to_string());
-    Ok((net, store, Meta { model: kind, maxdisp, preset: preset.name.to_string(), act, ..meta }))
+    // the network as built; the run's place in training where the file records it
+    let built = Meta::converted(kind, &preset, maxdisp);
+    let meta = match meta {
+        Some(m) => Meta { epoch: m.epoch, step: m.step, config: m.config, ..built },
+        None => built,
+    };
+    Ok((net, store, meta))
 }
