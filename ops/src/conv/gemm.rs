@@ -23,41 +23,19 @@ use super::geometry::Geom;
 use super::im2col::{col2im, im2col};
 use crate::parallel::{for_groups, SharedMut};
 
-/// `[B, c, P]` as `[c, B P]` (a copy; for one image, the buffer itself).
-fn batch_inside(a: &[f32], batch: usize, c: usize, p: usize) -> std::borrow::Cow<'_, [f32]> {
-    if batch == 1 {
-        return std::borrow::Cow::Borrowed(a);
+/// `a [n0, n1, p]` with its two outer axes swapped, `[n1, n0, p]`: `[B, c, P]` as
+/// `[c, B P]` and back (a copy; the buffer itself where either axis is 1).
+fn swap_outer(a: std::borrow::Cow<'_, [f32]>, n0: usize, n1: usize, p: usize) -> std::borrow::Cow<'_, [f32]> {
+    if n0 == 1 || n1 == 1 {
+        return a;
     }
     let mut out = vec![0f32; a.len()];
-    for b in 0..batch {
-        for ch in 0..c {
-            out[ch * batch * p + b * p..][..p].copy_from_slice(&a[(b * c + ch) * p..][..p]);
+    for i in 0..n0 {
+        for j in 0..n1 {
+            out[(j * n0 + i) * p..][..p].copy_from_slice(&a[(i * n1 + j) * p..][..p]);
         }
     }
     std::borrow::Cow::Owned(out)
-}
-
-/// `[c, B P]` back to `[B, c, P]`, plus `bias[c]` where given.
-fn batch_outside(a: Vec<f32>, batch: usize, c: usize, p: usize, bias: Option<&[f32]>) -> Vec<f32> {
-    let mut out = if batch == 1 {
-        a
-    } else {
-        let mut out = vec![0f32; a.len()];
-        for b in 0..batch {
-            for ch in 0..c {
-                out[(b * c + ch) * p..][..p].copy_from_slice(&a[ch * batch * p + b * p..][..p]);
-            }
-        }
-        out
-    };
-    if let Some(bias) = bias {
-        // rows are (b, ch) in order, so row k is channel k % c
-        for (k, row) in out.chunks_exact_mut(p).enumerate() {
-            let bv = bias[k % c];
-            row.iter_mut().for_each(|v| *v += bv);
-        }
-    }
-    out
 }
 
 /// The column matrix of the whole batch, `[ck, B P]`.
@@ -81,11 +59,16 @@ fn columns(g: &Geom, batch: usize, x: &[f32]) -> Vec<f32> {
 }
 
 /// `c[rows, n] = a[rows, k] b[k, n]` with `a`'s rows split into one fixed block per thread;
-/// `a` is addressed by its row and column strides, `b` is row-major, `c` row-major.
-fn gemm_by_rows(rows: usize, k: usize, n: usize, a: &[f32], a_strides: (usize, usize), b: &[f32]) -> Vec<f32> {
+/// `a` and `b` are addressed by their (row, column) strides (a transposed operand is a
+/// view, not a copy), `c` is row-major.
+fn gemm_by_rows(
+    (rows, k, n): (usize, usize, usize),
+    (a, a_strides): (&[f32], (usize, usize)),
+    (b, b_strides): (&[f32], (usize, usize)),
+) -> Vec<f32> {
     let mut c = vec![0f32; rows * n];
     let cp = SharedMut(c.as_mut_ptr());
-    let bv = ArrayView2::from_shape((k, n), b).expect("b view");
+    let bv = ArrayView2::from_shape((k, n).strides(b_strides), b).expect("b view");
     for_groups(rows, |_, range| {
         if range.is_empty() {
             return;
@@ -102,9 +85,18 @@ fn gemm_by_rows(rows: usize, k: usize, n: usize, a: &[f32], a_strides: (usize, u
 /// `y [B, cout, out] = conv(x [B, cin, inp], w [cout, cin, k]) + bias`.
 pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     let (ck, p) = (g.ck(), g.pout());
+    let n = batch * p;
     let col = columns(g, batch, x);
-    let y = gemm_by_rows(g.cout, ck, batch * p, w, (ck, 1), &col);
-    batch_outside(y, batch, g.cout, p, bias)
+    let y = gemm_by_rows((g.cout, ck, n), (w, (ck, 1)), (&col, (n, 1)));
+    let mut y = swap_outer(y.into(), g.cout, batch, p).into_owned();
+    if let Some(bias) = bias {
+        // rows of `[B, cout, P]` are (b, co) in order, so row r is channel r % cout
+        for (r, row) in y.chunks_exact_mut(p).enumerate() {
+            let bv = bias[r % g.cout];
+            row.iter_mut().for_each(|v| *v += bv);
+        }
+    }
+    y
 }
 
 /// `dw [cout, cin, k]` of `<y, dy>` from `x` and `dy [B, cout, out]`.
@@ -112,19 +104,18 @@ pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     let (ck, p) = (g.ck(), g.pout());
     let n = batch * p;
     let col = columns(g, batch, x);
-    // col^T [BP, ck] as the row-major right operand: transposed once (it is small)
-    let colt = super::geometry::transposed(&col, ck, n);
-    let dyi = batch_inside(dy, batch, g.cout, p);
-    gemm_by_rows(g.cout, n, ck, &dyi, (n, 1), &colt)
+    let dyi = swap_outer(dy.into(), batch, g.cout, p);
+    // col^T [BP, ck]: col [ck, BP] read with its strides swapped
+    gemm_by_rows((g.cout, n, ck), (&dyi, (n, 1)), (&col, (1, n)))
 }
 
 /// `dx [B, cin, inp]` of `<y, dy>` from `w` and `dy [B, cout, out]`.
 pub fn input_grad(g: &Geom, batch: usize, w: &[f32], dy: &[f32]) -> Vec<f32> {
     let (ck, p, pin) = (g.ck(), g.pout(), g.pin());
     let n = batch * p;
-    let dyi = batch_inside(dy, batch, g.cout, p);
+    let dyi = swap_outer(dy.into(), batch, g.cout, p);
     // w^T [ck, cout]: w's column and row strides swapped
-    let dcol = gemm_by_rows(ck, g.cout, n, w, (1, ck), &dyi);
+    let dcol = gemm_by_rows((ck, g.cout, n), (w, (1, ck)), (&dyi, (n, 1)));
     let mut dx = vec![0f32; batch * g.cin * pin];
     let dxp = SharedMut(dx.as_mut_ptr());
     for_groups(batch, |_, images| {
