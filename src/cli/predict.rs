@@ -211,34 +211,25 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
     Ok(())
 }
 
+/// Whether `path` asks for a PFM (`true`) or a PNG (`false`), by its extension; any other
+/// is an error naming `flag` and what each of the two holds.
+fn pfm_or_png(path: &std::path::Path, flag: &str, png: &str, pfm: &str) -> Result<bool, String> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("png") => Ok(false),
+        Some("pfm") => Ok(true),
+        _ => Err(format!("{flag} {}: the extension names the output: .png ({png}) or .pfm ({pfm})", path.display())),
+    }
+}
+
 pub fn run_infer(a: InferArgs) -> Result<(), String> {
     use crate::colormap;
     use trainer::data::{image_io, pfm};
-    // the output's kind comes from its extension, checked before any work: a picture
+    // each output's kind comes from its extension, checked before any work: a picture
     // written under a name that promises another format would mislead whoever opens it
-    let ext = a.out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-    let as_pfm = match ext.as_deref() {
-        Some("png") => false,
-        Some("pfm") => true,
-        _ => {
-            return Err(format!(
-                "-o {}: the extension names the output: .png (colour map) or .pfm (the raw disparity)",
-                a.out.display()
-            ))
-        }
-    };
+    let as_pfm = pfm_or_png(&a.out, "-o", "colour map", "the raw disparity")?;
     let conf_as_pfm = match &a.confidence {
+        Some(p) => pfm_or_png(p, "--confidence", "grey, white = confident", "the raw confidence in [0, 1]")?,
         None => false,
-        Some(p) => match p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
-            Some("png") => false,
-            Some("pfm") => true,
-            _ => {
-                return Err(format!(
-                    "--confidence {}: .png (grey, white = confident) or .pfm (the raw confidence in [0, 1])",
-                    p.display()
-                ))
-            }
-        },
     };
     if let Some(sp) = &a.superpixels {
         if !sp.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
@@ -247,16 +238,11 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
     }
     let weights = weights_or_shipped(&a.weights)?;
     let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
-    let cell = match &a.superpixels {
-        Some(_) if !meta.model.has_superpixels() => {
-            return Err(format!(
-                "--superpixels: {} has no superpixel branch (scve and the -th networks do)",
-                meta.model
-            ))
-        }
-        Some(_) => trainer::step::default_head(meta.model, meta.maxdisp).cell,
-        None => 0,
-    };
+    if a.superpixels.is_some() && !meta.model.has_superpixels() {
+        return Err(format!("--superpixels: {} has no superpixel branch (scve and the -th networks do)", meta.model));
+    }
+    let cell =
+        if meta.model.has_superpixels() { trainer::step::default_head(meta.model, meta.maxdisp).cell } else { 0 };
     let (l, r) = (
         image_io::read_rgb(&a.left).map_err(|e| e.to_string())?,
         image_io::read_rgb(&a.right).map_err(|e| e.to_string())?,
@@ -265,9 +251,7 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
         if net.head().is_none() {
             return Err(format!("--confidence: {} has no confidence head (scve and the -th networks do)", meta.model));
         }
-        let cell =
-            if meta.model.has_superpixels() { trainer::step::default_head(meta.model, meta.maxdisp).cell } else { 0 };
-        let v = crate::inspect::view(&net, &mut store, &weights, meta.maxdisp, &l, &r, cell)?;
+        let v = crate::inspect::confidence_view(&net, &mut store, &weights, meta.maxdisp, &l, &r, cell)?;
         (v.disp, v.labels, v.conf)
     } else {
         let (d, labels) =

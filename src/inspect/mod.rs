@@ -38,6 +38,31 @@ pub fn view(
     r: &Array3<f32>,
     cell: usize,
 ) -> Result<ModelView, String> {
+    view_keeping(net, store, (weights, maxdisp), (l, r), cell, true)
+}
+
+/// [`view`] without the probability volume (`prob` is empty): the disparity, labels and
+/// confidence alone, sparing a `[D, H, W]` f64 copy (`scve infer --confidence`).
+pub fn confidence_view(
+    net: &Network,
+    store: &mut ParamStore<f32>,
+    weights: &Path,
+    maxdisp: usize,
+    l: &Array3<f32>,
+    r: &Array3<f32>,
+    cell: usize,
+) -> Result<ModelView, String> {
+    view_keeping(net, store, (weights, maxdisp), (l, r), cell, false)
+}
+
+fn view_keeping(
+    net: &Network,
+    store: &mut ParamStore<f32>,
+    (weights, maxdisp): (&Path, usize),
+    (l, r): (&Array3<f32>, &Array3<f32>),
+    cell: usize,
+    keep_prob: bool,
+) -> Result<ModelView, String> {
     // the padding goes on top and on the right: crops take rows from `top`, columns from 0
     let (lp, top, _) = pad_to(&normalise(l), net.pad_rule());
     let (rp, _, _) = pad_to(&normalise(r), net.pad_rule());
@@ -59,9 +84,12 @@ pub fn view(
         }
         None => (logits.softmax(1), None),
     };
-    let prob = prob_var.value().index_axis(Axis(0), 0);
-    let prob: Array3<f64> =
-        prob.slice(s![.., top..top + oh, ..ow]).mapv(f64::from).into_dimensionality().expect("[D, H, W]");
+    let prob: Array3<f64> = if keep_prob {
+        let prob = prob_var.value().index_axis(Axis(0), 0);
+        prob.slice(s![.., top..top + oh, ..ow]).mapv(f64::from).into_dimensionality().expect("[D, H, W]")
+    } else {
+        Array3::zeros((0, 0, 0))
+    };
     let labels = out.q.as_ref().map(|q| {
         let l = ops::spixel_labels(q.value(), cell).index_axis(Axis(0), 0).to_owned();
         l.into_dimensionality::<autograd::ndarray::Ix2>().expect("[H, W]").slice(s![top..top + oh, ..ow]).to_owned()
