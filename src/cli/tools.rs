@@ -374,8 +374,9 @@ pub fn run_info(a: InfoArgs) -> ExitCode {
         eprintln!("scve info: --maxdisp: {e}");
         return ExitCode::from(2);
     }
-    if model.is_stereo() && a.maxdisp % 16 != 0 || h % 16 != 0 || w % 16 != 0 || h == 0 || w == 0 {
-        eprintln!("scve info: --maxdisp ({}) and --size ({h}x{w}) must be multiples of 16", a.maxdisp);
+    // maxdisp is checked above, by the network's own rule
+    if h % 16 != 0 || w % 16 != 0 || h == 0 || w == 0 {
+        eprintln!("scve info: --size ({h}x{w}) must be positive multiples of 16");
         return ExitCode::from(2);
     }
     let i = match crate::info::measure(model, &a.preset, a.maxdisp, h, w, 1) {

@@ -23,7 +23,6 @@ pub struct Request {
     pub json: Option<PathBuf>,
 }
 
-/// Runs the inspection of `req`, saying what it picked and wrote.
 /// The legend's name of each checkpoint: the run, not the file. A training run's
 /// `DIR/checkpoint_000008.safetensors` reads `DIR, epoch 8`; another file its stem. Names
 /// that still coincide are replaced by the whole paths.
@@ -45,6 +44,7 @@ pub fn run_labels(paths: &[PathBuf]) -> Vec<String> {
     }
 }
 
+/// Runs the inspection of `req`, saying what it picked and wrote.
 pub fn run(req: &Request) -> Result<(), String> {
     let (l, r) = (read_rgb(&req.left).map_err(|e| e.to_string())?, read_rgb(&req.right).map_err(|e| e.to_string())?);
     if l.dim() != r.dim() {
