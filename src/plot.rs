@@ -145,8 +145,8 @@ fn epe_top(v: &[f64]) -> (f64, usize) {
 }
 
 /// Round ticks of a log axis over `[10^lo, 10^hi]`: 1, 2 and 5 times the powers of ten
-/// inside it, only the powers of ten where those would be more than 8, and where the span
-/// is less than one of those steps, 1-9 times the powers of ten.
+/// inside it; only the powers of ten where those would be more than 8, and 1-9 times them
+/// where those would be fewer than 3 (a span under a factor of 5).
 pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
     let inside = |mults: &[f64]| -> Vec<f64> {
         let mut out = Vec::new();

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use autograd::ndarray::{Array2, Array3};
-use trainer::data::dataset::{pad16, read_list, unpad, Dataset, DatasetKind, MEAN, STD};
+use trainer::data::dataset::{pad_to, read_list, unpad, Dataset, DatasetKind, MEAN, STD};
 use trainer::data::loader::{eval_batch, train_batches, Prefetch};
 use trainer::data::synth_files::write_dataset;
 use trainer::data::synthetic::{generate, SynthConfig};
@@ -121,7 +121,7 @@ fn the_crop_seed_fixes_crops_whatever_the_order_seed() {
 #[test]
 fn test_time_padding_is_top_and_right_and_undone_exactly() {
     let img = Array3::from_shape_fn((3, 37, 50), |(c, y, x)| (c + y + x) as f32);
-    let (p, top, right) = pad16(&img);
+    let (p, top, right) = pad_to(&img, (16, 0));
     assert_eq!((p.dim(), top, right), ((3, 48, 64), 11, 14));
     assert_eq!(p[[0, 0, 0]], 0.0);
     assert_eq!(p[[1, 11, 0]], img[[1, 0, 0]]);

@@ -218,14 +218,10 @@ pub fn crop3(img: &Array3<f32>, y0: usize, x0: usize, h: usize, w: usize) -> Arr
     img.slice(s![.., y0..y0 + h, x0..x0 + w]).to_owned()
 }
 
-/// Zero padding on top and right to multiples of 16 (after normalisation, as GwcNet's
-/// test-time transform); returns the padded image and the (top, right) pads.
-pub fn pad16(img: &Array3<f32>) -> (Array3<f32>, usize, usize) {
-    pad_to(img, (16, 0))
-}
-
-/// [`pad16`] for a network's own rule ([`models::Network::pad_rule`]): height and width
-/// padded to multiples of `multiple`, the width to at least `min_width`.
+/// Zero padding on top and right (after normalisation, as GwcNet's test-time transform) by
+/// a network's rule ([`models::Network::pad_rule`]): height and width to multiples of
+/// `multiple` (16 for most networks), the width to at least `min_width`; returns the padded
+/// image and the (top, right) pads.
 pub fn pad_to(img: &Array3<f32>, (multiple, min_width): (usize, usize)) -> (Array3<f32>, usize, usize) {
     let (c, h, w) = img.dim();
     let (ph, pw) = (h.div_ceil(multiple) * multiple, w.max(min_width).div_ceil(multiple) * multiple);
@@ -234,7 +230,7 @@ pub fn pad_to(img: &Array3<f32>, (multiple, min_width): (usize, usize)) -> (Arra
     (out, ph - h, pw - w)
 }
 
-/// Undoes [`pad16`] on a prediction `[H', W']`.
+/// Undoes [`pad_to`] on a prediction `[H', W']`.
 pub fn unpad(pred: &Array2<f32>, top: usize, right: usize) -> Array2<f32> {
     let (h, w) = pred.dim();
     pred.slice(s![top..h, 0..w - right]).to_owned()
