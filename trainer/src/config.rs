@@ -298,9 +298,6 @@ impl TrainConfig {
             preset.act = Some(act.parse().map_err(|e| bad("act", e))?);
         }
         let maxdisp = o.maxdisp.unwrap_or(if real { 192 } else { 64 });
-        if maxdisp == 0 || maxdisp % 16 != 0 {
-            return Err(bad("maxdisp", format!("{maxdisp} is not a positive multiple of 16")));
-        }
         model.check_maxdisp(maxdisp).map_err(|e| bad("maxdisp", e))?;
         let dataset: DatasetKind =
             o.dataset.as_deref().unwrap_or("synthetic").parse().map_err(|e| bad("dataset", e))?;
