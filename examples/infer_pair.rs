@@ -33,8 +33,13 @@ fn main() -> Result<(), String> {
     let disp = scve::predict::disparity(&net, &mut store, &left, &right)?;
     let (h, w) = disp.dim();
     let max = disp.iter().fold(0f32, |m, &v| m.max(v));
-    // colours over [0, maxdisp] (dark: far, bright: near)
-    write_rgb(&out, &scve::colormap::disparity_colours(&disp, meta.maxdisp as f32)).map_err(|e| e.to_string())?;
+    // colours from 0 to the prediction's 99th percentile, with a colour bar in px (as `scve infer`)
+    let top = scve::predict::auto_range(&disp);
+    let img = scve::plot::with_colour_bar(
+        &scve::colormap::disparity_colours(&disp, top),
+        scve::plot::Bar::Disparity { max: top },
+    )?;
+    write_rgb(&out, &img).map_err(|e| e.to_string())?;
     println!(
         "{} ({}x{}, {} maxdisp {}): disparities up to {max:.1} px -> {}",
         left.display(),
