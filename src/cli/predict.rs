@@ -251,7 +251,7 @@ pub fn run_infer(a: InferArgs) -> Result<(), String> {
         if net.head().is_none() {
             return Err(format!("--confidence: {} has no confidence head (scve and the -th networks do)", meta.model));
         }
-        let v = crate::inspect::confidence_view(&net, &mut store, &weights, meta.maxdisp, &l, &r, cell)?;
+        let v = crate::inspect::view_keeping(&net, &mut store, (&weights, meta.maxdisp), (&l, &r), cell, false)?;
         (v.disp, v.labels, v.conf)
     } else {
         let (d, labels) =

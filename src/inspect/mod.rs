@@ -41,21 +41,10 @@ pub fn view(
     view_keeping(net, store, (weights, maxdisp), (l, r), cell, true)
 }
 
-/// [`view`] without the probability volume (`prob` is empty): the disparity, labels and
-/// confidence alone, sparing a `[D, H, W]` f64 copy (`scve infer --confidence`).
-pub fn confidence_view(
-    net: &Network,
-    store: &mut ParamStore<f32>,
-    weights: &Path,
-    maxdisp: usize,
-    l: &Array3<f32>,
-    r: &Array3<f32>,
-    cell: usize,
-) -> Result<ModelView, String> {
-    view_keeping(net, store, (weights, maxdisp), (l, r), cell, false)
-}
-
-fn view_keeping(
+/// [`view`], keeping the probability volume only where `keep_prob` (else `prob` is empty):
+/// `scve infer --confidence` needs the disparity, labels and confidence alone, not a
+/// `[D, H, W]` f64 copy.
+pub fn view_keeping(
     net: &Network,
     store: &mut ParamStore<f32>,
     (weights, maxdisp): (&Path, usize),
