@@ -88,7 +88,8 @@ impl CostNet for MyNet {
     }
 }
 
-fn main() -> Result<(), String> {
+/// Public so that tests/examples.rs can run it.
+pub fn main() -> Result<(), String> {
     let (h, w, maxdisp) = (64, 128, 32);
     let mut store = ParamStore::<f32>::new();
     let mut r = rng(1);

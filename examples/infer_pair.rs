@@ -28,17 +28,13 @@ fn main() -> Result<(), String> {
         _ => return Err("usage: infer_pair [LEFT RIGHT OUT.png]".into()),
     };
     // the checkpoint says which network, preset and maxdisp it holds
-    let weights = scve::trainer::checkpoint::shipped_weights()?;
+    let weights = scve::shipped::weights()?;
     let (net, mut store, meta) = scve::trainer::checkpoint::load_network(&weights, None, None)?;
     let disp = scve::predict::disparity(&net, &mut store, &left, &right)?;
     let (h, w) = disp.dim();
     let max = disp.iter().fold(0f32, |m, &v| m.max(v));
-    // colours from 0 to the prediction's 99th percentile, with a colour bar in px (as `scve infer`)
-    let top = scve::predict::auto_range(&disp);
-    let img = scve::plot::with_colour_bar(
-        &scve::colormap::disparity_colours(&disp, top),
-        scve::plot::Bar::Disparity { max: top },
-    )?;
+    // turbo from the prediction's 1st to 99th percentile, with a colour bar in px (as `scve infer`)
+    let img = scve::outputs::colour_picture(&disp, scve::outputs::Picture::default())?;
     write_rgb(&out, &img).map_err(|e| e.to_string())?;
     println!(
         "{} ({}x{}, {} maxdisp {}): disparities up to {max:.1} px -> {}",

@@ -9,13 +9,18 @@ pub mod bench;
 pub mod cli;
 pub mod colormap;
 pub mod demo;
+pub mod depth;
 pub mod grad_plot;
 pub mod info;
 pub mod inspect;
+pub mod outputs;
+pub mod pairs;
 pub mod parity;
 pub mod plot;
 pub mod predict;
 pub mod progress;
+pub mod resize;
+pub mod shipped;
 pub mod threads;
 pub mod train_plots;
 

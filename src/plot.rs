@@ -15,7 +15,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::colormap::{disparity_colour, ERROR_BINS};
+use crate::colormap::{Colormap, ERROR_BINS};
 
 const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 /// The font family the charts use (DejaVu Sans, registered on first use).
@@ -42,6 +42,14 @@ pub struct RunCurves {
     pub val_epe: Vec<(f64, f64)>,
     /// (epoch, mean training EPE over the epoch's logged steps).
     pub train_epe: Vec<(f64, f64)>,
+    /// Every loss term's (epoch, value before its weight) per logged step, by term name.
+    pub terms: Vec<(String, Vec<(f64, f64)>)>,
+    /// (epoch, learning rate) per logged step.
+    pub lr: Vec<(f64, f64)>,
+    /// (epoch, validation bad-3 in %).
+    pub val_bad3: Vec<(f64, f64)>,
+    /// (epoch, mean training bad-3 over the epoch's logged steps).
+    pub train_bad3: Vec<(f64, f64)>,
 }
 
 impl RunCurves {
@@ -63,23 +71,43 @@ impl RunCurves {
             .fold(0.0, f64::max)
             .max(1.0);
         let mut c = RunCurves { name: name.to_string(), ..Default::default() };
-        let mut by_epoch: std::collections::BTreeMap<u64, (f64, usize)> = Default::default();
-        for v in &train {
-            let (epoch, step) = (v["epoch"].as_u64().unwrap_or(0), v["step"].as_f64().unwrap_or(0.0));
-            if let Some(l) = v["loss"].as_f64() {
-                c.loss.push((step / per_epoch, l));
+        // per-epoch means of the training rows' metrics
+        let mean_by_epoch = |key: &str| -> Vec<(f64, f64)> {
+            let mut by: std::collections::BTreeMap<u64, (f64, usize)> = Default::default();
+            for v in &train {
+                if let (Some(e), Some(x)) = (v["epoch"].as_u64(), v[key].as_f64()) {
+                    let slot = by.entry(e).or_default();
+                    *slot = (slot.0 + x, slot.1 + 1);
+                }
             }
-            if let Some(e) = v["epe"].as_f64() {
-                let slot = by_epoch.entry(epoch).or_default();
-                *slot = (slot.0 + e, slot.1 + 1);
+            by.into_iter().map(|(e, (s, n))| (e as f64, s / n as f64)).collect()
+        };
+        let mut terms: std::collections::BTreeMap<String, Vec<(f64, f64)>> = Default::default();
+        for v in &train {
+            let at = v["step"].as_f64().unwrap_or(0.0) / per_epoch;
+            if let Some(l) = v["loss"].as_f64() {
+                c.loss.push((at, l));
+            }
+            if let Some(lr) = v["lr"].as_f64() {
+                c.lr.push((at, lr));
+            }
+            for (k, x) in v.as_object().into_iter().flatten() {
+                if let (Some(term), Some(x)) = (k.strip_prefix("loss_"), x.as_f64()) {
+                    terms.entry(term.to_string()).or_default().push((at, x));
+                }
             }
         }
-        c.train_epe = by_epoch.into_iter().map(|(e, (s, n))| (e as f64, s / n as f64)).collect();
-        c.val_epe = rows
-            .iter()
-            .filter(|v| v["split"] == "val")
-            .filter_map(|v| Some((v["epoch"].as_f64()?, v["epe"].as_f64()?)))
-            .collect();
+        c.terms = terms.into_iter().collect();
+        c.train_epe = mean_by_epoch("epe");
+        c.train_bad3 = mean_by_epoch("bad3");
+        let val = |key: &str| -> Vec<(f64, f64)> {
+            rows.iter()
+                .filter(|v| v["split"] == "val")
+                .filter_map(|v| Some((v["epoch"].as_f64()?, v[key].as_f64()?)))
+                .collect()
+        };
+        c.val_epe = val("epe");
+        c.val_bad3 = val("bad3");
         Ok(c)
     }
 }
@@ -180,113 +208,205 @@ fn tick_label(v: f64) -> String {
     }
 }
 
-/// The curves of `runs` side by side: training loss (log scale) and EPE, against epochs.
-pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
-    render(1100, 420, |root| {
-        root.fill(&WHITE).map_err(err)?;
-        let (left, right) = root.split_horizontally(550);
-        let (x0, x1) = span(runs.iter().flat_map(|r| r.loss.iter().chain(&r.val_epe).map(|p| p.0)));
-        let x0 = x0.max(0.0);
-        // loss, log scale: positive values only
-        let (lo, hi) = runs
-            .iter()
-            .flat_map(|r| r.loss.iter().map(|p| p.1))
-            .filter(|v| *v > 0.0 && v.is_finite())
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
-        // the axis holds log10(loss), labelled with the loss itself: ticks even when the
-        // curve spans less than a decade (plotters' log axis labels decades only)
-        let (lo, hi) = if lo.is_finite() { (lo.log10() - 0.05, hi.log10() + 0.05) } else { (-1.0, 1.0) };
-        let mut chart = ChartBuilder::on(&left)
-            .caption("training loss", (FAMILY, 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, lo..hi)
-            .map_err(err)?;
-        // round ticks (1, 2, 5 x 10^k) drawn by hand: plotters would space them evenly in
-        // log10, at values like 79.43 and 63.10
-        chart
-            .configure_mesh()
-            .x_desc("epoch")
-            .y_desc("loss (log scale)")
-            .y_labels(0)
-            .disable_y_mesh()
-            .label_style((FAMILY, 13))
-            .axis_desc_style((FAMILY, 15))
-            .draw()
-            .map_err(err)?;
-        let (ox, oy) = left.get_base_pixel();
-        let style = (FAMILY, 13).into_font().color(&BLACK).pos(Pos::new(HPos::Right, VPos::Center));
-        for t in log_ticks(lo, hi) {
-            let y = t.log10();
-            chart
-                .draw_series(LineSeries::new([(x0, y), (x1, y)], RGBColor(210, 210, 210).stroke_width(1)))
-                .map_err(err)?;
-            // right-aligned just left of the axis, at the tick's height
-            let (px, py) = chart.backend_coord(&(x0, y));
-            left.draw(&Text::new(tick_label(t), (px - ox - 5, py - oy), style.clone())).map_err(err)?;
-        }
-        for (i, r) in runs.iter().enumerate() {
-            let col = Palette99::pick(i).to_rgba();
-            let pts: Vec<(f64, f64)> =
-                r.loss.iter().filter(|p| p.1 > 0.0 && p.1.is_finite()).map(|p| (p.0, p.1.log10())).collect();
-            chart
-                .draw_series(LineSeries::new(pts, col.stroke_width(1)))
-                .map_err(err)?
-                .label(r.name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-        }
-        legend(&mut chart, 13)?;
+type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
-        let epes: Vec<f64> = runs.iter().flat_map(|r| r.val_epe.iter().chain(&r.train_epe).map(|p| p.1)).collect();
-        let (top, above) = epe_top(&epes);
-        let (e0, e1) = span(epes.iter().copied().filter(|v| *v <= top));
-        let caption = match above {
-            0 => "end-point error".to_string(),
-            n => format!(
-                "end-point error ({n} above the axis, up to {:.0} px)",
-                epes.iter().fold(0f64, |m, v| m.max(*v))
-            ),
+/// A run's metric against epochs: its name, validation and training points.
+type Series<'a> = (String, &'a [(f64, f64)], &'a [(f64, f64)]);
+
+/// One line of a chart: its legend label, points, colour, width and whether dashed.
+struct Line {
+    label: String,
+    points: Vec<(f64, f64)>,
+    colour: RGBAColor,
+    width: u32,
+    dashed: bool,
+    markers: bool,
+}
+
+/// A chart of `lines` against epochs on `area` with a log y axis (round ticks drawn by
+/// hand: plotters would space them evenly in log10, at values like 79.43 and 63.10, and
+/// label only decades).
+fn log_chart(area: &Area<'_>, caption: &str, y_desc: &str, lines: &[Line]) -> Result<(), String> {
+    let (x0, x1) = span(lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)));
+    let x0 = x0.max(0.0);
+    let positive = |l: &Line| -> Vec<(f64, f64)> {
+        l.points.iter().filter(|p| p.1 > 0.0 && p.1.is_finite()).map(|p| (p.0, p.1.log10())).collect()
+    };
+    let (lo, hi) = lines
+        .iter()
+        .flat_map(|l| positive(l).into_iter().map(|p| p.1))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
+    let (lo, hi) = if lo.is_finite() { (lo - 0.05, hi + 0.05) } else { (-1.0, 1.0) };
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, (FAMILY, 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, lo..hi)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("epoch")
+        .y_desc(y_desc)
+        .y_labels(0)
+        .disable_y_mesh()
+        .label_style((FAMILY, 13))
+        .axis_desc_style((FAMILY, 15))
+        .draw()
+        .map_err(err)?;
+    let (ox, oy) = area.get_base_pixel();
+    let style = (FAMILY, 13).into_font().color(&BLACK).pos(Pos::new(HPos::Right, VPos::Center));
+    for t in log_ticks(lo, hi) {
+        let y = t.log10();
+        chart.draw_series(LineSeries::new([(x0, y), (x1, y)], RGBColor(210, 210, 210).stroke_width(1))).map_err(err)?;
+        // right-aligned just left of the axis, at the tick's height
+        let (px, py) = chart.backend_coord(&(x0, y));
+        area.draw(&Text::new(tick_label(t), (px - ox - 5, py - oy), style.clone())).map_err(err)?;
+    }
+    for l in lines {
+        draw_line(&mut chart, l, positive(l))?;
+    }
+    legend(&mut chart, 12)
+}
+
+fn draw_line<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    l: &Line,
+    points: Vec<(f64, f64)>,
+) -> Result<(), String> {
+    let (col, width) = (l.colour, l.width);
+    let style = col.stroke_width(width);
+    let drawn = if l.dashed {
+        chart.draw_series(DashedLineSeries::new(points.clone(), 6, 4, style)).map_err(err)?
+    } else {
+        chart.draw_series(LineSeries::new(points.clone(), style)).map_err(err)?
+    };
+    drawn
+        .label(l.label.clone())
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(width.max(2))));
+    if l.markers {
+        chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, col.filled()))).map_err(err)?;
+    }
+    Ok(())
+}
+
+/// A chart of a metric against epochs with a linear y axis from 0: validation solid with
+/// markers, training dashed, per run. Values above 5 times the median stay off the axis
+/// and are counted in the caption.
+fn metric_chart(area: &Area<'_>, what: &str, unit: &str, series: &[Series<'_>]) -> Result<(), String> {
+    let all: Vec<f64> = series.iter().flat_map(|s| s.1.iter().chain(s.2).map(|p| p.1)).collect();
+    let (x0, x1) = span(series.iter().flat_map(|s| s.1.iter().chain(s.2).map(|p| p.0)));
+    let (top, above) = epe_top(&all);
+    let (e0, e1) = span(all.iter().copied().filter(|v| *v <= top));
+    let caption = match above {
+        0 => what.to_string(),
+        n => format!("{what} ({n} above the axis, up to {:.0} {unit})", all.iter().fold(0f64, |m, v| m.max(*v))),
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, (FAMILY, 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0.max(0.0)..x1, e0.max(0.0)..e1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("epoch")
+        .y_desc(format!("{what} ({unit})"))
+        .label_style((FAMILY, 13))
+        .axis_desc_style((FAMILY, 15))
+        .draw()
+        .map_err(err)?;
+    for (i, (name, val, train)) in series.iter().enumerate() {
+        let col = Palette99::pick(i).to_rgba();
+        let keep = |p: &[(f64, f64)]| p.iter().copied().filter(|p| p.1 <= top).collect::<Vec<_>>();
+        let v = Line {
+            label: format!("{name} validation"),
+            points: vec![],
+            colour: col,
+            width: 2,
+            dashed: false,
+            markers: true,
         };
-        let mut chart = ChartBuilder::on(&right)
-            .caption(caption, (FAMILY, 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, e0.max(0.0)..e1)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("epoch")
-            .y_desc("EPE (px)")
-            .label_style((FAMILY, 13))
-            .axis_desc_style((FAMILY, 15))
-            .draw()
-            .map_err(err)?;
-        for (i, r) in runs.iter().enumerate() {
-            let col = Palette99::pick(i).to_rgba();
-            chart
-                .draw_series(LineSeries::new(r.val_epe.iter().copied(), col.stroke_width(2)))
-                .map_err(err)?
-                .label(format!("{} validation", r.name))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-            chart.draw_series(r.val_epe.iter().map(|&p| Circle::new(p, 3, col.filled()))).map_err(err)?;
-            let light = col.mix(0.55);
-            chart
-                .draw_series(DashedLineSeries::new(r.train_epe.iter().copied(), 6, 4, light.stroke_width(2)))
-                .map_err(err)?
-                .label(format!("{} training", r.name))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], light.stroke_width(2)));
+        draw_line(&mut chart, &v, keep(val))?;
+        let t = Line {
+            label: format!("{name} training"),
+            points: vec![],
+            colour: col.mix(0.55),
+            width: 2,
+            dashed: true,
+            markers: false,
+        };
+        draw_line(&mut chart, &t, keep(train))?;
+    }
+    legend(&mut chart, 12)
+}
+
+/// The curves of `runs` in a 2x2 grid against epochs: the training loss (log scale; for
+/// one run, every term too, before its weight), the EPE and bad-3 (validation and
+/// training), and the learning rate (log scale).
+pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
+    render(1100, 840, |root| {
+        root.fill(&WHITE).map_err(err)?;
+        let areas = root.split_evenly((2, 2));
+        let run_colour = |i: usize| Palette99::pick(i).to_rgba();
+        let mut loss: Vec<Line> = runs
+            .iter()
+            .enumerate()
+            .map(|(i, r)| Line {
+                label: if runs.len() == 1 { "loss (weighted sum)".into() } else { r.name.clone() },
+                points: r.loss.clone(),
+                colour: run_colour(i),
+                width: 2,
+                dashed: false,
+                markers: false,
+            })
+            .collect();
+        if let [r] = runs {
+            // the terms in colours of their own, after the run's
+            for (k, (term, pts)) in r.terms.iter().enumerate() {
+                let colour = Palette99::pick(k + 1).to_rgba();
+                loss.push(Line {
+                    label: term.clone(),
+                    points: pts.clone(),
+                    colour,
+                    width: 1,
+                    dashed: false,
+                    markers: false,
+                });
+            }
         }
-        legend(&mut chart, 13)
+        let caption = if runs.len() == 1 { "training loss and its terms" } else { "training loss" };
+        log_chart(&areas[0], caption, "loss (log scale)", &loss)?;
+        let epe: Vec<_> = runs.iter().map(|r| (r.name.clone(), &r.val_epe[..], &r.train_epe[..])).collect();
+        metric_chart(&areas[1], "end-point error", "px", &epe)?;
+        let bad3: Vec<_> = runs.iter().map(|r| (r.name.clone(), &r.val_bad3[..], &r.train_bad3[..])).collect();
+        metric_chart(&areas[2], "bad-3", "%", &bad3)?;
+        let lr: Vec<Line> = runs
+            .iter()
+            .enumerate()
+            .map(|(i, r)| Line {
+                label: r.name.clone(),
+                points: r.lr.clone(),
+                colour: run_colour(i),
+                width: 2,
+                dashed: false,
+                markers: false,
+            })
+            .collect();
+        log_chart(&areas[3], "learning rate", "lr (log scale)", &lr)
     })
 }
 
 /// What a colour bar explains.
 #[derive(Clone, Copy, Debug)]
 pub enum Bar {
-    /// The disparity map from 0 to `max` px.
-    Disparity { max: f32 },
+    /// Disparities from `min` to `max` px in colour map `map`.
+    Disparity { min: f32, max: f32, map: Colormap },
     /// The KITTI error bins (in px where the 3 px rule applies, d >= 60 px).
     Error,
 }
@@ -308,20 +428,23 @@ pub fn with_colour_bar(img: &Array3<f32>, bar: Bar) -> Result<Array3<f32>, Strin
         let rows = (by1 - by0).max(1);
         let label = |y: i32, s: String| Text::new(s, (bx1 + 6, y - 6), (FAMILY, 11).into_font());
         match bar {
-            Bar::Disparity { max } => {
-                // top: max (near), bottom: 0 (far)
+            Bar::Disparity { min, max, map } => {
+                // top: max (near), bottom: min (far)
                 for r in 0..rows {
                     let t = 1.0 - r as f32 / (rows - 1).max(1) as f32;
-                    let c = disparity_colour(t).map(|v| (v * 255.0).round() as u8);
+                    let c = map.colour(t).map(|v| (v * 255.0).round() as u8);
                     area.draw(&Rectangle::new(
                         [(bx0, by0 + r), (bx1, by0 + r + 1)],
                         RGBColor(c[0], c[1], c[2]).filled(),
                     ))
                     .map_err(err)?;
                 }
+                // whole px where the span allows, else one decimal
+                let digits = if max - min >= 8.0 { 0 } else { 1 };
                 for k in 0..=4 {
                     let y = by0 + (rows - 1) * (4 - k) / 4;
-                    area.draw(&label(y, format!("{:.0}", max * k as f32 / 4.0))).map_err(err)?;
+                    let v = min + (max - min) * k as f32 / 4.0;
+                    area.draw(&label(y, format!("{v:.digits$}"))).map_err(err)?;
                 }
             }
             Bar::Error => {
@@ -342,6 +465,33 @@ pub fn with_colour_bar(img: &Array3<f32>, bar: Bar) -> Result<Array3<f32>, Strin
         Ok(())
     })?;
     out.slice_mut(autograd::ndarray::s![.., ..h, ..w]).assign(img);
+    Ok(out)
+}
+
+/// Pictures `[3, H, W]` stacked top to bottom on white, each under its title, the whole
+/// under `header`: the composite panels of validation pairs.
+pub fn column(header: &str, tiles: &[(String, Array3<f32>)]) -> Result<Array3<f32>, String> {
+    let (pad, head, title) = (10usize, 36usize, 24usize);
+    let w = tiles.iter().map(|t| t.1.dim().2).max().unwrap_or(0) + 2 * pad;
+    let mut tops = Vec::with_capacity(tiles.len());
+    let mut y = head;
+    for (_, img) in tiles {
+        tops.push(y + title);
+        y += title + img.dim().1 + pad;
+    }
+    let mut out = render(w, y, |root| {
+        root.fill(&WHITE).map_err(err)?;
+        root.draw(&Text::new(header.to_string(), (pad as i32, 10), (FAMILY, 18).into_font())).map_err(err)?;
+        for ((name, _), top) in tiles.iter().zip(&tops) {
+            let at = (pad as i32, (top - title + 4) as i32);
+            root.draw(&Text::new(name.clone(), at, (FAMILY, 15).into_font())).map_err(err)?;
+        }
+        Ok(())
+    })?;
+    for ((_, img), &top) in tiles.iter().zip(&tops) {
+        let (_, h, iw) = img.dim();
+        out.slice_mut(autograd::ndarray::s![.., top..top + h, pad..pad + iw]).assign(img);
+    }
     Ok(out)
 }
 

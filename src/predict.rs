@@ -1,51 +1,20 @@
-//! `scve predict`: a model over every pair of a list (or one pair), writing what a
-//! benchmark takes: KITTI's submission layout (`disp_0/NAME.png`, uint16, disparity x 256),
-//! PFM (`pfm/NAME.pfm`) and colour PNGs in the KITTI devkit's map (`color/NAME.png`),
-//! named after the left view.
+//! A model over pairs of views (`scve infer` and `scve predict`): the disparity of one
+//! pair, and a whole set run and written as [`crate::outputs`] says (for a folder,
+//! KITTI's submission layout `disp_0/NAME.png` and the others beside it), named after the
+//! left views.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 use std::time::Instant;
 
 use autograd::ndarray::{Array2, Array3, Axis};
 use autograd::ParamStore;
 use models::Network;
 
-use crate::colormap;
+use crate::outputs::{Outputs, Result1};
+use crate::resize;
 use trainer::data::dataset::{normalise, pad_to, Entry};
-use trainer::data::{image_io, pfm};
-
-/// An output format.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Format {
-    Kitti,
-    Pfm,
-    Color,
-}
-
-impl FromStr for Format {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "kitti" => Ok(Format::Kitti),
-            "pfm" => Ok(Format::Pfm),
-            "color" | "colour" => Ok(Format::Color),
-            other => Err(format!("unknown format '{other}' (known: kitti, pfm, color)")),
-        }
-    }
-}
-
-impl Format {
-    /// Sub-folder and extension.
-    fn place(self) -> (&'static str, &'static str) {
-        match self {
-            Format::Kitti => ("disp_0", "png"),
-            Format::Pfm => ("pfm", "pfm"),
-            Format::Color => ("color", "png"),
-        }
-    }
-}
+use trainer::data::image_io;
 
 /// The disparity `[H, W]` of one pair of views read from files (any size: padded to
 /// multiples of 16 and cropped back).
@@ -109,18 +78,6 @@ fn batch_of(
     Ok(batch)
 }
 
-/// The top of a colour map's range for `d`: its 99th percentile of positive values, so
-/// that a scene of 13 px under a maxdisp of 96 fills the map (a few outliers saturate),
-/// at least 1 px.
-pub fn auto_range(d: &Array2<f32>) -> f32 {
-    let mut v: Vec<f32> = d.iter().copied().filter(|x| *x > 0.0 && x.is_finite()).collect();
-    if v.is_empty() {
-        return 1.0;
-    }
-    v.sort_by(f32::total_cmp);
-    v[(v.len() - 1) * 99 / 100].max(1.0)
-}
-
 /// Output names after the left views: the file stem where stems are unique (KITTI), else
 /// the path below `root` with `/` as `_` (Scene Flow repeats stems across sequences).
 pub fn output_names(entries: &[Entry], root: &Path) -> Vec<String> {
@@ -150,52 +107,81 @@ pub struct Predicted {
     pub written: Vec<PathBuf>,
 }
 
-/// Writes `d` under `out` in each format, named `name`.
-pub fn write_outputs(
-    d: &Array2<f32>,
-    out: &Path,
-    name: &str,
-    formats: &[Format],
-    maxdisp: usize,
-) -> Result<Vec<PathBuf>, String> {
-    let mut written = Vec::new();
-    for &f in formats {
-        let (dir, ext) = f.place();
-        let dir = out.join(dir);
-        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        let path = dir.join(format!("{name}.{ext}"));
-        match f {
-            Format::Kitti => image_io::write_disparity_u16(&path, d).map_err(|e| e.to_string())?,
-            Format::Pfm => {
-                pfm::write_pfm(&path, &d.clone().insert_axis(Axis(0)).into_dyn()).map_err(|e| e.to_string())?
-            }
-            Format::Color => image_io::write_rgb(&path, &colormap::disparity_colours(d, maxdisp as f32))
-                .map_err(|e| e.to_string())?,
-        }
-        written.push(path);
-    }
-    Ok(written)
+/// The checkpoint a set of pairs is run through.
+pub struct Model<'a> {
+    pub net: &'a Network,
+    pub store: &'a mut ParamStore<f32>,
+    /// The checkpoint's file (named in errors) and its maxdisp.
+    pub weights: &'a Path,
+    pub maxdisp: usize,
+    /// The superpixel cell of the network's training head (0: no superpixel branch).
+    pub cell: usize,
 }
 
-/// Runs the model over `entries`, writing each pair's outputs; `each` sees every result as
-/// it is made.
+/// One pair through `model`: the disparity, and what `outputs` asks for of the labels
+/// and the confidence, at the views' size. With `size` (`HxW`) the views are resized to
+/// it first and the results brought back (the disparity scaled by the ratio of widths).
+pub fn compute(
+    model: &mut Model<'_>,
+    (l, r): (&Array3<f32>, &Array3<f32>),
+    (left, right): (&Path, &Path),
+    outputs: &Outputs,
+    size: Option<(usize, usize)>,
+) -> Result<Result1, String> {
+    if l.dim() != r.dim() {
+        return Err(format!("{} is {:?} but {} is {:?}", left.display(), l.dim(), right.display(), r.dim()));
+    }
+    let own = (l.dim().1, l.dim().2);
+    let (ls, rs) = match size {
+        Some(s) if s != own => (resize::image(l, s), resize::image(r, s)),
+        _ => (l.clone(), r.clone()),
+    };
+    let cell = if outputs.wants_labels() { model.cell } else { 0 };
+    let (disp, labels, conf) = if outputs.wants_confidence() {
+        let v = crate::inspect::view_keeping(
+            model.net,
+            model.store,
+            (model.weights, model.maxdisp),
+            (&ls, &rs),
+            model.cell,
+            false,
+        )?;
+        (v.disp, v.labels, v.conf.map(|c| c.mapv(|v| v as f32)))
+    } else {
+        let (d, labels) = disparity_and_superpixels(model.net, model.store, &ls, &rs, (left, right), cell)?;
+        (d, labels, None)
+    };
+    if (ls.dim().1, ls.dim().2) == own {
+        return Ok(Result1 { disp, labels, conf });
+    }
+    Ok(Result1 {
+        disp: resize::disparity_back(&disp, own),
+        labels: labels.map(|l| resize::labels_back(&l, own)),
+        conf: conf.map(|c| resize::bilinear(c.view(), own)),
+    })
+}
+
+/// Runs `model` over `entries`, writing each pair's outputs under its name; `each` sees
+/// every result as it is made.
 pub fn run(
-    net: &Network,
-    store: &mut ParamStore<f32>,
-    maxdisp: usize,
+    model: &mut Model<'_>,
     entries: &[Entry],
     names: &[String],
-    out: &Path,
-    formats: &[Format],
+    outputs: &Outputs,
+    size: Option<(usize, usize)>,
     mut each: impl FnMut(usize, &Predicted),
 ) -> Result<Vec<Predicted>, String> {
     let mut all = Vec::with_capacity(entries.len());
     for (i, (e, name)) in entries.iter().zip(names).enumerate() {
+        let (l, r) = (
+            image_io::read_rgb(&e.left).map_err(|e| e.to_string())?,
+            image_io::read_rgb(&e.right).map_err(|e| e.to_string())?,
+        );
         let t = Instant::now();
-        let d = disparity(net, store, &e.left, &e.right)?;
+        let res = compute(model, (&l, &r), (&e.left, &e.right), outputs, size)?;
         let seconds = t.elapsed().as_secs_f64();
-        let written = write_outputs(&d, out, name, formats, maxdisp)?;
-        let p = Predicted { name: name.clone(), size: d.dim(), seconds, written };
+        let written = outputs.write(name, &res, &l)?;
+        let p = Predicted { name: name.clone(), size: res.disp.dim(), seconds, written };
         each(i, &p);
         all.push(p);
     }

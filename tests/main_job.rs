@@ -31,7 +31,7 @@ fn the_default_training_run_halves_the_validation_epe() {
     assert!(last.0 >= 1);
     assert!(last.1 <= 0.5 * first.1, "validation EPE {:.3} -> {:.3} is not halved", first.1, last.1);
     assert!(trainer::run::newest_checkpoint(&out).is_some());
-    for png in ["curves.png", "val_pred.png", "val_superpixels.png"] {
+    for png in ["curves.png", "epoch_000/pair_000.png", "epoch_001/pair_003.png"] {
         assert!(out.join("plots").join(png).exists(), "plots/{png} missing");
     }
     let _ = std::fs::remove_dir_all(&out);

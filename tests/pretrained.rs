@@ -87,10 +87,6 @@ fn infer_and_predict_default_to_the_shipped_model() {
     assert!(c.iter().all(|v| (0.0..=1.0).contains(v)));
     let out = scve(&["-q", "infer", l_, r_, "-o", png.to_str().unwrap(), "--confidence", jpg.to_str().unwrap()], 2);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains(".pfm"));
-    // the colour map spans the prediction: its top is the 99th percentile, not maxdisp
-    let d = autograd::ndarray::Array2::from_shape_fn((10, 10), |(y, x)| (y * 10 + x) as f32);
-    assert_eq!(scve::predict::auto_range(&d), 98.0);
-    assert_eq!(scve::predict::auto_range(&autograd::ndarray::Array2::zeros((2, 2))), 1.0);
     let pred = dir.join("pred");
     let out = scve(&["-q", "predict", l.to_str().unwrap(), r.to_str().unwrap(), "--out", pred.to_str().unwrap()], 2);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

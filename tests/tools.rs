@@ -139,7 +139,8 @@ fn predict_writes_kitti_pfm_and_colour_for_a_two_column_list() {
         for ((y, x), &k) in kitti.indexed_iter() {
             assert_abs_diff_eq!(k, pfm[[0, y, x]].max(0.0), epsilon = 0.5 / 256.0 + 1e-6);
         }
-        assert_eq!(read_rgb(&out.join(format!("color/{name}.png"))).unwrap().dim(), (3, 48, 80));
+        // the colour map with its bar in px (130 px wide, at least 200 tall)
+        assert_eq!(read_rgb(&out.join(format!("color/{name}.png"))).unwrap().dim(), (3, 200, 80 + 130));
     }
     // eval on the same two-column list says the ground truth is missing, naming the list
     let e = scve(&[
@@ -347,21 +348,31 @@ fn plots_follow_the_log_and_overlay_runs() {
     let rows = |split: &str| log.lines().filter(|l| l.contains(&format!("\"split\":\"{split}\""))).count();
     let c = scve::plot::RunCurves::from_log(&a.join("metrics.jsonl"), "a").unwrap();
     assert_eq!((c.loss.len(), c.val_epe.len(), c.train_epe.len()), (rows("train"), rows("val"), 2));
+    // every term, the learning rate and bad-3 are read too
+    assert_eq!((c.lr.len(), c.val_bad3.len(), c.train_bad3.len()), (rows("train"), rows("val"), 2));
+    let terms: Vec<&str> = c.terms.iter().map(|t| t.0.as_str()).collect();
+    assert_eq!(terms, ["ce", "nll", "recon", "regression", "smoothness"]);
+    assert!(c.terms.iter().all(|t| t.1.len() == rows("train")));
+    assert!(c.lr.iter().all(|p| p.1 == 1e-3), "{:?}", c.lr);
     // 3 steps an epoch, x in epochs: steps 2, 3, 4, 6
     let xs: Vec<f64> = c.loss.iter().map(|p| p.0).collect();
     assert_eq!(xs, [2.0 / 3.0, 1.0, 4.0 / 3.0, 2.0]);
-    assert!(a.join("plots/curves.png").is_file() && a.join("plots/val_error.png").is_file());
+    assert!(a.join("plots/curves.png").is_file() && a.join("plots/epoch_001/pair_000.png").is_file());
 
     let png = d.join("both.png");
     ok(&scve(&["plot", a.to_str().unwrap(), b.to_str().unwrap(), "-o", png.to_str().unwrap()]));
     let img = read_rgb(&png).unwrap();
-    assert_eq!(img.dim(), (3, 420, 1100));
+    assert_eq!(img.dim(), (3, 840, 1100));
     assert!(img.iter().any(|&v| v < 0.5), "something is drawn");
     let e = scve(&["plot", d.to_str().unwrap(), "-o", png.to_str().unwrap()]);
     assert!(!e.status.success() && stderr(&e).contains("no metrics.jsonl"), "{}", stderr(&e));
 
     let small = autograd::ndarray::Array3::from_shape_fn((3, 20, 30), |(c, y, x)| ((c + y + x) % 7) as f32 / 7.0);
-    let barred = scve::plot::with_colour_bar(&small, scve::plot::Bar::Disparity { max: 48.0 }).unwrap();
+    let barred = scve::plot::with_colour_bar(
+        &small,
+        scve::plot::Bar::Disparity { min: 0.0, max: 48.0, map: scve::colormap::Colormap::Kitti },
+    )
+    .unwrap();
     assert_eq!(barred.dim(), (3, 200, 160));
     assert_eq!(barred.slice(autograd::ndarray::s![.., ..20, ..30]), small);
 }

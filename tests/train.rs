@@ -33,7 +33,7 @@ fn resume_is_bit_identical() {
     let (a, b) = (dir("a"), dir("b"));
     // with the command line's observer of the validations, which draws plots/
     let cfg = TrainConfig::resolve(opts(&a, 2)).unwrap();
-    run(&cfg, false, |e| scve::train_plots::observe(&cfg, e)).unwrap();
+    run(&cfg, false, |e| scve::train_plots::observe(&cfg, 2, e)).unwrap();
     run(&TrainConfig::resolve(opts(&b, 1)).unwrap(), false, |_| Ok(())).unwrap();
     let mut resumed = false;
     run(&TrainConfig::resolve(opts(&b, 2)).unwrap(), true, |e| {
@@ -67,10 +67,17 @@ fn resume_is_bit_identical() {
         assert!(train.get(key).is_some(), "train line lacks {key}: {train}");
     }
     assert!(a.join("config.toml").exists());
-    for plot in ["curves.png", "val_left.png", "val_pred.png", "val_gt.png", "val_error.png", "val_superpixels.png"] {
-        let p = a.join("plots").join(plot);
-        assert!(trainer::data::image_io::read_rgb(&p).is_ok(), "{} missing or unreadable", p.display());
+    // the curves, and a composite panel per epoch for each of the 2 pairs asked for
+    assert_eq!(trainer::data::image_io::read_rgb(&a.join("plots/curves.png")).unwrap().dim(), (3, 840, 1100));
+    for epoch in 0..=2 {
+        for pair in 0..2 {
+            let p = a.join(format!("plots/epoch_{epoch:03}/pair_{pair:03}.png"));
+            let img = trainer::data::image_io::read_rgb(&p).unwrap_or_else(|e| panic!("{e}"));
+            // five tiles of the 32x64 crop, each enlarged 8 times (512 px wide)
+            assert!(img.dim().2 >= 512 && img.dim().1 >= 5 * 256, "{}: {:?}", p.display(), img.dim());
+        }
     }
+    assert!(!a.join("plots/epoch_000/pair_002.png").exists(), "2 panels asked for");
 }
 
 #[test]

@@ -49,7 +49,7 @@ pub use ops;
 pub use pixel_ce::{pixel_ce, pixel_ce_reference};
 pub use recon::ReconKind;
 pub use recon::{recon_loss, FeatureNorm};
-pub use registry::registry;
+pub use registry::{register, registry};
 pub use smooth_l1::{regression_loss, smooth_l1, smooth_l1_reference};
 pub use smoothness::edge_aware_smoothness;
 pub use superpixel_ce::{superpixel_ce, superpixel_ce_reference};

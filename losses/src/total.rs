@@ -61,7 +61,8 @@ pub fn total_loss<T: Float>(
     let mut terms = Vec::new();
     let mut total: Option<Var<T>> = None;
     for term in registry::<T>() {
-        let w = cfg.weight(term.name());
+        // a term registered after `cfg` was built is not in it: nobody asked for it
+        let w = cfg.weights.iter().find(|(n, _)| *n == term.name()).map_or(0.0, |t| t.1);
         if w == 0.0 {
             continue;
         }

@@ -231,7 +231,7 @@ pub fn run(
                     let name = label(row, &grid::label(&cell.applied), seed);
                     trainer::run::run(cfg, resume, |e| {
                         on(index, total, &name, &e);
-                        crate::train_plots::observe(cfg, e)
+                        crate::train_plots::observe(cfg, crate::train_plots::DEFAULT_PANELS, e)
                     })?;
                     let mut v = final_validation(&dir.join("metrics.jsonl"), cfg.epochs)?;
                     let keep: serde_json::Map<String, Value> =

@@ -118,7 +118,7 @@ pub fn main() -> ExitCode {
     match cli.command {
         Command::Train(a) => train::run_train(a, quiet),
         Command::Eval(a) => report(predict::run_eval(a, quiet)),
-        Command::Infer(a) => report(predict::run_infer(a)),
+        Command::Infer(a) => report(predict::run_infer(a, quiet)),
         Command::Predict(a) => report(predict::run_predict(a, quiet)),
         Command::Lists(a) => report(tools::run_lists(a)),
         Command::Ablate(a) => report(train::run_ablate(a, quiet)),

@@ -12,7 +12,7 @@ use super::parse_size;
 #[derive(Args)]
 pub struct EvalArgs {
     /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
-    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
+    /// the shipped pretrained model (built into the binary).
     #[arg(long, visible_alias = "loadckpt")]
     weights: Option<PathBuf>,
     /// Dataset: synthetic (the fixed validation split), sceneflow, kitti, middlebury.
@@ -50,29 +50,92 @@ pub struct EvalArgs {
     json: bool,
 }
 
+/// The outputs of `infer` and `predict`, the same in both (see [`crate::outputs`]).
+#[derive(Args)]
+pub struct OutputArgs {
+    /// Where the disparity goes. One pair: a file, by its extension: .png (a colour map
+    /// with a colour bar in px, auto-ranged to the prediction), .pfm or .npy (the raw
+    /// disparity in px). A set of pairs, or a name without an extension: a folder with one
+    /// sub-folder per --format (disp_0/, pfm/, color/, npy/).
+    #[arg(short, long, value_name = "OUT")]
+    out: PathBuf,
+    /// The formats of a folder of outputs, comma-separated: kitti (uint16 PNG, d x 256),
+    /// pfm, color, npy [default: kitti,pfm,color].
+    #[arg(long, value_delimiter = ',')]
+    format: Option<Vec<crate::outputs::Format>>,
+    /// With one -o OUT.png: KITTI's uint16 PNG (d x 256) instead of a colour map.
+    #[arg(long)]
+    kitti: bool,
+    /// The colour map of .png and color outputs: turbo, inferno or kitti (the KITTI
+    /// devkit's).
+    #[arg(long, default_value = "turbo")]
+    colormap: crate::colormap::Colormap,
+    /// The colour scale in px, MIN:MAX (default: each prediction's 1st to 99th percentile).
+    #[arg(long, value_parser = crate::outputs::parse_range, value_name = "MIN:MAX")]
+    range: Option<(f32, f32)>,
+    /// The head's confidence of the final stage (scve and the -th networks). One pair: by
+    /// extension, .png (grey, white = confident) or .pfm (values in [0, 1]); a set: a
+    /// folder of PNGs.
+    #[arg(long, value_name = "OUT")]
+    confidence: Option<PathBuf>,
+    /// The superpixel boundaries of the network's Q over the left view (scve and the -th
+    /// networks). One pair: a .png; a set: a folder of PNGs.
+    #[arg(long, value_name = "OUT")]
+    superpixels: Option<PathBuf>,
+    /// Focal length in pixels of the views as given: with --baseline, also writes depth
+    /// (f B / d, PFM; 0 where there is no disparity) and a coloured point cloud (binary
+    /// PLY): OUT.depth.pfm and OUT.ply beside one file, depth/ and ply/ in a folder.
+    #[arg(long, value_name = "PX")]
+    focal: Option<f32>,
+    /// Distance between the two cameras (metres: depth in metres), with --focal.
+    #[arg(long, value_name = "M")]
+    baseline: Option<f32>,
+    /// Run the network at this size, HxW (as every size in scve): the views are resized
+    /// (bilinear) and the results brought back to the views' size, disparities scaled by
+    /// the ratio of the widths.
+    #[arg(long, value_parser = parse_run_size, value_name = "HxW")]
+    size: Option<(usize, usize)>,
+}
+
+/// `--size HxW`, both positive.
+fn parse_run_size(s: &str) -> Result<(usize, usize), String> {
+    let (h, w) = parse_size(s)?;
+    if h == 0 || w == 0 {
+        return Err(format!("'{s}': both sides must be at least 1 px"));
+    }
+    Ok((h, w))
+}
+
+impl OutputArgs {
+    fn request(&self, pfm: Option<PathBuf>) -> Result<crate::outputs::Request, String> {
+        Ok(crate::outputs::Request {
+            out: self.out.clone(),
+            formats: self.format.clone(),
+            kitti: self.kitti,
+            picture: crate::outputs::Picture { map: self.colormap, range: self.range },
+            confidence: self.confidence.clone(),
+            superpixels: self.superpixels.clone(),
+            camera: crate::depth::Camera::from_flags(self.focal, self.baseline)?,
+            pfm,
+        })
+    }
+}
+
 #[derive(Args)]
 pub struct InferArgs {
     /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
-    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
+    /// the shipped pretrained model.
     #[arg(long, visible_alias = "loadckpt")]
     weights: Option<PathBuf>,
-    /// Left view (PNG, JPEG, WebP or BMP).
+    /// Left view (PNG, JPEG, WebP or BMP), a folder of them, or a quoted glob pattern
+    /// ('scenes/*/im0.png').
     left: PathBuf,
-    /// Right view.
+    /// Right view; for a folder, a folder holding the same file names; for a pattern, a
+    /// pattern matching as many views (paired in sorted order).
     right: PathBuf,
-    /// The output, by its extension: .png (the disparity colour-mapped from 0 to its 99th
-    /// percentile, with a colour bar in px) or .pfm (the raw disparity in px).
-    #[arg(short, long)]
-    out: PathBuf,
-    /// The superpixel boundaries of the network's Q over the left view (PNG; scve and the
-    /// -th networks).
-    #[arg(long, value_name = "OUT.png")]
-    superpixels: Option<PathBuf>,
-    /// The head's confidence of the final stage, by extension: .png (grey, white =
-    /// confident) or .pfm (values in [0, 1]; scve and the -th networks).
-    #[arg(long, value_name = "OUT")]
-    confidence: Option<PathBuf>,
-    /// Also the raw disparity as PFM.
+    #[command(flatten)]
+    outputs: OutputArgs,
+    /// Also the raw disparity as PFM (one pair).
     #[arg(long)]
     pfm: Option<PathBuf>,
     /// Override the checkpoint's model.
@@ -86,7 +149,7 @@ pub struct InferArgs {
 #[derive(Args)]
 pub struct PredictArgs {
     /// The checkpoint: ours, or a PyTorch .ckpt/.tar (then --model and --maxdisp). Default:
-    /// the shipped pretrained model (weights/scve-pretrain.safetensors).
+    /// the shipped pretrained model.
     #[arg(long, visible_alias = "loadckpt")]
     weights: Option<PathBuf>,
     /// Dataset of the list: sceneflow, kitti, middlebury (only names the layout).
@@ -101,12 +164,8 @@ pub struct PredictArgs {
     /// One pair instead of a list: LEFT RIGHT.
     #[arg(num_args = 2, value_names = ["LEFT", "RIGHT"], conflicts_with = "testlist")]
     pair: Vec<PathBuf>,
-    /// Output folder: disp_0/ (kitti), pfm/, color/.
-    #[arg(long)]
-    out: PathBuf,
-    /// Formats to write, comma-separated: kitti, pfm, color.
-    #[arg(long, value_delimiter = ',', default_value = "kitti,pfm,color")]
-    format: Vec<crate::predict::Format>,
+    #[command(flatten)]
+    outputs: OutputArgs,
     /// Override the checkpoint's model (required for a PyTorch checkpoint).
     #[arg(long)]
     model: Option<models::Kind>,
@@ -156,7 +215,7 @@ fn weights_or_shipped(weights: &Option<PathBuf>) -> Result<PathBuf, String> {
     if let Some(w) = weights {
         return Ok(w.clone());
     }
-    let p = trainer::checkpoint::shipped_weights()?;
+    let p = crate::shipped::weights()?;
     eprintln!(
         "no --weights: using the shipped pretrained model {} (see docs/results.md, \"The pretrained model\")",
         p.display()
@@ -211,88 +270,75 @@ pub fn run_eval(a: EvalArgs, quiet: bool) -> Result<(), String> {
     Ok(())
 }
 
-/// Whether `path` asks for a PFM (`true`) or a PNG (`false`), by its extension; any other
-/// is an error naming `flag` and what each of the two holds.
-fn pfm_or_png(path: &std::path::Path, flag: &str, png: &str, pfm: &str) -> Result<bool, String> {
-    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
-        Some("png") => Ok(false),
-        Some("pfm") => Ok(true),
-        _ => Err(format!("{flag} {}: the extension names the output: .png ({png}) or .pfm ({pfm})", path.display())),
-    }
-}
-
-pub fn run_infer(a: InferArgs) -> Result<(), String> {
-    use crate::colormap;
-    use trainer::data::{image_io, pfm};
-    // each output's kind comes from its extension, checked before any work: a picture
-    // written under a name that promises another format would mislead whoever opens it
-    let as_pfm = pfm_or_png(&a.out, "-o", "colour map", "the raw disparity")?;
-    let conf_as_pfm = match &a.confidence {
-        Some(p) => pfm_or_png(p, "--confidence", "grey, white = confident", "the raw confidence in [0, 1]")?,
-        None => false,
-    };
-    if let Some(sp) = &a.superpixels {
-        if !sp.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
-            return Err(format!("--superpixels {}: the boundaries are a picture: give a .png", sp.display()));
-        }
-    }
-    let weights = weights_or_shipped(&a.weights)?;
-    let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
-    if a.superpixels.is_some() && !meta.model.has_superpixels() {
+/// Runs a checkpoint over `entries` and writes what `outputs` asks for, with one progress
+/// bar: the common body of `infer` and `predict`.
+fn run_pairs(
+    command: &str,
+    weights: &Option<PathBuf>,
+    (model, maxdisp): (Option<models::Kind>, Option<usize>),
+    (entries, root): (&[trainer::data::dataset::Entry], &std::path::Path),
+    outputs: &crate::outputs::Outputs,
+    size: Option<(usize, usize)>,
+    quiet: bool,
+) -> Result<(), String> {
+    let weights = weights_or_shipped(weights)?;
+    let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, model, maxdisp)?;
+    // what the network cannot give is an error before any work
+    if outputs.wants_labels() && !meta.model.has_superpixels() {
         return Err(format!("--superpixels: {} has no superpixel branch (scve and the -th networks do)", meta.model));
+    }
+    if outputs.wants_confidence() && net.head().is_none() {
+        return Err(format!("--confidence: {} has no confidence head (scve and the -th networks do)", meta.model));
     }
     let cell =
         if meta.model.has_superpixels() { trainer::step::default_head(meta.model, meta.maxdisp).cell } else { 0 };
-    let (l, r) = (
-        image_io::read_rgb(&a.left).map_err(|e| e.to_string())?,
-        image_io::read_rgb(&a.right).map_err(|e| e.to_string())?,
-    );
-    let (d, labels, conf) = if a.confidence.is_some() {
-        if net.head().is_none() {
-            return Err(format!("--confidence: {} has no confidence head (scve and the -th networks do)", meta.model));
+    let mut m = crate::predict::Model { net: &net, store: &mut store, weights: &weights, maxdisp: meta.maxdisp, cell };
+    let names = crate::predict::output_names(entries, root);
+    let bar = crate::progress::bar(entries.len(), command, quiet);
+    let t = std::time::Instant::now();
+    let all = crate::predict::run(&mut m, entries, &names, outputs, size, |_, p| {
+        if entries.len() > 1 {
+            crate::progress::say(
+                &bar,
+                format!("{:<40} {}x{}  {:>8.1} ms", p.name, p.size.0, p.size.1, p.seconds * 1e3),
+            );
         }
-        let v = crate::inspect::view_keeping(&net, &mut store, (&weights, meta.maxdisp), (&l, &r), cell, false)?;
-        (v.disp, v.labels, v.conf)
-    } else {
-        let (d, labels) =
-            crate::predict::disparity_and_superpixels(&net, &mut store, &l, &r, (&a.left, &a.right), cell)?;
-        (d, labels, None)
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let at = size.map_or(String::new(), |(h, w)| format!(", run at {h}x{w}"));
+    let to = match &outputs.target {
+        crate::outputs::Target::File { path, .. } => path.display().to_string(),
+        crate::outputs::Target::Folder { dir, .. } => format!("{}/", dir.display()),
     };
-    if let (Some(path), Some(conf)) = (&a.confidence, conf) {
-        let conf = conf.mapv(|v| v as f32);
-        if conf_as_pfm {
-            pfm::write_pfm(path, &conf.into_dyn()).map_err(|e| e.to_string())?;
-        } else {
-            image_io::write_rgb(path, &conf.insert_axis(autograd::ndarray::Axis(0))).map_err(|e| e.to_string())?;
-        }
-    }
-    if as_pfm {
-        pfm::write_pfm(&a.out, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
+    if let [p] = all.as_slice() {
+        println!(
+            "{} ({}x{}, {} maxdisp {}{at}) in {:.1} ms -> {to}",
+            entries[0].left.display(),
+            p.size.0,
+            p.size.1,
+            meta.model,
+            meta.maxdisp,
+            p.seconds * 1e3
+        );
     } else {
-        // the colours span the prediction itself (its 99th percentile), with a bar in px
-        let top = crate::predict::auto_range(&d);
-        let img = crate::plot::with_colour_bar(
-            &colormap::disparity_colours(&d, top),
-            crate::plot::Bar::Disparity { max: top },
-        )?;
-        image_io::write_rgb(&a.out, &img).map_err(|e| e.to_string())?;
+        let mean = all.iter().map(|p| p.seconds).sum::<f64>() / all.len().max(1) as f64;
+        println!(
+            "{} pairs ({} maxdisp {}{at}) in {:.1} s, {:.1} ms per pair -> {to}",
+            all.len(),
+            meta.model,
+            meta.maxdisp,
+            t.elapsed().as_secs_f64(),
+            mean * 1e3,
+        );
     }
-    if let (Some(sp), Some(labels)) = (&a.superpixels, &labels) {
-        image_io::write_rgb(sp, &crate::train_plots::boundaries(&l, labels)).map_err(|e| e.to_string())?;
-    }
-    if let Some(p) = &a.pfm {
-        pfm::write_pfm(p, &d.clone().into_dyn()).map_err(|e| e.to_string())?;
-    }
-    println!(
-        "{} ({}x{}, {} maxdisp {}) -> {}",
-        a.left.display(),
-        d.dim().0,
-        d.dim().1,
-        meta.model,
-        meta.maxdisp,
-        a.out.display()
-    );
     Ok(())
+}
+
+pub fn run_infer(a: InferArgs, quiet: bool) -> Result<(), String> {
+    let pairs = crate::pairs::expand(&a.left, &a.right)?;
+    let outputs = a.outputs.request(a.pfm)?.plan(pairs.single, pairs.entries.len())?;
+    run_pairs("infer", &a.weights, (a.model, a.maxdisp), (&pairs.entries, &pairs.root), &outputs, a.outputs.size, quiet)
 }
 
 pub fn run_inspect(a: InspectArgs) -> Result<(), String> {
@@ -327,38 +373,21 @@ pub fn run_predict(a: PredictArgs, quiet: bool) -> Result<(), String> {
             return Err("--dataset synthetic has no files to predict; write some with scve synth".into());
         }
     }
-    let (entries, root) = match (&a.testlist, a.pair.as_slice()) {
+    let (entries, root, single) = match (&a.testlist, a.pair.as_slice()) {
         (Some(list), []) => {
             let root = a.datapath.clone().unwrap_or_default();
-            (read_list(list, &root).map_err(|e| e.to_string())?, root)
+            (read_list(list, &root).map_err(|e| e.to_string())?, root, false)
         }
-        (None, [l, r]) => (vec![Entry { left: l.clone(), right: r.clone(), disp: None }], PathBuf::new()),
+        (None, [l, r]) => {
+            if a.datapath.is_some() {
+                return Err("--datapath: the folder of a --testlist's paths; LEFT RIGHT are paths themselves".into());
+            }
+            (vec![Entry { left: l.clone(), right: r.clone(), disp: None }], PathBuf::new(), true)
+        }
         _ => return Err("give --testlist (with --datapath) or the two views LEFT RIGHT".into()),
     };
-    if a.format.is_empty() {
-        return Err("--format names no output (kitti, pfm, color)".into());
-    }
-    let weights = weights_or_shipped(&a.weights)?;
-    let (net, mut store, meta) = trainer::checkpoint::load_network(&weights, a.model, a.maxdisp)?;
-    let names = crate::predict::output_names(&entries, &root);
-    let bar = crate::progress::bar(entries.len(), "predict", quiet);
-    let t = std::time::Instant::now();
-    let all = crate::predict::run(&net, &mut store, meta.maxdisp, &entries, &names, &a.out, &a.format, |_, p| {
-        crate::progress::say(&bar, format!("{:<40} {}x{}  {:>8.1} ms", p.name, p.size.0, p.size.1, p.seconds * 1e3));
-        bar.inc(1);
-    })?;
-    bar.finish_and_clear();
-    let mean = all.iter().map(|p| p.seconds).sum::<f64>() / all.len().max(1) as f64;
-    println!(
-        "{} pairs ({} maxdisp {}) in {:.1} s, {:.1} ms per pair -> {}",
-        all.len(),
-        meta.model,
-        meta.maxdisp,
-        t.elapsed().as_secs_f64(),
-        mean * 1e3,
-        a.out.display()
-    );
-    Ok(())
+    let outputs = a.outputs.request(None)?.plan(single, entries.len())?;
+    run_pairs("predict", &a.weights, (a.model, a.maxdisp), (&entries, &root), &outputs, a.outputs.size, quiet)
 }
 
 /// One table row: a label padded to `width`, then EPE, bad-1/2/3, D1 and SEE.

@@ -23,6 +23,10 @@ pub struct TrainArgs {
     /// calls, share of the step) and the time outside ops.
     #[arg(long)]
     profile: bool,
+    /// Validation pairs that get a composite panel each epoch (plots/epoch_NNN/): left
+    /// view, prediction, ground truth, error and superpixels. 0: none.
+    #[arg(long, default_value_t = crate::train_plots::DEFAULT_PANELS)]
+    panels: usize,
     #[command(flatten)]
     options: TrainFlags,
 }
@@ -290,6 +294,7 @@ pub fn terms_help() -> String {
 }
 
 pub fn run_train(a: TrainArgs, quiet: bool) -> ExitCode {
+    let panels = a.panels;
     let from_file = match &a.config {
         Some(p) => match TrainOptions::read_toml(p) {
             Ok(o) => o,
@@ -383,7 +388,7 @@ pub fn run_train(a: TrainArgs, quiet: bool) -> ExitCode {
                 say(format!("epoch {epoch} took {seconds:.1} s (waited {data_wait:.2} s for data)"))
             }
         }
-        crate::train_plots::observe(&cfg, e)
+        crate::train_plots::observe(&cfg, panels, e)
     });
     bar.finish_and_clear();
     match result {

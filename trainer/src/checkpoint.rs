@@ -118,23 +118,6 @@ pub fn strip_optimizer(src: &Path, out: &Path) -> Result<(usize, usize), String>
     Ok((kept, dropped))
 }
 
-/// Where the shipped pretrained model lives in the repository.
-pub const SHIPPED: &str = "weights/scve-pretrain.safetensors";
-
-/// The shipped pretrained model: [`SHIPPED`] under the current folder, else under the
-/// source tree this binary was built from; an error saying how to make one otherwise.
-pub fn shipped_weights() -> Result<std::path::PathBuf, String> {
-    let here = std::path::PathBuf::from(SHIPPED);
-    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED);
-    [here, built].into_iter().find(|p| p.is_file()).ok_or_else(|| {
-        format!(
-            "no --weights given and no shipped model at {SHIPPED} (here or in {}): pass --weights, or train one with \
-             `scve train --recipe pretrain` and `scve strip`",
-            env!("CARGO_MANIFEST_DIR")
-        )
-    })
-}
-
 /// An error naming the first tensor (by key order) holding a NaN or an infinity: weights
 /// like that would only show up later as a non-finite loss.
 pub fn check_finite(tensors: &BTreeMap<String, TensorData>, path: &Path) -> Result<(), String> {
