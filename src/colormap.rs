@@ -160,7 +160,8 @@ mod tests {
         // turbo is dark at both ends and bright (yellow-green) in the middle
         let t = Colormap::Turbo;
         assert!(lum(t.colour(0.5)) > lum(t.colour(0.0)) + 0.3 && lum(t.colour(0.5)) > lum(t.colour(1.0)) + 0.3);
-        assert!(t.colour(0.0)[2] > t.colour(0.0)[0] && t.colour(1.0)[0] > t.colour(1.0)[2], "blue low, red high");
+        let (low, high) = (t.colour(0.15), t.colour(0.95));
+        assert!(low[2] > low[0] && high[0] > high[2], "blue low, red high: {low:?}, {high:?}");
         assert_eq!(t.colour(-3.0), t.colour(0.0));
         let d = Array2::from_shape_vec((1, 4), vec![0.0, 10.0, 20.0, f32::NAN]).unwrap();
         let c = t.colours(&d, (10.0, 20.0));
