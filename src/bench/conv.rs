@@ -116,6 +116,24 @@ pub fn suite() -> Vec<Measurement> {
         fwd_bwd("conv2d_1x1_fwd_bwd", &[1, 128, 64, 128], &[32, 128, 1, 1], |x, w| {
             ops::conv2d(x, w, None, [1; 2], [0; 2], [1; 2])
         }),
+        // the training head's confidence (maxdisp 192 -> 48 channels at full resolution, one
+        // per stage) and SpixelNet's full-resolution level (16 channels)
+        fwd_bwd("conv2d_conf_fwd_bwd", &[1, 192, 128, 256], &[48, 192, 3, 3], |x, w| {
+            ops::conv2d(x, w, None, [1; 2], [1; 2], [1; 2])
+        }),
+        fwd_bwd("conv2d_spixel_fwd_bwd", &[1, 16, 128, 256], &[16, 16, 3, 3], |x, w| {
+            ops::conv2d(x, w, None, [1; 2], [1; 2], [1; 2])
+        }),
+        // GwcNet's feature extraction at 1/4 of 128x256 (layer2, layer3; layer4 dilated)
+        fwd_bwd("conv2d_feat64_fwd_bwd", &[1, 64, 32, 64], &[64, 64, 3, 3], |x, w| {
+            ops::conv2d(x, w, None, [1; 2], [1; 2], [1; 2])
+        }),
+        fwd_bwd("conv2d_feat128_fwd_bwd", &[1, 128, 32, 64], &[128, 128, 3, 3], |x, w| {
+            ops::conv2d(x, w, None, [1; 2], [1; 2], [1; 2])
+        }),
+        fwd_bwd("conv2d_feat128_dil2_fwd_bwd", &[1, 128, 32, 64], &[128, 128, 3, 3], |x, w| {
+            ops::conv2d(x, w, None, [1; 2], [2; 2], [2; 2])
+        }),
         // PCW-Net's refinement: full resolution, dilations 1 to 16
         fwd2d("conv2d_refine_fwd", 146, 128, 1),
         fwd2d("conv2d_refine_dil4_fwd", 128, 128, 4),
