@@ -392,3 +392,50 @@ fn rayon_num_threads_is_honoured() {
     with_flag.extend(info);
     ok(&run("many", &with_flag));
 }
+
+/// `convert --to torch`: our checkpoint as `torch.save` would write it, read back by the
+/// PyTorch reader as the same tensors: the training scripts' container (`epoch`, `model`
+/// with `module.` keys) and the bare state dict; misuse named. (Loading the files into the
+/// published networks with PyTorch itself, strictly, is in docs/networks.md.)
+#[test]
+fn convert_to_torch_writes_what_the_reader_reads_back() {
+    let d = dir("to-torch");
+    tiny_train(
+        &d.join("run"),
+        &["--synthetic_train", "4", "--synthetic_test", "1", "--epochs", "1", "--batch_size", "2"],
+    );
+    let ckpt = d.join("run/checkpoint_000001.safetensors");
+    let ours = autograd::TensorFile::read(&ckpt).unwrap();
+    let model = trainer::checkpoint::model_tensors(&ours);
+    let (ckpt_s, ct, pth) = (ckpt.to_str().unwrap(), d.join("back.ckpt"), d.join("back.pth"));
+    let text = ok(&scve(&["convert", "--to", "torch", ckpt_s, ct.to_str().unwrap()]));
+    assert!(text.contains("module.") && text.contains("epoch 1"), "{text}");
+    ok(&scve(&["convert", "--to", "torch", "--bare", ckpt_s, pth.to_str().unwrap()]));
+    let back = trainer::torch::TorchCheckpoint::read(&ct).unwrap();
+    assert_eq!(back.format, "zip");
+    assert_eq!(back.root.get("epoch"), Some(&trainer::torch::pickle::Value::Int(1)));
+    let sd = back.state_dict(None).unwrap();
+    assert!(sd.keys().all(|k| k.starts_with("module.")) && sd.len() == model.len());
+    assert_eq!(trainer::torch::strip_prefix(sd, "module."), model);
+    let bare = trainer::torch::TorchCheckpoint::read(&pth).unwrap().state_dict(None).unwrap();
+    assert_eq!(bare, model, "the bare state dict: the same tensors under their own names");
+    // and back into ours: the same network, equal weights
+    let again = d.join("again.safetensors");
+    ok(&scve(&["convert", ct.to_str().unwrap(), again.to_str().unwrap(), "--model", "scve", "--maxdisp", "16"]));
+    assert_eq!(trainer::checkpoint::model_tensors(&autograd::TensorFile::read(&again).unwrap()), model);
+    // misuse: a PyTorch file is not ours, the metadata is not overridden, --bare needs --to torch
+    let e = scve(&["convert", "--to", "torch", ct.to_str().unwrap(), d.join("x.pth").to_str().unwrap()]);
+    assert!(!e.status.success() && stderr(&e).contains("back.ckpt"), "{}", stderr(&e));
+    let e = scve(&["convert", "--to", "torch", ckpt_s, d.join("x.pth").to_str().unwrap(), "--model", "scve"]);
+    assert!(!e.status.success() && stderr(&e).contains("--model"), "{}", stderr(&e));
+    let e = scve(&[
+        "convert",
+        "--bare",
+        ct.to_str().unwrap(),
+        d.join("x.safetensors").to_str().unwrap(),
+        "--model",
+        "scve",
+    ]);
+    assert!(!e.status.success() && stderr(&e).contains("--bare"), "{}", stderr(&e));
+    assert!(!d.join("x.pth").exists() && !d.join("x.safetensors").exists(), "nothing written");
+}

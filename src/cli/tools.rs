@@ -62,13 +62,24 @@ pub struct StripArgs {
 
 #[derive(Args)]
 pub struct ConvertArgs {
-    /// The PyTorch checkpoint (e.g. checkpoint_000015.ckpt, SpixelNet_bsd_ckpt.tar).
+    /// The checkpoint: PyTorch's (e.g. checkpoint_000015.ckpt, SpixelNet_bsd_ckpt.tar), or
+    /// with --to torch ours.
     ckpt: PathBuf,
-    /// Where to write the safetensors file.
+    /// Where to write: our safetensors file, or with --to torch PyTorch's (.pth/.ckpt).
     out: PathBuf,
+    /// The direction: scve (a PyTorch checkpoint into ours) or torch (ours into one the
+    /// published PyTorch code loads strictly: by default the training scripts' container
+    /// {'epoch', 'model'} with `module.` keys, for their --loadckpt; --bare for the state
+    /// dict alone).
+    #[arg(long, default_value = "scve", value_parser = ["scve", "torch"])]
+    to: String,
+    /// With --to torch: the bare state dict (`model.load_state_dict(torch.load(OUT))` on
+    /// the network not wrapped in DataParallel).
+    #[arg(long)]
+    bare: bool,
     // the network the checkpoint holds
-    #[arg(long, help = format!("Network the checkpoint holds: {}", models::Kind::names()))]
-    model: models::Kind,
+    #[arg(long, help = format!("Network the checkpoint holds (required for a PyTorch checkpoint): {}", models::Kind::names()))]
+    model: Option<models::Kind>,
     /// Maximum disparity the network was built for (required except for spixelnet).
     #[arg(long)]
     maxdisp: Option<usize>,
@@ -313,21 +324,32 @@ pub fn run_gradcheck(a: GradcheckArgs) -> ExitCode {
 }
 
 pub fn run_convert(a: ConvertArgs, quiet: bool) -> ExitCode {
-    let maxdisp = match (a.model.is_stereo(), a.maxdisp) {
+    if a.to == "torch" {
+        return convert_to_torch(&a);
+    }
+    if a.bare {
+        eprintln!("scve convert: --bare applies to --to torch");
+        return ExitCode::from(2);
+    }
+    let Some(model) = a.model else {
+        eprintln!("scve convert: --model is required for a PyTorch checkpoint ({})", models::Kind::names());
+        return ExitCode::from(2);
+    };
+    let maxdisp = match (model.is_stereo(), a.maxdisp) {
         (true, None) => {
-            eprintln!("scve convert: --maxdisp is required for {}", a.model);
+            eprintln!("scve convert: --maxdisp is required for {model}");
             return ExitCode::from(2);
         }
         (_, m) => m.unwrap_or(0),
     };
-    if let Err(e) = a.model.check_maxdisp(maxdisp) {
+    if let Err(e) = model.check_maxdisp(maxdisp) {
         eprintln!("scve convert: --maxdisp: {e}");
         return ExitCode::from(2);
     }
     let spinner = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new_spinner() };
     spinner.set_message(format!("converting {}", a.ckpt.display()));
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
-    let converted = trainer::checkpoint::convert(&a.ckpt, &a.out, a.model, maxdisp, a.key.as_deref());
+    let converted = trainer::checkpoint::convert(&a.ckpt, &a.out, model, maxdisp, a.key.as_deref());
     spinner.finish_and_clear();
     match converted {
         Ok(c) => {
@@ -344,6 +366,40 @@ pub fn run_convert(a: ConvertArgs, quiet: bool) -> ExitCode {
                 c.tensors,
                 if c.stripped_prefix { " ('module.' stripped)" } else { "" },
                 c.preset,
+                a.out.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("scve convert: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// `convert --to torch`: our checkpoint out to PyTorch's; the model and maxdisp come from
+/// its metadata, so --model, --maxdisp and --key are refused rather than ignored.
+fn convert_to_torch(a: &ConvertArgs) -> ExitCode {
+    use trainer::torch::save::Container;
+    for (given, flag) in
+        [(a.model.is_some(), "--model"), (a.maxdisp.is_some(), "--maxdisp"), (a.key.is_some(), "--key")]
+    {
+        if given {
+            eprintln!("scve convert --to torch: {flag} comes from the checkpoint's metadata; leave it out");
+            return ExitCode::from(2);
+        }
+    }
+    let container = if a.bare { Container::StateDict } else { Container::Training { epoch: 0 } };
+    match trainer::checkpoint::export_torch(&a.ckpt, &a.out, container) {
+        Ok((meta, n)) => {
+            let what = if a.bare { "state dict" } else { "{'epoch', 'model'} with module. keys" };
+            println!(
+                "{}: {} ({} preset, maxdisp {}, epoch {}), {n} tensors -> {} (torch.save zip, {what})",
+                a.ckpt.display(),
+                meta.model,
+                meta.preset,
+                meta.maxdisp,
+                meta.epoch,
                 a.out.display()
             );
             ExitCode::SUCCESS

@@ -238,6 +238,27 @@ pub fn convert(src: &Path, out: &Path, kind: Kind, maxdisp: usize, key: Option<&
     Ok(Converted { format, tensors: n, preset, stripped_prefix, filled_batch_counts })
 }
 
+/// Writes the model of our checkpoint `src` as a PyTorch checkpoint `out` (see
+/// [`crate::torch::save`]), after loading it into its network (so a file that does not
+/// fit its metadata fails before anything is written). Returns its metadata and the
+/// number of tensors written.
+pub fn export_torch(src: &Path, out: &Path, container: crate::torch::save::Container) -> Result<(Meta, usize), String> {
+    let file = TensorFile::read(src).map_err(|e| e.to_string())?;
+    let meta = Meta::from_map(&file.metadata).map_err(|e| format!("{}: {e}", src.display()))?.ok_or_else(|| {
+        format!("{}: not one of our checkpoints (no model metadata); PyTorch's need no conversion", src.display())
+    })?;
+    // the network takes every tensor, strictly: the file is what its metadata says
+    load_network(src, None, None)?;
+    let tensors = model_tensors(&file);
+    check_finite(&tensors, src)?;
+    let container = match container {
+        crate::torch::save::Container::Training { .. } => crate::torch::save::Container::Training { epoch: meta.epoch },
+        c => c,
+    };
+    crate::torch::save::save(out, &tensors, container)?;
+    Ok((meta, tensors.len()))
+}
+
 /// Adds `num_batches_tracked = 0` beside every batch norm that lacks it (checkpoints written
 /// by PyTorch before 0.4.1, such as the published PSMNet ones, have none); returns how many.
 /// The count only matters to a batch norm without momentum, which these networks never use.

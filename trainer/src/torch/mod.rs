@@ -3,6 +3,7 @@
 //! published GwcNet, SpixelFCN and SCVE code wrote them.
 
 pub mod pickle;
+pub mod save;
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
