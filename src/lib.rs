@@ -10,6 +10,7 @@ pub mod cli;
 pub mod colormap;
 pub mod demo;
 pub mod depth;
+pub mod export;
 pub mod grad_plot;
 pub mod info;
 pub mod inspect;

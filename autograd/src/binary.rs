@@ -35,7 +35,7 @@ impl<T: Float> Var<T> {
     /// fewer); the same values either way, and elsewhere it is [`Var::add`]. GwcNet's
     /// basic blocks sum their residuals so.
     pub fn into_add(mut self, other: &Var<T>) -> Var<T> {
-        if self.shape() != other.shape() {
+        if self.shape() != other.shape() || self.graph().is_tracing() {
             return self.add(other);
         }
         match self.unique_value_mut() {

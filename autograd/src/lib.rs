@@ -25,6 +25,7 @@ pub mod gradcheck;
 pub mod io;
 pub mod kinks;
 pub mod layout;
+pub mod lower;
 pub mod matmul;
 pub mod operators;
 pub mod par;

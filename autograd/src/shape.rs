@@ -14,7 +14,13 @@ impl<T: Float> Var<T> {
     pub fn reshape(&self, shape: &[usize]) -> Var<T> {
         let y = reshaped("reshape", self.value().to_owned(), shape);
         let old = self.shape().to_vec();
-        self.graph().op("reshape", y, &[self], move |g, _| vec![Some(reshaped("reshape", g, &old))])
+        let out = self.graph().op("reshape", y, &[self], move |g, _| vec![Some(reshaped("reshape", g, &old))]);
+        out.graph().lower(&out, |l| {
+            let x = l.input(self);
+            let s = l.ints(&crate::lower::ints(shape));
+            l.node("Reshape", &[x, s], vec![])
+        });
+        out
     }
 
     /// Reorders axes: output axis i is input axis `axes[i]`. The result is a strided
@@ -171,7 +177,7 @@ pub fn concat<T: Float>(vars: &[&Var<T>], axis: usize) -> Var<T> {
         panic!("concat: shapes {shapes:?} along axis {axis}: {e}")
     });
     let sizes: Vec<usize> = vars.iter().map(|v| v.shape()[axis]).collect();
-    vars[0].graph().op("concat", y, vars, move |g, need| {
+    let out = vars[0].graph().op("concat", y, vars, move |g, need| {
         let mut start = 0;
         sizes
             .iter()
@@ -182,7 +188,12 @@ pub fn concat<T: Float>(vars: &[&Var<T>], axis: usize) -> Var<T> {
                 part
             })
             .collect()
-    })
+    });
+    out.graph().lower(&out, |l| {
+        let ins: Vec<crate::lower::Val> = vars.iter().map(|v| l.input(v)).collect();
+        l.node("Concat", &ins, vec![("axis", crate::lower::Attr::Int(axis as i64))])
+    });
+    out
 }
 
 /// Stacks equal-shaped tensors along a new axis `axis`.

@@ -156,11 +156,16 @@ fn softmax_op<T: Float>(x: &Var<T>, axis: usize, log: bool) -> Var<T> {
     let y = forward(&standard_slice(x.value()), dims, log);
     let y = std::rc::Rc::new(ArrayD::from_shape_vec(IxDyn(&shape), y).expect("shape"));
     let saved = y.clone();
-    x.graph().op_shared(name, y, &[x], move |g, _| {
+    let out = x.graph().op_shared(name, y, &[x], move |g, _| {
         let mut g = if g.is_standard_layout() { g } else { g.as_standard_layout().into_owned() };
         backward(g.as_slice_mut().expect("standard layout"), saved.as_slice().expect("standard layout"), dims, log);
         vec![Some(g)]
-    })
+    });
+    out.graph().lower(&out, |l| {
+        let xv = l.input(x);
+        l.node(if log { "LogSoftmax" } else { "Softmax" }, &[xv], vec![("axis", crate::lower::Attr::Int(axis as i64))])
+    });
+    out
 }
 
 impl<T: Float> Var<T> {

@@ -37,11 +37,13 @@ pub struct Graph<T: Float> {
     tape: Rc<RefCell<Tape<T>>>,
     /// Piecewise ops' region records, when asked for ([`crate::kinks`]).
     kinks: Rc<RefCell<Option<Vec<crate::kinks::KinkEntry>>>>,
+    /// Lowerings to ONNX, when tracing ([`crate::lower`]).
+    trace: Rc<RefCell<Option<crate::lower::Trace<T>>>>,
 }
 
 impl<T: Float> Clone for Graph<T> {
     fn clone(&self) -> Self {
-        Graph { tape: Rc::clone(&self.tape), kinks: Rc::clone(&self.kinks) }
+        Graph { tape: Rc::clone(&self.tape), kinks: Rc::clone(&self.kinks), trace: Rc::clone(&self.trace) }
     }
 }
 
@@ -96,6 +98,7 @@ impl<T: Float> Graph<T> {
         Graph {
             tape: Rc::new(RefCell::new(Tape { nodes: Vec::new(), recording: true })),
             kinks: Rc::new(RefCell::new(None)),
+            trace: Rc::new(RefCell::new(None)),
         }
     }
 
@@ -104,6 +107,10 @@ impl<T: Float> Graph<T> {
         let g = Self::new();
         g.tape.borrow_mut().recording = false;
         g
+    }
+
+    pub(crate) fn trace_log(&self) -> &RefCell<Option<crate::lower::Trace<T>>> {
+        &self.trace
     }
 
     pub(crate) fn kink_log(&self) -> &RefCell<Option<Vec<crate::kinks::KinkEntry>>> {
@@ -144,6 +151,7 @@ impl<T: Float> Graph<T> {
         let id = tape.nodes.len();
         tape.nodes.push(Node { op, inputs, shape: value.shape().to_vec(), backward });
         drop(tape);
+        self.note_op(id, op);
         Var { id, requires_grad, value, graph: self.clone() }
     }
 
@@ -206,12 +214,20 @@ impl<T: Float> Graph<T> {
         }
         // the value exists, so the op's kernel has run: its forward ends here
         crate::profile::forward_done(name);
-        if self.needs_grad(inputs) {
+        let out = if self.needs_grad(inputs) {
             let ids = inputs.iter().map(|v| v.id).collect();
             self.push(name, value, ids, Some(Box::new(backward)), true)
         } else {
             self.push(name, value, Vec::new(), None, false)
+        };
+        // an op that is one ONNX operator of the same inputs is lowered here, for all
+        if let Some(onnx) = crate::lower::simple(name) {
+            self.lower(&out, |l| {
+                let ins: Vec<crate::lower::Val> = inputs.iter().map(|v| l.input(v)).collect();
+                l.node(onnx, &ins, vec![])
+            });
         }
+        out
     }
 
     fn backward_from(&self, root: usize, seed: ArrayD<T>) -> Gradients<T> {

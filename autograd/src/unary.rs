@@ -23,9 +23,10 @@ fn unary<T: Float>(
     let y = std::rc::Rc::new(crate::par::map(x.value(), f));
     let g = x.graph();
     if !g.needs_grad(&[x]) {
-        // computed all the same: the profiler charges it here
-        crate::profile::forward_done(name);
-        return g.constant_shared(y);
+        // a node of its own, not a constant: a traced graph must see the op
+        let out = g.op_shared(name, y, &[x], |_, _| unreachable!("no gradient was asked for"));
+        lower_unary(&out, x, name);
+        return out;
     }
     let saved = match from {
         From::Input => x.shared(),
@@ -35,6 +36,18 @@ fn unary<T: Float>(
         crate::par::zip_in_place(&mut grad, &saved, |g, s| g * df(s));
         vec![Some(grad)]
     })
+}
+
+/// Lowers `out = name(x)` where it takes more than an operator of the same inputs
+/// (those [`crate::lower::simple`] names are lowered by the tape): ReLU6 as `Clip(x, 0, 6)`.
+fn lower_unary<T: Float>(out: &Var<T>, x: &Var<T>, name: &str) {
+    if name == "relu6" {
+        out.graph().lower(out, |l| {
+            let xv = l.input(x);
+            let (lo, hi) = (l.floats(ndarray::arr0(0.0f32).into_dyn()), l.floats(ndarray::arr0(6.0f32).into_dyn()));
+            l.node("Clip", &[xv, lo, hi], vec![])
+        });
+    }
 }
 
 /// Notes `x`'s regions for the kink record ([`crate::kinks`]) of a piecewise op.
@@ -124,7 +137,7 @@ impl<T: Float> Var<T> {
     /// blocks), the value is clamped in place, without a new array and its page faults;
     /// elsewhere it is [`Var::relu6`]. The same values either way.
     pub fn into_relu6(mut self) -> Var<T> {
-        if self.unique_value_mut().is_none() {
+        if self.graph().is_tracing() || self.unique_value_mut().is_none() {
             return self.relu6();
         }
         note_regions(&self, "relu6", relu6_region);

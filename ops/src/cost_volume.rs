@@ -18,6 +18,51 @@ fn check<T: Float>(op: &str, l: &Var<T>, r: &Var<T>) -> [usize; 4] {
     [l.shape()[0], l.shape()[1], l.shape()[2], l.shape()[3]]
 }
 
+/// The lowering of a cost volume to ONNX from standard operators, one disparity at a time
+/// (opset 17): `L[.., d:]` and `R[.., :W-d]` by `Slice`; group-wise correlation (`groups`)
+/// their `Mul`, `Reshape` to `[B, G, C/G, H, W-d]` and `ReduceMean` over the group's
+/// channels, concatenation (`None`) their `Concat`; then `Pad` of `d` zeros on the left,
+/// `Unsqueeze` of the disparity axis, and one `Concat` of all disparities. A disparity of
+/// the whole width or more is zeros.
+fn lower_volume<T: Float>(out: &Var<T>, left: &Var<T>, right: &Var<T>, maxdisp: usize, groups: Option<usize>) {
+    use autograd::lower::Attr;
+    let [b, c, h, w] = check("cost volume", left, right);
+    let ch = out.shape()[1];
+    out.graph().lower(out, |l| {
+        let (lv, rv) = (l.input(left), l.input(right));
+        let (axis3, axis2) = (l.ints(&[3]), l.ints(&[2]));
+        let mut planes = Vec::with_capacity(maxdisp);
+        for d in 0..maxdisp {
+            if d >= w {
+                let zeros = autograd::ndarray::ArrayD::zeros(autograd::ndarray::IxDyn(&[b, ch, 1, h, w]));
+                planes.push(l.floats(zeros));
+                continue;
+            }
+            let (from_d, to_end, zero, to_w_d) =
+                (l.ints(&[d as i64]), l.ints(&[w as i64]), l.ints(&[0]), l.ints(&[(w - d) as i64]));
+            let ls = l.node("Slice", &[lv, from_d, to_end, axis3], vec![]);
+            let rs = l.node("Slice", &[rv, zero, to_w_d, axis3], vec![]);
+            let v = match groups {
+                Some(g) => {
+                    let m = l.node("Mul", &[ls, rs], vec![]);
+                    let shape = l.ints(&[b as i64, g as i64, (c / g) as i64, h as i64, (w - d) as i64]);
+                    let m = l.node("Reshape", &[m, shape], vec![]);
+                    l.node("ReduceMean", &[m], vec![("axes", Attr::Ints(vec![2])), ("keepdims", Attr::Int(0))])
+                }
+                None => l.node("Concat", &[ls, rs], vec![("axis", Attr::Int(1))]),
+            };
+            let v = if d > 0 {
+                let pads = l.ints(&[0, 0, 0, d as i64, 0, 0, 0, 0]);
+                l.node("Pad", &[v, pads], vec![])
+            } else {
+                v
+            };
+            planes.push(l.node("Unsqueeze", &[v, axis2], vec![]));
+        }
+        l.node("Concat", &planes, vec![("axis", Attr::Int(2))])
+    });
+}
+
 /// Group-wise correlation: `left, right [B, C, H, W]` -> `[B, G, D, H, W]`,
 /// `V[b,g,d,y,x] = mean_{c in group g} L[b,c,y,x] R[b,c,y,x-d]` (0 where x < d).
 pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, groups: usize) -> Var<T> {
@@ -56,7 +101,7 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
     );
     let y = ArrayD::from_shape_vec(IxDyn(&[b, groups, maxdisp, h, w]), y).expect("shape");
     let (lv, rv) = (left.shared(), right.shared());
-    left.graph().op("gwc_volume", y, &[left, right], move |dy, need| {
+    let out = left.graph().op("gwc_volume", y, &[left, right], move |dy, need| {
         let dys = standard_slice(&dy);
         let (ls, rs) = (standard_slice(&lv), standard_slice(&rv));
         let mut dl = vec![T::zero(); if need[0] { b * c * plane } else { 0 }];
@@ -94,7 +139,9 @@ pub fn gwc_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize, group
         let shape = [b, c, h, w];
         let arr = |v: Vec<T>| ArrayD::from_shape_vec(IxDyn(&shape), v).expect("shape");
         vec![need[0].then(|| arr(dl)), need[1].then(|| arr(dr))]
-    })
+    });
+    lower_volume(&out, left, right, maxdisp, Some(groups));
+    out
 }
 
 /// Concatenation volume: `left, right [B, C, H, W]` -> `[B, 2C, D, H, W]`; channels `0..C`
@@ -128,7 +175,7 @@ pub fn concat_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize) ->
         },
     );
     let y = ArrayD::from_shape_vec(IxDyn(&[b, 2 * c, maxdisp, h, w]), y).expect("shape");
-    left.graph().op("concat_volume", y, &[left, right], move |dy, need| {
+    let out = left.graph().op("concat_volume", y, &[left, right], move |dy, need| {
         let dys = standard_slice(&dy);
         let grads: Vec<Vec<T>> = map_indices(
             b * 2 * c,
@@ -163,5 +210,7 @@ pub fn concat_volume<T: Float>(left: &Var<T>, right: &Var<T>, maxdisp: usize) ->
             ArrayD::from_shape_vec(IxDyn(&[b, c, h, w]), out).expect("shape")
         };
         vec![need[0].then(|| collect(false)), need[1].then(|| collect(true))]
-    })
+    });
+    lower_volume(&out, left, right, maxdisp, None);
+    out
 }

@@ -173,12 +173,52 @@ fn check<T: Float>(op: &str, x: &Var<T>, size: &[usize]) {
     );
 }
 
+/// `out`, a resampling of `x`, with its lowering to ONNX's `Resize` to `out`'s shape:
+/// linear under `half_pixel` (PyTorch's `align_corners=False`, source indices clamped at 0
+/// as both do) or `align_corners`, nearest under `asymmetric` with `floor`; the last
+/// `axes` axes are resampled.
+fn lower_resize<T: Float>(out: Var<T>, x: &Var<T>, coordinates: &'static str, axes: usize) -> Var<T> {
+    use autograd::lower::{ints, Attr};
+    out.graph().lower(&out, |l| {
+        let xv = l.input(x);
+        let mut attrs = vec![("coordinate_transformation_mode", Attr::Str(coordinates))];
+        if coordinates == "asymmetric" {
+            attrs.extend([("mode", Attr::Str("nearest")), ("nearest_mode", Attr::Str("floor"))]);
+        } else {
+            attrs.push(("mode", Attr::Str("linear")));
+        }
+        // the runtimes resample the axes after a batch and a channel axis: other leading
+        // axes are folded into those two ([N, 1, spatial]) and unfolded after
+        let resized = x.ndim() - axes;
+        let spatial = &out.shape()[resized..];
+        if resized == 2 {
+            let sizes = l.ints(&ints(out.shape()));
+            return l.node_n("Resize", vec![Some(xv), None, None, Some(sizes)], attrs, 1)[0];
+        }
+        let lead: usize = x.shape()[..resized].iter().product();
+        let folded: Vec<usize> = [lead, 1].iter().chain(&x.shape()[resized..]).copied().collect();
+        let to5 = l.ints(&ints(&folded));
+        let xf = l.node("Reshape", &[xv, to5], vec![]);
+        let sizes: Vec<usize> = [lead, 1].iter().chain(spatial).copied().collect();
+        let sizes = l.ints(&ints(&sizes));
+        let y = l.node_n("Resize", vec![Some(xf), None, None, Some(sizes)], attrs, 1)[0];
+        let back = l.ints(&ints(out.shape()));
+        l.node("Reshape", &[y, back], vec![])
+    });
+    out
+}
+
 /// Bilinear resampling of `x [.., H, W]` to `[.., size[0], size[1]]`.
 pub fn interpolate_bilinear<T: Float>(x: &Var<T>, size: [usize; 2], align_corners: bool) -> Var<T> {
     check("interpolate_bilinear", x, &size);
     let n = x.ndim();
     let taps = (0..2).map(|k| Taps::linear(x.shape()[n - 2 + k], size[k], align_corners)).collect();
-    resample("interpolate_bilinear", x, taps)
+    lower_resize(
+        resample("interpolate_bilinear", x, taps),
+        x,
+        if align_corners { "align_corners" } else { "half_pixel" },
+        2,
+    )
 }
 
 /// Trilinear resampling of `x [.., D, H, W]` to `[.., size[0], size[1], size[2]]`.
@@ -186,7 +226,12 @@ pub fn interpolate_trilinear<T: Float>(x: &Var<T>, size: [usize; 3], align_corne
     check("interpolate_trilinear", x, &size);
     let n = x.ndim();
     let taps = (0..3).map(|k| Taps::linear(x.shape()[n - 3 + k], size[k], align_corners)).collect();
-    resample("interpolate_trilinear", x, taps)
+    lower_resize(
+        resample("interpolate_trilinear", x, taps),
+        x,
+        if align_corners { "align_corners" } else { "half_pixel" },
+        3,
+    )
 }
 
 /// Nearest resampling of `x [.., H, W]` to `[.., size[0], size[1]]`; output index `o` reads
@@ -195,5 +240,5 @@ pub fn interpolate_nearest<T: Float>(x: &Var<T>, size: [usize; 2]) -> Var<T> {
     check("interpolate_nearest", x, &size);
     let n = x.ndim();
     let taps = (0..2).map(|k| Taps::nearest(x.shape()[n - 2 + k], size[k])).collect();
-    resample("interpolate_nearest", x, taps)
+    lower_resize(resample("interpolate_nearest", x, taps), x, "asymmetric", 2)
 }

@@ -47,7 +47,7 @@ pub fn disparity_regression<T: Float>(prob: &Var<T>) -> Var<T> {
         })
     };
     let y = ArrayD::from_shape_vec(IxDyn(&[s[0], s[2], s[3]]), y).expect("shape");
-    prob.graph().op("disparity_regression", y, &[prob], move |g, _| {
+    let out = prob.graph().op("disparity_regression", y, &[prob], move |g, _| {
         let gs = g.as_standard_layout();
         let gv = gs.as_slice().expect("standard layout");
         // dx[b, k, j] = k g[b, j], plane by plane
@@ -70,7 +70,16 @@ pub fn disparity_regression<T: Float>(prob: &Var<T>) -> Var<T> {
             })
         };
         vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
-    })
+    });
+    out.graph().lower(&out, |l| {
+        let p = l.input(prob);
+        let ds = autograd::ndarray::ArrayD::from_shape_fn(autograd::ndarray::IxDyn(&[1, d, 1, 1]), |i| i[1] as f32);
+        let ds = l.floats(ds);
+        let m = l.node("Mul", &[p, ds], vec![]);
+        let axis = l.ints(&[1]);
+        l.node("ReduceSum", &[m, axis], vec![("keepdims", autograd::lower::Attr::Int(0))])
+    });
+    out
 }
 
 /// Pixels processed together, so that each disparity plane is read in contiguous runs.

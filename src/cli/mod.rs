@@ -2,6 +2,7 @@
 //! One file per group of commands; `main` parses, sets the thread count and the
 //! convolutions' accuracy, and dispatches.
 
+mod export;
 mod predict;
 mod tools;
 mod train;
@@ -55,8 +56,11 @@ enum Command {
     /// The paper's ablation on the synthetic data: every row x seed a training run, then
     /// results.json, table.md and ablation.png in --out.
     Ablate(train::AblateArgs),
-    /// Convert a published PyTorch checkpoint (torch.save, zip or legacy) to safetensors.
+    /// Convert a published PyTorch checkpoint (torch.save, zip or legacy) to safetensors, or
+    /// ours to PyTorch's (--to torch).
     Convert(tools::ConvertArgs),
+    /// Export a checkpoint's inference graph as ONNX (opset 17, batch 1, a fixed size).
+    Export(export::ExportArgs),
     /// Write a model-only copy of one of our checkpoints (no optimiser state).
     Strip(tools::StripArgs),
     /// Parameter count and the FLOPs of a training step of a network.
@@ -125,6 +129,7 @@ pub fn main() -> ExitCode {
         Command::Inspect(a) => report(predict::run_inspect(a)),
         Command::Plot(a) => report(tools::run_plot(a)),
         Command::Convert(a) => tools::run_convert(a, quiet),
+        Command::Export(a) => report(export::run_export(a)),
         Command::Strip(a) => tools::run_strip(a),
         Command::Info(a) => tools::run_info(a),
         Command::Gradcheck(a) => tools::run_gradcheck(a),

@@ -211,7 +211,7 @@ pub struct InspectArgs {
 }
 
 /// `--weights`, else the shipped pretrained model, saying so.
-fn weights_or_shipped(weights: &Option<PathBuf>) -> Result<PathBuf, String> {
+pub(crate) fn weights_or_shipped(weights: &Option<PathBuf>) -> Result<PathBuf, String> {
     if let Some(w) = weights {
         return Ok(w.clone());
     }

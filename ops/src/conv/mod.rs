@@ -222,10 +222,13 @@ fn conv_nd<T: Float>(
         let never = move |_: ArrayD<T>, _: &[bool]| -> Vec<Option<ArrayD<T>>> {
             unreachable!("{name}: fused only on a graph that records nothing")
         };
-        return x.graph().op(name, array(&out_shape, y), &inputs, never);
+        let onnx = ConvOnnx::conv(w, stride, padding, dilation, groups, true);
+        return onnx.lowered(x.graph().op(name, array(&out_shape, y), &inputs, never), &inputs);
     }
     let (xv, wv) = (x.shared(), w.shared());
-    x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
+    let onnx = ConvOnnx::conv(w, stride, padding, dilation, groups, false);
+    let lowered = |out| onnx.lowered(out, &inputs);
+    lowered(x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
         let dy = standard_slice(&dy);
         let (dx, dw) = if counted(macs * (usize::from(need[0]) + usize::from(need[1]))) {
             let zeros = |n: usize, on: bool| on.then(|| vec![T::zero(); n]);
@@ -240,7 +243,67 @@ fn conv_nd<T: Float>(
             grads.push(need[2].then(|| array(&[cout], engine::bias_grad(&dy, batch, cout, g.pout()))));
         }
         grads
-    })
+    }))
+}
+
+/// A convolution's ONNX operator and attributes, noted on its output ([`autograd::lower`]).
+struct ConvOnnx {
+    op: &'static str,
+    attrs: Vec<(&'static str, autograd::lower::Attr)>,
+    relu: bool,
+}
+
+impl ConvOnnx {
+    fn conv<T: Float>(
+        w: &Var<T>,
+        stride: &[usize],
+        padding: &[usize],
+        dilation: &[usize],
+        groups: usize,
+        relu: bool,
+    ) -> Self {
+        use autograd::lower::{ints, pads, Attr};
+        let attrs = vec![
+            ("kernel_shape", Attr::Ints(ints(&w.shape()[2..]))),
+            ("strides", Attr::Ints(ints(stride))),
+            ("pads", Attr::Ints(pads(padding, padding))),
+            ("dilations", Attr::Ints(ints(dilation))),
+            ("group", Attr::Int(groups as i64)),
+        ];
+        ConvOnnx { op: "Conv", attrs, relu }
+    }
+
+    fn transposed<T: Float>(
+        w: &Var<T>,
+        stride: &[usize],
+        padding: &[usize],
+        output_padding: &[usize],
+        dilation: &[usize],
+    ) -> Self {
+        use autograd::lower::{ints, pads, Attr};
+        let attrs = vec![
+            ("kernel_shape", Attr::Ints(ints(&w.shape()[2..]))),
+            ("strides", Attr::Ints(ints(stride))),
+            ("pads", Attr::Ints(pads(padding, padding))),
+            ("output_padding", Attr::Ints(ints(output_padding))),
+            ("dilations", Attr::Ints(ints(dilation))),
+        ];
+        ConvOnnx { op: "ConvTranspose", attrs, relu: false }
+    }
+
+    /// `out` with its lowering noted: the operator over x, w (and the bias), then Relu.
+    fn lowered<T: Float>(&self, out: Var<T>, inputs: &[&Var<T>]) -> Var<T> {
+        out.graph().lower(&out, |l| {
+            let ins: Vec<autograd::lower::Val> = inputs.iter().map(|v| l.input(v)).collect();
+            let y = l.node(self.op, &ins, self.attrs.clone());
+            if self.relu {
+                l.node("Relu", &[y], vec![])
+            } else {
+                y
+            }
+        });
+        out
+    }
 }
 
 /// Transposed convolution over `n` spatial axes: the adjoint of `conv_nd` with weight `w`.
@@ -301,7 +364,9 @@ fn conv_transpose_nd<T: Float>(
     }
     let (xv, wv) = (x.shared(), w.shared());
     let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
-    x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
+    let onnx = ConvOnnx::transposed(w, stride, padding, output_padding, dilation);
+    let lowered = |out| onnx.lowered(out, &inputs);
+    lowered(x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
         let dy = standard_slice(&dy);
         let wc = standard_slice(&wv);
         let (dx, dw) = if counted(macs * (usize::from(need[0]) + usize::from(need[1]))) {
@@ -317,7 +382,7 @@ fn conv_transpose_nd<T: Float>(
             grads.push(need[2].then(|| array(&[g.cin], engine::bias_grad(&dy, batch, g.cin, g.pin()))));
         }
         grads
-    })
+    }))
 }
 
 /// 2-D convolution: `x [B, cin, H, W]`, `w [cout, cin, kh, kw]`, `b [cout]` ->
