@@ -153,3 +153,23 @@ fn misuse_is_an_error_before_anything_is_written() {
     );
     assert!(!out.exists(), "nothing written");
 }
+
+#[test]
+fn gwcnet_gc_th_exports_and_runs_in_onnx_runtime() {
+    check("gwcnet-gc-th", 16, (64, 128));
+}
+
+#[test]
+fn scve_exports_and_runs_in_onnx_runtime() {
+    check("scve", 16, (64, 128));
+}
+
+#[test]
+fn psmnet_exports_and_runs_in_onnx_runtime() {
+    check("psmnet", 16, (64, 128));
+}
+
+#[test]
+fn psmnet_th_exports_and_runs_in_onnx_runtime() {
+    check("psmnet-th", 16, (64, 128));
+}

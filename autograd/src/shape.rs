@@ -104,13 +104,22 @@ impl<T: Float> Var<T> {
             v.assign(self.value());
         }
         let starts: Vec<usize> = (0..shape.len()).map(|i| pad_of(i).0).collect();
-        self.graph().op("pad", y, &[self], move |g, _| {
+        let n = shape.len();
+        let out = self.graph().op("pad", y, &[self], move |g, _| {
             let mut v = g.view();
             for (i, &s) in shape.iter().enumerate() {
                 v.slice_axis_inplace(Axis(i), Slice::from(starts[i]..starts[i] + s));
             }
             vec![Some(v.to_owned())]
-        })
+        });
+        out.graph().lower(&out, |l| {
+            let x = l.input(self);
+            let p: Vec<i64> = (0..n).map(|i| pad_of(i).0 as i64).chain((0..n).map(|i| pad_of(i).1 as i64)).collect();
+            let p = l.ints(&p);
+            let v = l.floats(ndarray::arr0(value.as_f64() as f32).into_dyn());
+            l.node("Pad", &[x, p, v], vec![])
+        });
+        out
     }
 
     /// The entries `idx` along `axis` (repeats allowed; their gradients add up).

@@ -41,7 +41,15 @@ fn unary<T: Float>(
 /// Lowers `out = name(x)` where it takes more than an operator of the same inputs
 /// (those [`crate::lower::simple`] names are lowered by the tape): ReLU6 as `Clip(x, 0, 6)`.
 fn lower_unary<T: Float>(out: &Var<T>, x: &Var<T>, name: &str) {
-    if name == "relu6" {
+    if name == "mish" {
+        // Mish is an operator from opset 18 on: x tanh(softplus(x)) at 17
+        out.graph().lower(out, |l| {
+            let xv = l.input(x);
+            let sp = l.node("Softplus", &[xv], vec![]);
+            let t = l.node("Tanh", &[sp], vec![]);
+            l.node("Mul", &[xv, t], vec![])
+        });
+    } else if name == "relu6" {
         out.graph().lower(out, |l| {
             let xv = l.input(x);
             let (lo, hi) = (l.floats(ndarray::arr0(0.0f32).into_dyn()), l.floats(ndarray::arr0(6.0f32).into_dyn()));
@@ -158,13 +166,18 @@ impl<T: Float> Var<T> {
     /// `x` for x > 0, `slope * x` otherwise (the gradient at 0 is `slope`, as PyTorch).
     pub fn leaky_relu(&self, slope: T) -> Var<T> {
         note_regions(self, "leaky_relu", |v| u32::from(v > T::zero()));
-        unary(
+        let out = unary(
             self,
             "leaky_relu",
             From::Input,
             move |v| if v > T::zero() { v } else { v * slope },
             move |x| if x > T::zero() { T::one() } else { slope },
-        )
+        );
+        out.graph().lower(&out, |l| {
+            let x = l.input(self);
+            l.node("LeakyRelu", &[x], vec![("alpha", crate::lower::Attr::Float(slope.as_f64() as f32))])
+        });
+        out
     }
 
     /// Logistic sigmoid `1 / (1 + e^-x)`, computed without overflow.

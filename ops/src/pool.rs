@@ -38,7 +38,7 @@ pub fn avg_pool2d<T: Float>(x: &Var<T>, kernel: [usize; 2], stride: [usize; 2]) 
         }
     }
     let y = ArrayD::from_shape_vec(IxDyn(&out_shape), y).expect("shape");
-    x.graph().op("avg_pool2d", y, &[x], move |dy, _| {
+    let out = x.graph().op("avg_pool2d", y, &[x], move |dy, _| {
         let dys = dy.as_standard_layout();
         let dd = dys.as_slice().expect("standard layout");
         let mut dx = vec![T::zero(); planes * h * w];
@@ -56,5 +56,20 @@ pub fn avg_pool2d<T: Float>(x: &Var<T>, kernel: [usize; 2], stride: [usize; 2]) 
             }
         }
         vec![Some(ArrayD::from_shape_vec(IxDyn(&shape), dx).expect("shape"))]
-    })
+    });
+    out.graph().lower(&out, |l| {
+        use autograd::lower::{ints, Attr};
+        let xv = l.input(x);
+        let attrs = vec![("kernel_shape", Attr::Ints(ints(&kernel))), ("strides", Attr::Ints(ints(&stride)))];
+        if n == 4 {
+            return l.node("AveragePool", &[xv], attrs);
+        }
+        // the runtime pools [N, C, H, W]: other leading axes fold into N
+        let folded = l.ints(&ints(&[planes, 1, h, w]));
+        let xf = l.node("Reshape", &[xv, folded], vec![]);
+        let y = l.node("AveragePool", &[xf], attrs);
+        let back = l.ints(&ints(out.shape()));
+        l.node("Reshape", &[y, back], vec![])
+    });
+    out
 }

@@ -162,7 +162,7 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
     let y = ArrayD::from_shape_vec(IxDyn(&[s[0], s[2], s[3]]), y).expect("shape");
     let disp: Vec<T> = y.iter().copied().collect();
     note_topk_sets(cost, "topk_regression", &sel, k);
-    cost.graph().op("topk_regression", y, &[cost], move |g, _| {
+    let out = cost.graph().op("topk_regression", y, &[cost], move |g, _| {
         let gs = g.as_standard_layout();
         let gv = gs.as_slice().expect("standard layout");
         let mut dx = vec![T::zero(); b * d * p];
@@ -174,7 +174,25 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
             }
         }
         vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
-    })
+    });
+    // TopK ranks equal values by the lower index first, as the selection above
+    out.graph().lower(&out, |l| {
+        use autograd::lower::Attr;
+        let x = l.input(cost);
+        let kk = l.ints(&[k as i64]);
+        let top = l.node_n(
+            "TopK",
+            vec![Some(x), Some(kk)],
+            vec![("axis", Attr::Int(1)), ("largest", Attr::Int(1)), ("sorted", Attr::Int(1))],
+            2,
+        );
+        let w = l.node("Softmax", &[top[0]], vec![("axis", Attr::Int(1))]);
+        let d = l.node("Cast", &[top[1]], vec![("to", Attr::Int(1))]);
+        let m = l.node("Mul", &[w, d], vec![]);
+        let axis = l.ints(&[1]);
+        l.node("ReduceSum", &[m, axis], vec![("keepdims", Attr::Int(0))])
+    });
+    out
 }
 
 /// The disparities top-k regression selects per pixel of `cost [B, D, H, W]`, in rank

@@ -19,7 +19,7 @@ mod onnx;
 use std::collections::{BTreeMap, HashMap, HashSet};
 
 use autograd::lower::{Attr, Const, Lowering, Val};
-use autograd::ndarray::{Array4, IxDyn};
+use autograd::ndarray::{Array4, ArrayD};
 use autograd::{Graph, ParamStore};
 use models::{Ctx, Network};
 use prost::Message;
@@ -104,18 +104,29 @@ fn value_info(name: &str, shape: &[usize]) -> onnx::ValueInfoProto {
     }
 }
 
-/// Exports `net` (weights in `store`) at `(h, w)`; `meta` goes into the model's metadata.
-/// An error names a size off the network's rules or an op without a lowering.
-pub fn export(
+/// One trace of the network: what it noted, the values the disparity depends on in an
+/// order where each lowering comes after those it reads, and the leaves among them.
+struct Traced {
+    trace: autograd::lower::Trace<f32>,
+    order: Vec<usize>,
+    leaves: BTreeMap<usize, std::rc::Rc<ArrayD<f32>>>,
+    /// For each leaf, a value whose lowering reads it.
+    readers: HashMap<usize, usize>,
+    left: usize,
+    right: usize,
+    disp: usize,
+    shapes: (Vec<usize>, Vec<usize>, Vec<usize>),
+}
+
+/// Runs `net` on a tracing graph with random views of seeds `seeds`.
+fn traced(
     net: &Network,
     store: &mut ParamStore<f32>,
     (h, w): (usize, usize),
-    meta: &[(&str, String)],
-) -> Result<Exported, String> {
-    net.check_input(1, h, w, false).map_err(|e| format!("--size {h}x{w}: {e}"))?;
+    seeds: (u64, u64),
+) -> Result<Traced, String> {
     let g = Graph::<f32>::tracing();
-    // any views trace the same graph (no op's lowering depends on values); these are
-    // random so that a value baked in by mistake shows in the tests' comparison
+    // no lowering may depend on the values: random views, so that one that does shows
     let view = |seed: u64| {
         let mut s = seed;
         Array4::from_shape_fn((1, 3, h, w), |_| {
@@ -124,17 +135,18 @@ pub fn export(
         })
         .into_dyn()
     };
-    let (l, r) = (g.constant(view(1)), g.constant(view(2)));
+    let (l, r) = (g.constant(view(seeds.0)), g.constant(view(seeds.1)));
     let out = {
         let mut c = Ctx::new(&g, store, false);
         net.forward(&mut c, &l, &r)
     };
     let disp = out.disp.last().ok_or("the network returned no disparity")?.clone();
     let trace = g.take_trace().expect("a tracing graph");
-    // the values the disparity depends on, each lowering before its readers
     let mut order: Vec<usize> = Vec::new();
     let mut seen = HashSet::new();
-    let mut leaves: BTreeMap<usize, std::rc::Rc<autograd::ndarray::ArrayD<f32>>> = BTreeMap::new();
+    let mut leaves = BTreeMap::new();
+    let mut readers = HashMap::new();
+    let mut missing = Vec::new();
     let mut stack = vec![(disp.id(), false)];
     while let Some((id, done)) = stack.pop() {
         if done {
@@ -146,8 +158,8 @@ pub fn export(
         }
         let Some(lw) = trace.lowered.get(&id) else {
             let op = trace.ops.get(id).copied().unwrap_or("?");
-            if op != "constant" && op != "leaf" {
-                return Err(format!("ONNX export of {}: op '{op}' has no ONNX lowering yet", net.kind()));
+            if op != "constant" && op != "leaf" && !missing.contains(&op) {
+                missing.push(op);
             }
             continue;
         };
@@ -155,12 +167,47 @@ pub fn export(
         for (rid, value) in &lw.reads {
             if !trace.lowered.contains_key(rid) {
                 leaves.insert(*rid, value.clone());
+                readers.entry(*rid).or_insert(id);
             }
             stack.push((*rid, false));
         }
     }
+    if !missing.is_empty() {
+        return Err(format!("ONNX export of {}: no ONNX lowering yet for {}", net.kind(), missing.join(", ")));
+    }
+    let shapes = (l.shape().to_vec(), r.shape().to_vec(), disp.shape().to_vec());
+    Ok(Traced { trace, order, leaves, readers, left: l.id(), right: r.id(), disp: disp.id(), shapes })
+}
+
+/// Exports `net` (weights in `store`) at `(h, w)`; `meta` goes into the model's metadata.
+/// An error names a size off the network's rules or an op without a lowering.
+pub fn export(
+    net: &Network,
+    store: &mut ParamStore<f32>,
+    (h, w): (usize, usize),
+    meta: &[(&str, String)],
+) -> Result<Exported, String> {
+    net.check_input(1, h, w, false).map_err(|e| format!("--size {h}x{w}: {e}"))?;
+    let first = traced(net, store, (h, w), (1, 2))?;
+    // a value the views change but no lowering computes (an op that wrapped its result as
+    // a constant) would be baked into the file as a weight: a second trace on other views
+    // finds any such initializer
+    let second = traced(net, store, (h, w), (3, 4))?;
+    for (id, value) in &first.leaves {
+        if second.leaves.get(id) != Some(value) && ![first.left, first.right].contains(id) {
+            let reader = first.readers.get(id).map_or("?", |r| first.trace.ops.get(*r).copied().unwrap_or("?"));
+            return Err(format!(
+                "ONNX export of {}: a value read by '{reader}' depends on the views but its op noted no lowering",
+                net.kind()
+            ));
+        }
+    }
+    let Traced { trace, order, leaves, left, right, disp, shapes, .. } = first;
+    let (l_shape, r_shape, d_shape) = shapes;
+    let l = left;
+    let r = right;
     let mut graph = onnx::GraphProto { name: Some(format!("scve-{}", net.kind())), ..Default::default() };
-    let rename: HashMap<usize, &str> = HashMap::from([(l.id(), "left"), (r.id(), "right"), (disp.id(), "disparity")]);
+    let rename: HashMap<usize, &str> = HashMap::from([(l, "left"), (r, "right"), (disp, "disparity")]);
     let named = |v: Val, owner: usize| match v {
         Val::Var(id) => rename.get(&id).map_or_else(|| name(v, owner), |s| s.to_string()),
         Val::Local(_) => name(v, owner),
@@ -207,8 +254,8 @@ pub fn export(
             nodes += 1;
         }
     }
-    graph.input = vec![value_info("left", l.shape()), value_info("right", r.shape())];
-    graph.output = vec![value_info("disparity", disp.shape())];
+    graph.input = vec![value_info("left", &l_shape), value_info("right", &r_shape)];
+    graph.output = vec![value_info("disparity", &d_shape)];
     let initializers = graph.initializer.len();
     let model = onnx::ModelProto {
         ir_version: Some(8),
@@ -222,7 +269,6 @@ pub fn export(
             .collect(),
         ..Default::default()
     };
-    let _ = IxDyn(&[0]);
     Ok(Exported { bytes: model.encode_to_vec(), nodes, initializers })
 }
 
