@@ -55,6 +55,9 @@ fn views(seed: u64, h: usize, w: usize) -> (ArrayD<f32>, ArrayD<f32>) {
 
 /// Our disparity of normalised views, as `scve infer` computes it.
 fn ours(ckpt: &Path, l: &ArrayD<f32>, r: &ArrayD<f32>) -> ArrayD<f32> {
+    if std::env::var("SCVE_TEST_ACCURATE").is_ok() {
+        ops::conv::set_accuracy(ops::conv::Accuracy::Accurate);
+    }
     let (net, mut store, _) = trainer::checkpoint::load_network(ckpt, None, None).unwrap();
     let g = Graph::<f32>::inference();
     let (lv, rv) = (g.constant(l.clone()), g.constant(r.clone()));
@@ -112,8 +115,13 @@ fn check(model: &str, maxdisp: usize, (h, w): (usize, usize)) {
         let (l, r) = views(seed, h, w);
         let (a, (b, report)) = (ours(&ckpt, &l, &r), theirs(&py, &onnx, &d, &l, &r));
         let diff = max_diff(&a, &b);
-        eprintln!("{model} at {size}, views {seed}: max |ours - ONNX Runtime| = {diff:.2e} px");
-        assert!(diff <= 1e-3, "{model}: {diff} px apart");
+        let mean = a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()).sum::<f32>() / a.len() as f32;
+        let top = a.iter().fold(0f32, |m, v| m.max(v.abs()));
+        eprintln!("{model} at {size}, views {seed}: |ours - ONNX Runtime| max {diff:.2e}, mean {mean:.2e} px (|d| up to {top:.1} px)");
+        // 1e-3 px over the network's range; an untrained network on random views predicts
+        // far beyond it (PCW-Net: hundreds of px), where f32 rounding grows in proportion
+        let allowed = 1e-3 * (top / maxdisp as f32).max(1.0);
+        assert!(diff <= allowed, "{model}: {diff} px apart (allowed {allowed})");
         assert_eq!(report["metadata"]["network"], model);
         assert_eq!(report["metadata"]["maxdisp"], maxdisp.to_string());
         assert!(report["metadata"]["normalisation"].as_str().unwrap().contains("0.485"));
@@ -128,6 +136,40 @@ fn gwcnet_g_exports_and_runs_in_onnx_runtime() {
 #[test]
 fn gwcnet_gc_exports_and_runs_in_onnx_runtime() {
     check("gwcnet-gc", 16, (64, 128));
+}
+
+/// The shipped model on a synthetic pair (disparities in its range): within 1e-3 px.
+#[test]
+fn the_shipped_model_matches_on_a_synthetic_pair() {
+    let Some(py) = runtime() else { return };
+    let d = dir("shipped");
+    let o = scve(&[
+        "synth",
+        "--out",
+        d.join("pair").to_str().unwrap(),
+        "--count",
+        "1",
+        "--size",
+        "64x128",
+        "--maxdisp",
+        "48",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let onnx = d.join("scve.onnx");
+    let o = scve(&["export", "--size", "64x128", "-o", onnx.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |side: &str| {
+        let img = trainer::data::image_io::read_rgb(&d.join(format!("pair/{side}/000000.png"))).unwrap();
+        trainer::data::dataset::normalise(&img).insert_axis(autograd::ndarray::Axis(0)).into_dyn()
+    };
+    let (l, r) = (read("left"), read("right"));
+    let ckpt = scve::shipped::weights().unwrap();
+    let (a, (b, report)) = (ours(&ckpt, &l, &r), theirs(&py, &onnx, &d, &l, &r));
+    let diff = max_diff(&a, &b);
+    eprintln!("the shipped model on a synthetic pair: max |ours - ONNX Runtime| = {diff:.2e} px");
+    assert!(diff <= 1e-3, "{diff} px apart");
+    assert_eq!(report["metadata"]["network"], "scve");
+    assert_eq!(report["metadata"]["preset"], "small");
 }
 
 #[test]
@@ -172,4 +214,24 @@ fn psmnet_exports_and_runs_in_onnx_runtime() {
 #[test]
 fn psmnet_th_exports_and_runs_in_onnx_runtime() {
     check("psmnet-th", 16, (64, 128));
+}
+
+#[test]
+fn msnet2d_exports_and_runs_in_onnx_runtime() {
+    check("msnet2d", 16, (64, 128));
+}
+
+#[test]
+fn msnet2d_th_exports_and_runs_in_onnx_runtime() {
+    check("msnet2d-th", 16, (64, 128));
+}
+
+#[test]
+fn pcwnet_exports_and_runs_in_onnx_runtime() {
+    check("pcwnet", 32, (64, 128));
+}
+
+#[test]
+fn pcwnet_th_exports_and_runs_in_onnx_runtime() {
+    check("pcwnet-th", 32, (64, 128));
 }

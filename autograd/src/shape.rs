@@ -65,11 +65,17 @@ impl<T: Float> Var<T> {
         assert!(start + len <= shape[axis], "narrow: {start}..{} exceeds axis {axis} of {shape:?}", start + len);
         let s = Slice::from(start..start + len);
         let y = self.value().slice_axis(Axis(axis), s).to_owned();
-        self.graph().op("narrow", y, &[self], move |g, _| {
+        let out = self.graph().op("narrow", y, &[self], move |g, _| {
             let mut full = ArrayD::zeros(IxDyn(&shape));
             full.slice_axis_mut(Axis(axis), s).assign(&g);
             vec![Some(full)]
-        })
+        });
+        out.graph().lower(&out, |l| {
+            let x = l.input(self);
+            let (a, b, ax) = (l.ints(&[start as i64]), l.ints(&[(start + len) as i64]), l.ints(&[axis as i64]));
+            l.node("Slice", &[x, a, b, ax], vec![])
+        });
+        out
     }
 
     /// Inserts a size-1 axis at `axis`.
@@ -213,7 +219,19 @@ pub fn stack<T: Float>(vars: &[&Var<T>], axis: usize) -> Var<T> {
         let shapes: Vec<_> = vars.iter().map(|v| v.shape().to_vec()).collect();
         panic!("stack: shapes {shapes:?} along new axis {axis}: {e}")
     });
-    vars[0].graph().op("stack", y, vars, move |g, need| {
+    let out = vars[0].graph().op("stack", y, vars, move |g, need| {
         need.iter().enumerate().map(|(i, &nd)| nd.then(|| g.index_axis(Axis(axis), i).to_owned())).collect()
-    })
+    });
+    out.graph().lower(&out, |l| {
+        let at = l.ints(&[axis as i64]);
+        let ins: Vec<crate::lower::Val> = vars
+            .iter()
+            .map(|v| {
+                let x = l.input(v);
+                l.node("Unsqueeze", &[x, at], vec![])
+            })
+            .collect();
+        l.node("Concat", &ins, vec![("axis", crate::lower::Attr::Int(axis as i64))])
+    });
+    out
 }

@@ -212,11 +212,16 @@ fn normalise<T: Float>(
         x.graph().note_kink("relu", || y.iter().map(|&v| u32::from(v > T::zero())));
     }
 
+    // evaluation's batch norm is ONNX's, running statistics as constants
+    let onnx = (!training).then(|| {
+        let f32s = |a: &ArrayD<T>| a.mapv(|v| v.as_f64() as f32);
+        (f32s(running_mean), f32s(running_var))
+    });
     let xv = x.shared();
     let inputs: Vec<&Var<T>> = [Some(x), weight, bias].into_iter().flatten().collect();
     let (has_w, has_b) = (weight.is_some(), bias.is_some());
     let name = if relu { "batch_norm_relu" } else { "batch_norm" };
-    x.graph().op(name, y, &inputs, move |dy, need| {
+    let out = x.graph().op(name, y, &inputs, move |dy, need| {
         let dys = dy.as_standard_layout();
         let dyd = dys.as_slice().expect("standard layout");
         let xs = xv.as_standard_layout();
@@ -293,5 +298,28 @@ fn normalise<T: Float>(
             grads.push(need[k].then(|| vec_of(&|p| p.0)));
         }
         grads
-    })
+    });
+    if let Some((mean, var)) = onnx {
+        out.graph().lower(&out, |l| {
+            let xv = l.input(x);
+            let ones = || autograd::ndarray::ArrayD::from_elem(autograd::ndarray::IxDyn(&[c]), 1.0f32);
+            let scale = match weight {
+                Some(w) => l.input(w),
+                None => l.floats(ones()),
+            };
+            let shift = match bias {
+                Some(b) => l.input(b),
+                None => l.floats(ones().mapv(|_| 0.0)),
+            };
+            let (m, v) = (l.floats(mean), l.floats(var));
+            let attrs = vec![("epsilon", autograd::lower::Attr::Float(eps as f32))];
+            let y = l.node("BatchNormalization", &[xv, scale, shift, m, v], attrs);
+            if relu {
+                l.node("Relu", &[y], vec![])
+            } else {
+                y
+            }
+        });
+    }
+    out
 }

@@ -62,7 +62,7 @@ pub fn corr_window<T: Float>(left: &Var<T>, right: &Var<T>, radius: usize) -> Va
     });
     let y = ArrayD::from_shape_vec(IxDyn(&[b, k_n, h, w]), y).expect("shape");
     let (lv, rv) = (left.shared(), right.shared());
-    left.graph().op("corr_window", y, &[left, right], move |dy, need| {
+    let out = left.graph().op("corr_window", y, &[left, right], move |dy, need| {
         let dys = standard_slice(&dy);
         let (ls, rs) = (standard_slice(&lv), standard_slice(&rv));
         let mut dl = vec![T::zero(); if need[0] { b * c * plane } else { 0 }];
@@ -96,5 +96,33 @@ pub fn corr_window<T: Float>(left: &Var<T>, right: &Var<T>, radius: usize) -> Va
         });
         let arr = |v: Vec<T>| ArrayD::from_shape_vec(IxDyn(&[b, c, h, w]), v).expect("shape");
         vec![need[0].then(|| arr(dl)), need[1].then(|| arr(dr))]
-    })
+    });
+    // per shift: the paired columns' product, its channel mean, padded back to W
+    out.graph().lower(&out, |l| {
+        use autograd::lower::Attr;
+        let (lv, rv) = (l.input(left), l.input(right));
+        let axis3 = l.ints(&[3]);
+        let planes: Vec<_> = (0..k_n)
+            .map(|k| {
+                let (x0, x1, r0) = pairing(shift(k), w);
+                if x1 == x0 {
+                    return l.floats(ArrayD::zeros(IxDyn(&[b, 1, h, w])));
+                }
+                let (a0, a1, b0, b1) = (
+                    l.ints(&[x0 as i64]),
+                    l.ints(&[x1 as i64]),
+                    l.ints(&[r0 as i64]),
+                    l.ints(&[(r0 + x1 - x0) as i64]),
+                );
+                let ls = l.node("Slice", &[lv, a0, a1, axis3], vec![]);
+                let rs = l.node("Slice", &[rv, b0, b1, axis3], vec![]);
+                let m = l.node("Mul", &[ls, rs], vec![]);
+                let m = l.node("ReduceMean", &[m], vec![("axes", Attr::Ints(vec![1])), ("keepdims", Attr::Int(1))]);
+                let pads = l.ints(&[0, 0, 0, x0 as i64, 0, 0, 0, (w - x1) as i64]);
+                l.node("Pad", &[m, pads], vec![])
+            })
+            .collect();
+        l.node("Concat", &planes, vec![("axis", Attr::Int(1))])
+    });
+    out
 }

@@ -77,7 +77,7 @@ pub fn warp_x<T: Float>(right: &Var<T>, disp: &Var<T>) -> Var<T> {
     });
     let y = ArrayD::from_shape_vec(IxDyn(&[b, c, h, w]), y).expect("shape");
     let (rv, dv) = (right.shared(), disp.shared());
-    right.graph().op("warp_x", y, &[right, disp], move |dy, need| {
+    let out = right.graph().op("warp_x", y, &[right, disp], move |dy, need| {
         let g = standard_slice(&dy);
         let (rs, ds) = (standard_slice(&rv), standard_slice(&dv));
         let mut dr = vec![T::zero(); if need[0] { b * c * plane } else { 0 }];
@@ -119,5 +119,32 @@ pub fn warp_x<T: Float>(right: &Var<T>, disp: &Var<T>) -> Var<T> {
             need[0].then(|| ArrayD::from_shape_vec(IxDyn(&[b, c, h, w]), dr).expect("shape")),
             need[1].then(|| ArrayD::from_shape_vec(IxDyn(&[b, 1, h, w]), dd).expect("shape")),
         ]
-    })
+    });
+    // GridSample (bilinear, zero padding, align_corners) on the grid (x - disp, y), the
+    // published warp itself, and its mask from the warp of ones
+    out.graph().lower(&out, |l| {
+        use autograd::lower::Attr;
+        let (rv, dv) = (l.input(right), l.input(disp));
+        let xs = l.floats(ArrayD::from_shape_fn(IxDyn(&[1, 1, h, w]), |i| i[3] as f32));
+        let sx = l.floats(autograd::ndarray::arr0(2.0 / (w.max(2) - 1) as f32).into_dyn());
+        let one = l.floats(autograd::ndarray::arr0(1.0f32).into_dyn());
+        let shifted = l.node("Sub", &[xs, dv], vec![]);
+        let gx = l.node("Mul", &[shifted, sx], vec![]);
+        let gx = l.node("Sub", &[gx, one], vec![]);
+        let gy =
+            l.floats(ArrayD::from_shape_fn(IxDyn(&[b, 1, h, w]), |i| 2.0 * i[2] as f32 / (h.max(2) - 1) as f32 - 1.0));
+        let grid = l.node("Concat", &[gx, gy], vec![("axis", Attr::Int(1))]);
+        let grid = l.node("Transpose", &[grid], vec![("perm", Attr::Ints(vec![0, 2, 3, 1]))]);
+        let attrs = || {
+            vec![("mode", Attr::Str("bilinear")), ("padding_mode", Attr::Str("zeros")), ("align_corners", Attr::Int(1))]
+        };
+        let s = l.node("GridSample", &[rv, grid], attrs());
+        let ones = l.floats(ArrayD::from_elem(IxDyn(&[b, 1, h, w]), 1.0f32));
+        let m = l.node("GridSample", &[ones, grid], attrs());
+        let bound = l.floats(autograd::ndarray::arr0(0.999f32).into_dyn());
+        let keep = l.node("GreaterOrEqual", &[m, bound], vec![]);
+        let keep = l.node("Cast", &[keep], vec![("to", Attr::Int(1))]);
+        l.node("Mul", &[s, keep], vec![])
+    });
+    out
 }
