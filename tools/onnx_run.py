@@ -33,6 +33,7 @@ def main(argv):
         name, path = p.split("=", 1)
         feeds[name] = np.load(path)
     outs = sess.run(None, feeds)
+    os.makedirs(out_dir, exist_ok=True)
     names = [o.name for o in sess.get_outputs()]
     for n, v in zip(names, outs):
         np.save(os.path.join(out_dir, n + ".npy"), v)
