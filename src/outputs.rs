@@ -230,13 +230,9 @@ impl Request {
             if !file {
                 return Err(format!("--pfm {}: a folder of outputs takes --format pfm", p.display()));
             }
-            png_or_pfm(p, "--pfm", "", "the raw disparity").and_then(|is_pfm| {
-                if is_pfm {
-                    Ok(())
-                } else {
-                    Err(format!("--pfm {}: give a .pfm", p.display()))
-                }
-            })?;
+            if extension(p).as_deref() != Some("pfm") {
+                return Err(format!("--pfm {}: give a .pfm", p.display()));
+            }
         }
         Ok(Outputs {
             target,

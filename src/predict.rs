@@ -16,8 +16,8 @@ use crate::resize;
 use trainer::data::dataset::{normalise, pad_to, Entry};
 use trainer::data::image_io;
 
-/// The disparity `[H, W]` of one pair of views read from files (any size: padded to
-/// multiples of 16 and cropped back).
+/// The disparity `[H, W]` of one pair of views read from files (any size: padded by the
+/// network's rule and cropped back).
 pub fn disparity(net: &Network, store: &mut ParamStore<f32>, left: &Path, right: &Path) -> Result<Array2<f32>, String> {
     let (l, r) =
         (image_io::read_rgb(left).map_err(|e| e.to_string())?, image_io::read_rgb(right).map_err(|e| e.to_string())?);

@@ -1,10 +1,10 @@
 //! Lowerings to ONNX: while a graph traces ([`Graph::tracing`]), each op that can be
 //! exported notes how its output is computed from its inputs in ONNX operators
-//! ([`Graph::lower`], called by the op right after its forward, beside its backward), and
-//! every pushed value notes the op that made it. An exporter walks these notes back from
-//! the outputs: values without a lowering are leaves (the graph's inputs, or constants,
-//! which become initializers), and an op that noted none is named in its error. Nothing
-//! here knows the ONNX wire format; the exporter writes it.
+//! ([`Graph::lower`], called by the op right after its forward, beside its backward). An
+//! exporter walks these notes back from the outputs: values without a lowering are leaves
+//! (the graph's inputs, or constants, which become initializers), and an op that noted
+//! none is named in its error by the tape's own record ([`Graph::op_name`]). Nothing here
+//! knows the ONNX wire format; the exporter writes it.
 
 use std::collections::HashMap;
 use std::rc::Rc;
@@ -60,8 +60,6 @@ pub struct Lowering<T> {
 /// What a tracing graph has noted.
 #[derive(Debug)]
 pub struct Trace<T> {
-    /// The op that pushed each value, by id.
-    pub ops: Vec<&'static str>,
     /// The lowering of each value whose op noted one.
     pub lowered: HashMap<usize, Lowering<T>>,
 }
@@ -126,7 +124,7 @@ impl<T: Float> Graph<T> {
     /// An inference graph that notes lowerings to ONNX as its ops run.
     pub fn tracing() -> Self {
         let g = Self::inference();
-        *g.trace_log().borrow_mut() = Some(Trace { ops: Vec::new(), lowered: HashMap::new() });
+        *g.trace_log().borrow_mut() = Some(Trace { lowered: HashMap::new() });
         g
     }
 
@@ -152,16 +150,6 @@ impl<T: Float> Graph<T> {
     /// Takes what the graph has noted (`None` unless it traces).
     pub fn take_trace(&self) -> Option<Trace<T>> {
         self.trace_log().borrow_mut().take()
-    }
-
-    /// Notes the op of a value just pushed (while tracing).
-    pub(crate) fn note_op(&self, id: usize, op: &'static str) {
-        if let Some(t) = self.trace_log().borrow_mut().as_mut() {
-            if t.ops.len() <= id {
-                t.ops.resize(id + 1, "");
-            }
-            t.ops[id] = op;
-        }
     }
 }
 

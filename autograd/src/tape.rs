@@ -109,6 +109,11 @@ impl<T: Float> Graph<T> {
         g
     }
 
+    /// The name of the op that pushed value `id` (`"constant"` and `"leaf"` for leaves).
+    pub fn op_name(&self, id: usize) -> &'static str {
+        self.tape.borrow().nodes[id].op
+    }
+
     pub(crate) fn trace_log(&self) -> &RefCell<Option<crate::lower::Trace<T>>> {
         &self.trace
     }
@@ -151,7 +156,6 @@ impl<T: Float> Graph<T> {
         let id = tape.nodes.len();
         tape.nodes.push(Node { op, inputs, shape: value.shape().to_vec(), backward });
         drop(tape);
-        self.note_op(id, op);
         Var { id, requires_grad, value, graph: self.clone() }
     }
 
@@ -221,7 +225,7 @@ impl<T: Float> Graph<T> {
             self.push(name, value, Vec::new(), None, false)
         };
         // an op that is one ONNX operator of the same inputs is lowered here, for all
-        if let Some(onnx) = crate::lower::simple(name) {
+        if let Some(onnx) = self.is_tracing().then(|| crate::lower::simple(name)).flatten() {
             self.lower(&out, |l| {
                 let ins: Vec<crate::lower::Val> = inputs.iter().map(|v| l.input(v)).collect();
                 l.node(onnx, &ins, vec![])

@@ -24,9 +24,7 @@ fn unary<T: Float>(
     let g = x.graph();
     if !g.needs_grad(&[x]) {
         // a node of its own, not a constant: a traced graph must see the op
-        let out = g.op_shared(name, y, &[x], |_, _| unreachable!("no gradient was asked for"));
-        lower_unary(&out, x, name);
-        return out;
+        return g.op_shared(name, y, &[x], |_, _| unreachable!("no gradient was asked for"));
     }
     let saved = match from {
         From::Input => x.shared(),
@@ -36,26 +34,6 @@ fn unary<T: Float>(
         crate::par::zip_in_place(&mut grad, &saved, |g, s| g * df(s));
         vec![Some(grad)]
     })
-}
-
-/// Lowers `out = name(x)` where it takes more than an operator of the same inputs
-/// (those [`crate::lower::simple`] names are lowered by the tape): ReLU6 as `Clip(x, 0, 6)`.
-fn lower_unary<T: Float>(out: &Var<T>, x: &Var<T>, name: &str) {
-    if name == "mish" {
-        // Mish is an operator from opset 18 on: x tanh(softplus(x)) at 17
-        out.graph().lower(out, |l| {
-            let xv = l.input(x);
-            let sp = l.node("Softplus", &[xv], vec![]);
-            let t = l.node("Tanh", &[sp], vec![]);
-            l.node("Mul", &[xv, t], vec![])
-        });
-    } else if name == "relu6" {
-        out.graph().lower(out, |l| {
-            let xv = l.input(x);
-            let (lo, hi) = (l.floats(ndarray::arr0(0.0f32).into_dyn()), l.floats(ndarray::arr0(6.0f32).into_dyn()));
-            l.node("Clip", &[xv, lo, hi], vec![])
-        });
-    }
 }
 
 /// Notes `x`'s regions for the kink record ([`crate::kinks`]) of a piecewise op.
@@ -131,13 +109,19 @@ impl<T: Float> Var<T> {
     pub fn relu6(&self) -> Var<T> {
         let six = c::<T>(6.0);
         note_regions(self, "relu6", relu6_region);
-        unary(
-            self,
-            "relu6",
-            From::Output,
-            relu6_value,
-            move |y| if y > T::zero() && y < six { T::one() } else { T::zero() },
-        )
+        let out = unary(self, "relu6", From::Output, relu6_value, move |y| {
+            if y > T::zero() && y < six {
+                T::one()
+            } else {
+                T::zero()
+            }
+        });
+        out.graph().lower(&out, |l| {
+            let x = l.input(self);
+            let (lo, hi) = (l.floats(ndarray::arr0(0.0f32).into_dyn()), l.floats(ndarray::arr0(6.0f32).into_dyn()));
+            l.node("Clip", &[x, lo, hi], vec![])
+        });
+        out
     }
 
     /// [`Var::relu6`] taking `self`: where no gradient is asked through it and nothing else
@@ -160,7 +144,15 @@ impl<T: Float> Var<T> {
     /// `tanh(sp) + x (1 - tanh(sp)^2) sp'`, `sp' = e^x / (e^x + 1)` (1 above 20). Both are
     /// computed from one exponential ([`mish_value`], [`mish_grad`]).
     pub fn mish(&self) -> Var<T> {
-        unary(self, "mish", From::Input, mish_value, mish_grad)
+        let out = unary(self, "mish", From::Input, mish_value, mish_grad);
+        // Mish is an ONNX operator only from opset 18 on: x tanh(softplus(x)) at 17
+        out.graph().lower(&out, |l| {
+            let x = l.input(self);
+            let sp = l.node("Softplus", &[x], vec![]);
+            let t = l.node("Tanh", &[sp], vec![]);
+            l.node("Mul", &[x, t], vec![])
+        });
+        out
     }
 
     /// `x` for x > 0, `slope * x` otherwise (the gradient at 0 is `slope`, as PyTorch).

@@ -113,8 +113,8 @@ struct Traced {
     trace: autograd::lower::Trace<f32>,
     order: Vec<usize>,
     leaves: BTreeMap<usize, std::rc::Rc<ArrayD<f32>>>,
-    /// For each leaf, a value whose lowering reads it.
-    readers: HashMap<usize, usize>,
+    /// For each leaf, the op of a value whose lowering reads it.
+    readers: HashMap<usize, &'static str>,
     left: usize,
     right: usize,
     disp: usize,
@@ -160,7 +160,7 @@ fn traced(
             continue;
         }
         let Some(lw) = trace.lowered.get(&id) else {
-            let op = trace.ops.get(id).copied().unwrap_or("?");
+            let op = g.op_name(id);
             if op != "constant" && op != "leaf" && !missing.contains(&op) {
                 missing.push(op);
             }
@@ -170,7 +170,7 @@ fn traced(
         for (rid, value) in &lw.reads {
             if !trace.lowered.contains_key(rid) {
                 leaves.insert(*rid, value.clone());
-                readers.entry(*rid).or_insert(id);
+                readers.entry(*rid).or_insert_with(|| g.op_name(id));
             }
             stack.push((*rid, false));
         }
@@ -202,7 +202,7 @@ pub fn export(
     };
     for (id, value) in &first.leaves {
         if !second.leaves.get(id).is_some_and(|v| same(v, value)) && ![first.left, first.right].contains(id) {
-            let reader = first.readers.get(id).map_or("?", |r| first.trace.ops.get(*r).copied().unwrap_or("?"));
+            let reader = first.readers.get(id).copied().unwrap_or("?");
             let other = second.leaves.get(id).map(|v| v.shape().to_vec());
             return Err(format!(
                 "ONNX export of {}: a value read by '{reader}' (v{id}, {:?}; {:?} in the second trace) depends on the views but its op noted no lowering",
@@ -212,10 +212,7 @@ pub fn export(
             ));
         }
     }
-    let Traced { trace, order, leaves, left, right, disp, shapes, .. } = first;
-    let (l_shape, r_shape, d_shape) = shapes;
-    let l = left;
-    let r = right;
+    let Traced { trace, order, leaves, left: l, right: r, disp, shapes: (l_shape, r_shape, d_shape), .. } = first;
     let mut graph = onnx::GraphProto { name: Some(format!("scve-{}", net.kind())), ..Default::default() };
     let rename: HashMap<usize, &str> = HashMap::from([(l, "left"), (r, "right"), (disp, "disparity")]);
     let named = |v: Val, owner: usize| match v {
