@@ -1,57 +1,17 @@
-//! `scve export`: every exported graph run by an independent runtime (ONNX Runtime, from
-//! PyPI, in an environment of its own that `.ci/run` installs: `tools/onnx_run.py`) gives
-//! the disparity `scve infer` gives, within 1e-3 px, on random views and on a synthetic
-//! pair; and misuse is an error before anything is written. Without the runtime the
-//! comparisons fail under `CI=true` and are skipped with a notice elsewhere.
+//! `scve export` at the tiny preset: every exported graph run by an independent runtime
+//! (ONNX Runtime, from PyPI, in an environment of its own that `.ci/run` installs:
+//! `tools/onnx_run.py`) gives the disparity `scve infer` gives, within 1e-3 px, on random
+//! views and on a synthetic pair (the shipped small model); and misuse is an error before
+//! anything is written. The small and official presets: `onnx_presets.rs`. Without the
+//! runtime the comparisons fail under `CI=true` and are skipped with a notice elsewhere.
+
+mod onnx;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-use autograd::ndarray::{Array4, ArrayD};
+use autograd::ndarray::ArrayD;
 use autograd::Graph;
-use rand::{Rng, SeedableRng};
-
-/// The Python of the ONNX Runtime environment: `SCVE_ORT_PYTHON`, else `.ci/run`'s.
-fn ort_python() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("SCVE_ORT_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let p = PathBuf::from(std::env::var_os("HOME")?).join(".cache/scve-ort/bin/python");
-    p.is_file().then_some(p)
-}
-
-fn runtime() -> Option<PathBuf> {
-    match ort_python() {
-        Some(p) => Some(p),
-        None if std::env::var("CI").is_ok_and(|v| v == "true") => {
-            panic!("ONNX Runtime is missing: .ci/run installs it into ~/.cache/scve-ort (or set SCVE_ORT_PYTHON)")
-        }
-        None => {
-            eprintln!(
-                "notice: ONNX Runtime not found (~/.cache/scve-ort or SCVE_ORT_PYTHON): export comparisons skipped"
-            );
-            None
-        }
-    }
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("scve-onnx-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn scve(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_scve")).args(["--threads", "2", "-q"]).args(args).output().expect("run scve")
-}
-
-/// Normalised random views `[1, 3, h, w]`.
-fn views(seed: u64, h: usize, w: usize) -> (ArrayD<f32>, ArrayD<f32>) {
-    let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut v = || Array4::from_shape_fn((1, 3, h, w), |_| r.random_range(-2.0f32..2.0)).into_dyn();
-    (v(), v())
-}
+use onnx::{dir, export, max_diff, runtime, scve, theirs, views};
 
 /// Our disparity of normalised views, as `scve infer` computes it.
 fn ours(ckpt: &Path, l: &ArrayD<f32>, r: &ArrayD<f32>) -> ArrayD<f32> {
@@ -64,30 +24,6 @@ fn ours(ckpt: &Path, l: &ArrayD<f32>, r: &ArrayD<f32>) -> ArrayD<f32> {
     let mut c = models::Ctx::new(&g, &mut store, false);
     let out = net.forward(&mut c, &lv, &rv);
     out.disp.last().unwrap().value().clone()
-}
-
-/// ONNX Runtime's disparity of the same views.
-fn theirs(py: &Path, model: &Path, d: &Path, l: &ArrayD<f32>, r: &ArrayD<f32>) -> (ArrayD<f32>, serde_json::Value) {
-    ndarray_npy::write_npy(d.join("left.npy"), l).unwrap();
-    ndarray_npy::write_npy(d.join("right.npy"), r).unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/onnx_run.py");
-    let out = Command::new(py)
-        .arg(script)
-        .arg(model)
-        .arg(d)
-        .arg(format!("left={}", d.join("left.npy").display()))
-        .arg(format!("right={}", d.join("right.npy").display()))
-        .output()
-        .expect("run python");
-    assert!(out.status.success(), "onnx_run.py: {}", String::from_utf8_lossy(&out.stderr));
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let disp: ArrayD<f32> = ndarray_npy::read_npy(d.join("disparity.npy")).unwrap();
-    (disp, report)
-}
-
-fn max_diff(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f32 {
-    assert_eq!(a.shape(), b.shape());
-    a.iter().zip(b.iter()).fold(0f32, |m, (x, y)| m.max((x - y).abs()))
 }
 
 /// A tiny checkpoint of `model` (one epoch on 4 synthetic pairs: trained weights, batch
@@ -107,12 +43,10 @@ fn check(model: &str, maxdisp: usize, (h, w): (usize, usize)) {
     let Some(py) = runtime() else { return };
     let d = dir(model);
     let ckpt = tiny(&d, model, maxdisp);
-    let onnx = d.join("net.onnx");
+    let onnx = export(&ckpt, (h, w), &d);
     let size = format!("{h}x{w}");
-    let o = scve(&["export", "--weights", ckpt.to_str().unwrap(), "--size", &size, "-o", onnx.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for seed in [1, 2] {
-        let (l, r) = views(seed, h, w);
+        let (l, r) = views(seed, 1, h, w);
         let (a, (b, report)) = (ours(&ckpt, &l, &r), theirs(&py, &onnx, &d, &l, &r));
         let diff = max_diff(&a, &b);
         let mean = a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()).sum::<f32>() / a.len() as f32;
