@@ -106,52 +106,70 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
         blocks.len(),
         #[inline(always)]
         |_, range| {
-            // sorted (descending) top-k values and disparities of each pixel of a block
+            // sorted (descending) top-k values and disparities of each pixel of a block,
+            // rank-major (`vals[r * BLOCK + j]`: rank r of pixel j), so that the test
+            // against the k-th runs over contiguous pixels
             let mut vals = vec![T::neg_infinity(); BLOCK * k];
             let mut idx = vec![0u32; BLOCK * k];
-            let mut filled = vec![0usize; BLOCK];
             let mut ex = vec![T::zero(); k];
+            // inserts `v` of disparity `dd` into pixel j's list, which holds `f` entries
+            // (rank `f` is free, or `f = k - 1` and the last one is dropped)
+            let insert = |vals: &mut [T], idx: &mut [u32], j: usize, f: usize, v: T, dd: usize| {
+                let mut pos = f;
+                while pos > 0 && v > vals[(pos - 1) * BLOCK + j] {
+                    vals[pos * BLOCK + j] = vals[(pos - 1) * BLOCK + j];
+                    idx[pos * BLOCK + j] = idx[(pos - 1) * BLOCK + j];
+                    pos -= 1;
+                }
+                vals[pos * BLOCK + j] = v;
+                idx[pos * BLOCK + j] = dd as u32;
+            };
             for &(bi, p0, len) in &blocks[range] {
-                filled[..len].fill(0);
                 for dd in 0..d {
                     let plane = &xs[plane_start(bi, dd, d, p) + p0..][..len];
-                    for (j, &v) in plane.iter().enumerate() {
-                        let (vs, is) = (&mut vals[j * k..(j + 1) * k], &mut idx[j * k..(j + 1) * k]);
-                        let f = filled[j];
-                        // strictly greater than the k-th: an equal later (higher) disparity
-                        // ranks after the earlier one, so it never displaces it
-                        #[allow(clippy::neg_cmp_op_on_partial_ord)] // a NaN never enters a full list
-                        if f == k && !(v > vs[k - 1]) {
+                    if dd < k {
+                        // filling: every value enters, after the equal or greater ones
+                        for (j, &v) in plane.iter().enumerate() {
+                            insert(&mut vals, &mut idx, j, dd, v, dd);
+                        }
+                        continue;
+                    }
+                    // full: only a value strictly greater than the k-th enters (an equal
+                    // later, higher disparity ranks after the earlier one; a NaN never
+                    // enters). Most runs of pixels hold none, so they are tested at once.
+                    const RUN: usize = 16;
+                    for j0 in (0..len).step_by(RUN) {
+                        let n = RUN.min(len - j0);
+                        let kth = &vals[(k - 1) * BLOCK + j0..][..n];
+                        let run = &plane[j0..j0 + n];
+                        if !run.iter().zip(kth).fold(false, |any, (v, t)| any | (v > t)) {
                             continue;
                         }
-                        let mut pos = f.min(k - 1);
-                        while pos > 0 && v > vs[pos - 1] {
-                            vs[pos] = vs[pos - 1];
-                            is[pos] = is[pos - 1];
-                            pos -= 1;
+                        for (jj, &v) in run.iter().enumerate() {
+                            let j = j0 + jj;
+                            if v > vals[(k - 1) * BLOCK + j] {
+                                insert(&mut vals, &mut idx, j, k - 1, v, dd);
+                            }
                         }
-                        vs[pos] = v;
-                        is[pos] = dd as u32;
-                        filled[j] = (f + 1).min(k);
                     }
                 }
                 for j in 0..len {
-                    let (vs, is) = (&vals[j * k..(j + 1) * k], &idx[j * k..(j + 1) * k]);
-                    let m = vs[0];
+                    let m = vals[j];
                     let mut z = T::zero();
-                    for (e, &v) in ex.iter_mut().zip(vs) {
-                        *e = (v - m).exp();
+                    for (i, e) in ex.iter_mut().enumerate() {
+                        *e = (vals[i * BLOCK + j] - m).exp();
                         z += *e;
                     }
                     let pix = bi * p + p0 + j;
                     let mut disp = T::zero();
                     for i in 0..k {
                         let wgt = ex[i] / z;
-                        disp += wgt * T::from_f64(is[i] as f64);
+                        let dd = idx[i * BLOCK + j];
+                        disp += wgt * T::from_f64(dd as f64);
                         // SAFETY: each pixel belongs to exactly one block.
                         unsafe {
                             *wp.get().add(pix * k + i) = wgt;
-                            *sp.get().add(pix * k + i) = is[i];
+                            *sp.get().add(pix * k + i) = dd;
                         }
                     }
                     unsafe { *yp.get().add(pix) = disp };
@@ -165,14 +183,32 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
     let out = cost.graph().op("topk_regression", y, &[cost], move |g, _| {
         let gs = g.as_standard_layout();
         let gv = gs.as_slice().expect("standard layout");
-        let mut dx = vec![T::zero(); b * d * p];
-        for pix in 0..n {
-            let (bi, q) = (pix / p, pix % p);
-            for i in 0..k {
-                let dd = sel[pix * k + i] as usize;
-                dx[plane_start(bi, dd, d, p) + q] = gv[pix] * wts[pix * k + i] * (T::from_f64(dd as f64) - disp[pix]);
-            }
-        }
+        // zeros, plane by plane, then each pixel's k selected logits, block by block
+        // SAFETY: every plane writes all of its p values, each plane its own; then each
+        // pixel writes its own column, at most once per disparity
+        let dx = unsafe {
+            written(b * d * p, |dp: SharedMut<T>| {
+                for_groups(b * d, |_, planes| {
+                    for pl in planes {
+                        dp.uninit(pl * p, p).iter_mut().for_each(|o| {
+                            o.write(T::zero());
+                        });
+                    }
+                });
+                let blocks = pixel_blocks(b, p, BLOCK);
+                for_groups(blocks.len(), |_, range| {
+                    for &(bi, p0, len) in &blocks[range] {
+                        for pix in bi * p + p0..bi * p + p0 + len {
+                            for i in 0..k {
+                                let dd = sel[pix * k + i] as usize;
+                                let v = gv[pix] * wts[pix * k + i] * (T::from_f64(dd as f64) - disp[pix]);
+                                *dp.get().add(plane_start(bi, dd, d, p) + pix - bi * p) = v;
+                            }
+                        }
+                    }
+                });
+            })
+        };
         vec![Some(ArrayD::from_shape_vec(IxDyn(&s), dx).expect("shape"))]
     });
     // TopK ranks equal values by the lower index first, as the selection above
