@@ -246,7 +246,7 @@ impl Request {
 }
 
 /// Creates the folder holding `path`.
-fn parent_of(path: &Path) -> Result<(), String> {
+pub(crate) fn parent_of(path: &Path) -> Result<(), String> {
     match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display())),
         _ => Ok(()),

@@ -60,6 +60,7 @@ fn check(model: &str, maxdisp: usize, (h, w): (usize, usize)) {
         assert_eq!(report["metadata"]["maxdisp"], maxdisp.to_string());
         assert!(report["metadata"]["normalisation"].as_str().unwrap().contains("0.485"));
     }
+    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
@@ -89,7 +90,8 @@ fn the_shipped_model_matches_on_a_synthetic_pair() {
         "48",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let onnx = d.join("scve.onnx");
+    // into a folder that does not exist yet: export makes it
+    let onnx = d.join("models/scve.onnx");
     let o = scve(&["export", "--size", "64x128", "-o", onnx.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let read = |side: &str| {
@@ -104,6 +106,7 @@ fn the_shipped_model_matches_on_a_synthetic_pair() {
     assert!(diff <= 1e-3, "{diff} px apart");
     assert_eq!(report["metadata"]["network"], "scve");
     assert_eq!(report["metadata"]["preset"], "small");
+    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
@@ -128,6 +131,7 @@ fn misuse_is_an_error_before_anything_is_written() {
         &["nosuchnet"],
     );
     assert!(!out.exists(), "nothing written");
+    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]

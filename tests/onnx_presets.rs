@@ -94,6 +94,7 @@ fn check(model: &str, preset: Preset, maxdisp: usize, (h, w): (usize, usize)) {
     }
     assert_eq!(report["metadata"]["network"], model);
     assert_eq!(report["metadata"]["preset"], preset.name);
+    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// Each network at small (maxdisp 64: PCW-Net needs a multiple of 32) and official (192).

@@ -37,6 +37,8 @@ pub fn run_export(a: ExportArgs) -> Result<(), String> {
     let (h, w) = a.size;
     let t = std::time::Instant::now();
     let e = crate::export::export(&net, &mut store, (h, w), &crate::export::metadata(&meta, (h, w)))?;
+    // the folder only once the graph is made, so that a failed export leaves nothing
+    crate::outputs::parent_of(&a.out)?;
     autograd::io::write_atomic(&a.out, &e.bytes).map_err(|e| e.to_string())?;
     println!(
         "{} ({} {} preset, maxdisp {}) at 1x3x{h}x{w}: {} ONNX nodes, {} initializers, {:.1} MB, opset {} in {:.1} s -> {}",
