@@ -1,5 +1,6 @@
 //! `scve export` at the small and official presets: every network's exported graph, run
-//! by ONNX Runtime, computes what our network computes, to f32 rounding.
+//! by ONNX Runtime on random views and on a synthetic pair, computes what our network
+//! computes, to f32 rounding.
 //!
 //! The weights are the seed's initialisation with batch-norm statistics calibrated on
 //! train-mode passes (as the parity networks' are), not trained ones: training official
@@ -18,11 +19,13 @@
 
 mod onnx;
 
-use autograd::ndarray::ArrayD;
+use autograd::ndarray::{ArrayD, Axis};
 use autograd::Graph;
 use models::{Kind, Network, Preset};
 use onnx::{dir, distances, export, quantile, runtime, theirs, views};
 use ops::conv::{with_accuracy, Accuracy};
+use trainer::data::dataset::normalise;
+use trainer::data::synthetic;
 
 /// Train-mode passes that move the batch-norm statistics from their start (mean 0,
 /// variance 1) towards the activations' own: 1 - 0.9^12 = 72% of the way (PyTorch's
@@ -41,6 +44,15 @@ fn disparity<T: autograd::Float>(
     let (lv, rv) = (g.constant(l.clone()), g.constant(r.clone()));
     let mut c = models::Ctx::new(&g, store, false);
     net.forward(&mut c, &lv, &rv).disp.last().unwrap().value().clone()
+}
+
+/// The views compared on: random ones, and a synthetic pair (disparities in the network's
+/// range, normalised as `scve infer` normalises images).
+fn inputs(h: usize, w: usize, maxdisp: usize) -> Vec<(&'static str, ArrayD<f32>, ArrayD<f32>)> {
+    let (l, r) = views(1, 1, h, w);
+    let pair = synthetic::generate(&synthetic::SynthConfig::new(h, w, maxdisp), 3);
+    let n = |img| normalise(img).insert_axis(Axis(0)).into_dyn();
+    vec![("random", l, r), ("synthetic", n(&pair.left), n(&pair.right))]
 }
 
 fn check(model: &str, preset: Preset, maxdisp: usize, (h, w): (usize, usize)) {
@@ -63,37 +75,39 @@ fn check(model: &str, preset: Preset, maxdisp: usize, (h, w): (usize, usize)) {
     let (net64, mut store64) = Network::new::<f64>(kind, &preset, maxdisp, 7);
     trainer::checkpoint::load_weights(&mut store64, &ckpt, false).unwrap();
 
-    let (l, r) = views(1, 1, h, w);
-    let (ort, report) = theirs(&py, &onnx, &d, &l, &r);
-    let fast = disparity(&net, &mut store, &l, &r);
-    let accurate = with_accuracy(Accuracy::Accurate, || disparity(&net, &mut store, &l, &r));
-    let exact = disparity(&net64, &mut store64, &l.mapv(f64::from), &r.mapv(f64::from));
-    let (ort_err, our_err) = (distances(&ort, &exact), distances(&accurate, &exact));
-    let (apart, fast_err) = (distances(&fast, &ort), distances(&fast, &exact));
-    let within = apart.iter().filter(|&&v| v <= 1e-3).count() as f64 / apart.len() as f64;
-    eprintln!(
-        "{name} at {h}x{w}: |ONNX Runtime - f64| p99 {:.1e} p99.9 {:.1e} max {:.1e} px; |ours accurate - f64| \
-         p99 {:.1e} p99.9 {:.1e} max {:.1e}; |scve infer - f64| p99 {:.1e}; |scve infer - ONNX Runtime| max {:.1e}, \
-         {:.2}% within 1e-3 px",
-        quantile(&ort_err, 0.99),
-        quantile(&ort_err, 0.999),
-        quantile(&ort_err, 1.0),
-        quantile(&our_err, 0.99),
-        quantile(&our_err, 0.999),
-        quantile(&our_err, 1.0),
-        quantile(&fast_err, 0.99),
-        quantile(&apart, 1.0),
-        within * 100.0
-    );
-    for q in [0.99, 0.999] {
-        let (theirs, ours) = (quantile(&ort_err, q), quantile(&our_err, q));
-        assert!(
-            theirs <= 2.0 * ours + 1e-4,
-            "{name}: ONNX Runtime is {theirs:.2e} px from the f64 answer at the {q} quantile, ours accurate f32 {ours:.2e}"
+    for (what, l, r) in inputs(h, w, maxdisp) {
+        let (ort, report) = theirs(&py, &onnx, &d, &l, &r);
+        let fast = disparity(&net, &mut store, &l, &r);
+        let accurate = with_accuracy(Accuracy::Accurate, || disparity(&net, &mut store, &l, &r));
+        let exact = disparity(&net64, &mut store64, &l.mapv(f64::from), &r.mapv(f64::from));
+        let (ort_err, our_err) = (distances(&ort, &exact), distances(&accurate, &exact));
+        let (apart, fast_err) = (distances(&fast, &ort), distances(&fast, &exact));
+        let within = apart.iter().filter(|&&v| v <= 1e-3).count() as f64 / apart.len() as f64;
+        eprintln!(
+            "{name} at {h}x{w}, {what} views: |ONNX Runtime - f64| p99 {:.1e} p99.9 {:.1e} max {:.1e} px; |ours \
+             accurate - f64| p99 {:.1e} p99.9 {:.1e} max {:.1e}; |scve infer - f64| p99 {:.1e}; |scve infer - ONNX \
+             Runtime| max {:.1e}, {:.2}% within 1e-3 px",
+            quantile(&ort_err, 0.99),
+            quantile(&ort_err, 0.999),
+            quantile(&ort_err, 1.0),
+            quantile(&our_err, 0.99),
+            quantile(&our_err, 0.999),
+            quantile(&our_err, 1.0),
+            quantile(&fast_err, 0.99),
+            quantile(&apart, 1.0),
+            within * 100.0
         );
+        for q in [0.99, 0.999] {
+            let (theirs, ours) = (quantile(&ort_err, q), quantile(&our_err, q));
+            assert!(
+                theirs <= 2.0 * ours + 1e-4,
+                "{name}, {what} views: ONNX Runtime is {theirs:.2e} px from the f64 answer at the {q} quantile, ours \
+                 accurate f32 {ours:.2e}"
+            );
+        }
+        assert_eq!(report["metadata"]["network"], model);
+        assert_eq!(report["metadata"]["preset"], preset.name);
     }
-    assert_eq!(report["metadata"]["network"], model);
-    assert_eq!(report["metadata"]["preset"], preset.name);
     let _ = std::fs::remove_dir_all(&d);
 }
 
