@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use autograd::ndarray::{Array2, Array3, Axis};
+use autograd::ndarray::{Array2, Array3};
 use trainer::data::{image_io, pfm};
 
 use crate::colormap::Colormap;
@@ -102,6 +102,34 @@ pub fn colour_picture(d: &Array2<f32>, picture: Picture) -> Result<Array3<f32>, 
         &picture.map.colours(d, (min, max)),
         crate::plot::Bar::Disparity { min, max, map: picture.map },
     )
+}
+
+/// The colour range of a confidence map: its 1st to 99th percentile, at least 0.01 wide
+/// (within [0, 1]). A trained head is confident almost everywhere, so a fixed [0, 1]
+/// scale shows one colour; the stretched one shows where it is less sure.
+pub fn confidence_range(c: &Array2<f32>) -> (f32, f32) {
+    let mut v: Vec<f32> = c.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return (0.0, 1.0);
+    }
+    v.sort_by(f32::total_cmp);
+    let at = |p: usize| v[(v.len() - 1) * p / 100].clamp(0.0, 1.0);
+    let (lo, hi) = (at(1), at(99));
+    const SPAN: f32 = 0.01;
+    if hi - lo >= SPAN {
+        (lo, hi)
+    } else {
+        let lo = (0.5 * (lo + hi) - 0.5 * SPAN).clamp(0.0, 1.0 - SPAN);
+        (lo, lo + SPAN)
+    }
+}
+
+/// The confidence `[H, W]` as a colour picture in `map` over [`confidence_range`], with a
+/// bar labelled in confidence.
+pub fn confidence_picture(c: &Array2<f32>, map: Colormap) -> Result<Array3<f32>, String> {
+    let (min, max) = confidence_range(c);
+    // `colours` leaves values <= 0 black (no disparity); a confidence is never 0 exactly
+    crate::plot::with_colour_bar(&map.colours(c, (min, max)), crate::plot::Bar::Confidence { min, max, map })
 }
 
 /// What one pair gives: the disparity, and where the network has them and they are asked
@@ -220,7 +248,13 @@ impl Request {
             _ => Ok(()),
         };
         side(&self.confidence, "--confidence", &|p| {
-            png_or_pfm(p, "--confidence", "grey, white = confident", "the raw confidence in [0, 1]").map(|_| ())
+            png_or_pfm(
+                p,
+                "--confidence",
+                "a colour map stretched to its 1st-99th percentile, with a bar",
+                "the raw confidence in [0, 1]",
+            )
+            .map(|_| ())
         })?;
         side(&self.superpixels, "--superpixels", &|p| match extension(p).as_deref() {
             Some("png") => Ok(()),
@@ -329,7 +363,7 @@ impl Outputs {
             if extension(&path).as_deref() == Some("pfm") {
                 pfm::write_pfm(&path, &conf.clone().into_dyn()).map_err(|e| e.to_string())?;
             } else {
-                image_io::write_rgb(&path, &conf.clone().insert_axis(Axis(0))).map_err(|e| e.to_string())?;
+                image_io::write_rgb(&path, &confidence_picture(conf, self.picture.map)?).map_err(|e| e.to_string())?;
             }
             written.push(path);
         }
@@ -358,6 +392,25 @@ mod tests {
 
     fn req(out: &str) -> Request {
         Request { out: out.into(), ..Default::default() }
+    }
+
+    /// A confident head spans a few hundredths: the range is its own 1st to 99th
+    /// percentile; a flat map gets 0.01 around its value, kept within [0, 1].
+    #[test]
+    fn the_confidence_range_stretches_to_the_values() {
+        let c = Array2::from_shape_fn((10, 100), |(y, x)| 0.95 + 0.05 * (y * 100 + x) as f32 / 999.0);
+        let (lo, hi) = confidence_range(&c);
+        assert!((lo - 0.9505).abs() < 1e-3 && (hi - 0.9995).abs() < 1e-3, "{lo} {hi}");
+        assert_eq!(confidence_range(&Array2::from_elem((4, 4), 1.0)), (0.99, 1.0));
+        let (lo, hi) = confidence_range(&Array2::from_elem((4, 4), 0.5));
+        assert!((lo - 0.495).abs() < 1e-6 && (hi - 0.505).abs() < 1e-6, "{lo} {hi}");
+        let pic = confidence_picture(&c, Colormap::Inferno).unwrap();
+        assert_eq!(pic.dim(), (3, 200, 100 + 130), "the map with its bar");
+        // the least and the most confident pixels take the two ends of the map
+        let (lo_c, hi_c) = (Colormap::Inferno.colour(0.0), Colormap::Inferno.colour(1.0));
+        for ch in 0..3 {
+            assert!((pic[[ch, 0, 0]] - lo_c[ch]).abs() < 1e-6 && (pic[[ch, 9, 99]] - hi_c[ch]).abs() < 1e-6);
+        }
     }
 
     #[test]

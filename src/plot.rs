@@ -407,6 +407,8 @@ pub fn curves_chart(runs: &[RunCurves]) -> Result<Array3<f32>, String> {
 pub enum Bar {
     /// Disparities from `min` to `max` px in colour map `map`.
     Disparity { min: f32, max: f32, map: Colormap },
+    /// The head's confidence from `min` to `max` (within [0, 1]) in colour map `map`.
+    Confidence { min: f32, max: f32, map: Colormap },
     /// The KITTI error bins (in px where the 3 px rule applies, d >= 60 px).
     Error,
 }
@@ -422,14 +424,15 @@ pub fn with_colour_bar(img: &Array3<f32>, bar: Bar) -> Result<Array3<f32>, Strin
         let (bx0, bx1, by0, by1) = (0i32, 16i32, 14i32, ch as i32 - 36);
         let title = match bar {
             Bar::Disparity { .. } => "disparity (px)",
+            Bar::Confidence { .. } => "confidence",
             Bar::Error => "error (px)",
         };
         area.draw(&Text::new(title, (0, 0), (FAMILY, 12).into_font())).map_err(err)?;
         let rows = (by1 - by0).max(1);
         let label = |y: i32, s: String| Text::new(s, (bx1 + 6, y - 6), (FAMILY, 11).into_font());
         match bar {
-            Bar::Disparity { min, max, map } => {
-                // top: max (near), bottom: min (far)
+            Bar::Disparity { min, max, map } | Bar::Confidence { min, max, map } => {
+                // top: max (near, confident), bottom: min (far, unsure)
                 for r in 0..rows {
                     let t = 1.0 - r as f32 / (rows - 1).max(1) as f32;
                     let c = map.colour(t).map(|v| (v * 255.0).round() as u8);
@@ -439,8 +442,12 @@ pub fn with_colour_bar(img: &Array3<f32>, bar: Bar) -> Result<Array3<f32>, Strin
                     ))
                     .map_err(err)?;
                 }
-                // whole px where the span allows, else one decimal
-                let digits = if max - min >= 8.0 { 0 } else { 1 };
+                // disparities: whole px where the span allows, else one decimal;
+                // confidences: enough decimals to tell the five labels apart
+                let digits = match bar {
+                    Bar::Disparity { .. } => usize::from(max - min < 8.0),
+                    _ => 2 + usize::from(max - min < 0.2) + usize::from(max - min < 0.02),
+                };
                 for k in 0..=4 {
                     let y = by0 + (rows - 1) * (4 - k) / 4;
                     let v = min + (max - min) * k as f32 / 4.0;

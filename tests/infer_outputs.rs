@@ -135,11 +135,9 @@ fn folders_and_patterns_run_a_set_into_a_folder() {
         assert!(out.join(format!("color/{n}.png")).is_file());
         assert!(!out.join(format!("pfm/{n}.pfm")).exists(), "only the formats asked for");
         assert_eq!(image_io::read_rgb(&d.join(format!("sp/{n}.png"))).unwrap().dim(), (3, 48, 96));
-        assert_eq!(
-            image_io::read_rgb(&d.join(format!("conf/{n}.png"))).unwrap().dim(),
-            (3, 48, 96),
-            "grey, read as RGB"
-        );
+        // a colour map with its bar on the right (at least 200 rows tall), the view in the corner
+        let conf = image_io::read_rgb(&d.join(format!("conf/{n}.png"))).unwrap();
+        assert_eq!(conf.dim(), (3, 200, 96 + 130));
     }
     // the same pairs through patterns, and through predict's list: the same numbers
     let pat = d.join("pat");

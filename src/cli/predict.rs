@@ -74,8 +74,8 @@ pub struct OutputArgs {
     #[arg(long, value_parser = crate::outputs::parse_range, value_name = "MIN:MAX")]
     range: Option<(f32, f32)>,
     /// The head's confidence of the final stage (scve and the -th networks). One pair: by
-    /// extension, .png (grey, white = confident) or .pfm (values in [0, 1]); a set: a
-    /// folder of PNGs.
+    /// extension, .png (a colour map stretched to its 1st-99th percentile, with a bar, in
+    /// --colormap) or .pfm (the raw values in [0, 1]); a set: a folder of PNGs.
     #[arg(long, value_name = "OUT")]
     confidence: Option<PathBuf>,
     /// The superpixel boundaries of the network's Q over the left view (scve and the -th
