@@ -2,7 +2,8 @@
 //! dominate training, in f32 (sizes as in GwcNet's 3-D aggregation and 2-D features, a
 //! strided and a 1x1 2-D convolution, PCW-Net's dilated full-resolution refinement); and
 //! the 3-D forward alone, by Winograd (the default), by the direct tile kernel, and by the
-//! general GEMM (rates count the direct convolution's multiply-adds throughout).
+//! general GEMM; and the 3-D forward with its input or its weight gradient alone (rates
+//! count the direct convolution's multiply-adds throughout).
 
 use std::rc::Rc;
 
@@ -18,11 +19,33 @@ fn random(shape: &[usize], seed: u64) -> Rc<ArrayD<f32>> {
     Rc::new(ArrayD::from_shape_fn(IxDyn(shape), |_| r.random_range(-1.0f32..1.0)))
 }
 
+/// Which gradients a workload computes after its forward.
+#[derive(Clone, Copy, PartialEq)]
+enum Grads {
+    Both,
+    /// The input's alone (`w` a constant).
+    Input,
+    /// The weight's alone (`x` a constant).
+    Weight,
+}
+
 /// Times `y = f(x, w)` and the gradients of `<y, dy>` with respect to x and w.
 fn fwd_bwd(
     name: &str,
     xs: &[usize],
     ws: &[usize],
+    f: impl Fn(&Var<f32>, &Var<f32>) -> Var<f32>,
+) -> Option<Measurement> {
+    fwd_grads(name, xs, ws, Grads::Both, f)
+}
+
+/// Times `y = f(x, w)` and the gradients `grads` asks for: the forward with one pass of the
+/// backward, to tell the input gradient's cost from the weight gradient's.
+fn fwd_grads(
+    name: &str,
+    xs: &[usize],
+    ws: &[usize],
+    grads: Grads,
     f: impl Fn(&Var<f32>, &Var<f32>) -> Var<f32>,
 ) -> Option<Measurement> {
     if !super::wanted(name) {
@@ -32,15 +55,23 @@ fn fwd_bwd(
     let probe = Graph::<f32>::inference();
     let out = f(&probe.constant_shared(x.clone()), &probe.constant_shared(w.clone()));
     let dy = random(out.shape(), 3);
-    // forward and backward each cost one GEMM pass of this size, backward two
+    // the forward and each gradient cost one GEMM pass of this size
     let macs: usize = out.len() * ws[1..].iter().product::<usize>();
     let macs = if name.contains("transpose") { x.len() * ws[1..].iter().product::<usize>() } else { macs };
-    measure(name, Some(3.0 * 2.0 * macs as f64), || {
+    let passes = if grads == Grads::Both { 3.0 } else { 2.0 };
+    measure(name, Some(passes * 2.0 * macs as f64), || {
         let g = Graph::new();
-        let (xv, wv) = (g.param_shared(x.clone()), g.param_shared(w.clone()));
+        let leaf = |v: &Rc<ArrayD<f32>>, param: bool| {
+            if param {
+                g.param_shared(v.clone())
+            } else {
+                g.constant_shared(v.clone())
+            }
+        };
+        let (xv, wv) = (leaf(&x, grads != Grads::Weight), leaf(&w, grads != Grads::Input));
         let y = f(&xv, &wv);
-        let grads = y.backward_with((*dy).clone());
-        std::hint::black_box((grads.get(&xv).is_some(), grads.get(&wv).is_some()));
+        let got = y.backward_with((*dy).clone());
+        std::hint::black_box((got.get(&xv).is_some(), got.get(&wv).is_some()));
     })
 }
 
@@ -94,6 +125,11 @@ fn fwd2d(name: &str, cin: usize, cout: usize, dil: usize) -> Option<Measurement>
     })
 }
 
+/// A 3x3x3 convolution of stride 1 and padding 1.
+fn conv3x3x3(x: &Var<f32>, w: &Var<f32>) -> Var<f32> {
+    ops::conv3d(x, w, None, [1; 3], [1; 3], [1; 3])
+}
+
 pub fn suite() -> Vec<Measurement> {
     [
         fwd3d("conv3d_fwd", true, true),
@@ -102,6 +138,12 @@ pub fn suite() -> Vec<Measurement> {
         fwd_bwd("conv3d_fwd_bwd", &[1, 32, 16, 32, 64], &[32, 32, 3, 3, 3], |x, w| {
             ops::conv3d(x, w, None, [1; 3], [1; 3], [1; 3])
         }),
+        // the same passes apart, at the official aggregation's full size and at the
+        // hourglasses' 1/16 (128 channels at 12x8x16)
+        fwd_grads("conv3d_agg_fwd_dx", &[1, 32, 48, 32, 64], &[32, 32, 3, 3, 3], Grads::Input, conv3x3x3),
+        fwd_grads("conv3d_agg_fwd_dw", &[1, 32, 48, 32, 64], &[32, 32, 3, 3, 3], Grads::Weight, conv3x3x3),
+        fwd_grads("conv3d_hg128_fwd_dx", &[1, 128, 12, 8, 16], &[128, 128, 3, 3, 3], Grads::Input, conv3x3x3),
+        fwd_grads("conv3d_hg128_fwd_dw", &[1, 128, 12, 8, 16], &[128, 128, 3, 3, 3], Grads::Weight, conv3x3x3),
         fwd_bwd("conv2d_fwd_bwd", &[2, 32, 64, 128], &[32, 32, 3, 3], |x, w| {
             ops::conv2d(x, w, None, [1; 2], [1; 2], [1; 2])
         }),
