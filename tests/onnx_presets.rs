@@ -7,10 +7,11 @@
 //! networks is beyond a test's budget. Such a network is badly conditioned in f32: its
 //! soft-argmin spreads over a near-uniform distribution of 192 disparities, so the
 //! rounding of its 30-60 layers reaches the disparity almost undamped, and top-k swaps
-//! near-equal logits. Exact f32 arithmetic then already misses the f64 answer by up to
-//! 1.5e-3 px (official GwcNet-G: ONNX Runtime 1.5e-3 px, our `--conv accurate` 1.7e-3),
-//! so the 1e-3 px of the tiny-preset tests (`onnx_export.rs`, trained weights) cannot be
-//! asked here of any f32 runtime. What is asked instead: ONNX Runtime's distance to our
+//! near-equal logits. Exact f32 arithmetic then already misses the f64 answer by 1e-3 px
+//! at the 99th percentile pixel and 3e-3 px at the worst (official PSMNet: ONNX Runtime
+//! 1.0e-3 and 2.8e-3 px, our `--conv accurate` 1.2e-3 and 3.5e-3), so the 1e-3 px of the
+//! tiny-preset tests (`onnx_export.rs`, trained weights) cannot be asked here of any f32
+//! runtime. What is asked instead: ONNX Runtime's distance to our
 //! f64 answer (the exact value of the network the graph was exported from) at the 99th
 //! and 99.9th percentile pixel is within 2x (plus 1e-4 px) of our own accurate f32
 //! inference's. A graph that differs from the network in anything but rounding (a

@@ -139,9 +139,9 @@ pub fn topk_regression<T: Float>(cost: &Var<T>, k: usize) -> Var<T> {
                     // enters). Most runs of pixels hold none, so they are tested at once.
                     const RUN: usize = 16;
                     for j0 in (0..len).step_by(RUN) {
-                        let n = RUN.min(len - j0);
-                        let kth = &vals[(k - 1) * BLOCK + j0..][..n];
-                        let run = &plane[j0..j0 + n];
+                        let run_len = RUN.min(len - j0);
+                        let kth = &vals[(k - 1) * BLOCK + j0..][..run_len];
+                        let run = &plane[j0..j0 + run_len];
                         if !run.iter().zip(kth).fold(false, |any, (v, t)| any | (v > t)) {
                             continue;
                         }
