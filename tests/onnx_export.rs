@@ -1,9 +1,11 @@
 //! `scve export` at the tiny preset: every exported graph run by an independent runtime
 //! (ONNX Runtime, from PyPI, in an environment of its own that `.ci/run` installs:
 //! `tools/onnx_run.py`) gives the disparity `scve infer` gives, within 1e-3 px, on random
-//! views and on a synthetic pair (the shipped small model); and misuse is an error before
-//! anything is written. The small and official presets: `onnx_presets.rs`. Without the
-//! runtime the comparisons fail under `CI=true` and are skipped with a notice elsewhere.
+//! views and synthetic pairs (and the shipped small model on a synthetic pair; the top-k
+//! networks at 99.9% of the pixels, as the parity cases' f32 rule has it); and misuse
+//! is an error before anything is written. The small and official presets:
+//! `onnx_presets.rs`. Without the runtime the comparisons fail under `CI=true` and are
+//! skipped with a notice elsewhere.
 
 mod onnx;
 
@@ -11,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use autograd::ndarray::ArrayD;
 use autograd::Graph;
-use onnx::{dir, export, max_diff, runtime, scve, theirs, views};
+use onnx::{dir, distances, export, max_diff, quantile, runtime, scve, theirs, view_sets};
 
 /// Our disparity of normalised views, as `scve infer` computes it.
 fn ours(ckpt: &Path, l: &ArrayD<f32>, r: &ArrayD<f32>) -> ArrayD<f32> {
@@ -45,17 +47,26 @@ fn check(model: &str, maxdisp: usize, (h, w): (usize, usize)) {
     let ckpt = tiny(&d, model, maxdisp);
     let onnx = export(&ckpt, (h, w), &d);
     let size = format!("{h}x{w}");
-    for seed in [1, 2] {
-        let (l, r) = views(seed, 1, h, w);
+    let top_k = model.parse::<models::Kind>().unwrap().head() != Some(models::HeadKind::None);
+    for (what, l, r) in [1, 2].into_iter().flat_map(|seed| view_sets(seed, h, w, maxdisp)) {
         let (a, (b, report)) = (ours(&ckpt, &l, &r), theirs(&py, &onnx, &d, &l, &r));
         let diff = max_diff(&a, &b);
         let mean = a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()).sum::<f32>() / a.len() as f32;
         let top = a.iter().fold(0f32, |m, v| m.max(v.abs()));
-        eprintln!("{model} at {size}, views {seed}: |ours - ONNX Runtime| max {diff:.2e}, mean {mean:.2e} px (|d| up to {top:.1} px)");
+        eprintln!("{model} at {size}, {what}: |ours - ONNX Runtime| max {diff:.2e}, mean {mean:.2e} px (|d| up to {top:.1} px)");
         // 1e-3 px over the network's range; an untrained network on random views predicts
         // far beyond it (PCW-Net: hundreds of px), where f32 rounding grows in proportion
         let allowed = 1e-3 * (top / maxdisp as f32).max(1.0);
-        assert!(diff <= allowed, "{model}: {diff} px apart (allowed {allowed})");
+        if top_k {
+            // top-k may swap two logits equal to rounding, which moves that pixel (the
+            // parity cases' f32 rule): every pixel but one in a thousand within bounds
+            let apart = distances(&a, &b);
+            let (p999, over) = (quantile(&apart, 0.999), apart.iter().filter(|&&v| v > allowed as f64).count());
+            eprintln!("  {over} of {} pixels beyond {allowed:.0e} px", apart.len());
+            assert!(p999 <= allowed as f64, "{model}, {what}: {p999} px apart at the 99.9th percentile");
+        } else {
+            assert!(diff <= allowed, "{model}, {what}: {diff} px apart (allowed {allowed})");
+        }
         assert_eq!(report["metadata"]["network"], model);
         assert_eq!(report["metadata"]["maxdisp"], maxdisp.to_string());
         assert!(report["metadata"]["normalisation"].as_str().unwrap().contains("0.485"));

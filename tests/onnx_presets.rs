@@ -20,13 +20,11 @@
 
 mod onnx;
 
-use autograd::ndarray::{ArrayD, Axis};
+use autograd::ndarray::ArrayD;
 use autograd::Graph;
 use models::{Kind, Network, Preset};
-use onnx::{dir, distances, export, quantile, runtime, theirs, views};
+use onnx::{dir, distances, export, quantile, runtime, theirs, view_sets, views};
 use ops::conv::{with_accuracy, Accuracy};
-use trainer::data::dataset::normalise;
-use trainer::data::synthetic;
 
 /// Train-mode passes that move the batch-norm statistics from their start (mean 0,
 /// variance 1) towards the activations' own: 1 - 0.9^12 = 72% of the way (PyTorch's
@@ -45,15 +43,6 @@ fn disparity<T: autograd::Float>(
     let (lv, rv) = (g.constant(l.clone()), g.constant(r.clone()));
     let mut c = models::Ctx::new(&g, store, false);
     net.forward(&mut c, &lv, &rv).disp.last().unwrap().value().clone()
-}
-
-/// The views compared on: random ones, and a synthetic pair (disparities in the network's
-/// range, normalised as `scve infer` normalises images).
-fn inputs(h: usize, w: usize, maxdisp: usize) -> Vec<(&'static str, ArrayD<f32>, ArrayD<f32>)> {
-    let (l, r) = views(1, 1, h, w);
-    let pair = synthetic::generate(&synthetic::SynthConfig::new(h, w, maxdisp), 3);
-    let n = |img| normalise(img).insert_axis(Axis(0)).into_dyn();
-    vec![("random", l, r), ("synthetic", n(&pair.left), n(&pair.right))]
 }
 
 fn check(model: &str, preset: Preset, maxdisp: usize, (h, w): (usize, usize)) {
@@ -76,7 +65,7 @@ fn check(model: &str, preset: Preset, maxdisp: usize, (h, w): (usize, usize)) {
     let (net64, mut store64) = Network::new::<f64>(kind, &preset, maxdisp, 7);
     trainer::checkpoint::load_weights(&mut store64, &ckpt, false).unwrap();
 
-    for (what, l, r) in inputs(h, w, maxdisp) {
+    for (what, l, r) in view_sets(1, h, w, maxdisp) {
         let (ort, report) = theirs(&py, &onnx, &d, &l, &r);
         let fast = disparity(&net, &mut store, &l, &r);
         let accurate = with_accuracy(Accuracy::Accurate, || disparity(&net, &mut store, &l, &r));
@@ -85,7 +74,7 @@ fn check(model: &str, preset: Preset, maxdisp: usize, (h, w): (usize, usize)) {
         let (apart, fast_err) = (distances(&fast, &ort), distances(&fast, &exact));
         let within = apart.iter().filter(|&&v| v <= 1e-3).count() as f64 / apart.len() as f64;
         eprintln!(
-            "{name} at {h}x{w}, {what} views: |ONNX Runtime - f64| p99 {:.1e} p99.9 {:.1e} max {:.1e} px; |ours \
+            "{name} at {h}x{w}, {what}: |ONNX Runtime - f64| p99 {:.1e} p99.9 {:.1e} max {:.1e} px; |ours \
              accurate - f64| p99 {:.1e} p99.9 {:.1e} max {:.1e}; |scve infer - f64| p99 {:.1e}; |scve infer - ONNX \
              Runtime| max {:.1e}, {:.2}% within 1e-3 px",
             quantile(&ort_err, 0.99),
@@ -102,7 +91,7 @@ fn check(model: &str, preset: Preset, maxdisp: usize, (h, w): (usize, usize)) {
             let (theirs, ours) = (quantile(&ort_err, q), quantile(&our_err, q));
             assert!(
                 theirs <= 2.0 * ours + 1e-4,
-                "{name}, {what} views: ONNX Runtime is {theirs:.2e} px from the f64 answer at the {q} quantile, ours \
+                "{name}, {what}: ONNX Runtime is {theirs:.2e} px from the f64 answer at the {q} quantile, ours \
                  accurate f32 {ours:.2e}"
             );
         }

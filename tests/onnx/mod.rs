@@ -63,6 +63,23 @@ pub fn views(seed: u64, b: usize, h: usize, w: usize) -> (ArrayD<f32>, ArrayD<f3
     (v(), v())
 }
 
+/// The views of synthetic pair `seed` (disparities below `maxdisp`), normalised as
+/// `scve infer` normalises images: `[1, 3, h, w]` each.
+pub fn synthetic_views(seed: u64, h: usize, w: usize, maxdisp: usize) -> (ArrayD<f32>, ArrayD<f32>) {
+    use trainer::data::synthetic;
+    let pair = synthetic::generate(&synthetic::SynthConfig::new(h, w, maxdisp), seed);
+    let n = |img| trainer::data::dataset::normalise(img).insert_axis(autograd::ndarray::Axis(0)).into_dyn();
+    (n(&pair.left), n(&pair.right))
+}
+
+/// The views the export tests compare on: random ones (seed `seed`) and synthetic pair
+/// `seed`, each named.
+pub fn view_sets(seed: u64, h: usize, w: usize, maxdisp: usize) -> Vec<(String, ArrayD<f32>, ArrayD<f32>)> {
+    let (l, r) = views(seed, 1, h, w);
+    let (sl, sr) = synthetic_views(seed, h, w, maxdisp);
+    vec![(format!("random views {seed}"), l, r), (format!("synthetic pair {seed}"), sl, sr)]
+}
+
 /// ONNX Runtime's disparity of the views, and `onnx_run.py`'s report (outputs, metadata).
 pub fn theirs(py: &Path, model: &Path, d: &Path, l: &ArrayD<f32>, r: &ArrayD<f32>) -> (ArrayD<f32>, serde_json::Value) {
     ndarray_npy::write_npy(d.join("left.npy"), l).unwrap();
