@@ -212,11 +212,6 @@ fn normalise<T: Float>(
         x.graph().note_kink("relu", || y.iter().map(|&v| u32::from(v > T::zero())));
     }
 
-    // evaluation's batch norm is ONNX's, running statistics as constants
-    let onnx = (!training).then(|| {
-        let f32s = |a: &ArrayD<T>| a.mapv(|v| v.as_f64() as f32);
-        (f32s(running_mean), f32s(running_var))
-    });
     let xv = x.shared();
     let inputs: Vec<&Var<T>> = [Some(x), weight, bias].into_iter().flatten().collect();
     let (has_w, has_b) = (weight.is_some(), bias.is_some());
@@ -299,8 +294,12 @@ fn normalise<T: Float>(
         }
         grads
     });
-    if let Some((mean, var)) = onnx {
+    // evaluation's batch norm is ONNX's, running statistics as constants (converted only
+    // while tracing)
+    if !training {
+        let (mean, var) = (&*running_mean, &*running_var);
         out.graph().lower(&out, |l| {
+            let f32s = |a: &ArrayD<T>| a.mapv(|v| v.as_f64() as f32);
             let xv = l.input(x);
             let ones = || autograd::ndarray::ArrayD::from_elem(autograd::ndarray::IxDyn(&[c]), 1.0f32);
             let scale = match weight {
@@ -311,7 +310,7 @@ fn normalise<T: Float>(
                 Some(b) => l.input(b),
                 None => l.floats(ones().mapv(|_| 0.0)),
             };
-            let (m, v) = (l.floats(mean), l.floats(var));
+            let (m, v) = (l.floats(f32s(mean)), l.floats(f32s(var)));
             let attrs = vec![("epsilon", autograd::lower::Attr::Float(eps as f32))];
             let y = l.node("BatchNormalization", &[xv, scale, shift, m, v], attrs);
             if relu {

@@ -68,26 +68,30 @@ fn attr(k: &str, a: &Attr) -> onnx::AttributeProto {
     p
 }
 
-fn tensor_f32(name: String, shape: &[usize], data: impl Iterator<Item = f32>) -> onnx::TensorProto {
+/// An initializer: `raw` holds the values little-endian, as ONNX's `raw_data` wants.
+fn tensor(name: String, shape: &[usize], dtype: onnx::tensor_proto::DataType, raw: Vec<u8>) -> onnx::TensorProto {
     onnx::TensorProto {
         name: Some(name),
         dims: shape.iter().map(|&d| d as i64).collect(),
-        data_type: Some(onnx::tensor_proto::DataType::Float as i32),
-        raw_data: Some(data.flat_map(f32::to_le_bytes).collect()),
+        data_type: Some(dtype as i32),
+        raw_data: Some(raw),
         ..Default::default()
     }
 }
 
+fn tensor_f32(name: String, a: &ArrayD<f32>) -> onnx::TensorProto {
+    tensor(name, a.shape(), onnx::tensor_proto::DataType::Float, a.iter().flat_map(|v| v.to_le_bytes()).collect())
+}
+
 fn tensor_of(name: String, c: &Const) -> onnx::TensorProto {
     match c {
-        Const::F32(a) => tensor_f32(name, a.shape(), a.iter().copied()),
-        Const::I64(a) => onnx::TensorProto {
-            name: Some(name),
-            dims: a.shape().iter().map(|&d| d as i64).collect(),
-            data_type: Some(onnx::tensor_proto::DataType::Int64 as i32),
-            raw_data: Some(a.iter().flat_map(|v| v.to_le_bytes()).collect()),
-            ..Default::default()
-        },
+        Const::F32(a) => tensor_f32(name, a),
+        Const::I64(a) => tensor(
+            name,
+            a.shape(),
+            onnx::tensor_proto::DataType::Int64,
+            a.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        ),
     }
 }
 
@@ -223,9 +227,8 @@ pub fn export(
         if rename.contains_key(id) {
             continue;
         }
-        graph.initializer.push(tensor_f32(format!("v{id}"), value.shape(), value.iter().copied()));
+        graph.initializer.push(tensor_f32(format!("v{id}"), value));
     }
-    let mut nodes = 0;
     for id in &order {
         let lw: &Lowering<f32> = &trace.lowered[id];
         for (local, c) in &lw.consts {
@@ -247,7 +250,6 @@ pub fn export(
                 attribute: n.attrs.iter().map(|(k, a)| attr(k, a)).collect(),
                 ..Default::default()
             });
-            nodes += 1;
         }
         if let Val::Var(src) = result {
             // a lowering that is its input unchanged (a reshape to the same shape)
@@ -258,12 +260,11 @@ pub fn export(
                 output: vec![named(Val::Var(*id), *id)],
                 ..Default::default()
             });
-            nodes += 1;
         }
     }
     graph.input = vec![value_info("left", &l_shape), value_info("right", &r_shape)];
     graph.output = vec![value_info("disparity", &d_shape)];
-    let initializers = graph.initializer.len();
+    let (nodes, initializers) = (graph.node.len(), graph.initializer.len());
     let model = onnx::ModelProto {
         ir_version: Some(8),
         producer_name: Some("scve".into()),

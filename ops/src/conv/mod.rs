@@ -215,6 +215,7 @@ fn conv_nd<T: Float>(
         }
     };
     let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
+    let attrs = || conv_attrs(w, stride, padding, dilation, ("group", autograd::lower::Attr::Int(groups as i64)));
     if let Some(name) = relu {
         // the regions the tape's `relu` would note from its input, read off its output
         // (`y > 0` exactly where the input is); nothing is recorded, so no backward exists
@@ -222,12 +223,11 @@ fn conv_nd<T: Float>(
         let never = move |_: ArrayD<T>, _: &[bool]| -> Vec<Option<ArrayD<T>>> {
             unreachable!("{name}: fused only on a graph that records nothing")
         };
-        let onnx = ConvOnnx::conv(w, stride, padding, dilation, groups, true);
-        return onnx.lowered(x.graph().op(name, array(&out_shape, y), &inputs, never), &inputs);
+        let out = x.graph().op(name, array(&out_shape, y), &inputs, never);
+        return lower_conv(out, &inputs, "Conv", attrs, true);
     }
     let (xv, wv) = (x.shared(), w.shared());
-    let onnx = ConvOnnx::conv(w, stride, padding, dilation, groups, false);
-    let lowered = |out| onnx.lowered(out, &inputs);
+    let lowered = |out| lower_conv(out, &inputs, "Conv", attrs, false);
     lowered(x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
         let dy = standard_slice(&dy);
         let (dx, dw) = if counted(macs * (usize::from(need[0]) + usize::from(need[1]))) {
@@ -246,64 +246,45 @@ fn conv_nd<T: Float>(
     }))
 }
 
-/// A convolution's ONNX operator and attributes, noted on its output ([`autograd::lower`]).
-struct ConvOnnx {
+/// Notes `out`'s ONNX lowering ([`autograd::lower`]): `op` over x, w (and the bias) with
+/// the attributes `attrs` builds, then a Relu where `relu`. Nothing is built unless the
+/// graph traces, so training pays nothing for it.
+fn lower_conv<T: Float>(
+    out: Var<T>,
+    inputs: &[&Var<T>],
     op: &'static str,
-    attrs: Vec<(&'static str, autograd::lower::Attr)>,
+    attrs: impl FnOnce() -> Vec<(&'static str, autograd::lower::Attr)>,
     relu: bool,
+) -> Var<T> {
+    out.graph().lower(&out, |l| {
+        let ins: Vec<autograd::lower::Val> = inputs.iter().map(|v| l.input(v)).collect();
+        let y = l.node(op, &ins, attrs());
+        if relu {
+            l.node("Relu", &[y], vec![])
+        } else {
+            y
+        }
+    });
+    out
 }
 
-impl ConvOnnx {
-    fn conv<T: Float>(
-        w: &Var<T>,
-        stride: &[usize],
-        padding: &[usize],
-        dilation: &[usize],
-        groups: usize,
-        relu: bool,
-    ) -> Self {
-        use autograd::lower::{ints, pads, Attr};
-        let attrs = vec![
-            ("kernel_shape", Attr::Ints(ints(&w.shape()[2..]))),
-            ("strides", Attr::Ints(ints(stride))),
-            ("pads", Attr::Ints(pads(padding, padding))),
-            ("dilations", Attr::Ints(ints(dilation))),
-            ("group", Attr::Int(groups as i64)),
-        ];
-        ConvOnnx { op: "Conv", attrs, relu }
-    }
-
-    fn transposed<T: Float>(
-        w: &Var<T>,
-        stride: &[usize],
-        padding: &[usize],
-        output_padding: &[usize],
-        dilation: &[usize],
-    ) -> Self {
-        use autograd::lower::{ints, pads, Attr};
-        let attrs = vec![
-            ("kernel_shape", Attr::Ints(ints(&w.shape()[2..]))),
-            ("strides", Attr::Ints(ints(stride))),
-            ("pads", Attr::Ints(pads(padding, padding))),
-            ("output_padding", Attr::Ints(ints(output_padding))),
-            ("dilations", Attr::Ints(ints(dilation))),
-        ];
-        ConvOnnx { op: "ConvTranspose", attrs, relu: false }
-    }
-
-    /// `out` with its lowering noted: the operator over x, w (and the bias), then Relu.
-    fn lowered<T: Float>(&self, out: Var<T>, inputs: &[&Var<T>]) -> Var<T> {
-        out.graph().lower(&out, |l| {
-            let ins: Vec<autograd::lower::Val> = inputs.iter().map(|v| l.input(v)).collect();
-            let y = l.node(self.op, &ins, self.attrs.clone());
-            if self.relu {
-                l.node("Relu", &[y], vec![])
-            } else {
-                y
-            }
-        });
-        out
-    }
+/// The attributes Conv and ConvTranspose share, then `last` (Conv's `group`,
+/// ConvTranspose's `output_padding`).
+fn conv_attrs<T: Float>(
+    w: &Var<T>,
+    stride: &[usize],
+    padding: &[usize],
+    dilation: &[usize],
+    last: (&'static str, autograd::lower::Attr),
+) -> Vec<(&'static str, autograd::lower::Attr)> {
+    use autograd::lower::{ints, pads, Attr};
+    vec![
+        ("kernel_shape", Attr::Ints(ints(&w.shape()[2..]))),
+        ("strides", Attr::Ints(ints(stride))),
+        ("pads", Attr::Ints(pads(padding, padding))),
+        ("dilations", Attr::Ints(ints(dilation))),
+        last,
+    ]
 }
 
 /// Transposed convolution over `n` spatial axes: the adjoint of `conv_nd` with weight `w`.
@@ -364,8 +345,11 @@ fn conv_transpose_nd<T: Float>(
     }
     let (xv, wv) = (x.shared(), w.shared());
     let inputs: Vec<&Var<T>> = [Some(x), Some(w), b].into_iter().flatten().collect();
-    let onnx = ConvOnnx::transposed(w, stride, padding, output_padding, dilation);
-    let lowered = |out| onnx.lowered(out, &inputs);
+    let attrs = || {
+        let op = autograd::lower::Attr::Ints(autograd::lower::ints(output_padding));
+        conv_attrs(w, stride, padding, dilation, ("output_padding", op))
+    };
+    let lowered = |out| lower_conv(out, &inputs, "ConvTranspose", attrs, false);
     lowered(x.graph().op(op, array(&out_shape, y), &inputs, move |dy, need| {
         let dy = standard_slice(&dy);
         let wc = standard_slice(&wv);
