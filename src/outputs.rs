@@ -75,24 +75,28 @@ pub fn parse_range(s: &str) -> Result<(f32, f32), String> {
     Ok((lo, hi))
 }
 
-/// The range of a colour map for `d`: its 1st to 99th percentile of valid (positive)
-/// values, so that a scene of 13 px under a maxdisp of 96 fills the map and a few outliers
-/// saturate instead of compressing the rest; at least 1 px wide.
-pub fn auto_range(d: &Array2<f32>) -> (f32, f32) {
-    let mut v: Vec<f32> = d.iter().copied().filter(|x| *x > 0.0 && x.is_finite()).collect();
+/// The 1st to 99th percentile of `v` within `(floor, ceil)`, at least `span` wide: a
+/// flat map gets `span` around its value, kept within the bounds; no values, (0, 1).
+fn percentile_range(mut v: Vec<f32>, span: f32, (floor, ceil): (f32, f32)) -> (f32, f32) {
     if v.is_empty() {
         return (0.0, 1.0);
     }
     v.sort_by(f32::total_cmp);
-    let at = |p: usize| v[(v.len() - 1) * p / 100];
+    let at = |p: usize| v[(v.len() - 1) * p / 100].clamp(floor, ceil);
     let (lo, hi) = (at(1), at(99));
-    if hi - lo >= 1.0 {
+    if hi - lo >= span {
         (lo, hi)
     } else {
-        // a flat prediction: a 1 px span around it, not below 0
-        let lo = (0.5 * (lo + hi) - 0.5).max(0.0);
-        (lo, lo + 1.0)
+        let lo = (0.5 * (lo + hi) - 0.5 * span).clamp(floor, ceil - span);
+        (lo, lo + span)
     }
+}
+
+/// The range of a colour map for `d`: its 1st to 99th percentile of valid (positive)
+/// values, so that a scene of 13 px under a maxdisp of 96 fills the map and a few outliers
+/// saturate instead of compressing the rest; at least 1 px wide, not below 0.
+pub fn auto_range(d: &Array2<f32>) -> (f32, f32) {
+    percentile_range(d.iter().copied().filter(|x| *x > 0.0 && x.is_finite()).collect(), 1.0, (0.0, f32::INFINITY))
 }
 
 /// `d` colour-mapped as `picture` says, with its colour bar on the right.
@@ -108,20 +112,7 @@ pub fn colour_picture(d: &Array2<f32>, picture: Picture) -> Result<Array3<f32>, 
 /// (within [0, 1]). A trained head is confident almost everywhere, so a fixed [0, 1]
 /// scale shows one colour; the stretched one shows where it is less sure.
 pub fn confidence_range(c: &Array2<f32>) -> (f32, f32) {
-    let mut v: Vec<f32> = c.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return (0.0, 1.0);
-    }
-    v.sort_by(f32::total_cmp);
-    let at = |p: usize| v[(v.len() - 1) * p / 100].clamp(0.0, 1.0);
-    let (lo, hi) = (at(1), at(99));
-    const SPAN: f32 = 0.01;
-    if hi - lo >= SPAN {
-        (lo, hi)
-    } else {
-        let lo = (0.5 * (lo + hi) - 0.5 * SPAN).clamp(0.0, 1.0 - SPAN);
-        (lo, lo + SPAN)
-    }
+    percentile_range(c.iter().copied().filter(|x| x.is_finite()).collect(), 0.01, (0.0, 1.0))
 }
 
 /// The confidence `[H, W]` as a colour picture in `map` over [`confidence_range`], with a

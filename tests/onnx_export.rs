@@ -17,9 +17,6 @@ use onnx::{dir, distances, export, max_diff, quantile, runtime, scve, theirs, vi
 
 /// Our disparity of normalised views, as `scve infer` computes it.
 fn ours(ckpt: &Path, l: &ArrayD<f32>, r: &ArrayD<f32>) -> ArrayD<f32> {
-    if std::env::var("SCVE_TEST_ACCURATE").is_ok() {
-        ops::conv::set_accuracy(ops::conv::Accuracy::Accurate);
-    }
     let (net, mut store, _) = trainer::checkpoint::load_network(ckpt, None, None).unwrap();
     let g = Graph::<f32>::inference();
     let (lv, rv) = (g.constant(l.clone()), g.constant(r.clone()));
