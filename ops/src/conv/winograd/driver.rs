@@ -44,9 +44,15 @@ pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     assert!(crate::conv::plan::winograd_shape(g) && crate::conv::kernel::enabled(), "winograd::weight_grad on {g:?}");
     assert!(x.len() == batch * g.cin * g.pin() && dy.len() == batch * g.cout * g.pout());
     if g.k[0] == 3 {
-        grad_run::<4>(g, batch, x, dy)
+        if f244_pays(g, batch) {
+            grad_run::<F43<4>>(g, batch, x, dy)
+        } else {
+            grad_run::<F23<4>>(g, batch, x, dy)
+        }
+    } else if crate::conv::accuracy() == crate::conv::Accuracy::Accurate {
+        grad_run::<F23<1>>(g, batch, x, dy)
     } else {
-        grad_run::<1>(g, batch, x, dy)
+        grad_run::<F43<1>>(g, batch, x, dy)
     }
 }
 

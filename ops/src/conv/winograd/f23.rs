@@ -1,11 +1,11 @@
-//! F(2, 3) on every axis as a forward [`Scheme`]: F(2x2x2, 3x3x3) for 3x3x3 kernels and
-//! F(2x2, 3x3) for 1x3x3 ones; the input transform (also the weight gradient's) and the
-//! output transform, 16 tiles of a row at once.
+//! F(2, 3) on every axis as a [`Scheme`]: F(2x2x2, 3x3x3) for 3x3x3 kernels and
+//! F(2x2, 3x3) for 1x3x3 ones; the input transform (the forward's and the weight
+//! gradient's), the output transform and the output gradient's, 16 tiles of a row at once.
 
 use std::mem::MaybeUninit;
 
-use super::scheme::{RowPoints, Scheme, Tiling};
-use super::transforms::{at, bt, line_masks, line_phases, weight_transform, G};
+use super::scheme::{RowGrad, RowPoints, Scheme, Tiling};
+use super::transforms::{a4, at, bt, line_masks, line_phases, weight_transform, G};
 use crate::conv::geometry::Geom;
 use crate::conv::simd::{self, Isa, Kernel};
 
@@ -17,6 +17,12 @@ use crate::conv::simd::{self, Isa, Kernel};
 /// half empty).
 const F23_CHUNK_TILES: usize = 32;
 
+/// Tiles per chunk of the weight gradient, about: its dot kernel sums each chunk across
+/// its lanes at the end (the longer the chunk, the less that costs), and a chunk's `V`
+/// and `D` (64 x channels x tiles each) should stay in L2 (64, 128 and 256 measured within
+/// a few per cent of each other, 32 and 512 slower).
+const F23_GRAD_CHUNK_TILES: usize = 128;
+
 /// F(2, 3) on every axis with `AD` points along depth: F(2x2x2, 3x3x3) (`AD` 4, 64 points
 /// per tile of 2x2x2 outputs) or, for a kernel of depth 1, F(2x2, 3x3) in the plane (`AD`
 /// 1, 16 points per 2x2 tile).
@@ -26,6 +32,8 @@ impl<const AD: usize> Scheme for F23<AD> {
     const NP: usize = AD * 16;
     const TILE: [usize; 3] = [if AD == 4 { 2 } else { 1 }, 2, 2];
     const CHUNK_TILES: usize = F23_CHUNK_TILES;
+    const GRAD_CHUNK_TILES: usize = F23_GRAD_CHUNK_TILES;
+    const GM: &'static [[f32; 3]] = &G;
     fn weights(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
         weight_transform::<AD>(w, cin, cout, &G)
     }
@@ -36,6 +44,11 @@ impl<const AD: usize> Scheme for F23<AD> {
         let out = out_lines(g, tl, y, g.cout, tl.tile_row(r.row), r.co);
         let (src, stride, bias, broken, stream, relu) = (r.src, r.ms, r.bias, r.broken, r.stream, r.relu);
         simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, stream, relu, out: &out })
+    }
+    unsafe fn grad_output(g: &Geom, tl: &Tiling, dy: *const f32, r: &RowGrad) {
+        let lines = out_lines(g, tl, dy.cast_mut(), g.cout, tl.tile_row(r.row), r.co);
+        let (tw, ow_n, broken, dst, stride) = (tl.tw, g.out[2], r.broken, r.dst, r.stride);
+        simd::run(GradRow::<AD> { lines: &lines, tw, ow_n, broken, dst, stride })
     }
 }
 
@@ -252,6 +265,73 @@ impl<const AD: usize> Kernel for OutputRow<'_, AD> {
                     let [lo, hi] = I::zip(v0, v1);
                     simd::store_out::<I>(o.add(2 * t), m_lo, left >= 16, lo, stream);
                     simd::store_out::<I>(o.wrapping_add(2 * t + 16), m_hi, left >= 32, hi, stream);
+                }
+            }
+            t += 16;
+        }
+    }
+}
+
+/// The output gradient's transform of one row of `tw` tiles of one channel: `A` along
+/// columns, rows and depth of each tile's 2x2x2 (1x2x2) values; point `p` of tile t to
+/// `dst[p stride + t]`. `lines[a][c]` is the gradient's line (depth a, row c) of the row,
+/// `ow_n` values (null outside the output: zeros).
+///
+/// Safety ([`simd::run`]): non-null lines are valid for `ow_n` reads; `dst` is valid for
+/// writes at `p stride + t`, `p < 16 AD`, `t < tw`; `ow_n <= 2 tw`.
+struct GradRow<'a, const AD: usize> {
+    lines: &'a [[*mut f32; 2]; 2],
+    tw: usize,
+    ow_n: usize,
+    broken: bool,
+    dst: *mut f32,
+    stride: usize,
+}
+
+impl<const AD: usize> Kernel for GradRow<'_, AD> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let GradRow { lines, tw, ow_n, broken, dst, stride } = self;
+        let s3 = I::splat(if broken { -1.0 } else { 1.0 });
+        let zero = I::zero();
+        let md = if AD == 4 { 2 } else { 1 };
+        let mut t = 0;
+        while t < tw {
+            let left = ow_n - 2 * t;
+            let (m_lo, m_hi) = (I::mask(simd::first(left)), I::mask(simd::first(left.saturating_sub(16))));
+            // cols[2 a + c][q]: A along columns of line (a, c) (zeros outside the output,
+            // and for a = 1 with a kernel of depth 1)
+            let mut cols = [const { MaybeUninit::<[I::V; 4]>::uninit() }; 4];
+            for (ac, col) in cols.iter_mut().enumerate() {
+                let (a, c) = (ac / 2, ac % 2);
+                let l = lines[a][c] as *const f32;
+                col.write(if a < md && !l.is_null() {
+                    let lo = I::load_m(m_lo, l.add(2 * t));
+                    let hi = I::load_m(m_hi, l.wrapping_add(2 * t + 16));
+                    let (e, o) = I::split_even_odd(lo, hi);
+                    a4::<I>(e, o, s3)
+                } else {
+                    [zero; 4]
+                });
+            }
+            // SAFETY: all four written above
+            let cols = simd::assume_init(cols);
+            let m = I::mask(simd::first(tw - t));
+            for q in 0..4 {
+                // rows: (a, c, q) -> (a, r, q)
+                let r0 = a4::<I>(cols[0][q], cols[1][q], s3);
+                let r1 = if AD == 4 { a4::<I>(cols[2][q], cols[3][q], s3) } else { [zero; 4] };
+                for r in 0..4 {
+                    let rq = r * 4 + q;
+                    if AD == 1 {
+                        I::store_m(dst.add(rq * stride + t), m, r0[r]);
+                    } else {
+                        // depth: (a, r, q) -> (s, r, q)
+                        for (si, v) in a4::<I>(r0[r], r1[r], s3).into_iter().enumerate() {
+                            I::store_m(dst.add((si * 16 + rq) * stride + t), m, v);
+                        }
+                    }
                 }
             }
             t += 16;

@@ -27,8 +27,9 @@
 //!
 //! The rounding is larger than F(2, 3)'s (coefficients up to 5 in `B^T` and 8 in `A^T`
 //! against 1), still within the f32 checks against the direct f64 convolution (`tests/`).
-//! The weight gradients keep F(2, 3) on every axis (`f23.rs`): F(4, 3) for them is
-//! not built, so whether it would pay there is not measured.
+//! The weight gradient where the forward takes this scheme is this one transposed
+//! (`weight_grad.rs`): this input transform, the output gradient by `A` ([`a6`]), and `G`
+//! transposed back to the taps, 1.78x fewer products than on F(2, 3) there too.
 //!
 //! Tiles are grouped by rows of whole tile lines as in `f23.rs`; the transforms take
 //! 16 tiles of a row at once, one vector lane each: the six input columns of every tile
@@ -38,8 +39,8 @@
 
 use std::mem::MaybeUninit;
 
-use super::scheme::{RowPoints, Scheme, Tiling};
-use super::transforms::{at, bt, line_masks, weight_transform};
+use super::scheme::{RowGrad, RowPoints, Scheme, Tiling};
+use super::transforms::{a4, at, bt, line_masks, weight_transform};
 use crate::conv::geometry::Geom;
 use crate::conv::simd::{self, Isa, Kernel};
 
@@ -58,6 +59,13 @@ const G43: [[f32; 3]; 6] = [
 /// channels at 32x64 and 64x128): 16, 32 and 64 tiles within 5% of each other, 8 slower
 /// with dilation 2 (its phases' short rows).
 const CHUNK_TILES: usize = 32;
+
+/// Tiles per chunk of the weight gradient, about: each has 2.25x F(2, 3)'s points, so
+/// fewer tiles than its 128 keep a chunk's `V` and `D` near the core. Measured (forward +
+/// weight gradient, 2 threads, alternating processes, min of 5, noisy host): 32 -> 32
+/// channels at 48x32x64 22.8 ms at 64 tiles, 26.6 at 128, 40 at 256; 128 -> 128 at 32x64
+/// and 192 -> 48 at 128x256 within the noise of each other at 64 and 128.
+const GRAD_CHUNK_TILES: usize = 64;
 
 /// Whether every 3x3x3 forward is to take F(2x4x4, 3x3x3) (a test switch, `knobs.rs`).
 pub(super) fn f244_forced() -> bool {
@@ -93,6 +101,8 @@ impl<const AD: usize> Scheme for F43<AD> {
     const NP: usize = AD * 36;
     const TILE: [usize; 3] = [Self::MD, 4, 4];
     const CHUNK_TILES: usize = CHUNK_TILES;
+    const GRAD_CHUNK_TILES: usize = GRAD_CHUNK_TILES;
+    const GM: &'static [[f32; 3]] = &G43;
     fn weights(w: &[f32], cin: usize, cout: usize) -> Vec<f32> {
         weight_transform::<AD>(w, cin, cout, &G43)
     }
@@ -132,21 +142,33 @@ impl<const AD: usize> Scheme for F43<AD> {
         }
     }
     unsafe fn output(g: &Geom, tl: &Tiling, y: *mut f32, rp: &RowPoints) {
+        let out = Self::out_lines(g, tl, y, rp.row, rp.co);
+        let (src, stride, bias, broken, stream, relu) = (rp.src, rp.ms, rp.bias, rp.broken, rp.stream, rp.relu);
+        simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n: g.out[2], bias, broken, stream, relu, out: &out })
+    }
+    unsafe fn grad_output(g: &Geom, tl: &Tiling, dy: *const f32, r: &RowGrad) {
+        let lines = Self::out_lines(g, tl, dy.cast_mut(), r.row, r.co);
+        let (tw, ow_n, broken, dst, stride) = (tl.tw, g.out[2], r.broken, r.dst, r.stride);
+        simd::run(GradRow::<AD> { lines: &lines, tw, ow_n, broken, dst, stride })
+    }
+}
+
+impl<const AD: usize> F43<AD> {
+    /// Output line (depth a, row r) of tile row `row` of channel `co` in a `[B, cout, out]`
+    /// buffer at `base`, or null where it falls outside the output.
+    fn out_lines(g: &Geom, tl: &Tiling, base: *mut f32, row: usize, co: usize) -> [[*mut f32; 4]; 2] {
         let [od_n, oh_n, ow_n] = g.out;
-        let (b, td, th) = tl.tile_row(rp.row);
-        let co = rp.co;
-        // output line (a, r) of the tile row, null outside the output
+        let (b, td, th) = tl.tile_row(row);
         let mut out = [[std::ptr::null_mut(); 4]; 2];
         for (a, oa) in out.iter_mut().enumerate().take(Self::MD) {
             for (r, o) in oa.iter_mut().enumerate() {
                 let (od, oh) = (td * Self::MD + a, th * 4 + r);
                 if od < od_n && oh < oh_n {
-                    *o = y.wrapping_add((((b * g.cout + co) * od_n + od) * oh_n + oh) * ow_n);
+                    *o = base.wrapping_add((((b * g.cout + co) * od_n + od) * oh_n + oh) * ow_n);
                 }
             }
         }
-        let (src, stride, bias, broken, stream, relu) = (rp.src, rp.ms, rp.bias, rp.broken, rp.stream, rp.relu);
-        simd::run(OutputRow::<AD> { src, stride, tw_n: tl.tw, ow_n, bias, broken, stream, relu, out: &out })
+        out
     }
 }
 
@@ -189,13 +211,21 @@ unsafe fn at6<I: Isa>(m: [I::V; 6], s5: I::V) -> [I::V; 4] {
 #[inline(always)]
 unsafe fn line_columns<I: Isa>(l: *const f32, offs: &[isize; 8], masks: &[I::M; 8]) -> [I::V; 6] {
     let ld = |i: usize| I::load_m(masks[i], l.wrapping_offset(offs[i]));
-    let (e0, o0) = I::split_even_odd(ld(0), ld(1));
-    let (e1, o1) = I::split_even_odd(ld(2), ld(3));
-    let ((d0, d2), (d1, d3)) = (I::split_even_odd(e0, e1), I::split_even_odd(o0, o1));
+    let [d0, d1, d2, d3] = residues::<I>([ld(0), ld(1), ld(2), ld(3)]);
     let (e0, o0) = I::split_even_odd(ld(4), ld(5));
     let (e1, o1) = I::split_even_odd(ld(6), ld(7));
     let ((d4, _), (d5, _)) = (I::split_even_odd(e0, e1), I::split_even_odd(o0, o1));
     [d0, d1, d2, d3, d4, d5]
+}
+
+/// 64 consecutive values (four vectors) split by their index mod 4: value `4 i + j` to
+/// lane i of vector j (two levels of even and odd splits).
+#[inline(always)]
+unsafe fn residues<I: Isa>(v: [I::V; 4]) -> [I::V; 4] {
+    let (e0, o0) = I::split_even_odd(v[0], v[1]);
+    let (e1, o1) = I::split_even_odd(v[2], v[3]);
+    let ((d0, d2), (d1, d3)) = (I::split_even_odd(e0, e1), I::split_even_odd(o0, o1));
+    [d0, d1, d2, d3]
 }
 
 /// The input transform of one row of `tw_n` tiles of one channel: point `(s 6 + r) 6 + q`
@@ -347,6 +377,91 @@ impl<const AD: usize> Kernel for OutputRow<'_, AD> {
                     for (i, v) in [lo[0], lo[1], hi[0], hi[1]].into_iter().enumerate() {
                         let full = left >= 16 * (i + 1);
                         simd::store_out::<I>(o.wrapping_add(4 * t + 16 * i), masks[i], full, v, stream);
+                    }
+                }
+            }
+            t += 16;
+        }
+    }
+}
+
+/// `A` of F(4, 3) on four vectors (the adjoint of [`at6`], the columns of the module doc's
+/// `A^T`): with `a, b = y0 + y2, y1 + y3`, `(y0, a - b, a + b, y0 + y1 / 2 + y2 / 4 +
+/// y3 / 8, y0 - 2 y1 + 4 y2 - 8 y3, s5 y3)`; `s5` is 1 (-1 in the broken variant).
+#[inline(always)]
+unsafe fn a6<I: Isa>(y: [I::V; 4], s5: I::V) -> [I::V; 6] {
+    let (a, b) = (I::add(y[0], y[2]), I::add(y[1], y[3]));
+    [
+        y[0],
+        I::sub(a, b),
+        I::add(a, b),
+        I::fmadd(I::splat(0.125), y[3], I::fmadd(I::splat(0.25), y[2], I::fmadd(I::splat(0.5), y[1], y[0]))),
+        I::fnmadd(I::splat(8.0), y[3], I::fmadd(I::splat(4.0), y[2], I::fnmadd(I::splat(2.0), y[1], y[0]))),
+        I::mul(s5, y[3]),
+    ]
+}
+
+/// The output gradient's transform of one row of `tw` tiles of one channel, for the weight
+/// gradient: `A` along columns, rows and depth (F(2, 3)'s) of each tile's 4x4 (2x4x4)
+/// values; point `(s 6 + r) 6 + q` of tile t to `dst[((s 6 + r) 6 + q) stride + t]`.
+/// `lines[a][r]` is the gradient's line (depth a, row r) of the row, `ow_n` values (null
+/// outside the output: zeros). Per 16 tiles: each line's 64 values split by residue mod 4
+/// (tile i's four columns in lane i), `A` in registers, `36 AD` stores.
+///
+/// Safety ([`simd::run`]): non-null lines are valid for `ow_n` reads; `dst` is valid for
+/// writes at `p stride + t`, `p < 36 AD`, `t < tw`; `ow_n <= 4 tw`.
+struct GradRow<'a, const AD: usize> {
+    lines: &'a [[*mut f32; 4]; 2],
+    tw: usize,
+    ow_n: usize,
+    broken: bool,
+    dst: *mut f32,
+    stride: usize,
+}
+
+impl<const AD: usize> Kernel for GradRow<'_, AD> {
+    type Out = ();
+    #[inline(always)]
+    unsafe fn run<I: Isa>(self) {
+        let GradRow { lines, tw, ow_n, broken, dst, stride } = self;
+        let s = I::splat(if broken { -1.0 } else { 1.0 });
+        let zero = I::zero();
+        let md = if AD == 4 { 2 } else { 1 };
+        let mut t = 0;
+        while t < tw {
+            let left = ow_n - 4 * t;
+            let mut masks = [I::mask(0); 4];
+            for (i, m) in masks.iter_mut().enumerate() {
+                *m = I::mask(simd::first(left.saturating_sub(16 * i)));
+            }
+            // cols[4 a + r][q]: A along the columns of line (a, r) (zeros outside the
+            // output, and for a = 1 with a kernel of depth 1)
+            let mut cols = [const { MaybeUninit::<[I::V; 6]>::uninit() }; 8];
+            for (ar, col) in cols.iter_mut().enumerate() {
+                let l = lines[ar / 4][ar % 4] as *const f32;
+                col.write(if ar / 4 < md && !l.is_null() {
+                    let ld = |i: usize| I::load_m(masks[i], l.wrapping_add(4 * t + 16 * i));
+                    a6::<I>(residues::<I>([ld(0), ld(1), ld(2), ld(3)]), s)
+                } else {
+                    [zero; 6]
+                });
+            }
+            // SAFETY: all eight written above
+            let cols = simd::assume_init(cols);
+            let m = I::mask(simd::first(tw - t));
+            for q in 0..6 {
+                // rows: (a, r', q) -> (a, r, q)
+                let r0 = a6::<I>([cols[0][q], cols[1][q], cols[2][q], cols[3][q]], s);
+                let r1 = if AD == 4 { a6::<I>([cols[4][q], cols[5][q], cols[6][q], cols[7][q]], s) } else { [zero; 6] };
+                for r in 0..6 {
+                    let rq = 6 * r + q;
+                    if AD == 1 {
+                        I::store_m(dst.add(rq * stride + t), m, r0[r]);
+                    } else {
+                        // depth: (a, r, q) -> (s, r, q)
+                        for (si, v) in a4::<I>(r0[r], r1[r], s).into_iter().enumerate() {
+                            I::store_m(dst.add((36 * si + rq) * stride + t), m, v);
+                        }
                     }
                 }
             }

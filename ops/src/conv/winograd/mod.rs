@@ -2,7 +2,7 @@
 //! F(2x2, 3x3) for a 2-D 3x3 one (a 1x3x3 kernel, see `geometry.rs`). At
 //! [`super::Accuracy::Fast`] (the default) the 2-D forward (and so the input gradient) takes
 //! F(4x4, 3x3) instead (`f43.rs`, through the same chunked driver, [`scheme::Scheme`]),
-//! and long 3-D lines F(2x4x4, 3x3x3); the weight gradients stay on F(2, 3).
+//! and long 3-D lines F(2x4x4, 3x3x3); the weight gradient takes the forward's scheme.
 //!
 //! Along an axis of kernel 3, F(2, 3) computes two outputs of a 4-long input tile `d` as
 //! `A^T [(G g) .* (B^T d)]` with
@@ -40,11 +40,11 @@
 //! | file | holds |
 //! |---|---|
 //! | `driver.rs` | [`forward`], [`forward_relu`], [`weight_grad()`]: which algorithm, and the chunked forward |
-//! | `scheme.rs` | the tiling in rows and chunks, the [`scheme::Scheme`] trait of a forward algorithm |
-//! | `transforms.rs` | `G`, `B^T`, `A^T` of F(2, 3), the weight transform, the masked line loads |
+//! | `scheme.rs` | the tiling in rows and chunks, the [`scheme::Scheme`] trait of an algorithm |
+//! | `transforms.rs` | `G`, `B^T`, `A^T`, `A` of F(2, 3), the weight transform, the masked line loads |
 //! | `f23.rs` | F(2x2x2, 3x3x3) and F(2x2, 3x3) as a scheme |
 //! | `f43.rs` | F(4x4, 3x3) and F(2x4x4, 3x3x3) as a scheme |
-//! | `weight_grad.rs` | the weight gradient by F(2, 3) |
+//! | `weight_grad.rs` | the weight gradient by any scheme |
 //! | `s2/` | the stride-2 3x3x3 convolution by F(2, 3) on its input's phases |
 //!
 //! Dependencies run one way: `driver` <- `f23`, `f43`, `weight_grad` <- `scheme`,

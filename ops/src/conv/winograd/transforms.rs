@@ -140,6 +140,13 @@ pub(super) unsafe fn at<I: Isa>(m: [I::V; 4], s3: I::V) -> [I::V; 2] {
     [I::add(I::add(m[0], m[1]), m[2]), I::fnmadd(s3, m[3], I::sub(m[1], m[2]))]
 }
 
+/// `A` of F(2, 3) on two vectors: `(y0, y0 + y1, y0 - y1, -s3 y1)` (`s3` is 1, -1 in the
+/// broken variant).
+#[inline(always)]
+pub(super) unsafe fn a4<I: Isa>(y0: I::V, y1: I::V, s3: I::V) -> [I::V; 4] {
+    [y0, I::add(y0, y1), I::sub(y0, y1), I::mul(I::sub(I::zero(), s3), y1)]
+}
+
 /// A line's values split by column parity, `(e0, o0, e1, o1)`: the even and odd columns of
 /// the 32 values from offset `offs[0]` (`offs[1] = offs[0] + 16`) and of the 32 from
 /// `offs[2]` (`offs[3] = offs[2] + 16`), each load masked to the lanes inside the line.
