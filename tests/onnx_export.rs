@@ -2,8 +2,8 @@
 //! (ONNX Runtime, from PyPI, in an environment of its own that `.ci/run` installs:
 //! `tools/onnx_run.py`) gives the disparity `scve infer` gives, within 1e-3 px, on random
 //! views and synthetic pairs (and the shipped small model on a synthetic pair; the top-k
-//! networks at 99.9% of the pixels, as the parity cases' f32 rule has it); and misuse
-//! is an error before anything is written. The small and official presets:
+//! networks at 99.9% of the pixels, as the parity cases' f32 rule has it, against
+//! `--conv accurate`); and misuse is an error before anything is written. The small and official presets:
 //! `onnx_presets.rs`. Without the runtime the comparisons fail under `CI=true` and are
 //! skipped with a notice elsewhere.
 
@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use autograd::ndarray::ArrayD;
 use autograd::Graph;
 use onnx::{dir, distances, export, max_diff, quantile, runtime, scve, theirs, view_sets};
+use ops::conv::{with_accuracy, Accuracy};
 
 /// Our disparity of normalised views, as `scve infer` computes it.
 fn ours(ckpt: &Path, l: &ArrayD<f32>, r: &ArrayD<f32>) -> ArrayD<f32> {
@@ -46,7 +47,15 @@ fn check(model: &str, maxdisp: usize, (h, w): (usize, usize)) {
     let size = format!("{h}x{w}");
     let top_k = model.parse::<models::Kind>().unwrap().head() != Some(models::HeadKind::None);
     for (what, l, r) in [1, 2].into_iter().flat_map(|seed| view_sets(seed, h, w, maxdisp)) {
-        let (a, (b, report)) = (ours(&ckpt, &l, &r), theirs(&py, &onnx, &d, &l, &r));
+        // top-k picks among logits that one epoch leaves nearly equal, so the default
+        // kernels' larger rounding (F(4x4, 3x3), 2-7x a direct convolution's) swaps some,
+        // and PCW-Net-TH's refinement spreads a swap over its neighbours (one checkpoint:
+        // 0.33 px from the f64 answer at the 99.9th percentile pixel, where `--conv
+        // accurate` is 4.1e-4 px and ONNX Runtime 3.8e-4): the top-k networks are held
+        // to `--conv accurate`, the others to the default
+        let fast = ours(&ckpt, &l, &r);
+        let a = if top_k { with_accuracy(Accuracy::Accurate, || ours(&ckpt, &l, &r)) } else { fast.clone() };
+        let (b, report) = theirs(&py, &onnx, &d, &l, &r);
         let diff = max_diff(&a, &b);
         let mean = a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()).sum::<f32>() / a.len() as f32;
         let top = a.iter().fold(0f32, |m, v| m.max(v.abs()));
@@ -59,7 +68,8 @@ fn check(model: &str, maxdisp: usize, (h, w): (usize, usize)) {
             // parity cases' f32 rule): every pixel but one in a thousand within bounds
             let apart = distances(&a, &b);
             let (p999, over) = (quantile(&apart, 0.999), apart.iter().filter(|&&v| v > allowed as f64).count());
-            eprintln!("  {over} of {} pixels beyond {allowed:.0e} px", apart.len());
+            let fast_p999 = quantile(&distances(&fast, &b), 0.999);
+            eprintln!("  {over} of {} pixels beyond {allowed:.0e} px (the default kernels: {fast_p999:.1e} px at the 99.9th percentile)", apart.len());
             assert!(p999 <= allowed as f64, "{model}, {what}: {p999} px apart at the 99.9th percentile");
         } else {
             assert!(diff <= allowed, "{model}, {what}: {diff} px apart (allowed {allowed})");

@@ -139,9 +139,11 @@ pub fn suite() -> Vec<Measurement> {
             ops::conv3d(x, w, None, [1; 3], [1; 3], [1; 3])
         }),
         // the same passes apart, at the official aggregation's full size and at the
-        // hourglasses' 1/16 (128 channels at 12x8x16)
+        // hourglasses' 1/8 (64 channels at 24x16x32) and 1/16 (128 channels at 12x8x16)
         fwd_grads("conv3d_agg_fwd_dx", &[1, 32, 48, 32, 64], &[32, 32, 3, 3, 3], Grads::Input, conv3x3x3),
         fwd_grads("conv3d_agg_fwd_dw", &[1, 32, 48, 32, 64], &[32, 32, 3, 3, 3], Grads::Weight, conv3x3x3),
+        fwd_grads("conv3d_hg64_fwd_dx", &[1, 64, 24, 16, 32], &[64, 64, 3, 3, 3], Grads::Input, conv3x3x3),
+        fwd_grads("conv3d_hg64_fwd_dw", &[1, 64, 24, 16, 32], &[64, 64, 3, 3, 3], Grads::Weight, conv3x3x3),
         fwd_grads("conv3d_hg128_fwd_dx", &[1, 128, 12, 8, 16], &[128, 128, 3, 3, 3], Grads::Input, conv3x3x3),
         fwd_grads("conv3d_hg128_fwd_dw", &[1, 128, 12, 8, 16], &[128, 128, 3, 3, 3], Grads::Weight, conv3x3x3),
         fwd_bwd("conv2d_fwd_bwd", &[2, 32, 64, 128], &[32, 32, 3, 3], |x, w| {
