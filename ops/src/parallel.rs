@@ -3,9 +3,17 @@
 //! sums) in the same order, bit for bit.
 
 /// A raw pointer that may be shared across threads; the caller guarantees that the
-/// threads write disjoint elements.
-#[derive(Clone, Copy)]
+/// threads write disjoint elements. Copy for any `T` (a derive would ask `T: Copy`), so
+/// that it points at non-`Copy` elements too.
 pub struct SharedMut<T>(pub *mut T);
+
+impl<T> Clone for SharedMut<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for SharedMut<T> {}
 unsafe impl<T: Send> Send for SharedMut<T> {}
 unsafe impl<T: Send> Sync for SharedMut<T> {}
 
@@ -110,6 +118,12 @@ pub fn ranges(n: usize, groups: usize) -> Vec<std::ops::Range<usize>> {
         .collect()
 }
 
+/// How many groups [`for_groups`] splits `0..n` into (one per thread, at most `n`, at
+/// least one): for buffers that the caller allocates, one part per group.
+pub fn groups(n: usize) -> usize {
+    rayon::current_num_threads().max(1).min(n.max(1))
+}
+
 /// Runs `f(group, range)` for the fixed groups of `0..n` in parallel and returns the
 /// results in group order. Each group runs in [`autograd::simd::vectorised`]: pass `f`
 /// as `#[inline(always)] |g, range| ...` and its loops are compiled for the CPU's widest
@@ -118,6 +132,7 @@ pub fn ranges(n: usize, groups: usize) -> Vec<std::ops::Range<usize>> {
 pub fn for_groups<R: Send>(n: usize, f: impl Fn(usize, std::ops::Range<usize>) -> R + Sync) -> Vec<R> {
     use rayon::prelude::*;
     let rs = ranges(n, rayon::current_num_threads());
+    debug_assert_eq!(rs.len(), groups(n));
     rs.into_par_iter()
         .enumerate()
         .map(|(g, r)| {
@@ -127,6 +142,28 @@ pub fn for_groups<R: Send>(n: usize, f: impl Fn(usize, std::ops::Range<usize>) -
             )
         })
         .collect()
+}
+
+/// `f(group, range, part)` for the fixed groups of `0..n` in parallel ([`for_groups`]),
+/// each adding into a part of `len` zeros of its own; then the parts added up in group
+/// order (the same bits for a given thread count). The parts are allocated and freed here,
+/// on the calling thread: a buffer that a worker thread allocates and another thread frees
+/// waits for the worker to collect it before the allocator can reuse it (with one part
+/// allocated in each group, the training steps' peak RSS was up to 20 MB higher).
+pub fn group_sums(n: usize, len: usize, f: impl Fn(usize, std::ops::Range<usize>, &mut [f32]) + Sync) -> Vec<f32> {
+    let mut parts = vec![0f32; groups(n) * len];
+    let pp = SharedMut(parts.as_mut_ptr());
+    for_groups(n, |g, range| {
+        // SAFETY: group g's own part, inside `parts` (one part per group)
+        let part = unsafe { std::slice::from_raw_parts_mut(pp.get().add(g * len), len) };
+        f(g, range, part)
+    });
+    let (sum, rest) = parts.split_at_mut(len);
+    for p in rest.chunks_exact(len) {
+        sum.iter_mut().zip(p).for_each(|(a, &b)| *a += b);
+    }
+    parts.truncate(len);
+    parts
 }
 
 /// `f(i)` for every `i` in `0..n`, in parallel over fixed groups; results in index order.

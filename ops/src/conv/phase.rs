@@ -513,8 +513,7 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
     let items: Vec<(usize, usize, usize)> = (0..batch)
         .flat_map(|b| (0..od_n * oh_n).step_by(lines).map(move |l| (b, l, lines.min(od_n * oh_n - l))))
         .collect();
-    let parts = for_groups(items.len(), |_, range| {
-        let mut part = vec![0f32; sums];
+    let sum = crate::parallel::group_sums(items.len(), sums, |_, range, part| {
         for &(b, l0, n) in &items[range] {
             let a_lo: Vec<usize> = (l0..l0 + n).map(|l| l * ow_n).collect();
             let b_lo: Vec<usize> = (l0..l0 + n).map(|l| ((l / oh_n) * q[1] + l % oh_n) * q[2]).collect();
@@ -536,9 +535,7 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
                 )
             };
         }
-        part
     });
-    let sum = add_parts(parts);
     if !outer {
         return sum;
     }

@@ -7,7 +7,7 @@ use super::scheme::{RowGrad, Scheme, Tiling};
 use super::transforms::{block_ld, BLOCK_CHANNELS, G};
 use crate::conv::geometry::Geom;
 use crate::conv::lane_kernel::store_transposed;
-use crate::parallel::{for_groups, Scratch, SharedMut};
+use crate::parallel::{for_groups, group_sums, Scratch, SharedMut};
 
 /// The weight gradient by scheme `S`.
 pub(super) fn grad_run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
@@ -19,12 +19,11 @@ pub(super) fn grad_run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], dy: &[f32])
     // pay for transposing D (measured faster from 32 channels each way, by 7% at 32 to 25%
     // at 128; slower at 16, or at 20 output channels in 32 lanes)
     let outer = cout >= 32 && cout % 16 == 0 && cin >= 32;
-    let parts = for_groups(tl.chunks(), |_, range| {
+    let du = group_sums(tl.chunks(), np * cin * cout, |_, range, du| {
         let (vs, ds) = (cin * tl.chunk_tiles() + 16, cout * tl.chunk_tiles() + 16);
         // every value of V and D that is read is written first in its chunk
         let mut scratch = Scratch::take(np * (vs + ds));
         let (v, d) = scratch.split_at_mut(np * vs);
-        let mut du = vec![0f32; np * cin * cout];
         for c in range {
             let rows = tl.chunk(c);
             let t = rows.len() * tl.tw;
@@ -77,13 +76,7 @@ pub(super) fn grad_run<S: Scheme>(g: &Geom, batch: usize, x: &[f32], dy: &[f32])
                 };
             }
         }
-        du
     });
-    let mut parts = parts.into_iter();
-    let mut du = parts.next().expect("at least one group");
-    for part in parts {
-        du.iter_mut().zip(&part).for_each(|(a, &b)| *a += b);
-    }
     weight_untransform(&du, g.k[0], cin, cout, S::GM)
 }
 

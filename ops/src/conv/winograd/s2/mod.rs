@@ -110,7 +110,8 @@ struct ChunkV<'a> {
 /// the row's tile `j` at `dst[v pt + j]`, `pt` a chunk's most tiles); `u` holds the
 /// [`Product`]s' weights; `output(c, row, src, t)` writes result channel `c` of tile row
 /// `row` from its products (product `p` of tile `j` at `src[p t + j]`, `t` the chunk's
-/// tiles). A state per group of chunks (`state()`, returned in group order) is updated
+/// tiles). A state per group of chunks (`state()`, made on the calling thread and returned
+/// in group order) is updated
 /// by `chunk(state, v)` after each chunk's input transform, before its products (no
 /// products and no output at all when `u` is empty, for a caller that wants only the
 /// hook).
@@ -141,8 +142,13 @@ unsafe fn run_with<R: Send>(
         .iter()
         .map(|pr| pr.points.iter().flat_map(|&vp| (0..from.channels).map(move |ch| ch * vs + vp * pt)).collect())
         .collect();
-    for_groups(tl.chunks(), |_, range| {
-        let mut st = state();
+    // the groups' states (the weight gradient's sums) made here, so that they are freed on
+    // the thread that allocated them and reused at once (see `weight_grad.rs` one level up)
+    let mut states: Vec<R> = (0..crate::parallel::groups(tl.chunks())).map(|_| state()).collect();
+    let sp = SharedMut(states.as_mut_ptr());
+    for_groups(tl.chunks(), |gi, range| {
+        // SAFETY: group gi's own state, one per group
+        let st = unsafe { &mut *sp.get().add(gi) };
         // every value of V and M that is read is written first in its chunk (`input`
         // writes every point of its tiles, the tile kernel every product)
         let mut scratch = Scratch::take(from.channels * vs + to.channels * ms);
@@ -158,7 +164,7 @@ unsafe fn run_with<R: Send>(
                     input(ch, row, dst.as_mut_ptr(), pt);
                 }
             }
-            chunk(&mut st, &ChunkV { rows: rows.clone(), t, v, offs: &offs });
+            chunk(st, &ChunkV { rows: rows.clone(), t, v, offs: &offs });
             if u.is_empty() {
                 continue;
             }
@@ -189,8 +195,8 @@ unsafe fn run_with<R: Send>(
         }
         // the output transforms may have streamed their stores
         crate::conv::simd::fence();
-        st
-    })
+    });
+    states
 }
 
 /// Tiles per chunk for `from` and `to` (see [`CHUNK_BYTES`]).
