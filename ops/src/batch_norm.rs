@@ -44,29 +44,6 @@ fn sum_lanes<T: Copy, U: Copy>(a: &[T], b: &[U], f: impl Fn(T, U) -> f64) -> f64
     acc.iter().sum()
 }
 
-/// Two sums of [`sum_lanes`] in one pass: `(sum f(..).0, sum f(..).1)`, each over its own
-/// lanes in the same order as `sum_lanes` would sum it alone, so the same bits (the
-/// backward's two sums read `dy` and `x` once instead of twice).
-#[inline(always)]
-fn sum_lanes2<T: Copy, U: Copy>(a: &[T], b: &[U], f: impl Fn(T, U) -> (f64, f64)) -> (f64, f64) {
-    let (mut acc0, mut acc1) = ([0.0f64; LANES], [0.0f64; LANES]);
-    let (ca, cb) = (a.chunks_exact(LANES), b[..a.len()].chunks_exact(LANES));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (ka, kb) in ca.zip(cb) {
-        for l in 0..LANES {
-            let (u, v) = f(ka[l], kb[l]);
-            acc0[l] += u;
-            acc1[l] += v;
-        }
-    }
-    for (l, (&x, &y)) in ra.iter().zip(rb).enumerate() {
-        let (u, v) = f(x, y);
-        acc0[l] += u;
-        acc1[l] += v;
-    }
-    (acc0.iter().sum(), acc1.iter().sum())
-}
-
 /// `y = (x - mean) / sqrt(var + eps) * weight + bias` per channel. `x [B, C, ...]`;
 /// `weight`, `bias`, `running_mean`, `running_var` `[C]`. In train mode the running
 /// statistics are updated in place: `r = (1 - momentum) r + momentum * stat`.
@@ -254,17 +231,14 @@ fn normalise<T: Float>(
                 let (mut sd, mut sdx) = (0.0, 0.0);
                 for (xb, db) in blocks(xd, ch, c, s).zip(blocks(dyd, ch, c, s)) {
                     // sum dy (x - mean) inv = inv (sum dy x - mean sum dy), summed directly
-                    // for accuracy; both sums in one pass over dy and x
-                    let (d, dx) = if relu {
-                        sum_lanes2(db, xb, |d, x| {
-                            let g = f.gate(d, x).as_f64();
-                            (g, g * (x.as_f64() - mean))
-                        })
+                    // for accuracy
+                    if relu {
+                        sd += sum_lanes(db, xb, |d, x| f.gate(d, x).as_f64());
+                        sdx += sum_lanes(db, xb, |d, x| f.gate(d, x).as_f64() * (x.as_f64() - mean)) * inv;
                     } else {
-                        sum_lanes2(db, xb, |d, x| (d.as_f64(), d.as_f64() * (x.as_f64() - mean)))
-                    };
-                    sd += d;
-                    sdx += dx * inv;
+                        sd += sum_lanes(db, db, |d, _| d.as_f64());
+                        sdx += sum_lanes(db, xb, |d, x| d.as_f64() * (x.as_f64() - mean)) * inv;
+                    }
                 }
                 (sd, sdx)
             },
