@@ -23,7 +23,7 @@ pub struct Cli {
     #[arg(short, long, global = true)]
     quiet: bool,
     /// f32 convolutions: fast (Winograd F(4x4, 3x3) in 2-D; f32 error 2-7x PyTorch's direct
-    /// convolution's) or accurate (F(2x2, 3x3) only; within 2x of PyTorch's, 10-20% slower
+    /// convolution's) or accurate (F(2x2, 3x3) only; within 2x of PyTorch's, 13-21% slower
     /// to train). Both are deterministic; f64 is unaffected.
     #[arg(long, global = true, value_enum, default_value = "fast")]
     conv: ConvAccuracy,
