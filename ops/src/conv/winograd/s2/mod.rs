@@ -143,7 +143,7 @@ unsafe fn run_with<R: Send>(
         .map(|pr| pr.points.iter().flat_map(|&vp| (0..from.channels).map(move |ch| ch * vs + vp * pt)).collect())
         .collect();
     // the groups' states (the weight gradient's sums) made here, so that they are freed on
-    // the thread that allocated them and reused at once (see `weight_grad.rs` one level up)
+    // the thread that allocated them and reused at once (see `parallel::group_sums`)
     let mut states: Vec<R> = (0..crate::parallel::groups(tl.chunks())).map(|_| state()).collect();
     let sp = SharedMut(states.as_mut_ptr());
     for_groups(tl.chunks(), |gi, range| {
