@@ -29,7 +29,7 @@ use super::lane_kernel::{lane_gemm, store_transposed, Taps};
 #[cfg(target_arch = "x86_64")]
 use super::outer_kernel::padded;
 #[cfg(target_arch = "x86_64")]
-use crate::parallel::{for_groups, SharedMut};
+use crate::parallel::{for_groups, group_sums, SharedMut};
 
 /// Positions a kernel call aims for: whole rows of a region up to about this many.
 #[cfg(target_arch = "x86_64")]
@@ -179,14 +179,13 @@ pub fn forward(g: &Geom, batch: usize, x: &[f32], w: &[f32], bias: Option<&[f32]
 #[cfg(target_arch = "x86_64")]
 pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
     let plan = plan(g, batch);
-    let parts = for_groups(plan.calls.len(), |_, range| {
-        let mut part = WeightPart::new(g);
+    let dwt = group_sums(plan.calls.len(), weight_len(g), |_, range, dwt| {
+        let mut part = WeightPart::default();
         for c in &plan.calls[range] {
-            part.call(g, &plan.regions[c.region], c, x, dy);
+            part.call(g, &plan.regions[c.region], c, x, dy, dwt);
         }
-        part.dwt
     });
-    finish_weight_grad(g, parts)
+    finish_weight_grad(g, &dwt)
 }
 
 /// [`forward`] (without bias) and [`weight_grad`] in one pass over the calls: each call's
@@ -199,22 +198,21 @@ pub fn weight_grad(g: &Geom, batch: usize, x: &[f32], dy: &[f32]) -> Vec<f32> {
 pub fn forward_and_weight_grad(g: &Geom, batch: usize, x: &[f32], w: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let plan = plan(g, batch);
     let fw = Forward::new(g, &plan, w, None);
-    let mut parts = Vec::new();
+    let mut dwt = Vec::new();
     // SAFETY: as in `forward`
     let y = unsafe {
         crate::parallel::written(batch * g.cout * g.pout(), |yp: SharedMut<f32>| {
-            parts = for_groups(plan.calls.len(), |_, range| {
-                let (mut scratch, mut part) = (fw.scratch(), WeightPart::new(g));
+            dwt = group_sums(plan.calls.len(), weight_len(g), |_, range, dwt| {
+                let (mut scratch, mut part) = (fw.scratch(), WeightPart::default());
                 for c in &plan.calls[range] {
                     let reg = &plan.regions[c.region];
                     fw.call(g, reg, c, x, &mut scratch, yp);
-                    part.call(g, reg, c, x, dy);
+                    part.call(g, reg, c, x, dy, dwt);
                 }
-                part.dwt
             });
         })
     };
-    (y, finish_weight_grad(g, parts))
+    (y, finish_weight_grad(g, &dwt))
 }
 
 /// The forward's operands shared by every call: the weight as rows `[ci kvol + t]` of
@@ -281,24 +279,27 @@ impl Forward {
     }
 }
 
-/// One group's partial weight gradient, transposed (`[ci kvol + t, ldc]`), and its
-/// buffers.
+/// The length of a group's partial weight gradient, transposed: `[ci kvol + t, ldc]` with
+/// `ldc` the output channels padded to whole vectors.
 #[cfg(target_arch = "x86_64")]
+fn weight_len(g: &Geom) -> usize {
+    g.ck() * padded(g.cout)
+}
+
+/// One group's buffers for [`WeightPart::call`]: the rows of a call.
+#[cfg(target_arch = "x86_64")]
+#[derive(Default)]
 struct WeightPart {
-    dwt: Vec<f32>,
     a_lo: Vec<usize>,
     b_lo: Vec<usize>,
 }
 
 #[cfg(target_arch = "x86_64")]
 impl WeightPart {
-    fn new(g: &Geom) -> Self {
-        WeightPart { dwt: vec![0f32; g.ck() * padded(g.cout)], a_lo: Vec::new(), b_lo: Vec::new() }
-    }
-
-    /// Adds call `c`'s (of region `reg`) share of the weight gradient.
+    /// Adds call `c`'s (of region `reg`) share of the weight gradient to the group's
+    /// partial sums `dwt` ([`weight_len`]).
     #[inline(always)]
-    fn call(&mut self, g: &Geom, reg: &Region, c: &Call, x: &[f32], dy: &[f32]) {
+    fn call(&mut self, g: &Geom, reg: &Region, c: &Call, x: &[f32], dy: &[f32], dwt: &mut [f32]) {
         use super::outer_kernel::{outer_gemm_rows, BRows};
         let [s, [_, n1, n2], [_, o1, o2]] = [g.stride, g.inp, g.out];
         let (pin, pout, rw) = (g.pin(), g.pout(), reg.r[2]);
@@ -309,10 +310,11 @@ impl WeightPart {
             self.b_lo.push((s[0] * c.od * n1 + s[1] * oh) * n2 + s[2] * rw.o0);
         }
         let rows = BRows { offs: &reg.offs, step: s[2], crows: Some(&reg.wrows) };
+        assert_eq!(dwt.len(), weight_len(g));
         // SAFETY: the kernel is available (`plan.rs`); dy's rows of the call lie in image
         // b's block, every tap of the region inside image b's input for every position of
         // the call (see `runs`), read from a base `lowest` before the image (never read
-        // there itself); `dwt` is this group's own
+        // there itself); `dwt` is this group's own, `weight_len` long (asserted)
         unsafe {
             outer_gemm_rows(
                 g.cout,
@@ -323,17 +325,17 @@ impl WeightPart {
                 x[c.b * g.cin * pin..].as_ptr().wrapping_offset(reg.lowest),
                 &rows,
                 &self.b_lo,
-                self.dwt.as_mut_ptr(),
+                dwt.as_mut_ptr(),
                 padded(g.cout),
             )
         };
     }
 }
 
-/// The groups' partial weight gradients summed in group order, as `[cout, cin, k]`.
+/// The groups' summed weight gradient, transposed ([`weight_len`]), as `[cout, cin, k]`.
 #[cfg(target_arch = "x86_64")]
-fn finish_weight_grad(g: &Geom, parts: Vec<Vec<f32>>) -> Vec<f32> {
-    super::phase::from_transposed(&super::phase::add_parts(parts), padded(g.cout), g.cout, g.ck())
+fn finish_weight_grad(g: &Geom, dwt: &[f32]) -> Vec<f32> {
+    super::phase::from_transposed(dwt, padded(g.cout), g.cout, g.ck())
 }
 
 #[cfg(test)]

@@ -542,17 +542,6 @@ pub fn weight_grad_split(g: &Geom, batch: usize, split: &SplitInput<'_>, dy: &[f
     from_transposed(&sum, ldc, g.cout, ck)
 }
 
-/// The threads' partial sums added up in group order (so the same for a given thread
-/// count, bit for bit).
-pub(super) fn add_parts(parts: Vec<Vec<f32>>) -> Vec<f32> {
-    let mut parts = parts.into_iter();
-    let mut sum = parts.next().expect("at least one group");
-    for p in parts {
-        sum.iter_mut().zip(&p).for_each(|(a, &b)| *a += b);
-    }
-    sum
-}
-
 /// `dw [cout, ck]` from the outer kernel's transposed sums `[ck, ldc]`.
 pub(super) fn from_transposed(sum: &[f32], ldc: usize, cout: usize, ck: usize) -> Vec<f32> {
     let mut dw = vec![0f32; cout * ck];

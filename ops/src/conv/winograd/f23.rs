@@ -54,7 +54,7 @@ impl<const AD: usize> Scheme for F23<AD> {
 
 /// The input transform of the rows `rows` of a chunk into `v` (point p, channel ci, tile t
 /// at `v[p vs + ci t_n + t]`, `t_n` the chunk's tiles).
-pub(super) fn input_chunk<const AD: usize>(
+fn input_chunk<const AD: usize>(
     g: &Geom,
     tl: &Tiling,
     x: &[f32],
@@ -100,7 +100,7 @@ pub(super) fn input_chunk<const AD: usize>(
 
 /// Output line (depth a, row c) of tile row (b, td, th) of channel `ch` in a `[B, C, out]`
 /// buffer at `base`, or null where it falls outside the output.
-pub(super) fn out_lines<T>(
+fn out_lines<T>(
     g: &Geom,
     tl: &Tiling,
     base: *mut T,
